@@ -75,13 +75,13 @@ def test_paired_curves_share_targets_and_advisors():
     for spec in specs:
         by_curve.setdefault(spec.curve, []).append(spec)
     assert set(by_curve) == {c.role for c in FIGURES["fig5"]}
-    first = [s.doors for s in by_curve["100 advisors, rho=1.0"]]
+    first = [s.member for s in by_curve["100 advisors, rho=1.0"]]
     for runs in by_curve.values():
-        assert [s.doors for s in runs] == first
+        assert [s.member for s in runs] == first
     assert [s.advisors for s in by_curve["4 advisors, rho=1.0"]] == [s.advisors for s in by_curve["4 advisors, rho=0.8"]]
     assert all(len(s.advisors) == 100 for s in by_curve["100 advisors, rho=0.8"])
-    pool_doors = {p.doors for p in pool}
-    assert not pool_doors & set(first)
+    pool_members = {p.member for p in pool}
+    assert not pool_members & set(first)
 
 
 def test_completed_study_is_a_no_op(fig3_study):
@@ -174,16 +174,20 @@ def test_shrinking_batches_change_no_result():
     """execute_batch moves the agents still learning to smaller batches: same numbers."""
 
     from multiadvisor.envs import paths
-    from multiadvisor.experiments.runner import RunSpec, bdpi_config, execute_batch
+    from multiadvisor.experiments.executors import execute_batch
+    from multiadvisor.experiments.runner import RunSpec, bdpi_config
+    from multiadvisor.families import get_family
     from multiadvisor.learner.train import uniform_advice
 
+    family = get_family("five_rooms")
     config = bdpi_config(SMOKE, "tabular")
-    specs = [RunSpec(f"r{k}", "advised", "c", "c", doors, (), None, True, 3, 100 + k)
-             for k, doors in enumerate([(12, 12), (3, 20), (20, 3), (7, 7)])]
+    doors = [(12, 12), (3, 20), (20, 3), (7, 7)]
+    specs = [RunSpec(f"r{k}", "advised", "c", "c", family.member(d), (), None, True, 3, 100 + k)
+             for k, d in enumerate(doors)]
     oracle = lambda d: 0.9 * paths.optimal_policy(d) + 0.025  # noqa: E731
-    advice = [np.asarray(uniform_advice(812, 4))] + [oracle(s.doors) for s in specs[1:]]
-    _, shrunk_states, shrunk_logs = execute_batch(config, specs, advice, 4, min_batch=1)
-    _, states, logs = execute_batch(config, specs, advice, 4, min_batch=4)
+    advice = [np.asarray(uniform_advice(812, 4))] + [oracle(d) for d in doors[1:]]
+    shrunk_states, shrunk_logs = execute_batch(family, config, specs, advice, 4, min_batch=1)
+    states, logs = execute_batch(family, config, specs, advice, 4, min_batch=4)
     for a, b in zip(shrunk_logs, logs):
         for key in a:
             np.testing.assert_array_equal(a[key], b[key])

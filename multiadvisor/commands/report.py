@@ -20,10 +20,6 @@ def run(args: Args) -> int:
     from multiadvisor.experiments.store import ResultsStore
 
     ResultsStore.open_existing(args.db).close()  # a missing or foreign db fails before the heavy imports
-    try:  # the normalised-score figures need the environment's shortest paths
-        from multiadvisor.envs import optimal_return
-    except ImportError:
-        optimal_return = None
-    path = write_report(args.db, args.out, optimal_return=optimal_return)
+    path = write_report(args.db, args.out)  # optimal returns from each study's task family
     print(f"wrote {path} and {path.with_name('report.json')}")
     return 0

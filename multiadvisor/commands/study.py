@@ -30,32 +30,56 @@ class Args:
     """Write report.md and the figures when the study is done (--no-report to skip)."""
     pool_size: int | None = None
     """Advisors in the pool (default: the profile's: 100 for paper, 30 for quick, 6 for smoke)."""
+    family: str = "five_rooms"
+    """Task family: five_rooms (the paper's), offices, frozen_lake, or one registered with
+    multiadvisor.families.register_family."""
+    executor: str = "local"
+    """Where batches run: local (in this process) or ray (pip install multiadvisor[ray])."""
+    ray_address: str | None = None
+    """With --executor ray: the cluster to join (e.g. 'auto' or 'ray://head:10001'); default:
+    a cluster started on this machine."""
+    max_retries: int | None = None
+    """With --executor ray: how often Ray retries a task whose worker died (default 3)."""
+    num_gpus: float | None = None
+    """With --executor ray: GPUs per task (for the neural backend on a GPU cluster)."""
+    retry_failed: bool = False
+    """Run again the runs recorded as failed (they are kept, with their error, otherwise)."""
 
 
 def run(args: Args) -> int:
     from multiadvisor.experiments.runner import StudyRunner, check_study, resolve_profile
 
-    # bad names, a pool too small or a bad backend fail before anything is created
-    check_study(args.name, resolve_profile(args.profile, args.pool_size))
+    from multiadvisor.experiments.executors import make_executor
+
+    # bad names, a pool too small, a bad family, backend or executor fail before anything is created
+    check_study(args.name, resolve_profile(args.profile, args.pool_size, args.family), args.family)
     from multiadvisor.learner.config import BDPIConfig
 
     BDPIConfig(backend=args.backend)
+    executor = make_executor(args.executor, address=args.ray_address, max_retries=args.max_retries,
+                             num_gpus=args.num_gpus)
     started = time.perf_counter()
-    with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, pool_size=args.pool_size) as runner:
-        runner.run(args.name)
-        if args.report:
-            write_study_report(runner, args.name, args.out)
-    print(f"study {args.name} ({args.profile}) done in {time.perf_counter() - started:.0f} s; results in {args.db}")
+    try:
+        with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, pool_size=args.pool_size,
+                         family=args.family, executor=executor) as runner:
+            if args.retry_failed:
+                runner.discard_failed(args.name)
+            runner.run(args.name)
+            if args.report:
+                write_study_report(runner, args.name, args.out)
+    finally:
+        executor.close()
+    print(f"study {args.name} ({args.profile}, {args.family}) done in {time.perf_counter() - started:.0f} s; "
+          f"results in {args.db}")
     if args.report:
         print(f"report: {args.out / 'report.md'}")
     return 0
 
 
 def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:
-    from multiadvisor.envs import optimal_return
     from multiadvisor.experiments.advice_map import draw_advice_maps
     from multiadvisor.experiments.report import write_report
 
     out.mkdir(parents=True, exist_ok=True)
     draw_advice_maps(runner, name, out)
-    return write_report(runner.db, out, optimal_return=optimal_return)
+    return write_report(runner.db, out)  # optimal returns from each study's family

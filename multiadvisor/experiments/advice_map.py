@@ -1,8 +1,9 @@
 """Advice maps: where the advisors of a target agree and where they disagree.
 
 For the first target of a figure, the entropy of the combined advice (Eq. 7) in every cell,
-for the curve with the most advisors and for the one with the fewest, with the target's
-doors and the advisors' doors drawn on it.
+for the curve with the most advisors and for the one with the fewest. Any family whose
+observations are grid cells (``TaskFamily.grid_shape``) gets maps; Five Rooms also shows
+the target's doors and the advisors' doors.
 """
 
 from __future__ import annotations
@@ -10,33 +11,37 @@ from __future__ import annotations
 import pathlib
 
 from .definitions import FIGURES, expand_studies
-from .runner import plan_figure, plan_pool
 
 
 def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]:
-    from multiadvisor.envs.five_rooms import wall_mask
+    from .figures import door_cells, plot_advice_map
 
-    from .figures import plot_advice_map
-
-    paths = []
+    family = runner.family
+    paths: list[pathlib.Path] = []
     figures = [s for s in expand_studies(name) if s in FIGURES]
-    if not figures:
+    if not figures or family.grid_shape is None:
         return paths
-    pool = plan_pool(runner.profile, runner.seed)
-    doors_of = {p.run_key: p.doors for p in pool}
+    pool = runner.plan_pool()
+    member_of = {p.run_key: p.member for p in pool}
+    five_rooms = family.name == "five_rooms"
     for study in figures:
-        specs = [s for s in plan_figure(study, runner.profile, runner.seed, pool) if s.advisors and s.run_key.endswith("-000")]
+        specs = [s for s in runner.plan_figure(study, pool) if s.advisors and s.run_key.endswith("-000")]
         if not specs:
             continue
         most = max(specs, key=lambda s: len(s.advisors))
         fewest = min(specs, key=lambda s: len(s.advisors))
         for tag, spec in (("many", most), ("few", fewest)):
-            table = runner.advice_for(spec)
+            advisors = [member_of[k] for k in spec.advisors]
+            marks = {}
+            if five_rooms:
+                marks = dict(target_cells=door_cells(family.doors(spec.member)),
+                             advisor_cells=[c for m in advisors for c in door_cells(family.doors(m))],
+                             n_advisors=len(advisors))
             path = out / f"{study}_advice_map_{tag}.png"
             plot_advice_map(
-                table, spec.doors, [doors_of[k] for k in spec.advisors], path,
-                title=f"{study}: advice entropy for target {spec.doors}, {spec.curve}",
-                walls=wall_mask(spec.doors),
+                runner.advice_for(spec), family.blocked_cells(spec.member), path,
+                title=f"{study}: advice entropy for target {family.describe(spec.member)}, {spec.curve}",
+                **marks,
             )
             paths.append(path)
     return paths

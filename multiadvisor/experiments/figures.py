@@ -99,25 +99,28 @@ def advice_entropy(advice_table: np.ndarray) -> np.ndarray:
 
 def plot_advice_map(
     advice_table: np.ndarray,
-    target_doors: tuple[int, int],
-    advisor_doors: Sequence[tuple[int, int]],
+    walls: np.ndarray,
     out_png: str | Path,
     title: str,
-    walls: np.ndarray,
+    target_cells: Sequence[tuple[int, int]] = (),
+    advisor_cells: Sequence[tuple[int, int]] = (),
+    n_advisors: int = 0,
     arrows: bool = True,
 ) -> Path:
-    """Entropy of the advice in every cell (cell = y * 28 + x) of the 29 x 28 grid, walls
-    masked. The target's two moving doors are outlined; the advisors' doors are dots whose
-    size grows with how many advisors share them. With ``arrows``, each free cell also shows
-    the advice's mean move (right minus left, down minus up), which makes a pull toward one
-    side of a wall visible."""
-    table = np.asarray(advice_table, dtype=np.float64)
-    if table.shape != (GRID_ROWS * GRID_COLS, 4):
-        raise ValueError(f"advice table must be ({GRID_ROWS * GRID_COLS}, 4), got {table.shape}")
+    """Entropy of the advice in every cell of a grid family (observation = y * cols + x),
+    ``walls`` (rows, cols) masked. ``target_cells`` (y, x) are outlined (Five Rooms: the
+    target's two moving doors); ``advisor_cells`` are dots whose size grows with how often
+    a cell is listed (Five Rooms: the advisors' doors). With ``arrows``, each free cell also
+    shows the advice's mean move (right minus left, down minus up), which makes a pull
+    toward one side of a wall visible. Actions: 0 up, 1 down, 2 left, 3 right."""
     walls = np.asarray(walls, dtype=bool)
-    if walls.shape != (GRID_ROWS, GRID_COLS):
-        raise ValueError(f"walls must be ({GRID_ROWS}, {GRID_COLS}), got {walls.shape}")
-    entropy = np.ma.masked_array(advice_entropy(table).reshape(GRID_ROWS, GRID_COLS), mask=walls)
+    if walls.ndim != 2:
+        raise ValueError(f"walls must be a (rows, cols) mask, got shape {walls.shape}")
+    rows, cols = walls.shape
+    table = np.asarray(advice_table, dtype=np.float64)
+    if table.shape != (rows * cols, 4):
+        raise ValueError(f"advice table must be ({rows * cols}, 4), got {table.shape}")
+    entropy = np.ma.masked_array(advice_entropy(table).reshape(rows, cols), mask=walls)
 
     fig = Figure(figsize=(8.2, 8.0), layout="constrained")
     ax = fig.add_subplot()
@@ -129,33 +132,38 @@ def plot_advice_map(
 
     if arrows:
         p = table / np.clip(table.sum(axis=1, keepdims=True), 1e-300, None)
-        u = (p[:, 3] - p[:, 2]).reshape(GRID_ROWS, GRID_COLS)  # actions: 0 up, 1 down, 2 left, 3 right
-        v = (p[:, 1] - p[:, 0]).reshape(GRID_ROWS, GRID_COLS)
+        u = (p[:, 3] - p[:, 2]).reshape(rows, cols)
+        v = (p[:, 1] - p[:, 0]).reshape(rows, cols)
         ys, xs = np.nonzero(~walls)
         # angles/scale in data units: with the y axis pointing down, v > 0 points down the grid.
         ax.quiver(xs, ys, u[ys, xs], v[ys, xs], angles="xy", scale_units="xy", scale=2.2,
                   color="white", alpha=0.75, width=0.0025, headwidth=3.5)
 
     shared: dict[tuple[int, int], int] = {}
-    for i, j in advisor_doors:
-        for row, index in zip(DOOR_ROWS, (int(i), int(j))):
-            shared[(row, DOOR_COLUMNS[index])] = shared.get((row, DOOR_COLUMNS[index]), 0) + 1
+    for cell in advisor_cells:
+        shared[tuple(cell)] = shared.get(tuple(cell), 0) + 1
     if shared:
         cells = np.array(list(shared))
         counts = np.array(list(shared.values()), dtype=float)
         ax.scatter(cells[:, 1], cells[:, 0], s=12 + 40 * np.sqrt(counts / counts.max()),
                    color="#ff8c00", edgecolor="black", lw=0.5, zorder=3,
-                   label=f"advisors' doors ({len(advisor_doors)} advisors)")
-    for k, (row, index) in enumerate(zip(DOOR_ROWS, target_doors)):
-        x = DOOR_COLUMNS[int(index)]
-        ax.add_patch(_cell_outline(x, row, label="target's doors" if k == 0 else None))
-    ax.set_xticks(range(0, GRID_COLS, 3))
-    ax.set_yticks(range(0, GRID_ROWS, 3))
+                   label=f"advisors' doors ({n_advisors} advisors)")
+    for k, (y, x) in enumerate(target_cells):
+        ax.add_patch(_cell_outline(x, y, label="target's doors" if k == 0 else None))
+    step = max(1, max(rows, cols) // 9)
+    ax.set_xticks(range(0, cols, step))
+    ax.set_yticks(range(0, rows, step))
     ax.set_xlabel("x")
     ax.set_ylabel("y")
-    ax.set_title(f"{title}\ntarget doors {tuple(int(d) for d in target_doors)}", fontsize=11)
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2, fontsize=9, frameon=False)
+    ax.set_title(title, fontsize=11)
+    if shared or target_cells:
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2, fontsize=9, frameon=False)
     return _save(fig, out_png)
+
+
+def door_cells(doors: Sequence[int]) -> list[tuple[int, int]]:
+    """Five Rooms: the (y, x) cells of a configuration's two moving doors."""
+    return [(row, DOOR_COLUMNS[int(index)]) for row, index in zip(DOOR_ROWS, doors)]
 
 
 def _cell_outline(x: int, y: int, label: str | None):

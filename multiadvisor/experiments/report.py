@@ -62,7 +62,7 @@ def write_report(
     store_path: str | Path,
     out_dir: str | Path,
     studies: Iterable[str | int] | None = None,
-    optimal_return: Callable[[tuple[int, int]], float] | None = None,
+    optimal_return: Callable[[tuple[int, int]], float] | str | None = "family",
     n_boot: int = 2000,
     ci: float = 0.95,
     seed: int = 0,
@@ -70,8 +70,10 @@ def write_report(
 ) -> Path:
     """Write ``out_dir/report.md``, ``out_dir/report.json`` and the figures; return the
     report.md path. ``studies`` restricts the report to study names or ids. ``optimal_return``
-    maps a door configuration (i, j) to its optimal return; without it the normalised-score
-    figures are skipped. ``smoothing`` is the figures' moving-average window (default: 2% of
+    maps a run's task columns (doors_i, doors_j) to its optimal return; the default
+    ``"family"`` asks each study's task family (``multiadvisor.families``), and None, or a
+    family that is not registered or knows no optimal return, skips the normalised-score
+    figures. ``smoothing`` is the figures' moving-average window (default: 2% of
     the episodes)."""
     with ResultsStore.open_existing(store_path) as store:  # refuses a missing or foreign file first
         loaded, unknown = _load(store, studies)
@@ -257,6 +259,8 @@ def _draw(study: _Study, out: Path, optimal_return, smoothing: int | None, boot:
     figures.plot_curves({k: c.episodes["return"] for k, c in usable.items()},
                         out / f"{study.slug}_return.png", title, smoothing=window, **fig_boot)
     names.append(f"{study.slug}_return.png")
+    if optimal_return == "family":
+        optimal_return = _family_optimal_return(row["family"])
     if optimal_return is not None:
         optimal = {k: np.array([optimal_return((r["doors_i"], r["doors_j"])) for r in c.runs])
                    for k, c in usable.items()}
@@ -274,6 +278,19 @@ def _draw(study: _Study, out: Path, optimal_return, smoothing: int | None, boot:
                              out / f"{study.slug}_by_k.png", title=f"{title}: growing pool")
         names.append(f"{study.slug}_by_k.png")
     return names
+
+
+def _family_optimal_return(name: str):
+    """(doors_i, doors_j) -> optimal return for a registered family that knows it, else None."""
+    from multiadvisor.families import get_family
+
+    try:
+        family = get_family(name)
+    except ValueError:
+        return None
+    if family.optimal_return(0) is None:
+        return None
+    return lambda columns: float(family.optimal_return(family.member_from_columns(*columns)))
 
 
 # -- writing -----------------------------------------------------------------------------------

@@ -19,13 +19,11 @@ Design choices (docs/experiments.md):
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import os
 import pathlib
 import subprocess
-import time
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -33,8 +31,7 @@ from .claims import curve_label
 from .definitions import FIGURES, Profile, expand_studies, get_profile, required_pool_size
 from .store import ResultsStore
 
-FAMILY = "five_rooms"
-NUM_CONFIGURATIONS = 676
+DEFAULT_FAMILY = "five_rooms"
 
 
 def seed_for(*parts: object) -> int:
@@ -68,7 +65,7 @@ class RunSpec:
     kind: str  # 'pool' | 'advised' | 'growing'
     curve: str  # the label of the curve as run (advisor counts as used)
     role: str  # the paper's label of the curve (what the claims refer to)
-    doors: tuple[int, int]
+    member: int  # the task: a member of the study's family (Five Rooms: door_id(doors))
     advisors: tuple[str, ...]  # run keys of the advising agents
     rho: float | None
     correction: bool
@@ -83,20 +80,44 @@ def bdpi_config(profile: Profile, backend: str):
     return BDPIConfig(backend=backend, **dict(profile.config_overrides))
 
 
-def resolve_profile(name: str, pool_size: int | None = None) -> Profile:
+def resolve_profile(name: str, pool_size: int | None = None, family=DEFAULT_FAMILY) -> Profile:
+    from multiadvisor.families import get_family
+
     profile = get_profile(name)
+    members = get_family(family).num_members
     if pool_size is not None:
-        if not 1 <= pool_size <= NUM_CONFIGURATIONS - 1:
-            raise ValueError(f"pool size must lie in 1..{NUM_CONFIGURATIONS - 1}, got {pool_size}")
+        if not 1 <= pool_size <= members - 1:
+            raise ValueError(f"pool size must lie in 1..{members - 1} (the family has {members} members), got {pool_size}")
         profile = dataclasses.replace(profile, pool_size=int(pool_size))
     return profile
 
 
-def check_study(name: str, profile: Profile) -> tuple[str, ...]:
-    """The studies ``name`` stands for, after checking the pool is large enough for each:
-    call it before anything is written."""
+def _family(family):
+    from multiadvisor.families import get_family
+
+    return get_family(family)
+
+
+def check_study(name: str, profile: Profile, family=DEFAULT_FAMILY) -> tuple[str, ...]:
+    """The studies ``name`` stands for, after checking the pool and the family are large
+    enough for each: call it before anything is written."""
+    family = _family(family)
     names = expand_studies(name)
+    if profile.pool_size >= family.num_members and any(s != "growing" for s in names):
+        raise ValueError(
+            f"the pool of {profile.pool_size} advisors leaves no target in the {family.name} family "
+            f"({family.num_members} members): use a smaller --pool-size"
+        )
     for study in names:
+        if study == "growing" and profile.growing_total > family.num_members:
+            raise ValueError(f"the growing pool needs {profile.growing_total} members; the {family.name} family has "
+                             f"{family.num_members}")
+        if study != "growing" and any(c.n_advisors == "best" for c in FIGURES[study]):
+            try:
+                family.distance(0, 0)
+            except NotImplementedError:
+                raise ValueError(f"study {study!r} has a 'best advisor' curve, and the {family.name} family "
+                                 "defines no distance between members") from None
         need = required_pool_size(study, profile)
         if need > profile.pool_size:
             raise ValueError(
@@ -109,26 +130,28 @@ def check_study(name: str, profile: Profile) -> tuple[str, ...]:
 # -- planning ----------------------------------------------------------------------------------
 
 
-def plan_pool(profile: Profile, seed: int, size: int | None = None, episodes: int | None = None) -> list[RunSpec]:
+def plan_pool(profile: Profile, seed: int, size: int | None = None, episodes: int | None = None,
+              family=DEFAULT_FAMILY) -> list[RunSpec]:
+    members = _family(family).num_members
     size = profile.pool_size if size is None else size
     episodes = profile.pool_episodes if episodes is None else episodes
-    if not 1 <= size <= NUM_CONFIGURATIONS:
-        raise ValueError(f"pool size must lie in 1..{NUM_CONFIGURATIONS}, got {size}")
-    from multiadvisor.envs.five_rooms import doors_from_id
-
-    ids = np.random.default_rng(seed_for(seed, "pool", size)).choice(NUM_CONFIGURATIONS, size, replace=False)
+    if not 1 <= size <= members:
+        raise ValueError(f"pool size must lie in 1..{members}, got {size}")
+    # The same draws for every family of the same size; Five Rooms' plans predate families.
+    ids = np.random.default_rng(seed_for(seed, "pool", size)).choice(members, size, replace=False)
     label = "pool (no advice)"
     return [
-        RunSpec(f"pool-{k:03d}", "pool", label, label, doors_from_id(int(c)), (), None, True, episodes,
+        RunSpec(f"pool-{k:03d}", "pool", label, label, int(c), (), None, True, episodes,
                 seed_for(seed, "pool", k))
         for k, c in enumerate(ids)
     ]
 
 
-def plan_figure(study: str, profile: Profile, seed: int, pool: Sequence[RunSpec]) -> list[RunSpec]:
-    from multiadvisor.envs.five_rooms import door_id, doors_from_id
-    from multiadvisor.learner.advice import best_advisor
+def plan_figure(study: str, profile: Profile, seed: int, pool: Sequence[RunSpec],
+                family=DEFAULT_FAMILY) -> list[RunSpec]:
+    from multiadvisor.families import best_member
 
+    family = _family(family)
     curves = FIGURES[study]
     need = required_pool_size(study, profile)
     if need > len(pool):
@@ -137,10 +160,10 @@ def plan_figure(study: str, profile: Profile, seed: int, pool: Sequence[RunSpec]
             f"{profile.name!r}: a curve needs {need} advisors"
         )
     max_runs = max(profile.runs(c) for c in curves)
-    in_pool = {door_id(p.doors) for p in pool}
-    candidates = np.array([c for c in range(NUM_CONFIGURATIONS) if c not in in_pool])
+    in_pool = {p.member for p in pool}
+    candidates = np.array([c for c in range(family.num_members) if c not in in_pool])
     if len(candidates) == 0:
-        raise ValueError("every configuration is in the pool: no target is left to advise")
+        raise ValueError(f"every member of the {family.name} family is in the pool: no target is left to advise")
     rng = np.random.default_rng(seed_for(seed, study, "targets"))
     targets = rng.choice(candidates, max_runs, replace=max_runs > len(candidates))
     labels = [curve_label(profile.advisors(c), c.rho, c.correction) for c in curves]
@@ -150,35 +173,34 @@ def plan_figure(study: str, profile: Profile, seed: int, pool: Sequence[RunSpec]
         if labels.count(label) > 1:  # capped counts made two curves alike: keep them apart
             label = f"{label} (as {curve.role})"
         for r in range(profile.runs(curve)):
-            doors = doors_from_id(int(targets[r]))
+            member = int(targets[r])
             if n == 0:
                 advisors: tuple[str, ...] = ()
             elif n == "best":
-                advisors = (pool[best_advisor(doors, [p.doors for p in pool])].run_key,)
+                advisors = (pool[best_member(family, member, [p.member for p in pool])].run_key,)
             else:
                 # the same subset for every curve with this count (paired curves)
                 pick = np.random.default_rng(seed_for(seed, study, "advisors", r, n)).choice(len(pool), n, replace=False)
                 advisors = tuple(pool[int(k)].run_key for k in sorted(pick))
             specs.append(RunSpec(
-                run_key=f"{_slug(curve.role)}-{r:03d}", kind="advised", curve=label, role=curve.role, doors=doors,
+                run_key=f"{_slug(curve.role)}-{r:03d}", kind="advised", curve=label, role=curve.role, member=member,
                 advisors=advisors, rho=curve.rho, correction=curve.correction, episodes=profile.episodes,
                 seed=seed_for(seed, study, r),
             ))
     return specs
 
 
-def plan_growing(profile: Profile, seed: int) -> list[list[RunSpec]]:
+def plan_growing(profile: Profile, seed: int, family=DEFAULT_FAMILY) -> list[list[RunSpec]]:
     """Stages of the growing pool: stage k holds agent k of every chain (one chain per rho);
     agent k is advised by agents 0..k-1 of its chain. The first agents come from scratch and
     are shared by the chains."""
-    from multiadvisor.envs.five_rooms import doors_from_id
-
+    members = _family(family).num_members
     total, start = profile.growing_total, profile.growing_start
-    if not 1 <= start < total:
-        raise ValueError(f"growing pool: need 1 <= start ({start}) < total ({total})")
-    ids = np.random.default_rng(seed_for(seed, "growing", "targets")).choice(NUM_CONFIGURATIONS, total, replace=False)
+    if not 1 <= start < total <= members:
+        raise ValueError(f"growing pool: need 1 <= start ({start}) < total ({total}) <= family members ({members})")
+    ids = np.random.default_rng(seed_for(seed, "growing", "targets")).choice(members, total, replace=False)
     scratch_label = "growing pool: from scratch"
-    stages = [[RunSpec(f"scratch-{k:03d}", "growing", scratch_label, scratch_label, doors_from_id(int(ids[k])), (),
+    stages = [[RunSpec(f"scratch-{k:03d}", "growing", scratch_label, scratch_label, int(ids[k]), (),
                        None, True, profile.episodes, seed_for(seed, "growing", k), "growing")]
               for k in range(start)]
     for k in range(start, total):
@@ -187,7 +209,7 @@ def plan_growing(profile: Profile, seed: int) -> list[list[RunSpec]]:
             label = f"growing pool, rho={float(rho)!r}"
             earlier = tuple(f"scratch-{m:03d}" for m in range(start)) + tuple(
                 f"{_slug(label)}-{m:03d}" for m in range(start, k))
-            stage.append(RunSpec(f"{_slug(label)}-{k:03d}", "growing", label, label, doors_from_id(int(ids[k])),
+            stage.append(RunSpec(f"{_slug(label)}-{k:03d}", "growing", label, label, int(ids[k]),
                                  earlier, float(rho), True, profile.episodes, seed_for(seed, "growing", k), "growing"))
         stages.append(stage)
     return stages
@@ -197,102 +219,22 @@ def _slug(label: str) -> str:
     return "".join(ch if ch.isalnum() or ch in ".=" else "-" for ch in label).strip("-")
 
 
-# -- executing -----------------------------------------------------------------------------------
-
-
-@functools.lru_cache(maxsize=None)
-def _compiled(trainer) -> tuple[Callable, Callable, Callable]:
-    import jax
-
-    return (
-        jax.jit(jax.vmap(trainer.init)),
-        jax.jit(jax.vmap(trainer.run_chunk), donate_argnums=0),
-        jax.jit(jax.vmap(trainer.finished)),
-    )
-
-
-@functools.lru_cache(maxsize=None)
-def _trainer(config, episodes: int, correction: bool):
-    from multiadvisor.learner.train import make_trainer
-
-    return make_trainer(config, episodes, correction=correction)
-
-
-def execute_batch(config, specs: Sequence[RunSpec], advice: Sequence[np.ndarray], batch_size: int,
-                  on_progress: Callable[[int], None] | None = None, min_batch: int = 8):
-    """Trains ``specs`` (same episodes and correction) as one vmapped batch, padded to
-    ``batch_size`` with copies of the last run. Returns (learner, per-run agent states,
-    per-run logs as NumPy dicts). Pure compute.
-
-    A vmapped loop computes every agent until the slowest finishes, so when half the batch
-    or more has finished, the agents still learning move to a batch half the size (never
-    below ``min_batch``): agents stuck at 500 steps an episode no longer drag finished ones
-    along. Agents give the same results in any batch, so this changes no number.
-    """
-    import jax
-    import jax.numpy as jnp
-
-    from multiadvisor.envs.five_rooms import make_params
-
-    (episodes,), (correction,) = {s.episodes for s in specs}, {s.correction for s in specs}
-    trainer = _trainer(config, episodes, correction)
-    init, run_chunk, finished = _compiled(trainer)
-    padded = list(specs) + [specs[-1]] * (batch_size - len(specs))
-    tables = list(advice) + [advice[-1]] * (batch_size - len(specs))
-    keys = jnp.stack([jax.random.key(s.seed) for s in padded])
-    params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[make_params(s.doors) for s in padded])
-    carry = init(keys, params, jnp.asarray(np.stack(tables), jnp.float32))
-    owner = [k if k < len(specs) else -1 for k in range(batch_size)]  # spec of each slot, -1: padding
-    results: dict[int, tuple] = {}
-    reported = 0
-    while True:
-        carry = run_chunk(carry)
-        done = np.asarray(finished(carry))
-        counts = np.minimum(np.asarray(carry.counters.episode), episodes)
-        for slot, k in enumerate(owner):
-            if k >= 0 and done[slot] and k not in results:
-                results[k] = _take(carry, slot)
-        alive = [slot for slot, k in enumerate(owner) if k >= 0 and not done[slot]]
-        total = episodes * len(results) + int(sum(counts[slot] for slot in alive))
-        if on_progress is not None:
-            on_progress(total - reported)
-        reported = total
-        if not alive:
-            break
-        size = len(owner)
-        while size // 2 >= max(min_batch, 1) and len(alive) <= size // 2:
-            size //= 2
-        if size < len(owner):
-            pick = np.asarray(alive + [alive[-1]] * (size - len(alive)))
-            carry = jax.tree_util.tree_map(lambda x: x[pick], carry)
-            owner = [owner[slot] for slot in alive] + [-1] * (size - len(alive))
-    states = [results[k][0] for k in range(len(specs))]
-    logs = [results[k][1] for k in range(len(specs))]
-    return trainer.learner, states, logs
-
-
-def _take(carry, slot: int):
-    """One agent's final state and episode log out of a batch."""
-    import jax
-
-    state = jax.tree_util.tree_map(lambda x: x[slot], carry.agent)
-    log = jax.device_get(jax.tree_util.tree_map(lambda x: x[slot], carry.log))
-    return state, {
-        "return": log.returns, "length": log.lengths, "env_steps": log.env_steps, "bumps": log.bumps,
-        "fallbacks": log.fallbacks, "correction_fallbacks": log.correction_fallbacks,
-    }
-
-
 class StudyRunner:
-    """Runs studies of one profile, seed and backend into one results store."""
+    """Runs studies of one family, profile, seed and backend into one results store.
+
+    ``executor`` computes the batches (``executors.make_executor``: local by default, or
+    Ray); whatever computes them, only this object writes the store."""
 
     def __init__(self, db: str | os.PathLike, profile: str | Profile = "quick", seed: int = 0,
                  backend: str = "tabular", progress: bool = True, batch_size: int | None = None,
-                 pool_size: int | None = None):
+                 pool_size: int | None = None, family=DEFAULT_FAMILY, executor=None):
+        from .executors import LocalExecutor
+
+        self.family = _family(family)
         if isinstance(profile, Profile):  # a custom scale (benchmarks/study_cost.py)
             self.profile = profile if pool_size is None else dataclasses.replace(profile, pool_size=pool_size)
         else:
-            self.profile = resolve_profile(profile, pool_size)
+            self.profile = resolve_profile(profile, pool_size, self.family)
         self.seed = int(seed)
         self.backend = backend
         self.config = bdpi_config(self.profile, backend)  # validates the backend
@@ -300,6 +242,7 @@ class StudyRunner:
         self.store = ResultsStore(self.db)
         self.progress = progress
         self.batch_size = int(batch_size or self.profile.batch_size)
+        self.executor = executor if executor is not None else LocalExecutor()
         self.version = code_version()
         self._tables: dict[tuple[str, str], np.ndarray] = {}
 
@@ -314,17 +257,25 @@ class StudyRunner:
 
     # -- studies ---------------------------------------------------------------------------
     def _study_id(self, name: str, definition: dict) -> int:
-        return self.store.ensure_study(name, self.profile.name, FAMILY, self.seed, definition)
+        return self.store.ensure_study(name, self.profile.name, self.family.name, self.seed, definition)
 
     def _definition(self, **extra) -> dict:
         return {"profile": dataclasses.asdict(self.profile), "config": self.config.to_json(),
                 "backend": self.backend, **extra}
 
     def agents_dir(self, study: str) -> pathlib.Path:
-        return self.db.parent / f"{self.db.stem}-agents" / f"{study}-{self.profile.name}-{self.backend}-seed{self.seed}"
+        prefix = "" if self.family.name == DEFAULT_FAMILY else f"{self.family.name}-"
+        return self.db.parent / f"{self.db.stem}-agents" / (
+            f"{prefix}{study}-{self.profile.name}-{self.backend}-seed{self.seed}")
+
+    def plan_pool(self) -> list[RunSpec]:
+        return plan_pool(self.profile, self.seed, family=self.family)
+
+    def plan_figure(self, study: str, pool: Sequence[RunSpec] | None = None) -> list[RunSpec]:
+        return plan_figure(study, self.profile, self.seed, self.plan_pool() if pool is None else pool, self.family)
 
     def run_pool(self, size: int | None = None, episodes: int | None = None) -> tuple[int, list[RunSpec]]:
-        specs = plan_pool(self.profile, self.seed, size, episodes)
+        specs = plan_pool(self.profile, self.seed, size, episodes, self.family)
         name = "pool"
         # only what defines the pool, so every study of the profile shares it
         definition = {"size": len(specs), "episodes": specs[0].episodes, "config": self.config.to_json(),
@@ -335,7 +286,7 @@ class StudyRunner:
 
     def run(self, name: str) -> list[int]:
         """Runs study ``name`` (or 'all'), the pool first; returns the study ids."""
-        names = check_study(name, self.profile)
+        names = check_study(name, self.profile, self.family)
         ids = []
         pool_specs = None
         for study in names:
@@ -345,7 +296,7 @@ class StudyRunner:
             if pool_specs is None:
                 pool_study, pool_specs = self.run_pool()
                 ids.append(pool_study)
-            specs = plan_figure(study, self.profile, self.seed, pool_specs)
+            specs = self.plan_figure(study, pool_specs)
             study_id = self._study_id(study, self._definition(
                 curves=[dataclasses.asdict(c) for c in FIGURES[study]],
                 curve_roles={s.role: s.curve for s in specs},
@@ -355,7 +306,7 @@ class StudyRunner:
         return sorted(set(ids))
 
     def _run_growing(self) -> int:
-        stages = plan_growing(self.profile, self.seed)
+        stages = plan_growing(self.profile, self.seed, self.family)
         labels = {s.curve: s.curve for stage in stages for s in stage}
         study_id = self._study_id("growing", self._definition(curve_roles=labels))
         done = self.store.completed_run_keys(study_id)
@@ -369,6 +320,17 @@ class StudyRunner:
             bar.close()
         return study_id
 
+    def discard_failed(self, name: str) -> int:
+        """Forget the failed runs of study ``name`` (or 'all') and its pool, so that the next
+        ``run`` computes them again; returns how many were discarded."""
+        names = set(check_study(name, self.profile, self.family)) | {"pool"}
+        count = 0
+        for row in self.store.studies():
+            if (row["name"] in names and row["profile"] == self.profile.name and row["seed"] == self.seed
+                    and row["family"] == self.family.name):
+                count += self.store.discard_failed_runs(int(row["id"]))
+        return count
+
     # -- running -----------------------------------------------------------------------------
     def _run_specs(self, study: str, study_id: int, specs: Sequence[RunSpec], advisor_study: str,
                    bar=None) -> None:
@@ -381,39 +343,59 @@ class StudyRunner:
             bar = _progress_bar(self.progress, total=sum(s.episodes for s in missing),
                                 desc=f"{study} ({len(missing)} of {len(specs)} runs)")
         try:
-            groups: dict[tuple[int, bool], list[RunSpec]] = {}
-            for spec in missing:
-                groups.setdefault((spec.episodes, spec.correction), []).append(spec)
-            for group in groups.values():
-                # balanced batches (100 runs at most 64 a batch: two of 50), not one full and one padded
-                count = -(-len(group) // self.batch_size)
-                size = -(-len(group) // count)
-                for start in range(0, len(group), size):
-                    self._run_batch(study, study_id, group[start:start + size], advisor_study, bar, size)
+            jobs = self._jobs(missing, advisor_study)
+            while jobs:
+                retry = []
+                for index, outcome in self.executor.run(jobs, bar.update):
+                    job = jobs[index]
+                    if outcome.error is not None and len(job.specs) > 1:
+                        retry.extend(self._jobs(job.specs, advisor_study, batch_size=1))  # find the failing run
+                        continue
+                    self._record(study, study_id, job, outcome, advisor_study)
+                jobs = retry
         finally:
             if own_bar:
                 bar.close()
 
+    def _jobs(self, specs: Sequence[RunSpec], advisor_study: str, batch_size: int | None = None) -> list:
+        """Balanced batches of runs with the same episodes and correction (100 runs at most
+        64 a batch: two of 50, not one full and one padded)."""
+        from .executors import BatchJob
+
+        width = batch_size or self.batch_size
+        groups: dict[tuple[int, bool], list[RunSpec]] = {}
+        for spec in specs:
+            groups.setdefault((spec.episodes, spec.correction), []).append(spec)
+        jobs = []
+        for group in groups.values():
+            count = -(-len(group) // width)
+            size = -(-len(group) // count)
+            for start in range(0, len(group), size):
+                batch = tuple(group[start:start + size])
+                advice = np.stack([self.advice_for(s) for s in batch]).astype(np.float32)
+                jobs.append(BatchJob(self.family, self.config, batch, advice, size))
+        return jobs
+
     def advice_for(self, spec: RunSpec) -> np.ndarray:
-        """The (cells, actions) advice table a run acts on: Eq. 7 over its advisors, or uniform."""
-        from multiadvisor.envs.five_rooms import N_ACTIONS, N_CELLS
+        """The (observations, actions) advice table a run acts on: Eq. 7 over its advisors, or uniform."""
         from multiadvisor.learner.equations import combine_advisors
         from multiadvisor.learner.train import uniform_advice
 
         if not spec.advisors:
-            return np.asarray(uniform_advice(N_CELLS, N_ACTIONS))
+            return np.asarray(uniform_advice(self.family.num_observations, self.family.num_actions))
         tables = np.stack([self._table(spec.advisor_study, key) for key in spec.advisors])
         return np.asarray(combine_advisors(tables, spec.rho))
 
     def _advisor_study_id(self, advisor_study: str) -> int:
         rows = [s for s in self.store.studies() if s["name"] == advisor_study
-                and s["profile"] == self.profile.name and s["seed"] == self.seed and s["family"] == FAMILY]
+                and s["profile"] == self.profile.name and s["seed"] == self.seed and s["family"] == self.family.name]
         if not rows:
-            raise ValueError(f"no {advisor_study!r} study of profile {self.profile.name!r} seed {self.seed} in {self.db}")
+            raise ValueError(f"no {advisor_study!r} study of family {self.family.name!r}, profile "
+                             f"{self.profile.name!r}, seed {self.seed} in {self.db}")
         return int(rows[0]["id"])
 
     def _table(self, advisor_study: str, run_key: str) -> np.ndarray:
-        """The advisor's actor on all 812 cells, loaded once from its checkpoint."""
+        """The advisor's actor on every observation, loaded once from its checkpoint."""
         if (advisor_study, run_key) not in self._tables:
             from multiadvisor.learner.agent import load_agent
 
@@ -435,32 +417,46 @@ class StudyRunner:
         study_id = self._advisor_study_id(advisor_study)
         return {r["run_key"]: r["id"] for r in self.store.runs(study_id=study_id)}
 
-    def _run_batch(self, study: str, study_id: int, batch: Sequence[RunSpec], advisor_study: str, bar,
-                   size: int) -> None:
+    def _record(self, study: str, study_id: int, job, outcome, advisor_study: str) -> None:
+        """Write a finished job's runs (done, or failed with the error), each in one transaction."""
         from multiadvisor.learner.agent import Agent
 
-        started = time.perf_counter()
-        advice = [self.advice_for(s) for s in batch]
-        learner, states, logs = execute_batch(self.config, batch, advice, size, bar.update)
-        wall = (time.perf_counter() - started) / len(batch)
-        advisor_ids = self._run_ids(advisor_study) if any(s.advisors for s in batch) else {}
+        from .executors import learner_for
+
+        learner = learner_for(self.family, self.config)
+        wall = outcome.wall_s / len(job.specs)
+        advisor_ids = self._run_ids(advisor_study) if any(s.advisors for s in job.specs) else {}
         out_dir = self.agents_dir(study)
         out_dir.mkdir(parents=True, exist_ok=True)
-        for spec, state, log in zip(batch, states, logs):
-            path = out_dir / f"{spec.run_key}.npz"
-            Agent.from_training(learner, state, doors=spec.doors, seed=spec.seed, episodes=spec.episodes).save(path)
+        for k, spec in enumerate(job.specs):
+            i, j = self.family.member_columns(spec.member)
             run = {
                 "run_key": spec.run_key, "kind": spec.kind, "curve": spec.curve,
                 "curve_json": {"role": spec.role, "n_advisors": len(spec.advisors), "rho": spec.rho,
-                               "correction": spec.correction},
+                               "correction": spec.correction, "member": spec.member},
                 "backend": self.backend, "config_json": self.config.to_json(), "seed": spec.seed,
-                "doors_i": spec.doors[0], "doors_j": spec.doors[1],
-                "advisor_ids_json": [advisor_ids[k] for k in spec.advisors],
+                "doors_i": i, "doors_j": j,
+                "advisor_ids_json": [advisor_ids[key] for key in spec.advisors],
                 "rho": spec.rho, "correction": spec.correction, "episodes": spec.episodes,
-                "code_version": self.version, "status": "done", "wall_s": wall,
-                "env_steps": int(log["env_steps"][-1]),
+                "code_version": self.version, "wall_s": wall,
             }
-            self.store.record_run(study_id, run, log, agent_path=os.path.relpath(path, self.db.parent))
+            if outcome.error is not None:
+                self.store.record_run(study_id, {**run, "status": "failed", "error": outcome.error, "env_steps": 0},
+                                      _no_episodes())
+                continue
+            state, log = outcome.states[k], outcome.logs[k]
+            path = out_dir / f"{spec.run_key}.npz"
+            doors = (i, j) if self.family.name == DEFAULT_FAMILY else None
+            Agent.from_training(learner, state, doors=doors, seed=spec.seed, episodes=spec.episodes,
+                                family=self.family.name, member=spec.member).save(path)
+            self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])}, log,
+                                  agent_path=os.path.relpath(path, self.db.parent))
+
+
+def _no_episodes() -> dict[str, np.ndarray]:
+    from .store import EPISODE_FIELDS
+
+    return {name: np.zeros(0, np.float32 if name == "return" else np.int32) for name in EPISODE_FIELDS}
 
 
 def _progress_bar(enabled: bool, total: int, desc: str):

@@ -51,6 +51,7 @@ class Agent:
     family: str = "five_rooms"
     seed: int | None = None
     episodes: int | None = None
+    member: int | None = None  # the task within its family (multiadvisor.families)
 
     @classmethod
     def from_training(
@@ -61,6 +62,7 @@ class Agent:
         seed: int | None = None,
         episodes: int | None = None,
         family: str = "five_rooms",
+        member: int | None = None,
     ) -> "Agent":
         index_inputs = bool(getattr(learner.actor, "index_inputs", True))  # tabular: always indices
         expected = jax.tree_util.tree_map(lambda leaf: tuple(leaf.shape), _state_template(learner).actor)
@@ -79,6 +81,7 @@ class Agent:
             family=str(family),
             seed=None if seed is None else int(seed),
             episodes=None if episodes is None else int(episodes),
+            member=None if member is None else int(member),
         )
 
     @functools.cached_property
@@ -136,6 +139,7 @@ class Agent:
         meta = {
             "doors": None if self.doors is None else list(self.doors),
             "family": self.family,
+            "member": self.member,
             "seed": self.seed,
             "episodes": self.episodes,
             "num_observations": self.num_observations,
@@ -193,4 +197,6 @@ def load_agent(path: str | os.PathLike) -> Agent:
         family=str(meta.get("family", "five_rooms")),
         seed=_meta_field(meta, "seed", (int,), path, optional=True),
         episodes=_meta_field(meta, "episodes", (int,), path, optional=True),
+        # older checkpoints have no member: None
+        member=_meta_field(meta, "member", (int,), path, optional=True) if "member" in meta else None,
     )

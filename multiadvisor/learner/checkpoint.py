@@ -4,7 +4,7 @@ Contents (every entry a plain, non-object array, so ``np.load(path, allow_pickle
 reads it):
 
 - ``format``: the string ``"multiadvisor-agent"``; ``format_version``: the integer 1
-- ``config_json``: ``BDPIConfig.to_json()``; ``meta_json``: doors, family, seed, episodes,
+- ``config_json``: ``BDPIConfig.to_json()``; ``meta_json``: doors, family, member, seed, episodes,
   num_observations, num_actions, index_inputs, includes_critics and the package version
 - one array per pytree leaf, named by its path: ``actor`` (a tabular actor) or ``actor/w1``,
   ``actor/b1``, ... (a network); with critics also ``critics/q_a/...``, ``critics/opt_a/0/mu/w1``,

@@ -1,0 +1,152 @@
+"""The task family: many tasks that share a state and action space and differ in their
+dynamics (paper section 1: a wheelchair leaving every office of a floor).
+
+A family is an object with a name, a number of members (each an integer 0..n-1) and, for
+each member, a Gymnasium environment. Where the family also has a functional JAX core
+(``jax_env`` and ``params``), the studies train its members in the fused, vmapped loop;
+otherwise they step its Gymnasium environments in ``learn``'s generic loop. The pool, the
+studies and the advice maps take any family; ``docs/task-families.md`` shows how to write one.
+
+Families are registered by name (``register_family``) so that a study, its results store and
+the command line can refer to them (``--family offices``).
+"""
+
+from __future__ import annotations
+
+import abc
+import operator
+from typing import Any, Callable
+
+import numpy as np
+
+
+class TaskFamily(abc.ABC):
+    """A family of tasks with Discrete observations and actions shared by every member.
+
+    Subclasses set the four attributes and implement ``make_env``; the rest is optional:
+
+    - ``jax_env()`` and ``params(member)``: the functional core, for the fused loop;
+    - ``optimal_return(member)``: the best return of a member (normalised scores);
+    - ``distance(a, b)``: how far apart two members' dynamics are (the "best advisor" curve);
+    - ``grid_shape`` and ``blocked_cells(member)``: observations as cells of a grid, for the
+      advice-entropy maps;
+    - ``describe(member)``: a short human label.
+    """
+
+    name: str
+    num_members: int
+    num_observations: int
+    num_actions: int
+    #: (rows, cols) when observation k is the grid cell (k // cols, k % cols); None otherwise
+    grid_shape: tuple[int, int] | None = None
+
+    # -- members -------------------------------------------------------------------------
+    def check_member(self, member: Any) -> int:
+        """``member`` as a Python int in 0..num_members-1, or a ValueError naming the range."""
+        valid = f"0..{self.num_members - 1}"
+        if isinstance(member, (bool, np.bool_)):
+            raise ValueError(f"a {self.name} member must be an integer in {valid}; got {member!r}")
+        try:
+            value = operator.index(member)
+        except TypeError:
+            raise ValueError(f"a {self.name} member must be an integer in {valid}; got {member!r}") from None
+        if not 0 <= value < self.num_members:
+            raise ValueError(f"a {self.name} member must be an integer in {valid}; got {value}")
+        return value
+
+    def describe(self, member: int) -> str:
+        return f"{self.name} member {self.check_member(member)}"
+
+    # The results store keeps a run's task in two integer columns (doors_i, doors_j): Five
+    # Rooms stores its door pair, every other family (member, 0).
+    def member_columns(self, member: int) -> tuple[int, int]:
+        return self.check_member(member), 0
+
+    def member_from_columns(self, i: int, j: int) -> int:
+        return self.check_member(int(i))
+
+    # -- environments --------------------------------------------------------------------
+    @abc.abstractmethod
+    def make_env(self, member: int, render_mode: str | None = None):
+        """A new Gymnasium environment of ``member`` (Discrete observations and actions)."""
+
+    def jax_env(self):
+        """The functional core as a ``multiadvisor.learner.train.JaxEnv``, or None."""
+        return None
+
+    def params(self, member: int):
+        """The ``env_params`` pytree of ``member`` for ``jax_env()`` (same structure and
+        shapes for every member, so members stack and vmap)."""
+        raise NotImplementedError(f"the {self.name} family has no JAX core")
+
+    @property
+    def has_jax_core(self) -> bool:
+        return self.jax_env() is not None
+
+    # -- optional knowledge --------------------------------------------------------------
+    def optimal_return(self, member: int) -> float | None:
+        return None
+
+    def distance(self, a: int, b: int) -> float:
+        """Dissimilarity of two members' dynamics (0: the same task)."""
+        raise NotImplementedError(f"the {self.name} family defines no distance between members")
+
+    def blocked_cells(self, member: int) -> np.ndarray:
+        """Bool ``grid_shape`` mask of cells the agent can never occupy (walls, furniture)."""
+        if self.grid_shape is None:
+            raise NotImplementedError(f"the {self.name} family has no grid")
+        return np.zeros(self.grid_shape, bool)
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name!r}: {self.num_members} members>"
+
+
+def best_member(family: TaskFamily, target: int, candidates: list[int]) -> int:
+    """Index into ``candidates`` of the member nearest ``target`` by ``family.distance``;
+    ties go to the lower index (paper 5.3's best advisor, for any family)."""
+    if not candidates:
+        raise ValueError("best_member needs at least one candidate (an empty advisor list was given)")
+    distances = [family.distance(target, c) for c in candidates]
+    return int(np.argmin(distances))
+
+
+# -- the registry ------------------------------------------------------------------------
+
+_FACTORIES: dict[str, Callable[[], TaskFamily]] = {}
+_INSTANCES: dict[str, TaskFamily] = {}
+
+
+def register_family(family: TaskFamily | Callable[[], TaskFamily], name: str | None = None,
+                    replace: bool = False) -> None:
+    """Make a family known by name: an instance, or a factory called on first use."""
+    if isinstance(family, TaskFamily):
+        name = name or family.name
+        factory: Callable[[], TaskFamily] = lambda: family  # noqa: E731
+    else:
+        if name is None:
+            raise ValueError("register_family needs a name for a factory")
+        factory = family
+    if not isinstance(name, str) or not name or not all(ch.isalnum() or ch in "_-" for ch in name):
+        raise ValueError(f"a family name must be a non-empty word of letters, digits, '_' or '-'; got {name!r}")
+    if name in _FACTORIES and not replace:
+        raise ValueError(f"a task family named {name!r} is already registered (pass replace=True to change it)")
+    _FACTORIES[name] = factory
+    _INSTANCES.pop(name, None)
+
+
+def get_family(family: str | TaskFamily) -> TaskFamily:
+    """The family of that name (or the family itself); ValueError listing the known names."""
+    if isinstance(family, TaskFamily):
+        return family
+    if family not in _FACTORIES:
+        raise ValueError(f"unknown task family {family!r}; known: {', '.join(sorted(_FACTORIES))}")
+    if family not in _INSTANCES:
+        made = _FACTORIES[family]()
+        if not isinstance(made, TaskFamily):
+            raise ValueError(f"the factory of task family {family!r} returned {type(made).__name__}, not a TaskFamily")
+        _INSTANCES[family] = made
+    return _INSTANCES[family]
+
+
+def family_names() -> list[str]:
+    return sorted(_FACTORIES)
