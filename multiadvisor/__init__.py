@@ -2,7 +2,7 @@
 
 The public API is imported lazily (``multiadvisor.X`` imports the module that defines X on
 first use), so the command line and ``import multiadvisor`` stay fast. Importing the
-package registers the Gymnasium id ``multiadvisor/FiveRooms-v0``.
+package registers the Gymnasium ids ``multiadvisor/FiveRooms-v0`` and ``multiadvisor/Offices-v0``.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ configure_compilation_cache()
 __version__ = "0.1.0"
 
 ENV_ID = "multiadvisor/FiveRooms-v0"
+OFFICES_ENV_ID = "multiadvisor/Offices-v0"
 
 
 def _register() -> None:
@@ -28,6 +29,10 @@ def _register() -> None:
         gymnasium.register(
             id=ENV_ID, entry_point="multiadvisor.envs.five_rooms_gym:FiveRooms", max_episode_steps=None
         )
+    if OFFICES_ENV_ID not in gymnasium.registry:  # the same, with its own 250-step limit
+        gymnasium.register(
+            id=OFFICES_ENV_ID, entry_point="multiadvisor.envs.offices_gym:Offices", max_episode_steps=None
+        )
 
 
 _register()
@@ -35,6 +40,7 @@ _register()
 # public name -> module that defines it
 _EXPORTS = {
     "FiveRooms": "multiadvisor.envs",
+    "Offices": "multiadvisor.envs.offices_gym",
     "door_configurations": "multiadvisor.envs",
     "optimal_return": "multiadvisor.envs",
     "shortest_path_length": "multiadvisor.envs",
@@ -51,7 +57,7 @@ _EXPORTS = {
     "best_advisor": "multiadvisor.learner",
 }
 
-__all__ = sorted(_EXPORTS) + ["ENV_ID", "__version__"]
+__all__ = sorted(_EXPORTS) + ["ENV_ID", "OFFICES_ENV_ID", "__version__"]
 
 
 def __getattr__(name: str):

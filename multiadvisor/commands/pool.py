@@ -1,4 +1,5 @@
-"""``multiadvisor pool``: train a pool of advisors from scratch on random configurations."""
+"""``multiadvisor pool``: train a pool of advisors from scratch on random members of a task
+family (Five Rooms: door configurations)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pathlib
 @dataclasses.dataclass(frozen=True)
 class Args:
     size: int = 100
-    """Agents in the pool, each on a configuration drawn without replacement from the 676."""
+    """Agents in the pool, each on a member drawn without replacement from the family (Five Rooms: 676)."""
     episodes: int = 100
     """Episodes per agent."""
     seed: int = 0
@@ -22,6 +23,8 @@ class Args:
     """Function approximator: tabular or neural."""
     progress: bool = True
     """Show a progress bar (--no-progress to hide)."""
+    family: str = "five_rooms"
+    """Task family: five_rooms, offices, frozen_lake, or your own as package.module:ClassName."""
 
 
 def run(args: Args) -> int:
@@ -32,7 +35,7 @@ def run(args: Args) -> int:
         raise ValueError(f"episodes must be at least 1, got {args.episodes}")
     from multiadvisor.experiments.runner import StudyRunner
 
-    with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress) as runner:
+    with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, family=args.family) as runner:
         study_id, specs = runner.run_pool(args.size, args.episodes)
     print(f"pool of {len(specs)} agents ({args.episodes} episodes each) recorded in {args.db} as study {study_id}")
     return 0

@@ -31,8 +31,8 @@ class Args:
     pool_size: int | None = None
     """Advisors in the pool (default: the profile's: 100 for paper, 30 for quick, 6 for smoke)."""
     family: str = "five_rooms"
-    """Task family: five_rooms (the paper's), offices, frozen_lake, or one registered with
-    multiadvisor.families.register_family."""
+    """Task family: five_rooms (the paper's), offices, frozen_lake, or your own as
+    package.module:ClassName (a multiadvisor.families.TaskFamily subclass)."""
     executor: str = "local"
     """Where batches run: local (in this process) or ray (pip install multiadvisor[ray])."""
     ray_address: str | None = None
@@ -42,6 +42,9 @@ class Args:
     """With --executor ray: how often Ray retries a task whose worker died (default 3)."""
     num_gpus: float | None = None
     """With --executor ray: GPUs per task (for the neural backend on a GPU cluster)."""
+    batch_size: int | None = None
+    """Agents vmapped in one batch (one Ray task); default: the profile's (64, smoke 8). Smaller
+    batches spread a study over more Ray workers; results do not depend on it."""
     retry_failed: bool = False
     """Run again the runs recorded as failed (they are kept, with their error, otherwise)."""
 
@@ -56,12 +59,14 @@ def run(args: Args) -> int:
     from multiadvisor.learner.config import BDPIConfig
 
     BDPIConfig(backend=args.backend)
+    if args.batch_size is not None and args.batch_size < 1:
+        raise ValueError(f"batch size must be at least 1, got {args.batch_size}")
+    started = time.perf_counter()  # Ray's start-up counts
     executor = make_executor(args.executor, address=args.ray_address, max_retries=args.max_retries,
                              num_gpus=args.num_gpus)
-    started = time.perf_counter()
     try:
         with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, pool_size=args.pool_size,
-                         family=args.family, executor=executor) as runner:
+                         family=args.family, executor=executor, batch_size=args.batch_size) as runner:
             if args.retry_failed:
                 runner.discard_failed(args.name)
             runner.run(args.name)

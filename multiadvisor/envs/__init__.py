@@ -1,7 +1,8 @@
 """The task family: Five Rooms with moving doors (SPEC.md section 1).
 
 ``five_rooms`` is the pure-JAX functional core, ``paths`` the shortest-path helpers,
-``five_rooms_gym`` the Gymnasium class and ``render`` the pictures. Importing this package
+``five_rooms_gym`` the Gymnasium class and ``render`` the pictures; ``grid`` and ``grid_gym``
+hold the grid mechanics it shares with Offices (``offices*``). Importing this package
 registers the Gymnasium id ``multiadvisor/FiveRooms-v0`` (done in ``multiadvisor/__init__``).
 """
 

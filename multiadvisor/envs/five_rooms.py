@@ -5,22 +5,37 @@ The layout of a configuration (i, j) is one NumPy transition table, built in one
 they cannot disagree. ``step`` is then a single gather. The dynamics are gymnax-style pure
 functions ``reset(key, params)`` and ``step(key, state, action, params)`` over an explicit
 state pytree, with the configuration in ``params`` so all 676 can be vmapped in one batch.
+The grid mechanics (the table of a wall mask, the step) are ``grid``'s, shared with Offices.
 """
 
 from __future__ import annotations
 
 import functools
-import operator
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from multiadvisor.envs import grid
+# The four moves, the action check and the state pytree are the grid's, shared with Offices.
+from multiadvisor.envs.grid import (  # noqa: F401 (re-exported)
+    ACTION_DELTAS,
+    ACTION_NAMES,
+    DOWN,
+    LEFT,
+    N_ACTIONS,
+    RIGHT,
+    UP,
+    EnvState,
+    validate_action,
+)
+from multiadvisor.envs.grid import as_int as _as_int
+from multiadvisor.envs.grid import read_only as _read_only
+
 N_ROWS = 29
 N_COLS = 28
 N_CELLS = N_ROWS * N_COLS  # 812
-N_ACTIONS = 4
 MAX_STEPS = 500
 
 # The two horizontal walls and the two vertical walls of the middle band.
@@ -37,11 +52,6 @@ GOAL = (28, 27)
 START_CELL = START[0] * N_COLS + START[1]
 GOAL_CELL = GOAL[0] * N_COLS + GOAL[1]
 
-UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
-ACTION_NAMES = ("up", "down", "left", "right")
-# (dy, dx) per action, y growing downwards.
-ACTION_DELTAS = ((-1, 0), (1, 0), (0, -1), (0, 1))
-
 GOAL_REWARD = 100.0
 STEP_REWARD = -1.0
 
@@ -55,24 +65,8 @@ class EnvParams(NamedTuple):
     transitions: jax.Array  # int32 (812, 4): next cell for (cell, action); walls map to themselves
 
 
-class EnvState(NamedTuple):
-    cell: jax.Array  # int32 scalar, y * 28 + x
-    time: jax.Array  # int32 scalar, steps taken in this episode
-
-
 # ---------------------------------------------------------------------------------------------
 # Validation (the thin shell's checks; the jitted functions below do none)
-
-
-def _as_int(value: Any, name: str, valid: str) -> int:
-    """``value`` as a Python int; bools, floats and strings are refused (``operator.index``
-    accepts exactly Python and NumPy integers and integer 0-d arrays)."""
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be an integer in {valid}; got the bool {value!r}")
-    try:
-        return operator.index(value)
-    except TypeError:
-        raise ValueError(f"{name} must be an integer in {valid}; got {value!r}") from None
 
 
 def validate_doors(doors: Any) -> tuple[int, int]:
@@ -103,15 +97,6 @@ def parse_doors(text: str) -> tuple[int, int]:
     return validate_doors(pair)
 
 
-def validate_action(action: Any) -> int:
-    """``action`` as a Python int in 0..3, or a ValueError naming 'action' and the range."""
-    valid = f"0..{N_ACTIONS - 1} (0 up, 1 down, 2 left, 3 right)"
-    value = _as_int(action, "action", valid)
-    if not 0 <= value < N_ACTIONS:
-        raise ValueError(f"action must be an integer in {valid}; got {value}")
-    return value
-
-
 def door_id(doors: Any) -> int:
     """The configuration id 26 * i + j."""
     i, j = validate_doors(doors)
@@ -120,11 +105,7 @@ def door_id(doors: Any) -> int:
 
 def doors_from_id(config_id: Any) -> tuple[int, int]:
     """The door pair (i, j) of configuration id 0..675."""
-    valid = f"0..{N_CONFIGURATIONS - 1}"
-    value = _as_int(config_id, "config_id", valid)
-    if not 0 <= value < N_CONFIGURATIONS:
-        raise ValueError(f"config_id must be an integer in {valid}; got {value}")
-    return divmod(value, N_DOOR_POSITIONS)
+    return divmod(grid.as_index(config_id, "config_id", N_CONFIGURATIONS), N_DOOR_POSITIONS)
 
 
 def door_configurations() -> list[tuple[int, int]]:
@@ -149,22 +130,7 @@ def _walls(top_x, bottom_x, xp):
 
 def _transitions(walls, xp):
     """Int32 (812, 4) next cell: a move off the grid or into a wall stays; walls stay put."""
-    cells = xp.arange(N_CELLS)
-    y, x = cells // N_COLS, cells % N_COLS
-    flat = walls.reshape(-1)
-    columns = []
-    for dy, dx in ACTION_DELTAS:
-        ny, nx = y + dy, x + dx
-        inside = (ny >= 0) & (ny < N_ROWS) & (nx >= 0) & (nx < N_COLS)
-        target = xp.clip(ny, 0, N_ROWS - 1) * N_COLS + xp.clip(nx, 0, N_COLS - 1)
-        blocked = ~inside | flat[target] | flat
-        columns.append(xp.where(blocked, cells, target))
-    return xp.stack(columns, axis=1).astype(xp.int32)
-
-
-def _read_only(array: np.ndarray) -> np.ndarray:
-    array.flags.writeable = False  # cached: a caller's write would corrupt every later call
-    return array
+    return grid.transitions(walls, xp)
 
 
 @functools.lru_cache(maxsize=None)
@@ -225,8 +191,7 @@ def all_params() -> EnvParams:
 def reset(key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
     """Start an episode at the top-left cell. ``key`` is unused: the start is fixed."""
     del key, params
-    state = EnvState(cell=jnp.asarray(START_CELL, jnp.int32), time=jnp.asarray(0, jnp.int32))
-    return state.cell, state
+    return grid.start(START_CELL)
 
 
 def step(
@@ -239,9 +204,4 @@ def step(
     is terminated, not truncated. Stepping on from the goal is undefined: reset first.
     """
     del key
-    cell = params.transitions[state.cell, action]
-    time = state.time + 1
-    terminated = cell == GOAL_CELL
-    truncated = (time >= MAX_STEPS) & ~terminated
-    reward = jnp.where(terminated, jnp.float32(GOAL_REWARD), jnp.float32(STEP_REWARD))
-    return cell, EnvState(cell=cell, time=time), reward, terminated, truncated
+    return grid.move(state, action, params.transitions, GOAL_CELL, MAX_STEPS, GOAL_REWARD, STEP_REWARD)

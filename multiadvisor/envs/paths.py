@@ -1,9 +1,8 @@
 """Shortest paths in Five Rooms: breadth-first search over the NumPy transition table.
 
 Moves on the grid are reversible (if a step leads from a to b, the opposite step leads back),
-so the cells one step from the goal are exactly the goal's neighbours, and a BFS *from* the
-goal gives every cell's distance *to* it. Everything is cached per door configuration and
-returned read-only.
+so a BFS *from* the goal gives every cell's distance *to* it (``grid.distances``).
+Everything is cached per door configuration and returned read-only.
 """
 
 from __future__ import annotations
@@ -13,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from multiadvisor.envs import grid
 from multiadvisor.envs.five_rooms import (
     GOAL_CELL,
-    N_CELLS,
     START_CELL,
     GOAL_REWARD,
     STEP_REWARD,
@@ -28,16 +27,7 @@ from multiadvisor.envs.five_rooms import (
 
 @functools.lru_cache(maxsize=None)
 def _distances(doors: tuple[int, int]) -> np.ndarray:
-    transitions = _transition_table_cached(doors)
-    distance = np.full(N_CELLS, -1, dtype=np.int64)
-    distance[GOAL_CELL] = 0
-    frontier = np.array([GOAL_CELL])
-    level = 0
-    while frontier.size:  # level-synchronous BFS: one vectorised expansion per distance
-        level += 1
-        neighbours = np.unique(transitions[frontier].reshape(-1))
-        frontier = neighbours[distance[neighbours] == -1]
-        distance[frontier] = level
+    distance = grid.distances(_transition_table_cached(doors), GOAL_CELL)
     # Walls are never reached (a floor cell's moves never enter one), so they keep -1.
     assert np.all((distance == -1) == _wall_mask_cached(doors).reshape(-1))
     return _read_only(distance)
@@ -50,17 +40,8 @@ def distances_to_goal(doors: Any) -> np.ndarray:
 
 @functools.lru_cache(maxsize=None)
 def _path(doors: tuple[int, int]) -> tuple[int, ...]:
-    transitions = _transition_table_cached(doors)
-    distance = _distances(doors)
-    cells = [START_CELL]
-    while cells[-1] != GOAL_CELL:
-        here = cells[-1]
-        # The first action, in the order up, down, left, right, that gets one step closer.
-        nxt = next(
-            int(c) for c in transitions[here] if distance[c] == distance[here] - 1
-        )
-        cells.append(nxt)
-    return tuple(cells)
+    # A tuple, so the cached path cannot be changed; callers get list copies.
+    return tuple(grid.shortest_path(_transition_table_cached(doors), _distances(doors), START_CELL, GOAL_CELL))
 
 
 def shortest_path(doors: Any) -> list[int]:
@@ -83,12 +64,8 @@ def optimal_return(doors: Any) -> float:
 
 @functools.lru_cache(maxsize=None)
 def _optimal_policy(doors: tuple[int, int]) -> np.ndarray:
-    transitions = _transition_table_cached(doors)
-    distance = _distances(doors)
-    closer = distance[transitions] == (distance[:, None] - 1)  # (812, 4)
-    closer[distance <= 0] = True  # walls (-1) and the goal (0): no better move, uniform
-    policy = closer / closer.sum(axis=1, keepdims=True)
-    return _read_only(policy.astype(np.float32))
+    # Walls (-1) and the goal (0) have no better move: uniform there.
+    return _read_only(grid.optimal_policy(_transition_table_cached(doors), _distances(doors)))
 
 
 def optimal_policy(doors: Any) -> np.ndarray:

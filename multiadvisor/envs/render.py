@@ -1,5 +1,7 @@
 """Pictures of Five Rooms: an RGB array and a text grid (for ``FiveRooms.render``), and
 matplotlib figures of one configuration or of a sheet of them (the paper's Figures 1 and 2).
+The drawing of any grid from its cell colours (``upscale``, ``text_grid``, ``draw_cells``,
+``draw_overlay``, ``legend_handles``) is shared with Offices' pictures.
 
 Matplotlib is imported inside the figure functions only, so the environment does not pay for
 it, and figures are drawn on ``matplotlib.figure.Figure`` with the Agg canvas: no pyplot
@@ -44,81 +46,72 @@ AGENT = (220, 35, 35)
 PATH_COLOUR = "#d62728"
 
 
-def cell_colours(doors: Any) -> np.ndarray:
-    """Uint8 (29, 28, 3): one colour per cell (walls, floor, doors, start, goal)."""
-    i, j = validate_doors(doors)
-    image = np.empty((N_ROWS, N_COLS, 3), dtype=np.uint8)
-    image[:] = FLOOR
-    image[wall_mask((i, j))] = WALL
-    image[WALL_ROWS[0], DOOR_COLUMNS[i]] = MOVING_DOOR
-    image[WALL_ROWS[1], DOOR_COLUMNS[j]] = MOVING_DOOR
-    for x in WALL_COLUMNS:
-        image[FIXED_DOOR_ROW, x] = FIXED_DOOR
-    image[START] = START_COLOUR
-    image[GOAL] = GOAL_COLOUR
-    return image
+# ---------------------------------------------------------------------------------------------
+# Any grid, from its cell colours or its blocked mask (Offices' pictures use these too)
 
 
-def rgb_array(doors: Any, agent_cell: int | None = None, cell_px: int = 8) -> np.ndarray:
-    """Uint8 (29 * cell_px, 28 * cell_px, 3) image; the agent is a red square in its cell."""
-    cells = cell_colours(doors)
+def upscale(cells: np.ndarray, cell_px: int, agent_cell: int | None) -> np.ndarray:
+    """Uint8 (rows * cell_px, cols * cell_px, 3) image of (rows, cols, 3) ``cells``; the agent
+    is a red square in its cell."""
     image = np.repeat(np.repeat(cells, cell_px, axis=0), cell_px, axis=1)
     if cell_px >= 4:  # a faint grid line on the bottom/right edge of each cell
-        shade = (image[cell_px - 1 :: cell_px].astype(np.int16) * 0.88).astype(np.uint8)
-        image[cell_px - 1 :: cell_px] = shade
-        shade = (image[:, cell_px - 1 :: cell_px].astype(np.int16) * 0.88).astype(np.uint8)
-        image[:, cell_px - 1 :: cell_px] = shade
+        for edge in (np.s_[cell_px - 1 :: cell_px], np.s_[:, cell_px - 1 :: cell_px]):
+            image[edge] = (image[edge] * 0.88).astype(np.uint8)
     if agent_cell is not None:
-        y, x = divmod(int(agent_cell), N_COLS)
+        y, x = divmod(int(agent_cell), cells.shape[1])
         inset = max(1, cell_px // 8)  # large enough to see at 8 px a cell
         image[y * cell_px + inset : (y + 1) * cell_px - inset, x * cell_px + inset : (x + 1) * cell_px - inset] = AGENT
     return image
 
 
-def ansi(doors: Any, agent_cell: int | None = None) -> str:
-    """Text grid: '#' wall, '.' floor, 'S' start, 'G' goal, 'A' the agent (drawn on top)."""
-    rows = [["#" if wall else "." for wall in row] for row in wall_mask(doors)]
-    rows[START[0]][START[1]] = "S"
-    rows[GOAL[0]][GOAL[1]] = "G"
+def text_grid(blocked: np.ndarray, marks: Sequence[tuple[tuple[int, int], str]], agent_cell: int | None) -> str:
+    """Text grid: '#' blocked, '.' free, each ((y, x), letter) of ``marks``, then 'A' the agent
+    on top."""
+    rows = [["#" if cell else "." for cell in row] for row in blocked]
+    for (y, x), letter in marks:
+        rows[y][x] = letter
     if agent_cell is not None:
-        y, x = divmod(int(agent_cell), N_COLS)
+        y, x = divmod(int(agent_cell), blocked.shape[1])
         rows[y][x] = "A"
     return "\n".join("".join(row) for row in rows) + "\n"
 
 
-# ---------------------------------------------------------------------------------------------
-# Figures
-
-
-def draw_configuration(ax: Any, doors: Any, path: Sequence[int] | None = None, title: str | None = None) -> None:
-    """Draw one configuration on a matplotlib Axes, with ``path`` (cells) as a line."""
-    ax.imshow(cell_colours(doors), interpolation="nearest")  # cell (y, x) centred at (x, y)
-    ax.set_xticks(np.arange(-0.5, N_COLS, 1), minor=True)
-    ax.set_yticks(np.arange(-0.5, N_ROWS, 1), minor=True)
+def draw_cells(ax: Any, cells: np.ndarray) -> None:
+    """Draw (rows, cols, 3) ``cells`` on a matplotlib Axes, with a thin line between cells and
+    no ticks; cell (y, x) is centred at (x, y)."""
+    ax.imshow(cells, interpolation="nearest")
+    ax.set_xticks(np.arange(-0.5, cells.shape[1], 1), minor=True)
+    ax.set_yticks(np.arange(-0.5, cells.shape[0], 1), minor=True)
     ax.grid(which="minor", color="#b8b8b0", linewidth=0.3)
     ax.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
     ax.set_xticks([])
     ax.set_yticks([])
+
+
+def draw_overlay(
+    ax: Any,
+    n_cols: int,
+    path: Sequence[int] | None,
+    marks: Sequence[tuple[tuple[int, int], str]],
+    title: str | None,
+) -> None:
+    """On top of ``draw_cells``: ``path`` (cells) as a line, each ((y, x), letter) of
+    ``marks`` in white, and the title."""
     if path is not None and len(path) > 1:
-        ys, xs = np.divmod(np.asarray(path), N_COLS)
+        ys, xs = np.divmod(np.asarray(path), n_cols)
         ax.plot(xs, ys, color=PATH_COLOUR, linewidth=2.0, solid_capstyle="round", solid_joinstyle="round")
-    for (y, x), label in ((START, "S"), (GOAL, "G")):
+    for (y, x), label in marks:
         ax.text(x, y, label, ha="center", va="center", fontsize=7, fontweight="bold", color="white")
     if title is not None:
         ax.set_title(title, fontsize=10)
 
 
-def _legend_handles(with_path: bool) -> list[Any]:
+def legend_handles(patches: Sequence[tuple[tuple[int, int, int], str]], with_path: bool) -> list[Any]:
+    """Legend entries: a patch per (colour, label), then the path's line if ``with_path``."""
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    handles = [
-        Patch(color=np.divide(WALL, 255), label="wall"),
-        Patch(color=np.divide(MOVING_DOOR, 255), label="moving door"),
-        Patch(color=np.divide(FIXED_DOOR, 255), label="fixed door"),
-        Patch(color=np.divide(START_COLOUR, 255), label="start S"),
-        Patch(color=np.divide(GOAL_COLOUR, 255), label="goal G"),
-    ]
+    handles = [Patch(color=np.divide(colour, 255), label=label) for colour, label in patches]
     if with_path:
         handles.append(Line2D([], [], color=PATH_COLOUR, linewidth=2.0, label="shortest path"))
     return handles
@@ -138,6 +131,55 @@ def _save(figure: Any, out: str | pathlib.Path) -> pathlib.Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, dpi=110, bbox_inches="tight", pad_inches=0.08)
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Five Rooms
+
+
+_MARKS = ((START, "S"), (GOAL, "G"))  # the letters drawn over the cells
+
+
+def cell_colours(doors: Any) -> np.ndarray:
+    """Uint8 (29, 28, 3): one colour per cell (walls, floor, doors, start, goal)."""
+    i, j = validate_doors(doors)
+    image = np.empty((N_ROWS, N_COLS, 3), dtype=np.uint8)
+    image[:] = FLOOR
+    image[wall_mask((i, j))] = WALL
+    image[WALL_ROWS[0], DOOR_COLUMNS[i]] = MOVING_DOOR
+    image[WALL_ROWS[1], DOOR_COLUMNS[j]] = MOVING_DOOR
+    for x in WALL_COLUMNS:
+        image[FIXED_DOOR_ROW, x] = FIXED_DOOR
+    image[START] = START_COLOUR
+    image[GOAL] = GOAL_COLOUR
+    return image
+
+
+def rgb_array(doors: Any, agent_cell: int | None = None, cell_px: int = 8) -> np.ndarray:
+    """Uint8 (29 * cell_px, 28 * cell_px, 3) image; the agent is a red square in its cell."""
+    return upscale(cell_colours(doors), cell_px, agent_cell)
+
+
+def ansi(doors: Any, agent_cell: int | None = None) -> str:
+    """Text grid: '#' wall, '.' floor, 'S' start, 'G' goal, 'A' the agent (drawn on top)."""
+    return text_grid(wall_mask(doors), _MARKS, agent_cell)
+
+
+def draw_configuration(ax: Any, doors: Any, path: Sequence[int] | None = None, title: str | None = None) -> None:
+    """Draw one configuration on a matplotlib Axes, with ``path`` (cells) as a line."""
+    draw_cells(ax, cell_colours(doors))
+    draw_overlay(ax, N_COLS, path, _MARKS, title)
+
+
+def _legend_handles(with_path: bool) -> list[Any]:
+    patches = [
+        (WALL, "wall"),
+        (MOVING_DOOR, "moving door"),
+        (FIXED_DOOR, "fixed door"),
+        (START_COLOUR, "start S"),
+        (GOAL_COLOUR, "goal G"),
+    ]
+    return legend_handles(patches, with_path)
 
 
 def configuration_title(doors: Any, with_length: bool = True) -> str:

@@ -13,7 +13,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from multiadvisor.experiments.stats import curve_with_band, moving_average, normalised_score
+from multiadvisor.experiments.stats import WORST_RETURN, curve_with_band, moving_average, normalised_score
 
 GRID_ROWS, GRID_COLS = 29, 28
 #: columns a moving door can occupy (SPEC 1): every column but the vertical walls 9 and 18
@@ -72,12 +72,14 @@ def plot_normalised(
     smoothing: int = 1,
     n_boot: int = 2000,
     seed: int = 0,
+    worst: float = WORST_RETURN,
 ) -> Path:
     """``plot_curves`` of the normalised score: ``optimal[label]`` holds one optimal return per
-    run of that curve (see ``stats.normalised_score``: 0 = never reaching the goal, 1 = optimal)."""
-    scores = {label: normalised_score(r, optimal[label]) for label, r in curves.items()}
+    run of that curve (see ``stats.normalised_score``: 0 = ``worst``, the return of never
+    reaching the goal, 1 = optimal)."""
+    scores = {label: normalised_score(r, optimal[label], worst) for label, r in curves.items()}
     return plot_curves(
-        scores, out_png, title, ylabel="normalised score (0: -500, 1: optimal)",
+        scores, out_png, title, ylabel=f"normalised score (0: {worst:g}, 1: optimal)",
         smoothing=smoothing, n_boot=n_boot, seed=seed,
     )
 

@@ -28,6 +28,7 @@ from multiadvisor.experiments.claims import (
 from multiadvisor.experiments.stats import (
     METRIC_DESCRIPTIONS,
     METRICS,
+    WORST_RETURN,
     bootstrap_ci,
     bootstrap_difference,
     jumpstart,
@@ -94,6 +95,7 @@ def write_report(
         "total_wall_s": float(sum(r["wall_s"] for s in loaded for r in s.all_runs)),
         "total_env_steps": int(sum(r["env_steps"] for s in loaded for r in s.all_runs)),
         "unknown_studies": unknown,
+        "families": sorted({s.row["family"] for s in loaded}),
         "studies": [_study_summary(s, boot) for s in loaded],
         "claims": claim_results,
     }
@@ -259,14 +261,16 @@ def _draw(study: _Study, out: Path, optimal_return, smoothing: int | None, boot:
     figures.plot_curves({k: c.episodes["return"] for k, c in usable.items()},
                         out / f"{study.slug}_return.png", title, smoothing=window, **fig_boot)
     names.append(f"{study.slug}_return.png")
+    worst = WORST_RETURN
     if optimal_return == "family":
-        optimal_return = _family_optimal_return(row["family"])
+        optimal_return, worst = _family_scale(row["family"])
     if optimal_return is not None:
         optimal = {k: np.array([optimal_return((r["doors_i"], r["doors_j"])) for r in c.runs])
                    for k, c in usable.items()}
+    if optimal_return is not None and all(np.all(v > worst) for v in optimal.values()):  # else no scale
         figures.plot_normalised({k: c.episodes["return"] for k, c in usable.items()}, optimal,
                                 out / f"{study.slug}_normalised.png", f"{title}: normalised score",
-                                smoothing=window, **fig_boot)
+                                smoothing=window, worst=worst, **fig_boot)
         names.append(f"{study.slug}_normalised.png")
     figures.plot_curves({k: c.episodes["bumps"] for k, c in usable.items()},
                         out / f"{study.slug}_bumps.png", f"{title}: moves into a wall",
@@ -280,17 +284,18 @@ def _draw(study: _Study, out: Path, optimal_return, smoothing: int | None, boot:
     return names
 
 
-def _family_optimal_return(name: str):
-    """(doors_i, doors_j) -> optimal return for a registered family that knows it, else None."""
+def _family_scale(name: str):
+    """((doors_i, doors_j) -> optimal return, worst return) of a registered family that knows
+    both, else (None, None): the normalised score is then not drawn."""
     from multiadvisor.families import get_family
 
     try:
         family = get_family(name)
     except ValueError:
-        return None
-    if family.optimal_return(0) is None:
-        return None
-    return lambda columns: float(family.optimal_return(family.member_from_columns(*columns)))
+        return None, None
+    if family.worst_return is None or family.optimal_return(0) is None:
+        return None, None
+    return (lambda columns: float(family.optimal_return(family.member_from_columns(*columns)))), family.worst_return
 
 
 # -- writing -----------------------------------------------------------------------------------
@@ -325,7 +330,7 @@ def _markdown(data: dict, out: Path) -> str:
     boot = data["bootstrap"]
     pct = int(round(100 * boot["ci"]))
     lines = [
-        "# Advised BDPI on Five Rooms: claims report",
+        f"# Advised BDPI on {', '.join(data['families']) or 'no task'}: claims report",
         "",
         f"Generated {data['generated_at']} from `{data['store']}`.",
         "",
@@ -337,9 +342,10 @@ def _markdown(data: dict, out: Path) -> str:
         "when it is below 0; a claim holds when all its primary comparisons hold.",
         "- Metrics (per run, then averaged over runs): "
         + "; ".join(data["metrics"].values()) + ".",
-        "- Normalised score, where drawn: (return + 500) / (optimal return + 500) per run: 0 for "
-        "an episode that never reaches the goal, 1 for an optimal one (the plain ratio "
-        "return / optimal is undefined where the optimal return is 0 and flips sign below it).",
+        "- Normalised score, where drawn: (return - worst) / (optimal return - worst) per run, worst "
+        "being the return of an episode that never reaches the goal (-500 in Five Rooms): 0 for "
+        "such an episode, 1 for an optimal one (the plain ratio return / optimal is undefined "
+        "where the optimal return is 0 and flips sign below it).",
         "",
     ]
     if data["unknown_studies"]:
@@ -471,7 +477,8 @@ def _other_sections(data: dict, out: Path) -> list[str]:
     maps = sorted(p.name for p in out.glob("*advice*map*.png"))
     if maps:
         lines += ["## Advice maps", "", "Entropy of the combined advice per cell (0: one action, "
-                  "2 bits: uniform), the target's doors outlined, the advisors' doors as dots.", ""]
+                  "2 bits: uniform), furniture and walls dark; on Five Rooms the target's doors "
+                  "outlined and the advisors' doors as dots.", ""]
         lines += _embed(maps, out) + [""]
     return lines
 

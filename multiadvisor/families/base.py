@@ -26,7 +26,8 @@ class TaskFamily(abc.ABC):
     Subclasses set the four attributes and implement ``make_env``; the rest is optional:
 
     - ``jax_env()`` and ``params(member)``: the functional core, for the fused loop;
-    - ``optimal_return(member)``: the best return of a member (normalised scores);
+    - ``optimal_return(member)`` and ``worst_return``: the best return of a member and the
+      return of an episode that fails (normalised scores);
     - ``distance(a, b)``: how far apart two members' dynamics are (the "best advisor" curve);
     - ``grid_shape`` and ``blocked_cells(member)``: observations as cells of a grid, for the
       advice-entropy maps;
@@ -39,19 +40,21 @@ class TaskFamily(abc.ABC):
     num_actions: int
     #: (rows, cols) when observation k is the grid cell (k // cols, k % cols); None otherwise
     grid_shape: tuple[int, int] | None = None
+    #: the return of an episode that never reaches the goal (the 0 of the normalised score)
+    worst_return: float | None = None
 
     # -- members -------------------------------------------------------------------------
     def check_member(self, member: Any) -> int:
         """``member`` as a Python int in 0..num_members-1, or a ValueError naming the range."""
         valid = f"0..{self.num_members - 1}"
         if isinstance(member, (bool, np.bool_)):
-            raise ValueError(f"a {self.name} member must be an integer in {valid}; got {member!r}")
+            raise ValueError(f"a member of the {self.name} family must be an integer in {valid}; got {member!r}")
         try:
             value = operator.index(member)
         except TypeError:
-            raise ValueError(f"a {self.name} member must be an integer in {valid}; got {member!r}") from None
+            raise ValueError(f"a member of the {self.name} family must be an integer in {valid}; got {member!r}") from None
         if not 0 <= value < self.num_members:
-            raise ValueError(f"a {self.name} member must be an integer in {valid}; got {value}")
+            raise ValueError(f"a member of the {self.name} family must be an integer in {valid}; got {value}")
         return value
 
     def describe(self, member: int) -> str:
@@ -135,9 +138,15 @@ def register_family(family: TaskFamily | Callable[[], TaskFamily], name: str | N
 
 
 def get_family(family: str | TaskFamily) -> TaskFamily:
-    """The family of that name (or the family itself); ValueError listing the known names."""
+    """The family of that name (or the family itself); ValueError listing the known names.
+
+    ``"package.module:Name"`` imports ``Name`` from that module (a TaskFamily subclass, made
+    with no arguments, or an instance) and registers it: how the command line reaches a
+    family defined outside multiadvisor."""
     if isinstance(family, TaskFamily):
         return family
+    if isinstance(family, str) and ":" in family:
+        return _import_family(family)
     if family not in _FACTORIES:
         raise ValueError(f"unknown task family {family!r}; known: {', '.join(sorted(_FACTORIES))}")
     if family not in _INSTANCES:
@@ -146,6 +155,23 @@ def get_family(family: str | TaskFamily) -> TaskFamily:
             raise ValueError(f"the factory of task family {family!r} returned {type(made).__name__}, not a TaskFamily")
         _INSTANCES[family] = made
     return _INSTANCES[family]
+
+
+def _import_family(spec: str) -> TaskFamily:
+    import importlib
+
+    module_name, _, attribute = spec.partition(":")
+    try:
+        value = getattr(importlib.import_module(module_name), attribute)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f"cannot load task family {spec!r}: {error}") from None
+    made = value() if isinstance(value, type) and issubclass(value, TaskFamily) else value
+    if not isinstance(made, TaskFamily):
+        raise ValueError(f"{spec!r} is {type(made).__name__}, not a TaskFamily (subclass)")
+    if made.name not in _INSTANCES:
+        register_family(made, replace=True)
+        _INSTANCES[made.name] = made
+    return _INSTANCES[made.name]
 
 
 def family_names() -> list[str]:

@@ -18,6 +18,7 @@ class FiveRoomsFamily(TaskFamily):
         self.num_observations = five_rooms.N_CELLS
         self.num_actions = five_rooms.N_ACTIONS
         self.grid_shape = (five_rooms.N_ROWS, five_rooms.N_COLS)
+        self.worst_return = five_rooms.STEP_REWARD * five_rooms.MAX_STEPS  # -500
 
     def doors(self, member: int) -> tuple[int, int]:
         from multiadvisor.envs.five_rooms import doors_from_id

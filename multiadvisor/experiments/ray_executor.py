@@ -1,0 +1,217 @@
+"""The Ray executor: each batch of runs a Ray task, on a cluster or on this machine.
+
+``pip install 'multiadvisor[ray]'``; the study command uses it with ``--executor ray``.
+
+- Each ``BatchJob`` becomes one task (``run_batch``) that asks for ``num_cpus`` CPUs and, for
+  the neural backend on GPU nodes, ``num_gpus`` GPUs. The job's advice tables go through
+  Ray's object store (``ray.put``); the rest of the job (specs, config) is small and travels
+  with the task. The family is pickled once and unpickled once per worker process, so a
+  worker compiles each batch shape once, not once per task.
+- Outcomes come back in completion order; the runner, in the driver, records each as it
+  arrives: only the driver writes the results store, and a lost driver loses at most the
+  tasks in flight (the study resumes like any other).
+- A task whose worker dies (killed, node lost) is retried by Ray up to ``max_retries``
+  times; past that, or when the task fails at the Ray level, its outcome carries the
+  error, so its runs are recorded as failed, never lost.
+- The driver's JAX settings (``JAX_PLATFORMS``, ``XLA_FLAGS``, ...) reach the workers through
+  the tasks' ``runtime_env``, so every worker computes what the local executor would: the
+  same episode rows, bit for bit on the tabular backend.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import logging
+import os
+import warnings
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from .executors import BatchJob, BatchOutcome, ProgressFn, run_job
+
+INSTALL_HINT = "--executor ray needs Ray: pip install 'multiadvisor[ray]'"
+
+#: environment variables of the driver that workers get too (when set): they decide how
+#: JAX computes, and so the numbers. JAX_PLATFORMS is left out when tasks ask for GPUs.
+FORWARDED_ENV = ("JAX_PLATFORMS", "XLA_FLAGS", "JAX_ENABLE_X64", "JAX_DEFAULT_MATMUL_PRECISION",
+                 "MULTIADVISOR_KEEP_XLA_FLAGS", "MULTIADVISOR_JAX_CACHE")
+
+MIB = 2 ** 20
+
+
+class RayUnavailable(ValueError):
+    """Ray is not installed, or the cluster cannot be reached (a ValueError: the command line
+    prints it as a plain error)."""
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError as error:
+        raise RayUnavailable(INSTALL_HINT) from error
+    return ray
+
+
+class RayExecutor:
+    """Runs every job as a Ray task.
+
+    ``address``: the cluster to join (``'auto'``, ``'HEAD:6379'``, ``'ray://HEAD:10001'``);
+    None: ``$RAY_ADDRESS`` if set, otherwise a cluster started on this machine (its size and
+    any other ``ray.init`` argument from ``init_options``, e.g. ``{"num_cpus": 2}``). When
+    Ray is already initialised in this process, its session is used as it is.
+    ``num_cpus`` and ``num_gpus`` are what each task asks for; ``max_retries``: how often Ray
+    reruns a task whose worker died. ``close()`` shuts Ray down only if this object
+    started it.
+    """
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, num_cpus: float = 1.0, num_gpus: float = 0.0,
+                 max_retries: int = 3, init_options: dict | None = None):
+        if not float(num_cpus) > 0:
+            raise ValueError(f"--executor ray: CPUs per task must be positive, got {num_cpus}")
+        if not float(num_gpus) >= 0:
+            raise ValueError(f"--num-gpus must be 0 or more, got {num_gpus}")
+        if int(max_retries) != max_retries or max_retries < 0:
+            raise ValueError(f"--max-retries must be a whole number, 0 or more; got {max_retries}")
+        ray = _import_ray()
+        self._ray = ray
+        self.num_cpus = float(num_cpus)
+        self.num_gpus = float(num_gpus)
+        self.max_retries = int(max_retries)
+        self._started = False
+        self._families: dict[str, Any] = {}  # family digest -> ObjectRef of its pickle
+        if not ray.is_initialized():
+            self._init(address or os.environ.get("RAY_ADDRESS") or None, dict(init_options or {}))
+        options: dict[str, Any] = {"num_cpus": self.num_cpus, "max_retries": self.max_retries,
+                                   "retry_exceptions": False}
+        if self.num_gpus:
+            options["num_gpus"] = self.num_gpus
+        env = worker_env(gpus=self.num_gpus > 0)
+        if env:
+            options["runtime_env"] = {"env_vars": env}
+        self._task = ray.remote(run_batch).options(**options)
+
+    def _init(self, address: str | None, init_options: dict) -> None:
+        ray = self._ray
+        options: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
+        if address is None:  # a cluster of this machine, started here (and shut down by close)
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+            options.update(address="local", include_dashboard=False, object_store_memory=object_store_bytes())
+        else:
+            options["address"] = address
+        options.update(init_options)
+        try:
+            with warnings.catch_warnings():  # Ray starts its processes by fork+exec: JAX's
+                warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)  # fork warning is moot
+                ray.init(**options)
+        except ConnectionError as error:
+            raise RayUnavailable(f"cannot reach the Ray cluster at {address!r}: {error}") from error
+        self._started = True
+
+    # -- running -------------------------------------------------------------------------
+    def run(self, jobs: Sequence[BatchJob], on_progress: ProgressFn | None = None) -> Iterator[tuple[int, BatchOutcome]]:
+        """Submits every job, then yields ``(index, outcome)`` as each task finishes."""
+        ray = self._ray
+        pending: dict[Any, int] = {}
+        try:
+            for index, job in enumerate(jobs):
+                key, family = self._family_ref(job.family)
+                advice = ray.put(np.ascontiguousarray(job.advice, np.float32))
+                light = dataclasses.replace(job, family=None, advice=None)
+                # the family's reference sits in a list so that Ray does not fetch it: a worker
+                # that has unpickled this family before does not need it
+                pending[self._task.remote(light, key, [family], advice)] = index
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                for ref in ready:
+                    index = pending.pop(ref)
+                    outcome = self._outcome(ref)
+                    if on_progress is not None:
+                        on_progress(jobs[index].episodes)
+                    yield index, outcome
+        finally:  # the caller stopped early (an interrupt, an error): cancel what still runs
+            for ref in pending:
+                try:
+                    ray.cancel(ref)
+                except Exception:  # noqa: BLE001 - best effort on the way out
+                    pass
+
+    def _family_ref(self, family) -> tuple[str, Any]:
+        from ray import cloudpickle
+
+        blob = cloudpickle.dumps(family)
+        key = hashlib.sha256(blob).hexdigest()
+        if key not in self._families:
+            self._families[key] = self._ray.put(blob)
+        return key, self._families[key]
+
+    def _outcome(self, ref) -> BatchOutcome:
+        ray = self._ray
+        try:
+            return ray.get(ref)
+        except ray.exceptions.RayTaskError as error:  # raised in the task, outside run_job
+            return BatchOutcome(None, None, f"the Ray task failed: {_tail(error)}", 0.0)
+        except ray.exceptions.RayError as error:  # worker died past its retries, node or object lost
+            return BatchOutcome(None, None, f"the Ray task was lost ({type(error).__name__}, "
+                                            f"max_retries={self.max_retries}): {_tail(error)}", 0.0)
+
+    def close(self) -> None:
+        if self._started:
+            self._started = False
+            self._families.clear()
+            self._ray.shutdown()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# -- in the worker -------------------------------------------------------------------------
+
+_FAMILIES: dict[str, Any] = {}  # this worker's families by digest: one instance each, so the
+# trainer and compilation caches (keyed by family) are hit by every later task
+
+
+def run_batch(job: BatchJob, family_key: str, family_ref: list, advice: np.ndarray) -> BatchOutcome:
+    """The Ray task: one job, computed by ``run_job`` as the local executor would."""
+    family = _FAMILIES.get(family_key)
+    if family is None:
+        import ray
+        from ray import cloudpickle
+
+        family = _FAMILIES[family_key] = cloudpickle.loads(ray.get(family_ref[0]))
+    # advice arrives read-only from the object store; the computation gets its own copy
+    return run_job(dataclasses.replace(job, family=family, advice=np.array(advice)))
+
+
+# -- helpers -------------------------------------------------------------------------------
+
+
+def worker_env(gpus: bool = False) -> dict[str, str]:
+    """The driver's settings that workers must share (JAX_PLATFORMS not for GPU tasks: the
+    driver may well be a CPU machine)."""
+    env = {name: os.environ[name] for name in FORWARDED_ENV if name in os.environ}
+    if gpus:
+        env.pop("JAX_PLATFORMS", None)
+    return env
+
+
+def object_store_bytes(want: int = 512 * MIB, floor: int = 80 * MIB) -> int:
+    """The object store of a cluster started on this machine: modest (advice tables and
+    agent states are small), and at most half of the free /dev/shm when that is small."""
+    try:
+        stat = os.statvfs("/dev/shm")
+        free = stat.f_bavail * stat.f_frsize
+    except OSError:
+        return want
+    return int(max(floor, min(want, free // 2))) if free else want
+
+
+def _tail(error: BaseException, lines: int = 20) -> str:
+    text = str(error).strip().splitlines()
+    return "\n".join(text[-lines:])

@@ -1,0 +1,215 @@
+"""Task families: one defined here, outside the package, trains, pools and advises, with its
+JAX core (fused loop) and without one (stepping through Gymnasium); the registry refuses
+bad names; Five Rooms as a family plans exactly what it planned before families existed."""
+
+import sqlite3
+from typing import NamedTuple
+
+import gymnasium
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+from multiadvisor.experiments.definitions import PROFILES
+from multiadvisor.experiments.runner import StudyRunner, plan_figure, plan_pool
+from multiadvisor.families import TaskFamily, get_family, register_family
+
+SIZE = 5  # a 5 x 5 room; member k puts the goal on cell GOALS[k]
+GOALS = tuple(range(SIZE, SIZE * SIZE))  # every cell but the top row (the start is cell 0)
+MAX_STEPS = 60
+DELTAS = ((-1, 0), (1, 0), (0, -1), (0, 1))  # up, down, left, right
+
+
+def _table() -> np.ndarray:
+    cells = np.arange(SIZE * SIZE)
+    y, x = cells // SIZE, cells % SIZE
+    columns = [np.where((0 <= y + dy) & (y + dy < SIZE) & (0 <= x + dx) & (x + dx < SIZE),
+                        (y + dy) * SIZE + x + dx, cells) for dy, dx in DELTAS]
+    return np.stack(columns, axis=1).astype(np.int32)
+
+
+class Params(NamedTuple):
+    transitions: jnp.ndarray
+    goal: jnp.ndarray
+
+
+class State(NamedTuple):
+    cell: jnp.ndarray
+    time: jnp.ndarray
+
+
+def _reset(key, params):
+    state = State(jnp.int32(0), jnp.int32(0))
+    return state.cell, state
+
+
+def _step(key, state, action, params):
+    cell = params.transitions[state.cell, action]
+    time = state.time + 1
+    terminated = cell == params.goal
+    truncated = (time >= MAX_STEPS) & ~terminated
+    return cell, State(cell, time), jnp.where(terminated, 10.0, -1.0).astype(jnp.float32), terminated, truncated
+
+
+class GoalRoom(gymnasium.Env):
+    def __init__(self, goal: int):
+        self.goal, self.table = goal, _table()
+        self.observation_space, self.action_space = spaces.Discrete(SIZE * SIZE), spaces.Discrete(4)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.cell, self.time = 0, 0
+        return self.cell, {}
+
+    def step(self, action):
+        self.cell, self.time = int(self.table[self.cell, int(action)]), self.time + 1
+        terminated = self.cell == self.goal
+        return self.cell, 10.0 if terminated else -1.0, terminated, self.time >= MAX_STEPS and not terminated, {}
+
+
+class GoalRooms(TaskFamily):
+    """A family written by a user: the goal moves, the room stays."""
+
+    name = "goal_rooms"
+    num_members = len(GOALS)
+    num_observations = SIZE * SIZE
+    num_actions = 4
+    grid_shape = (SIZE, SIZE)
+
+    def make_env(self, member, render_mode=None):
+        return GoalRoom(GOALS[self.check_member(member)])
+
+    def jax_env(self):
+        from multiadvisor.learner.train import JaxEnv
+
+        return JaxEnv(_reset, _step, SIZE * SIZE, 4, MAX_STEPS)
+
+    def params(self, member):
+        return Params(jnp.asarray(_table()), jnp.int32(GOALS[self.check_member(member)]))
+
+    def optimal_return(self, member):
+        y, x = divmod(GOALS[self.check_member(member)], SIZE)
+        return 10.0 - (y + x - 1)
+
+    def distance(self, a, b):
+        (ya, xa), (yb, xb) = divmod(GOALS[a], SIZE), divmod(GOALS[b], SIZE)
+        return float(abs(ya - yb) + abs(xa - xb))
+
+
+class GoalRoomsInGymnasium(GoalRooms):
+    """The same tasks without a JAX core: the runner steps them through Gymnasium."""
+
+    name = "goal_rooms_gym"
+
+    def jax_env(self):
+        return None
+
+
+def _mean_return(db, study, curve):
+    with sqlite3.connect(db) as conn:
+        return conn.execute(
+            "SELECT AVG(e.return) FROM episodes e JOIN runs r ON r.id = e.run_id JOIN studies s ON s.id = r.study_id "
+            "WHERE s.name = ? AND r.curve = ?", (study, curve)).fetchone()[0]
+
+
+@pytest.mark.parametrize("family", [GoalRooms(), GoalRoomsInGymnasium()], ids=["jax-core", "gymnasium"])
+def test_a_family_of_ones_own_trains_pools_and_advises(tmp_path, family):
+    db = tmp_path / "results.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False, family=family) as runner:
+        runner.run("fig5")
+        # advice really reaches the agent: the table of an advised run is its advisors' Eq. 7
+        spec = next(s for s in runner.plan_figure("fig5") if s.advisors)
+        table = runner.advice_for(spec)
+        assert table.shape == (SIZE * SIZE, 4)
+        assert not np.allclose(table, 0.25)
+        from multiadvisor.commands.study import write_study_report
+
+        report = write_study_report(runner, "fig5", tmp_path / "out")
+    with sqlite3.connect(db) as conn:
+        families = {r[0] for r in conn.execute("SELECT family FROM studies")}
+        assert families == {family.name}
+        statuses = conn.execute("SELECT status, COUNT(*) FROM runs GROUP BY status").fetchall()
+        assert statuses == [("done", PROFILES["smoke"].pool_size + 2 * 6)]
+        members = conn.execute("SELECT kind, doors_i, doors_j FROM runs").fetchall()
+        assert all(0 <= i < family.num_members and j == 0 for _, i, j in members)
+        pool = {i for kind, i, _ in members if kind == "pool"}
+        assert not pool & {i for kind, i, _ in members if kind == "advised"}
+    # the agents reached their goals (an episode that never does returns -MAX_STEPS)
+    assert _mean_return(db, "pool", "pool (no advice)") > -MAX_STEPS
+    text = report.read_text()
+    assert "goal_rooms" in text and "fig5" in text
+    assert (tmp_path / "out" / "fig5_advice_map_many.png").exists()
+
+
+def test_five_rooms_as_a_family_plans_what_it_planned_before():
+    """The plans are those of the paper-profile results in docs/results (members = door ids)."""
+    pool = plan_pool(PROFILES["paper"], seed=0)
+    five_rooms = get_family("five_rooms")
+    assert [five_rooms.doors(p.member) for p in pool[:3]] == [
+        tuple(divmod(int(c), 26)) for c in np.random.default_rng(
+            __import__("multiadvisor.experiments.runner", fromlist=["seed_for"]).seed_for(0, "pool", 100)
+        ).choice(676, 100, replace=False)[:3]]
+    specs = plan_figure("fig7", PROFILES["paper"], 0, pool)
+    best = [s for s in specs if s.role.startswith("best")]
+    for spec in best:
+        advisor = next(p for p in pool if p.run_key == spec.advisors[0])
+        distances = [five_rooms.distance(spec.member, p.member) for p in pool]
+        assert five_rooms.distance(spec.member, advisor.member) == min(distances)
+
+
+def test_registry_refuses_unknown_and_bad_names():
+    with pytest.raises(ValueError, match="unknown task family 'nope'; known: .*five_rooms"):
+        get_family("nope")
+    with pytest.raises(ValueError, match="already registered"):
+        register_family(get_family("five_rooms"))
+    with pytest.raises(ValueError, match="family name"):
+        register_family(GoalRooms(), name="has space")
+    register_family(GoalRooms(), replace=True)
+    assert get_family("goal_rooms").num_members == len(GOALS)
+
+
+def test_members_are_checked():
+    family = GoalRooms()
+    for bad in (-1, len(GOALS), 2.5, True, "3"):
+        with pytest.raises(ValueError, match=r"a member of the goal_rooms family must be an integer in 0\.\.19"):
+            family.check_member(bad)
+
+
+def test_a_pool_as_large_as_the_family_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="pool size must lie in 1..19"):
+        StudyRunner(tmp_path / "r.sqlite", "smoke", pool_size=20, family=GoalRooms())
+    assert not (tmp_path / "r.sqlite").exists()
+
+
+def test_the_command_line_takes_a_family_by_import_path(tmp_path, capsys):
+    from multiadvisor.cli import main
+
+    db = tmp_path / "cli.sqlite"
+    args = ["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(tmp_path / "out"), "--no-progress"]
+    assert main(args + ["--family", "nope"]) == 2
+    assert "unknown task family 'nope'" in capsys.readouterr().err
+    assert main(args + ["--family", "test_families:NoSuchThing"]) == 2
+    assert "cannot load task family" in capsys.readouterr().err
+    assert not db.exists()
+    assert main(args + ["--family", "test_families:GoalRooms", "--no-report"]) == 0
+    with sqlite3.connect(db) as conn:
+        assert {r[0] for r in conn.execute("SELECT family FROM studies")} == {"goal_rooms"}
+
+
+def test_offices_fig5_runs_end_to_end_and_reports(tmp_path):
+    """The issue's command at the smoke scale (the quick profile takes about 100 s here)."""
+    from multiadvisor.cli import main
+
+    db, out = tmp_path / "offices.sqlite", tmp_path / "out"
+    assert main(["study", "fig5", "--family", "offices", "--profile", "smoke", "--db", str(db), "--out", str(out),
+                 "--no-progress"]) == 0
+    text = (out / "report.md").read_text()
+    assert text.startswith("# Advised BDPI on offices")
+    claim3 = text.split("## Claim 3")[1].split("## Claim 4")[0]
+    assert "6 advisors, rho=1.0 > 4 advisors, rho=1.0" in claim3 and "Verdict:" in claim3
+    for name in ("fig5_return.png", "fig5_normalised.png", "fig5_advice_map_many.png"):
+        assert (out / name).exists(), name
+    with sqlite3.connect(db) as conn:
+        rows = conn.execute("SELECT doors_i, doors_j, status FROM runs").fetchall()
+    assert len(rows) == PROFILES["smoke"].pool_size + 12 and all(j == 0 and s == "done" for _, j, s in rows)

@@ -1,0 +1,209 @@
+"""The Ray executor on a local Ray cluster (num_cpus=2): the local executor's episode rows,
+whatever the batch size; a worker killed mid-study; a run failing for its own reason; the
+command line; the message without Ray."""
+
+import importlib.util
+import os
+import pathlib
+import signal
+import sqlite3
+import sys
+import threading
+import time
+
+import pytest
+
+from multiadvisor.cli import main
+from multiadvisor.experiments.definitions import FIGURES, PROFILES
+from multiadvisor.experiments.runner import StudyRunner, plan_pool
+
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from test_study import _episode_rows, _run_keys  # noqa: E402
+
+SMOKE = PROFILES["smoke"]
+needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                               reason="Ray is not installed (pip install 'multiadvisor[ray]')")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The smoke fig3 study (pool of 6 + 8 advised runs) on the local executor."""
+    db = tmp_path_factory.mktemp("local") / "results.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
+        runner.run("fig3")
+    return db
+
+
+@pytest.fixture(scope="module")
+def ray_executor():
+    """One local Ray cluster of 2 CPUs for the whole file, started (and shut down) by the executor."""
+    import ray
+
+    from multiadvisor.experiments.ray_executor import RayExecutor
+
+    assert not ray.is_initialized()
+    executor = RayExecutor(init_options={"num_cpus": 2})
+    assert ray.cluster_resources()["CPU"] == 2
+    yield executor
+    executor.close()
+    assert not ray.is_initialized()
+
+
+def _statuses(db):
+    with sqlite3.connect(db) as conn:
+        return conn.execute("SELECT r.run_key, r.status, r.error FROM runs r ORDER BY r.run_key").fetchall()
+
+
+@needs_ray
+def test_ray_gives_the_local_rows_whatever_the_batch_size(reference, ray_executor, tmp_path):
+    db = tmp_path / "ray.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False, batch_size=3, executor=ray_executor) as runner:
+        runner.run("fig3")  # batches of 3 here, of 8 on the local side
+    assert _run_keys(db) == _run_keys(reference)
+    assert len(_run_keys(db)) == SMOKE.pool_size + SMOKE.runs_per_curve * len(FIGURES["fig3"])
+    assert _episode_rows(db) == _episode_rows(reference)  # bit for bit: the tabular backend
+
+
+@needs_ray
+def test_study_command_on_ray(reference, ray_executor, tmp_path):
+    db = tmp_path / "cli.sqlite"
+    code = main(["study", "fig3", "--profile", "smoke", "--executor", "ray", "--max-retries", "2", "--db", str(db),
+                 "--out", str(tmp_path / "out"), "--no-progress", "--no-report"])
+    assert code == 0
+    assert _episode_rows(db) == _episode_rows(reference)
+    import ray
+
+    assert ray.is_initialized()  # it used the session it found, and left it running
+
+
+def _parent(pid):
+    stat = pathlib.Path(f"/proc/{pid}/stat").read_text()
+    return int(stat.rsplit(")", 1)[1].split()[1])
+
+
+def _ours(pid):
+    """Whether ``pid`` descends from this process (the workers of the cluster it started)."""
+    try:
+        while pid > 1:
+            pid = _parent(pid)
+            if pid == os.getpid():
+                return True
+    except (OSError, ValueError, IndexError):
+        pass
+    return False
+
+
+def _running_task_pids():
+    """Our Ray workers executing run_batch now (a busy worker's title is 'ray::run_batch')."""
+    pids = []
+    for entry in pathlib.Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                title = (entry / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if title.startswith(b"ray::run_batch") and _ours(int(entry.name)):
+                pids.append(int(entry.name))
+    return pids
+
+
+@needs_ray
+@pytest.mark.skipif(not pathlib.Path("/proc/self/cmdline").exists(), reason="finds Ray workers through /proc")
+def test_killed_worker_is_retried_and_every_run_lands_once(reference, ray_executor, tmp_path):
+    db = tmp_path / "killed.sqlite"
+    failure = []
+
+    def study():
+        try:  # one run a task: 14 tasks, so the kill surely finds one running
+            with StudyRunner(db, "smoke", seed=0, progress=False, batch_size=1, executor=ray_executor) as runner:
+                runner.run("fig3")
+        except BaseException as error:  # noqa: BLE001 - reported by the test
+            failure.append(error)
+
+    thread = threading.Thread(target=study)
+    thread.start()
+    killed, seen = None, set()
+    deadline = time.time() + 120
+    while killed is None and thread.is_alive() and time.time() < deadline:
+        busy = set(_running_task_pids())
+        busy, seen = busy & seen, busy  # busy in two polls in a row: in a task, not leaving one
+        for pid in busy:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                continue
+            killed = pid
+            break
+        time.sleep(0.02)
+    still_running = thread.is_alive()
+    thread.join(240)
+    assert not thread.is_alive() and not failure, failure
+    assert killed is not None and still_running, "no worker was killed while the study ran"
+    assert not pathlib.Path(f"/proc/{killed}").exists()
+    statuses = _statuses(db)
+    assert {status for _, status, _ in statuses} == {"done"}
+    assert _run_keys(db) == _run_keys(reference)  # every planned run, each exactly once
+    assert _episode_rows(db) == _episode_rows(reference)
+
+
+@needs_ray
+def test_run_failing_for_its_own_reason_is_recorded_failed(ray_executor, tmp_path):
+    from multiadvisor.families.five_rooms import FiveRoomsFamily
+
+    bad = plan_pool(SMOKE, seed=3)[2]
+
+    class FlakyFiveRooms(FiveRoomsFamily):  # local class: Ray pickles it by value
+        name = "flaky_five_rooms"
+
+        def params(self, member):
+            if member == bad.member:
+                raise RuntimeError(f"member {member} fails on purpose")
+            return super().params(member)
+
+    db = tmp_path / "flaky.sqlite"
+    with StudyRunner(db, "smoke", seed=3, progress=False, family=FlakyFiveRooms(), executor=ray_executor) as runner:
+        runner.run_pool()  # one batch of 6 fails; rerun one by one, only the bad run fails
+    statuses = {key: (status, error) for key, status, error in _statuses(db)}
+    assert len(statuses) == SMOKE.pool_size
+    assert statuses.pop(bad.run_key)[0] == "failed"
+    assert {status for status, _ in statuses.values()} == {"done"}
+    with sqlite3.connect(db) as conn:
+        (error,) = conn.execute("SELECT error FROM runs WHERE run_key = ?", (bad.run_key,)).fetchone()
+    assert f"member {bad.member} fails on purpose" in error
+
+
+def test_without_ray_the_message_says_how_to_install(monkeypatch, tmp_path, capsys):
+    from multiadvisor.experiments.executors import make_executor
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    with pytest.raises(ValueError, match=r"pip install 'multiadvisor\[ray\]'"):
+        make_executor("ray", address="auto")
+    db = tmp_path / "nothing.sqlite"
+    assert main(["study", "fig3", "--profile", "smoke", "--executor", "ray", "--db", str(db), "--no-progress"]) == 2
+    assert "--executor ray needs Ray: pip install 'multiadvisor[ray]'" in capsys.readouterr().err
+    assert not db.exists()
+
+
+def test_ray_options_are_checked(monkeypatch):
+    from multiadvisor.experiments.executors import make_executor
+
+    with pytest.raises(ValueError, match="--executor ray"):
+        make_executor("local", max_retries=2)
+    if importlib.util.find_spec("ray") is None:
+        return
+    from multiadvisor.experiments.ray_executor import RayExecutor
+
+    with pytest.raises(ValueError, match="--max-retries"):
+        RayExecutor(max_retries=-1)
+    with pytest.raises(ValueError, match="--num-gpus"):
+        RayExecutor(num_gpus=-1)
+
+
+def test_worker_env_forwards_jax_settings(monkeypatch):
+    from multiadvisor.experiments.ray_executor import worker_env
+
+    monkeypatch.setenv("JAX_PLATFORMS", "cpu")
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    assert worker_env()["JAX_PLATFORMS"] == "cpu"
+    assert worker_env()["XLA_FLAGS"] == "--xla_force_host_platform_device_count=2"
+    assert "JAX_PLATFORMS" not in worker_env(gpus=True)  # GPU tasks pick their own platform
