@@ -40,6 +40,8 @@ class Args:
     a cluster started on this machine."""
     max_retries: int | None = None
     """With --executor ray: how often Ray retries a task whose worker died (default 3)."""
+    num_cpus: float | None = None
+    """With --executor ray: CPUs per task (default 1)."""
     num_gpus: float | None = None
     """With --executor ray: GPUs per task (for the neural backend on a GPU cluster)."""
     batch_size: int | None = None
@@ -63,7 +65,7 @@ def run(args: Args) -> int:
         raise ValueError(f"batch size must be at least 1, got {args.batch_size}")
     started = time.perf_counter()  # Ray's start-up counts
     executor = make_executor(args.executor, address=args.ray_address, max_retries=args.max_retries,
-                             num_gpus=args.num_gpus)
+                             num_cpus=args.num_cpus, num_gpus=args.num_gpus)
     try:
         with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, pool_size=args.pool_size,
                          family=args.family, executor=executor, batch_size=args.batch_size) as runner:
