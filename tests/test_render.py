@@ -99,4 +99,13 @@ def test_cli_rejects_bad_doors(tmp_path, capsys, doors):
 
 def test_cli_rejects_doors_with_sheet(tmp_path, capsys):
     assert cli.main(["render", "--doors", "1,2", "--sheet", "4", "--out", str(tmp_path / "x.png")]) == 2
-    assert "either --doors or --sheet" in capsys.readouterr().err
+    assert "one of --doors, --sheet and --office" in capsys.readouterr().err
+
+
+def test_cli_writes_an_office_and_rejects_a_bad_one(tmp_path, capsys):
+    out = tmp_path / "office.png"
+    assert cli.main(["render", "--office", "24", "--path", "--out", str(out)]) == 0
+    assert out.read_bytes().startswith(PNG_MAGIC) and out.stat().st_size > 5_000
+    assert cli.main(["render", "--office", "1000", "--out", str(tmp_path / "bad.png")]) == 2
+    assert "member must be an integer in 0..999" in capsys.readouterr().err
+    assert not (tmp_path / "bad.png").exists()

@@ -104,3 +104,24 @@ def test_bad_input_exits_2_with_a_clear_message(extra, message, tmp_path, capsys
     assert err.startswith("multiadvisor train: error: ")
     assert re.search(message, err), err
     assert not (tmp_path / "agent.npz").exists()
+
+
+def test_train_takes_a_member_of_another_family(tmp_path, capsys):
+    """--family offices --member K trains an office with the fused loop; its checkpoint
+    records the family and member, and Five Rooms agents are refused as its advisors."""
+    out = tmp_path / "office.npz"
+    assert main(["train", "--family", "offices", "--member", "24", "--episodes", "3", "--out", str(out),
+                 "--no-progress"]) == 0
+    agent = load_agent(out)
+    assert (agent.family, agent.member, agent.doors, agent.num_observations) == ("offices", 24, None, 256)
+    five = tmp_path / "five.npz"
+    assert main(["train", "--doors", "3,20", "--episodes", "1", "--out", str(five), "--no-progress"]) == 0
+    assert load_agent(five).member == 3 * 26 + 20
+    capsys.readouterr()
+    assert main(["train", "--family", "offices", "--member", "25", "--advisors", str(five), "--episodes", "1",
+                 "--out", str(tmp_path / "x.npz"), "--no-progress"]) == 2
+    assert "not an agent of the offices family" in capsys.readouterr().err
+    assert main(["train", "--family", "offices", "--doors", "1,2", "--out", str(tmp_path / "y.npz")]) == 2
+    assert "--doors is for Five Rooms" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "z.npz")]) == 2
+    assert "give the target task" in capsys.readouterr().err

@@ -1,7 +1,8 @@
-"""``multiadvisor render``: draw one door configuration, or a sheet of them, to a PNG.
+"""``multiadvisor render``: draw one door configuration, a sheet of them, or an office, to a PNG.
 
     multiadvisor render --doors 12,12 --out five_rooms.png --path
     multiadvisor render --sheet 9 --out sheet.png
+    multiadvisor render --office 24 --out office.png --path
 """
 
 from __future__ import annotations
@@ -18,8 +19,10 @@ class Args:
     """one configuration 'i,j', each in 0..25 (default without --sheet: the original 12,12)"""
     sheet: int | None = None
     """draw this many configurations side by side with their shortest paths: (12,12), then short to long"""
+    office: int | None = None
+    """draw this member (0..999) of the Offices family instead"""
     path: bool = False
-    """with --doors: also draw the shortest path"""
+    """with --doors or --office: also draw the shortest path"""
     seed: int = 0
     """with --sheet: the seed that picks among configurations of equal path length"""
 
@@ -27,9 +30,13 @@ class Args:
 def run(args: Args) -> int:
     from multiadvisor.envs import ORIGINAL_DOORS, parse_doors, render
 
-    if args.doors is not None and args.sheet is not None:
-        raise ValueError("give either --doors or --sheet, not both")
-    if args.sheet is not None:
+    if sum(a is not None for a in (args.doors, args.sheet, args.office)) > 1:
+        raise ValueError("give one of --doors, --sheet and --office")
+    if args.office is not None:
+        from multiadvisor.envs.offices_render import plot_office
+
+        out = plot_office(args.office, args.out, show_path=args.path)
+    elif args.sheet is not None:
         out = render.plot_sheet(args.sheet, args.out, seed=args.seed)
     else:
         doors = ORIGINAL_DOORS if args.doors is None else parse_doors(args.doors)

@@ -1,8 +1,10 @@
-"""``multiadvisor train``: train one (advised) BDPI agent on a Five Rooms configuration with
-the fused JAX loop, and write its checkpoint and per-episode log.
+"""``multiadvisor train``: train one (advised) BDPI agent on a Five Rooms configuration (or a
+member of another task family) with the fused JAX loop, and write its checkpoint and
+per-episode log.
 
     multiadvisor train --doors 3,20 --episodes 200 --out agent.npz --log episodes.csv
     multiadvisor train --doors 5,5 --advisors a.npz,b.npz --rho 0.8 --out advised.npz
+    multiadvisor train --family offices --member 24 --episodes 40 --out office24.npz
 """
 
 from __future__ import annotations
@@ -19,14 +21,18 @@ CSV_COLUMNS = ("episode", "return", "length", "env_steps", "bumps", "fallbacks",
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    doors: str
-    """the target configuration 'i,j', each in 0..25 (the original is 12,12)"""
     out: pathlib.Path
     """where to write the agent checkpoint (.npz; written atomically, folders created)"""
+    doors: str | None = None
+    """Five Rooms: the target configuration 'i,j', each in 0..25 (the original is 12,12)"""
+    family: str = "five_rooms"
+    """task family: five_rooms, offices, or package.module:ClassName (one with a JAX core)"""
+    member: int | None = None
+    """the target member of the family (Five Rooms: 26 i + j; give --doors or --member)"""
     log: pathlib.Path | None = None
     """where to write the per-episode CSV: episode,return,length,env_steps,bumps,fallbacks,correction_fallbacks"""
     episodes: int = 100
-    """episodes to train for (each at most 500 steps)"""
+    """episodes to train for (Five Rooms: each at most 500 steps)"""
     backend: str = "tabular"
     """function approximator: 'tabular' or 'neural' (the paper's networks)"""
     seed: int = 0
@@ -61,10 +67,30 @@ def _compiled(trainer):
     return jax.jit(trainer.init), jax.jit(trainer.run_chunk, donate_argnums=0)
 
 
-def run(args: Args) -> int:
-    from multiadvisor.envs import N_ACTIONS, N_CELLS, make_params, parse_doors
+def _target(args: Args):
+    """(family, member, label) of the target task, checked."""
+    from multiadvisor.envs import parse_doors
+    from multiadvisor.families import get_family
 
-    doors = parse_doors(args.doors)
+    family = get_family(args.family)
+    if args.doors is not None:
+        if family.name != "five_rooms":
+            raise ValueError(f"--doors is for Five Rooms; give --member for the {family.name} family")
+        if args.member is not None:
+            raise ValueError("give --doors or --member, not both")
+        member = family.member(parse_doors(args.doors))
+    elif args.member is not None:
+        member = family.check_member(args.member)
+    else:
+        raise ValueError("give the target task: --doors i,j (Five Rooms) or --member K")
+    if not family.has_jax_core:
+        raise ValueError(f"the {family.name} family has no JAX core; train it with multiadvisor.learn in Python")
+    return family, member, family.describe(member)
+
+
+def run(args: Args) -> int:
+    family, member, label = _target(args)
+    doors = family.doors(member) if family.name == "five_rooms" else None
     if isinstance(args.episodes, bool) or args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
     if not 0.0 <= args.rho <= 1.0:
@@ -83,18 +109,20 @@ def run(args: Args) -> int:
 
     config = BDPIConfig(backend=args.backend)
     advisors = [load_agent(path) for path in paths]  # ValueError names the file
+    shape = (family.num_observations, family.num_actions)
     for path, advisor in zip(paths, advisors):
-        if not advisor.index_inputs or (advisor.num_observations, advisor.num_actions) != (N_CELLS, N_ACTIONS):
-            raise ValueError(f"{path}: not a Five Rooms agent ({advisor.num_observations} observations, {advisor.num_actions} actions)")
-        if advisor.doors == doors:
-            print(f"multiadvisor train: warning: advisor {path} was trained on the target doors {doors}", file=sys.stderr)
-    table = advice_table(advisors, args.rho) if advisors else uniform_advice(N_CELLS, N_ACTIONS)
+        if not advisor.index_inputs or (advisor.num_observations, advisor.num_actions) != shape or advisor.family != family.name:
+            raise ValueError(f"{path}: not an agent of the {family.name} family (it is a {advisor.family} agent with "
+                             f"{advisor.num_observations} observations, {advisor.num_actions} actions)")
+        if (advisor.member is not None and advisor.member == member) or (doors is not None and advisor.doors == doors):
+            print(f"multiadvisor train: warning: advisor {path} was trained on the target task ({label})", file=sys.stderr)
+    table = advice_table(advisors, args.rho) if advisors else uniform_advice(*shape)
 
-    trainer = make_trainer(config, args.episodes, correction=args.correction)
+    trainer = make_trainer(config, args.episodes, env=family.jax_env(), correction=args.correction)
     init, run_chunk = _compiled(trainer)
-    carry = init(jax.random.PRNGKey(args.seed), make_params(doors), table)
+    carry = init(jax.random.PRNGKey(args.seed), family.params(member), table)
     started = time.perf_counter()
-    with tqdm(total=args.episodes, disable=not args.progress, unit="episode", desc=f"train {doors}") as bar:
+    with tqdm(total=args.episodes, disable=not args.progress, unit="episode", desc=f"train {doors or label}") as bar:
         while not bool(trainer.finished(carry)):
             carry = run_chunk(carry)
             done = min(int(carry.counters.episode), args.episodes)
@@ -105,7 +133,8 @@ def run(args: Args) -> int:
     agent_state, log = trainer.result(carry)
     log = jax.device_get(log)
 
-    agent = Agent.from_training(trainer.learner, agent_state, doors=doors, seed=args.seed, episodes=args.episodes)
+    agent = Agent.from_training(trainer.learner, agent_state, doors=doors, seed=args.seed, episodes=args.episodes,
+                                family=family.name, member=member)
     out = agent.save(args.out, include_critics=args.save_critics)
     columns = (np.arange(1, args.episodes + 1), log.returns, log.lengths, log.env_steps, log.bumps, log.fallbacks, log.correction_fallbacks)
     if args.log is not None:

@@ -60,14 +60,18 @@ def _learn_function(learner: Learner, correction: bool):
 _combine_advisors = jax.jit(equations.combine_advisors, static_argnames="rho")
 
 
-def _describe(env) -> tuple[Any, str]:
-    """(doors, family) of the agent's metadata."""
+def _describe(env) -> tuple[Any, str, int | None]:
+    """(doors, family, member) of the agent's metadata."""
     from multiadvisor.envs.five_rooms_gym import FiveRooms
+    from multiadvisor.envs.offices_gym import Offices
+    from multiadvisor.families import get_family
 
     base = env.unwrapped
     if isinstance(base, FiveRooms):
-        return base.doors, "five_rooms"
-    return None, env.spec.id if env.spec is not None else type(base).__name__
+        return base.doors, "five_rooms", get_family("five_rooms").member(base.doors)
+    if isinstance(base, Offices):
+        return None, "offices", base.member
+    return None, env.spec.id if env.spec is not None else type(base).__name__, None
 
 
 def _observation_layout(space, config: BDPIConfig) -> tuple[bool, int, int]:
@@ -198,5 +202,6 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     finally:
         bar.close()
 
-    doors, family = _describe(env)
-    return Agent.from_training(learner, agent, doors=doors, seed=seed, episodes=episodes, family=family), log
+    doors, family, member = _describe(env)
+    return Agent.from_training(learner, agent, doors=doors, seed=seed, episodes=episodes, family=family,
+                               member=member), log
