@@ -213,3 +213,39 @@ def test_offices_fig5_runs_end_to_end_and_reports(tmp_path):
     with sqlite3.connect(db) as conn:
         rows = conn.execute("SELECT doors_i, doors_j, status FROM runs").fetchall()
     assert len(rows) == PROFILES["smoke"].pool_size + 12 and all(j == 0 and s == "done" for _, j, s in rows)
+
+
+class FlakyGoalRooms(GoalRooms):
+    """Member 13 fails while ``broken`` is set: a run that fails for its own reason."""
+
+    name = "flaky_goal_rooms"
+    broken = True
+
+    def params(self, member):
+        if self.broken and member == 13:
+            raise RuntimeError("member 13 fails on purpose")
+        return super().params(member)
+
+
+def test_a_failing_run_is_recorded_failed_the_rest_go_on_and_retry_failed_reruns_it(tmp_path):
+    family = FlakyGoalRooms()
+    members = [s.member for s in plan_pool(PROFILES["smoke"], 0, family=family)]
+    assert 13 in members  # the plan is deterministic: the pool holds the failing member
+    db = tmp_path / "flaky.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False, family=family) as runner:
+        runner.run_pool()
+    with sqlite3.connect(db) as conn:
+        rows = dict(((i, (s, e)) for i, s, e in conn.execute("SELECT doors_i, status, error FROM runs")))
+    assert rows.pop(13)[0] == "failed" and {s for s, _ in rows.values()} == {"done"}
+    with sqlite3.connect(db) as conn:
+        assert "member 13 fails on purpose" in conn.execute("SELECT error FROM runs WHERE status = 'failed'").fetchone()[0]
+    family.broken = False
+    with StudyRunner(db, "smoke", seed=0, progress=False, family=family) as runner:
+        runner.run_pool()  # a failed run is a result: it stays until asked for again
+        with sqlite3.connect(db) as conn:
+            assert conn.execute("SELECT COUNT(*) FROM runs WHERE status = 'failed'").fetchone()[0] == 1
+        assert runner.discard_failed("fig5") == 1
+        runner.run_pool()
+    with sqlite3.connect(db) as conn:
+        assert conn.execute("SELECT status, COUNT(*) FROM runs GROUP BY status").fetchall() == [
+            ("done", PROFILES["smoke"].pool_size)]
