@@ -74,6 +74,37 @@ class TabularCritic:
         flat = _write_mean(params.reshape(-1), keys, entry, weights, active)
         return flat.reshape(params.shape), opt_state
 
+    def stacked(self, num_critics: int) -> "StackedTabularCritic":
+        return StackedTabularCritic(self, num_critics)
+
+
+@dataclasses.dataclass(frozen=True)
+class StackedTabularCritic:
+    """All N_c tabular critics as one approximator: params (N_c, S, A), obs and actions
+    (N_c, B). The N_c tables are addressed as one flat table (critic c's entries offset by
+    c S A), so each fit is one gather and one scatter where ``jax.vmap`` over the critics
+    made batched ones, which XLA's CPU backend runs about twice as slowly
+    (docs/performance.md). Same numbers: the critics' entries never collide."""
+
+    single: TabularCritic
+    num_critics: int
+
+    def _rows(self, obs):
+        return obs + self.single.num_states * jnp.arange(self.num_critics, dtype=obs.dtype)[:, None]
+
+    def apply(self, params, obs):
+        return params.reshape(-1, self.single.num_actions)[self._rows(obs)]
+
+    def prepare(self, obs, action):
+        keys = (self._rows(obs) * self.single.num_actions + action).reshape(-1)
+        return keys, duplicate_weights(keys, self.num_critics * self.single.num_states * self.single.num_actions)
+
+    def fit(self, params, opt_state, obs, action, targets, active, prepared):
+        keys, weights = prepared
+        entry = equations.pick_actions(targets, action).reshape(-1)
+        flat = _write_mean(params.reshape(-1), keys, entry, weights, active)
+        return flat.reshape(params.shape), opt_state
+
 
 @dataclasses.dataclass(frozen=True)
 class TabularActor:

@@ -63,8 +63,12 @@ def init_agent(learner: Learner, key: jax.Array) -> AgentState:
 
 
 def update_critics(learner: Learner, critics: CriticState, batches: Transitions, active) -> CriticState:
-    """N_t Clipped-DQN iterations (Eq. 1) for every critic on its own batch (vmapped)."""
+    """N_t Clipped-DQN iterations (Eq. 1) for every critic on its own batch: vmapped over
+    the critics, or, for an approximator that can treat all critics as one (``stacked``:
+    the tabular one), on the stacked critics directly."""
     cfg, critic = learner.config, learner.critic
+    if hasattr(critic, "stacked"):
+        critic = critic.stacked(cfg.num_critics)
 
     def one_critic(q_a, q_b, opt_a, opt_b, batch):
         prepared = critic.prepare(batch.obs, batch.action)
@@ -83,6 +87,8 @@ def update_critics(learner: Learner, critics: CriticState, batches: Transitions,
             q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared)
         return CriticState(q_a, q_b, opt_a, opt_b)
 
+    if critic is not learner.critic:
+        return one_critic(critics.q_a, critics.q_b, critics.opt_a, critics.opt_b, batches)
     return jax.vmap(one_critic)(critics.q_a, critics.q_b, critics.opt_a, critics.opt_b, batches)
 
 
