@@ -116,7 +116,12 @@ def update_actor(
         params, opt = actor.fit(params, opt, batch.obs, batch.action, targets, active, actor.prepare(batch.obs, batch.action))
         return (params, opt), fallbacks
 
-    (params, opt), fallbacks = jax.lax.scan(one_update, (agent.actor, agent.actor_opt), (agent.critics.q_a, batches))
+    # Unrolled for tables (1.06-1.28x in the fused loop, same numbers); a network's fit is
+    # large enough that unrolling would only multiply its compile time.
+    unroll = cfg.backend == "tabular"
+    (params, opt), fallbacks = jax.lax.scan(
+        one_update, (agent.actor, agent.actor_opt), (agent.critics.q_a, batches), unroll=unroll
+    )
     return agent._replace(actor=params, actor_opt=opt), jnp.where(active, jnp.sum(fallbacks), 0)
 
 
