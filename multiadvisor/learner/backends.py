@@ -38,10 +38,12 @@ def duplicate_weights(keys: jax.Array, size: int) -> jax.Array:
     return 1.0 / counts[keys]
 
 
-def _write_mean(flat_table: jax.Array, keys: jax.Array, values: jax.Array, weights: jax.Array, active) -> jax.Array:
+def _write_mean(flat_table: jax.Array, keys: jax.Array, values: jax.Array, weights: jax.Array, active,
+                current: jax.Array | None = None) -> jax.Array:
     """Writes ``values`` at ``keys`` of a flat table; keys that repeat get the mean of their
-    values. An exact no-op when not ``active`` (the indices fall out of range and drop)."""
-    delta = (values - flat_table[keys]) * weights
+    values. ``current``: ``flat_table[keys]`` when the caller has it. An exact no-op when not
+    ``active`` (the indices fall out of range and drop)."""
+    delta = (values - (flat_table[keys] if current is None else current)) * weights
     index = jnp.where(active, keys, flat_table.size)
     return flat_table.at[index].add(delta, mode="drop")
 
@@ -99,10 +101,13 @@ class StackedTabularCritic:
         keys = (self._rows(obs) * self.single.num_actions + action).reshape(-1)
         return keys, duplicate_weights(keys, self.num_critics * self.single.num_states * self.single.num_actions)
 
-    def fit(self, params, opt_state, obs, action, targets, active, prepared):
+    def fit(self, params, opt_state, obs, action, targets, active, prepared, current_rows=None):
+        """``current_rows``: Q(s, .) of the batch under ``params`` when the caller has them
+        (then the taken entries are picked from them, not gathered again)."""
         keys, weights = prepared
         entry = equations.pick_actions(targets, action).reshape(-1)
-        flat = _write_mean(params.reshape(-1), keys, entry, weights, active)
+        current = None if current_rows is None else equations.pick_actions(current_rows, action).reshape(-1)
+        flat = _write_mean(params.reshape(-1), keys, entry, weights, active, current)
         return flat.reshape(params.shape), opt_state
 
 

@@ -67,15 +67,17 @@ def update_critics(learner: Learner, critics: CriticState, batches: Transitions,
     the critics, or, for an approximator that can treat all critics as one (``stacked``:
     the tabular one), on the stacked critics directly."""
     cfg, critic = learner.config, learner.critic
-    if hasattr(critic, "stacked"):
+    stacked = hasattr(critic, "stacked")
+    if stacked:
         critic = critic.stacked(cfg.num_critics)
 
     def one_critic(q_a, q_b, opt_a, opt_b, batch):
         prepared = critic.prepare(batch.obs, batch.action)
         for _ in range(cfg.critic_iterations):  # unrolled at trace time: the swap is free
             q_a, q_b, opt_a, opt_b = q_b, q_a, opt_b, opt_a
+            q_a_s = critic.apply(q_a, batch.obs)
             targets = equations.critic_target_rows(
-                critic.apply(q_a, batch.obs),
+                q_a_s,
                 batch.action,
                 batch.reward,
                 critic.apply(q_a, batch.next_obs),
@@ -84,10 +86,11 @@ def update_critics(learner: Learner, critics: CriticState, batches: Transitions,
                 cfg.critic_lr,
                 cfg.discount,
             )
-            q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared)
+            extra = {"current_rows": q_a_s} if stacked else {}  # the table's fit reuses Q^A(s, .)
+            q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared, **extra)
         return CriticState(q_a, q_b, opt_a, opt_b)
 
-    if critic is not learner.critic:
+    if stacked:
         return one_critic(critics.q_a, critics.q_b, critics.opt_a, critics.opt_b, batches)
     return jax.vmap(one_critic)(critics.q_a, critics.q_b, critics.opt_a, critics.opt_b, batches)
 
