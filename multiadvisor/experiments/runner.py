@@ -1,5 +1,7 @@
 """Runs the paper's studies into a results store: the advisor pool, the figures' curves and
-the growing pool, in vmapped batches, resumable after any interruption.
+the growing pool, on any task family (``multiadvisor.families``; Five Rooms by default), in
+batches computed by an executor (``executors``: local or Ray), resumable after any
+interruption.
 
 Every run is planned deterministically from (study seed, study, run index), so a study that
 is run again skips the runs already recorded and runs only what is missing; a run's rows
@@ -8,9 +10,9 @@ in flight). Agents vmapped together give the same results as each agent alone (t
 loop's contract), so how runs are grouped into batches never changes a result.
 
 Design choices (docs/experiments.md):
-- the pool is drawn without replacement from the 676 configurations; targets of advised
-  agents are drawn from the configurations *not* in the pool, so no agent ever advises its
-  own configuration and "100 advisors" is always the whole pool;
+- the pool is drawn without replacement from the family's members (Five Rooms: the 676
+  configurations); targets of advised agents are drawn from the members *not* in the pool,
+  so no agent ever advises its own task and "100 advisors" is always the whole pool;
 - the curves of one figure are paired: run r of every curve has the same target, key and
   (for equal counts) the same advisors, which removes the door-position effect from the
   differences between curves.
