@@ -52,9 +52,8 @@ class Args:
 
 
 def run(args: Args) -> int:
-    from multiadvisor.experiments.runner import StudyRunner, check_study, resolve_profile
-
     from multiadvisor.experiments.executors import make_executor
+    from multiadvisor.experiments.runner import StudyRunner, check_study, resolve_profile
 
     # bad names, a pool too small, a bad family, backend or executor fail before anything is created
     check_study(args.name, resolve_profile(args.profile, args.pool_size, args.family), args.family)

@@ -83,10 +83,8 @@ def bdpi_config(profile: Profile, backend: str):
 
 
 def resolve_profile(name: str, pool_size: int | None = None, family=DEFAULT_FAMILY) -> Profile:
-    from multiadvisor.families import get_family
-
     profile = get_profile(name)
-    members = get_family(family).num_members
+    members = _family(family).num_members
     if pool_size is not None:
         if not 1 <= pool_size <= members - 1:
             raise ValueError(f"pool size must lie in 1..{members - 1} (the family has {members} members), got {pool_size}")
@@ -283,7 +281,7 @@ class StudyRunner:
         definition = {"size": len(specs), "episodes": specs[0].episodes, "config": self.config.to_json(),
                       "backend": self.backend}
         study_id = self._study_id(name, definition)
-        self._run_specs(name, study_id, specs, "pool")
+        self._run_specs(name, study_id, specs)
         return study_id, specs
 
     def run(self, name: str) -> list[int]:
@@ -303,7 +301,7 @@ class StudyRunner:
                 curves=[dataclasses.asdict(c) for c in FIGURES[study]],
                 curve_roles={s.role: s.curve for s in specs},
             ))
-            self._run_specs(study, study_id, specs, "pool")
+            self._run_specs(study, study_id, specs)
             ids.append(study_id)
         return sorted(set(ids))
 
@@ -317,7 +315,7 @@ class StudyRunner:
                             desc=f"growing ({len(missing)} of {sum(map(len, stages))} runs)")
         try:
             for stage in stages:  # agent k needs agents 0..k-1: one stage at a time
-                self._run_specs("growing", study_id, stage, "growing", bar)
+                self._run_specs("growing", study_id, stage, bar)
         finally:
             bar.close()
         return study_id
@@ -326,16 +324,15 @@ class StudyRunner:
         """Forget the failed runs of study ``name`` (or 'all') and its pool, so that the next
         ``run`` computes them again; returns how many were discarded."""
         names = set(check_study(name, self.profile, self.family)) | {"pool"}
-        count = 0
-        for row in self.store.studies():
-            if (row["name"] in names and row["profile"] == self.profile.name and row["seed"] == self.seed
-                    and row["family"] == self.family.name):
-                count += self.store.discard_failed_runs(int(row["id"]))
-        return count
+        return sum(self.store.discard_failed_runs(int(row["id"])) for row in self._own_studies(names))
+
+    def _own_studies(self, names) -> list[dict]:
+        """The store's studies named in ``names`` of this runner's family, profile and seed."""
+        return [row for row in self.store.studies() if row["name"] in names and row["profile"] == self.profile.name
+                and row["seed"] == self.seed and row["family"] == self.family.name]
 
     # -- running -----------------------------------------------------------------------------
-    def _run_specs(self, study: str, study_id: int, specs: Sequence[RunSpec], advisor_study: str,
-                   bar=None) -> None:
+    def _run_specs(self, study: str, study_id: int, specs: Sequence[RunSpec], bar=None) -> None:
         done = self.store.completed_run_keys(study_id)
         missing = [s for s in specs if s.run_key not in done]
         if not missing:
@@ -345,26 +342,27 @@ class StudyRunner:
             bar = _progress_bar(self.progress, total=sum(s.episodes for s in missing),
                                 desc=f"{study} ({len(missing)} of {len(specs)} runs)")
         try:
-            jobs = self._jobs(missing, advisor_study)
+            jobs = self._jobs(missing)
             while jobs:
                 retry = []
                 for index, outcome in self.executor.run(jobs, bar.update):
                     job = jobs[index]
-                    if outcome.error is not None and len(job.specs) > 1:
-                        retry.extend(self._jobs(job.specs, advisor_study, batch_size=1))  # find the failing run
+                    if outcome.error is not None and len(job.specs) > 1:  # find the failing run
+                        retry.extend(dataclasses.replace(job, specs=(spec,), advice=job.advice[k:k + 1], batch_size=1)
+                                     for k, spec in enumerate(job.specs))
                         continue
-                    self._record(study, study_id, job, outcome, advisor_study)
+                    self._record(study, study_id, job, outcome)
                 jobs = retry
         finally:
             if own_bar:
                 bar.close()
 
-    def _jobs(self, specs: Sequence[RunSpec], advisor_study: str, batch_size: int | None = None) -> list:
+    def _jobs(self, specs: Sequence[RunSpec]) -> list:
         """Balanced batches of runs with the same episodes and correction (100 runs at most
         64 a batch: two of 50, not one full and one padded)."""
         from .executors import BatchJob
 
-        width = batch_size or self.batch_size
+        width = self.batch_size
         groups: dict[tuple[int, bool], list[RunSpec]] = {}
         for spec in specs:
             groups.setdefault((spec.episodes, spec.correction), []).append(spec)
@@ -389,8 +387,7 @@ class StudyRunner:
         return np.asarray(combine_advisors(tables, spec.rho))
 
     def _advisor_study_id(self, advisor_study: str) -> int:
-        rows = [s for s in self.store.studies() if s["name"] == advisor_study
-                and s["profile"] == self.profile.name and s["seed"] == self.seed and s["family"] == self.family.name]
+        rows = self._own_studies({advisor_study})
         if not rows:
             raise ValueError(f"no {advisor_study!r} study of family {self.family.name!r}, profile "
                              f"{self.profile.name!r}, seed {self.seed} in {self.db}")
@@ -419,7 +416,7 @@ class StudyRunner:
         study_id = self._advisor_study_id(advisor_study)
         return {r["run_key"]: r["id"] for r in self.store.runs(study_id=study_id)}
 
-    def _record(self, study: str, study_id: int, job, outcome, advisor_study: str) -> None:
+    def _record(self, study: str, study_id: int, job, outcome) -> None:
         """Write a finished job's runs (done, or failed with the error), each in one transaction."""
         from multiadvisor.learner.agent import Agent
 
@@ -427,7 +424,7 @@ class StudyRunner:
 
         learner = learner_for(self.family, self.config)
         wall = outcome.wall_s / len(job.specs)
-        advisor_ids = self._run_ids(advisor_study) if any(s.advisors for s in job.specs) else {}
+        advisor_ids = {name: self._run_ids(name) for name in {s.advisor_study for s in job.specs if s.advisors}}
         out_dir = self.agents_dir(study)
         out_dir.mkdir(parents=True, exist_ok=True)
         for k, spec in enumerate(job.specs):
@@ -438,7 +435,7 @@ class StudyRunner:
                                "correction": spec.correction, "member": spec.member},
                 "backend": self.backend, "config_json": self.config.to_json(), "seed": spec.seed,
                 "doors_i": i, "doors_j": j,
-                "advisor_ids_json": [advisor_ids[key] for key in spec.advisors],
+                "advisor_ids_json": [advisor_ids[spec.advisor_study][key] for key in spec.advisors],
                 "rho": spec.rho, "correction": spec.correction, "episodes": spec.episodes,
                 "code_version": self.version, "wall_s": wall,
             }
