@@ -267,11 +267,11 @@ def _draw(study: _Study, out: Path, optimal_return, smoothing: int | None, boot:
     if optimal_return is not None:
         optimal = {k: np.array([optimal_return((r["doors_i"], r["doors_j"])) for r in c.runs])
                    for k, c in usable.items()}
-    if optimal_return is not None and all(np.all(v > worst) for v in optimal.values()):  # else no scale
-        figures.plot_normalised({k: c.episodes["return"] for k, c in usable.items()}, optimal,
-                                out / f"{study.slug}_normalised.png", f"{title}: normalised score",
-                                smoothing=window, worst=worst, **fig_boot)
-        names.append(f"{study.slug}_normalised.png")
+        if all(np.all(v > worst) for v in optimal.values()):  # else the score has no scale
+            figures.plot_normalised({k: c.episodes["return"] for k, c in usable.items()}, optimal,
+                                    out / f"{study.slug}_normalised.png", f"{title}: normalised score",
+                                    smoothing=window, worst=worst, **fig_boot)
+            names.append(f"{study.slug}_normalised.png")
     figures.plot_curves({k: c.episodes["bumps"] for k, c in usable.items()},
                         out / f"{study.slug}_bumps.png", f"{title}: moves into a wall",
                         ylabel="wall bumps per episode", smoothing=window, **fig_boot)

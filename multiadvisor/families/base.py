@@ -168,10 +168,9 @@ def _import_family(spec: str) -> TaskFamily:
     made = value() if isinstance(value, type) and issubclass(value, TaskFamily) else value
     if not isinstance(made, TaskFamily):
         raise ValueError(f"{spec!r} is {type(made).__name__}, not a TaskFamily (subclass)")
-    if made.name not in _INSTANCES:
+    if made.name not in _INSTANCES:  # a second import of the same name keeps the first instance
         register_family(made, replace=True)
-        _INSTANCES[made.name] = made
-    return _INSTANCES[made.name]
+    return get_family(made.name)
 
 
 def family_names() -> list[str]:
