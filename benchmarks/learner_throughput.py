@@ -10,10 +10,14 @@ Measured, each after a warm-up call that compiles:
   the fused training loop (``train.make_trainer(...).run_chunk``, environment and acting
   included) for one agent and for K = 4 agents vmapped: seconds per environment step, per
   agent for K = 4;
-- tabular backend: the fused loop for K = 1, 16 and 64 vmapped agents, each on its own door
-  configuration (``five_rooms.all_params()`` sliced) with uniform advice: agent-steps per
-  second. With ``--devices 2`` the K = 64 batch is also split over two XLA CPU devices
-  (``jax.pmap`` over a leading axis of 2), so that both cores work at once.
+- tabular backend: the fused loop (``Trainer.run_chunk_batch``, the study runner's path: agents
+  vmapped in cache-sized groups) for K = 1, 16 and 64 agents, each on its own door
+  configuration (``five_rooms.all_params()`` sliced) with uniform advice, every replay buffer
+  full (20 000 random transitions: training's steady state from its 20 000th step on):
+  agent-steps per second. Also, for K = 64: one vmap over all 64 (no groups), and the run's
+  first steps from empty buffers (what sessions 1-2 measured; far faster, since a small
+  buffer stays in the caches). With ``--devices 2`` the K = 64 batch is also split over two
+  XLA CPU devices (``jax.pmap`` over a leading axis of 2), so that both cores work at once.
 
 Every figure is the median over ``--repeats`` timed calls. Timings on a shared machine are
 noisy: compare variants measured in the same run. The last line printed is one JSON object.
@@ -62,7 +66,7 @@ import jax.numpy as jnp  # noqa: E402
 
 from multiadvisor.envs import five_rooms  # noqa: E402
 from multiadvisor.learner import bdpi, train  # noqa: E402
-from multiadvisor.learner.buffer import Transitions, buffer_init  # noqa: E402
+from multiadvisor.learner.buffer import Transitions, buffer_add, buffer_init  # noqa: E402
 from multiadvisor.learner.config import BDPIConfig  # noqa: E402
 
 NUM_EPISODES = 1_000  # never reached in a benchmark: every agent stays active
@@ -114,7 +118,25 @@ def neural_learn_step(steps: int, repeats: int):
     return median / steps, [t / steps for t in times]
 
 
-def _trainer_setup(config: BDPIConfig, k: int, chunk_steps: int):
+def _fill(buffer, key):
+    """``buffer`` full of random Five Rooms transitions (reward -1, not terminated, the
+    advice the layout expects), written with ``buffer_add`` as training writes them."""
+    capacity = jax.tree_util.tree_leaves(buffer.data)[0].shape[0]
+    n_obs, n_act = five_rooms.N_CELLS, five_rooms.N_ACTIONS
+    k = jax.random.split(key, 3)
+    obs = jax.random.randint(k[0], (capacity,), 0, n_obs)
+    action = jax.random.randint(k[1], (capacity,), 0, n_act)
+    next_obs = jax.random.randint(k[2], (capacity,), 0, n_obs)
+    table = buffer.advice_table if buffer.advice_table is not None else train.uniform_advice(n_obs, n_act)
+
+    def add(b, t):
+        return buffer_add(b, Transitions(t[0], t[1], jnp.float32(five_rooms.STEP_REWARD), t[2], jnp.bool_(False),
+                                         table[t[0]])), None
+
+    return jax.lax.scan(add, buffer, (obs, action, next_obs))[0]
+
+
+def _trainer_setup(config: BDPIConfig, k: int, chunk_steps: int, full_buffer: bool = True):
     trainer = train.make_trainer(config, NUM_EPISODES, chunk_steps=chunk_steps)
     params = jax.tree_util.tree_map(lambda x: x[:k], five_rooms.all_params())
     advice = jnp.broadcast_to(
@@ -122,13 +144,18 @@ def _trainer_setup(config: BDPIConfig, k: int, chunk_steps: int):
     )
     keys = jax.random.split(jax.random.key(0), k)
     carry = jax.jit(jax.vmap(trainer.init))(keys, params, advice)
+    if full_buffer:
+        buffers = jax.jit(jax.vmap(_fill))(carry.buffer, jax.random.split(jax.random.key(7), k))
+        carry = carry._replace(buffer=buffers)
     return trainer, carry
 
 
-def fused_loop(config: BDPIConfig, k: int, chunk_steps: int, repeats: int):
-    """Seconds per call of ``run_chunk`` vmapped over ``k`` agents; returns (median, all)."""
-    trainer, carry = _trainer_setup(config, k, chunk_steps)
-    run = jax.jit(jax.vmap(trainer.run_chunk))
+def fused_loop(config: BDPIConfig, k: int, chunk_steps: int, repeats: int, full_buffer: bool = True,
+               group: int | None = None):
+    """Seconds per call of ``run_chunk_batch`` over ``k`` agents (``group``: as there, 0 = one
+    vmap); returns (median, all)."""
+    trainer, carry = _trainer_setup(config, k, chunk_steps, full_buffer)
+    run = jax.jit(lambda c: trainer.run_chunk_batch(c, group))
     median, times, _ = _timed(run, carry, repeats=repeats)
     return median, times
 
@@ -141,7 +168,7 @@ def fused_loop_devices(config: BDPIConfig, k: int, chunk_steps: int, repeats: in
         raise ValueError("k must be a multiple of the device count")
     trainer, carry = _trainer_setup(config, k, chunk_steps)
     split = jax.tree_util.tree_map(lambda x: x.reshape(devices, k // devices, *x.shape[1:]), carry)
-    run = jax.pmap(jax.vmap(trainer.run_chunk))
+    run = jax.pmap(trainer.run_chunk_batch)
     median, times, _ = _timed(run, split, repeats=repeats)
     return median, times
 
@@ -180,14 +207,22 @@ def main(args) -> None:
 
     tabular = BDPIConfig(backend="tabular")
     chunk = 250 if args.quick else 1_000
-    for k in (1, 16, 64):
-        med, times = fused_loop(tabular, k, chunk, repeats)
+    print(f"tabular: agents vmapped in groups of {train.default_group() or 'all'} (MULTIADVISOR_AGENT_GROUP)")
+    variants = [(f"K={k}, full buffers", f"tabular_agent_steps_per_s_k{k}", k, True, None) for k in (1, 16, 64)]
+    variants += [
+        ("K=64, full buffers, one vmap (no groups)", "tabular_agent_steps_per_s_k64_one_vmap", 64, True, 0),
+        ("K=64, from empty buffers", "tabular_agent_steps_per_s_k64_empty_buffers", 64, False, None),
+    ]
+    for label, name, k, full, group in variants:
+        med, times = fused_loop(tabular, k, chunk, repeats, full_buffer=full, group=group)
         rate = k * chunk / med
-        result[f"tabular_agent_steps_per_s_k{k}"] = rate
+        result[name] = rate
         print(
-            f"tabular fused loop, K={k}, chunk {chunk}: {rate:,.0f} agent-steps/s "
+            f"tabular fused loop, {label}, chunk {chunk}: {rate:,.0f} agent-steps/s "
             f"(median; {_fmt([k * chunk / t for t in times], digits=0)})"
         )
+    result["tabular_k64_groups_ratio"] = result["tabular_agent_steps_per_s_k64"] / result[
+        "tabular_agent_steps_per_s_k64_one_vmap"]
     if args.devices > 1:
         med, times = fused_loop_devices(tabular, 64, chunk, repeats, args.devices)
         rate = 64 * chunk / med

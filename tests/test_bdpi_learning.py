@@ -120,3 +120,45 @@ def test_rho_one_with_a_deterministic_distant_advisor_fires_no_fallback_but_stal
 def test_make_trainer_rejects_bad_episode_counts():
     with pytest.raises(ValueError, match="num_episodes"):
         make_trainer(BDPIConfig(), num_episodes=0)
+
+
+def test_grouped_batches_equal_one_vmap(short_trainer):
+    """``train_batch`` in groups (of 1 agent, and of 2), run one after another, gives the
+    numbers of one vmap over the batch."""
+    doors = [(12, 12), (0, 25), (20, 3), (5, 9)]
+    keys = jnp.stack([jax.random.key(k) for k in (7, 8, 9, 10)])
+    params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[five_rooms.make_params(d) for d in doors])
+    advice = jnp.stack([uniform_advice(five_rooms.N_CELLS, five_rooms.N_ACTIONS)] * 2
+                       + [jnp.asarray(_softened_oracle((0, 25), 0.5))] * 2)
+    want = jax.jit(jax.vmap(short_trainer.train))(keys, params, advice)
+    for group in (1, 3):  # 3 does not divide 4: groups of its largest divisor below 3, 2
+        got = jax.jit(lambda k, p, a: short_trainer.train_batch(k, p, a, group=group))(keys, params, advice)
+        for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+            np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+
+
+def test_agent_group_setting(monkeypatch):
+    from multiadvisor.learner.train import _group_width, default_group
+
+    assert [_group_width(64, 16), _group_width(24, 16), _group_width(7, 4), _group_width(8, 0)] == [16, 12, 1, 8]
+    monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "8")
+    assert default_group() == 8
+    for bad in ("eight", "-1"):
+        monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", bad)
+        with pytest.raises(ValueError, match="MULTIADVISOR_AGENT_GROUP"):
+            default_group()
+
+
+def test_an_advice_table_of_the_wrong_shape_is_refused(short_trainer):
+    with pytest.raises(ValueError, match=r"advice_table has shape \(812, 3\)"):
+        short_trainer.init(jax.random.key(0), five_rooms.make_params(TARGET), jnp.ones((812, 3)) / 3)
+
+
+def test_a_batch_of_one_equals_the_agent_alone(short_trainer):
+    """A run retried on its own (a batch of one) gets the numbers it gets in a batch."""
+    key, params = jax.random.key(7), five_rooms.make_params((12, 12))
+    advice = uniform_advice(five_rooms.N_CELLS, five_rooms.N_ACTIONS)
+    want = jax.jit(short_trainer.train)(key, params, advice)
+    got = jax.jit(short_trainer.train_batch)(key[None], jax.tree_util.tree_map(lambda x: x[None], params), advice[None])
+    for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+        np.testing.assert_array_equal(np.asarray(g)[0], np.asarray(w))

@@ -8,7 +8,7 @@ import numpy as np
 
 from multiadvisor.envs import five_rooms
 from multiadvisor.learner import bdpi
-from multiadvisor.learner.buffer import Transitions, buffer_add, buffer_init
+from multiadvisor.learner.buffer import Transitions, buffer_add, buffer_contents, buffer_init
 from multiadvisor.learner.config import BDPIConfig
 from multiadvisor.learner.generic import learn
 from multiadvisor.learner.train import make_trainer, uniform_advice
@@ -52,7 +52,8 @@ def test_vmapped_neural_agents_match_agents_alone_over_the_first_updates():
     single = jax.jit(trainer.run_chunk)
     for k in range(2):
         alone = single(trainer.init(keys[k], jax.tree_util.tree_map(lambda x: x[k], params), advice[k]))
-        np.testing.assert_array_equal(np.asarray(alone.buffer.data.action), np.asarray(batched.buffer.data.action)[k])
+        np.testing.assert_array_equal(np.asarray(buffer_contents(alone.buffer).action),
+                                      np.asarray(jax.vmap(buffer_contents)(batched.buffer).action)[k])
         for got, want in zip(jax.tree_util.tree_leaves(alone.agent.actor), jax.tree_util.tree_leaves(batched.agent.actor)):
             np.testing.assert_allclose(np.asarray(got), np.asarray(want)[k], rtol=1e-4, atol=1e-6)
     assert int(batched.buffer.size[0]) == 120  # 120 steps, learning from step 32 on

@@ -114,7 +114,7 @@ def _compiled(trainer) -> tuple[Callable, Callable, Callable]:
 
     return (
         jax.jit(jax.vmap(trainer.init)),
-        jax.jit(jax.vmap(trainer.run_chunk), donate_argnums=0),
+        jax.jit(trainer.run_chunk_batch, donate_argnums=0),  # vmapped in cache-sized groups
         jax.jit(jax.vmap(trainer.finished)),
     )
 

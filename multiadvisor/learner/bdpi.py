@@ -73,18 +73,16 @@ def update_critics(learner: Learner, critics: CriticState, batches: Transitions,
 
     def one_critic(q_a, q_b, opt_a, opt_b, batch):
         prepared = critic.prepare(batch.obs, batch.action)
+        b_next = None
         for _ in range(cfg.critic_iterations):  # unrolled at trace time: the swap is free
             q_a, q_b, opt_a, opt_b = q_b, q_a, opt_b, opt_a
+            # This Q^A is the previous iteration's Q^B, which that iteration did not fit:
+            # its values at s' are the ones computed there (same numbers, one lookup less).
+            a_next = critic.apply(q_a, batch.next_obs) if b_next is None else b_next
+            b_next = critic.apply(q_b, batch.next_obs)
             q_a_s = critic.apply(q_a, batch.obs)
             targets = equations.critic_target_rows(
-                q_a_s,
-                batch.action,
-                batch.reward,
-                critic.apply(q_a, batch.next_obs),
-                critic.apply(q_b, batch.next_obs),
-                batch.terminated,
-                cfg.critic_lr,
-                cfg.discount,
+                q_a_s, batch.action, batch.reward, a_next, b_next, batch.terminated, cfg.critic_lr, cfg.discount
             )
             extra = {"current_rows": q_a_s} if stacked else {}  # the table's fit reuses Q^A(s, .)
             q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared, **extra)

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from . import equations
 from .bdpi import AgentState, Learner, init_agent, learn_step, make_learner
-from .buffer import ReplayBuffer, Transitions, buffer_add, buffer_init
+from .buffer import ReplayBuffer, Transitions, buffer_add, buffer_init, buffer_init_indexed, packable
 from .config import BDPIConfig
 
 
@@ -107,16 +107,24 @@ class Trainer:
         obs, env_state = self.env.reset(k_reset, env_params)
         cfg = self.learner.config
         zero = jnp.int32(0)
+        advice_table = jnp.asarray(advice_table, jnp.float32)
+        expected = (self.env.num_observations, self.env.num_actions)
+        if advice_table.shape != expected:
+            raise ValueError(f"advice_table has shape {advice_table.shape}; this environment needs {expected}")
+        if packable(self.env.num_observations, self.env.num_actions):  # the advice is advice_table[s]
+            buffer = buffer_init_indexed(cfg.buffer_size, advice_table)
+        else:
+            buffer = buffer_init(cfg.buffer_size, self.env.num_actions)
         return Carry(
             agent=init_agent(self.learner, k_agent),
-            buffer=buffer_init(cfg.buffer_size, self.env.num_actions),
+            buffer=buffer,
             env_state=env_state,
             obs=obs,
             key=key,
             counters=Counters(zero, zero, jnp.float32(0.0), zero, zero, zero, zero),
             log=_log_init(self.num_episodes),
             env_params=env_params,
-            advice_table=jnp.asarray(advice_table, jnp.float32),
+            advice_table=advice_table,
         )
 
     def step(self, carry: Carry) -> Carry:
@@ -183,12 +191,66 @@ class Trainer:
     def result(carry: Carry) -> tuple[AgentState, EpisodeLog]:
         return carry.agent, carry.log
 
+    # -- many agents ---------------------------------------------------------------------
+    def run_chunk_batch(self, carry: Carry, group: int | None = None) -> Carry:
+        """``run_chunk`` for a batch of agents (leading axis of every leaf), vmapped in groups of
+        at most ``group`` agents that run one after another (``lax.map``). On a CPU a group's
+        tables and buffers stay in the caches for its whole chunk, where one vmapped batch of
+        64 sweeps 25 MB every step: 2-3x the agent-steps/s (docs/performance.md). ``None``:
+        ``default_group()``. Same numbers as one vmap: agents never interact."""
+        size = jax.tree_util.tree_leaves(carry.counters)[0].shape[0]
+        width = _group_width(size, default_group() if group is None else group)
+        if width == 1:  # each agent alone: a vmap of one agent compiles to other roundings
+            return jax.lax.map(self.run_chunk, carry)
+        if width >= size:
+            return jax.vmap(self.run_chunk)(carry)
+        grouped = jax.tree_util.tree_map(lambda x: x.reshape(size // width, width, *x.shape[1:]), carry)
+        out = jax.lax.map(jax.vmap(self.run_chunk), grouped)
+        return jax.tree_util.tree_map(lambda x: x.reshape(size, *x.shape[2:]), out)
+
+    def train_batch(self, keys: jax.Array, env_params, advice_tables: jax.Array, group: int | None = None):
+        """``train`` for a batch of agents (one key, parameter set and advice table each),
+        grouped as in ``run_chunk_batch``; the same results as ``jax.vmap(train)``."""
+        carry = jax.lax.while_loop(
+            lambda c: ~jnp.all(self.finished(c)),
+            lambda c: self.run_chunk_batch(c, group),
+            jax.vmap(self.init)(keys, env_params, advice_tables),
+        )
+        return self.result(carry)
+
     # -- the pure whole run -------------------------------------------------------------
     def train(self, key: jax.Array, env_params, advice_table: jax.Array) -> tuple[AgentState, EpisodeLog]:
         carry = jax.lax.while_loop(
             lambda c: ~self.finished(c), self.run_chunk, self.init(key, env_params, advice_table)
         )
         return self.result(carry)
+
+
+DEFAULT_CPU_GROUP = 16  # K = 64 at a full buffer: groups of 8-16 fastest (docs/performance.md)
+
+
+def default_group() -> int:
+    """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else 16 on a CPU; on an
+    accelerator one vmap over the whole batch (0 = no grouping)."""
+    import os
+
+    value = os.environ.get("MULTIADVISOR_AGENT_GROUP")
+    if value is not None:
+        try:
+            group = int(value)
+        except ValueError:
+            raise ValueError(f"MULTIADVISOR_AGENT_GROUP must be an integer, got {value!r}") from None
+        if group < 0:
+            raise ValueError(f"MULTIADVISOR_AGENT_GROUP must be 0 (no grouping) or positive, got {group}")
+        return group
+    return DEFAULT_CPU_GROUP if jax.default_backend() == "cpu" else 0
+
+
+def _group_width(size: int, group: int) -> int:
+    """The largest divisor of ``size`` that is at most ``group`` (``size`` when ``group`` is 0)."""
+    if group <= 0 or group >= size:
+        return size
+    return max(d for d in range(1, group + 1) if size % d == 0)
 
 
 def make_trainer(
