@@ -59,11 +59,36 @@ def test_vmapped_neural_agents_match_agents_alone_over_the_first_updates():
     assert int(batched.buffer.size[0]) == 120  # 120 steps, learning from step 32 on
 
 
+# Reduced for Five Rooms: 2 critics x 1 Clipped-DQN iteration x 2 Adam steps (lr 1e-3), 64 tanh
+# units, batch 64, buffer 5 000, actor lambda 0.02, discount 0.98 (docs/learner.md: at the
+# paper's 0.999 the critics' shared hidden biases saturate every tanh unit within 20 episodes
+# and the critics become constant over the states).
+FIVE_ROOMS = BDPIConfig(backend="neural", num_critics=2, critic_iterations=1, gradient_steps=2, hidden_units=64,
+                        batch_size=64, buffer_size=5000, adam_lr=1e-3, actor_lr=0.02, discount=0.98)
+
+
+def test_reduced_neural_configuration_learns_the_original_five_rooms():
+    """Seeds 0-2 vmapped, 100 episodes (about 80 s here). An agent has learned when at least 15
+    of its last 20 episodes return 40 or more (the goal within 61 steps; optimum 46, a
+    random walk: -500). Of seeds 0-5 on the development machine, five learned and seed 5 never
+    did; on another CPU the float roundings, hence the trajectories, may differ, so two of the
+    three must learn and all three must reach the goal."""
+    episodes, seeds = 100, (0, 1, 2)
+    trainer = make_trainer(FIVE_ROOMS, num_episodes=episodes)
+    params = jax.tree_util.tree_map(lambda x: jnp.stack([x] * len(seeds)), five_rooms.make_params((12, 12)))
+    keys = jnp.stack([jax.random.key(s) for s in seeds])
+    advice = jnp.broadcast_to(uniform_advice(812, 4), (len(seeds), 812, 4))
+    _, log = jax.jit(jax.vmap(trainer.train))(keys, params, advice)
+    returns = np.asarray(log.returns)
+    assert np.all(returns.max(axis=1) > -500), returns.max(axis=1)
+    learned = (returns[:, -20:] >= 40).sum(axis=1) >= 15
+    assert learned.sum() >= 2, returns[:, -20:]
+
+
 def test_reduced_neural_configuration_learns_frozen_lake():
-    """4 critics x 2 iterations x 4 Adam steps (lr 1e-3), 32 hidden units, batch 32: the
-    suite cannot afford neural BDPI on Five Rooms (reduced configurations tried there did not
-    reach the goal within 60 episodes, docs/learner.md), so it learns FrozenLake 4x4, where a
-    random policy reaches the goal in about 1.5% of the episodes."""
+    """4 critics x 2 iterations x 4 Adam steps (lr 1e-3), 32 hidden units, batch 32, through
+    ``learn`` (Python stepping): FrozenLake 4x4, where a random policy reaches the goal in
+    about 1.5% of the episodes."""
     env = gymnasium.make("FrozenLake-v1", is_slippery=False)
     config = BDPIConfig(backend="neural", num_critics=4, critic_iterations=2, gradient_steps=4, hidden_units=32,
                         batch_size=32, buffer_size=2000, adam_lr=1e-3)
