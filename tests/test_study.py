@@ -195,3 +195,43 @@ def test_shrinking_batches_change_no_result():
         np.testing.assert_array_equal(np.asarray(a.actor), np.asarray(b.actor))
     # the three oracle-advised agents finished before the unadvised one: the batch did shrink
     assert logs[0]["env_steps"][-1] > max(log["env_steps"][-1] for log in logs[1:])
+
+
+def test_progress_bar_ends_at_its_total_when_a_batch_fails(tmp_path, monkeypatch):
+    """A batch that fails halfway is rerun one run at a time: the bar counts the rerun as
+    more work (its total grows by what the failed attempt reported) and ends exactly full."""
+    from multiadvisor.experiments import runner as runner_module
+    from multiadvisor.experiments.executors import BatchOutcome, LocalExecutor
+
+    class Bar:
+        def __init__(self, total):
+            self.total, self.n, self.closed = total, 0, False
+
+        def update(self, n):
+            self.n += n
+
+        def refresh(self):
+            pass
+
+        def close(self):
+            self.closed = True
+
+    bars = []
+    monkeypatch.setattr(runner_module, "_progress_bar", lambda enabled, total, desc: bars.append(Bar(total)) or bars[-1])
+
+    class HalfwayFailing(LocalExecutor):
+        def run(self, jobs, on_progress=None):
+            for index, job in enumerate(jobs):
+                if len(job.specs) > 1:
+                    on_progress(job.episodes // 2)
+                    yield index, BatchOutcome(None, None, "RuntimeError: lost halfway", 0.0)
+                else:
+                    yield from ((index, o) for _, o in super().run([job], on_progress))
+
+    with StudyRunner(tmp_path / "bar.sqlite", "smoke", seed=4, progress=True, executor=HalfwayFailing()) as runner:
+        runner.run_pool()
+    (bar,) = bars
+    planned = SMOKE.pool_size * SMOKE.pool_episodes
+    assert bar.closed and bar.n == bar.total == planned + planned // 2
+    with sqlite3.connect(tmp_path / "bar.sqlite") as conn:
+        assert {s for (s,) in conn.execute("SELECT status FROM runs")} == {"done"}

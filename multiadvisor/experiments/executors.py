@@ -13,6 +13,10 @@ driver loses at most the jobs in flight.
 A job whose computation raises comes back with ``error`` set (a run that fails for its own
 reason); the runner then reruns its runs one by one, so only the failing run is recorded as
 failed and the study goes on.
+
+An executor's ``run(jobs, on_progress)`` calls ``on_progress(episodes)`` for a job only after
+yielding the previous outcome and before yielding that job's own (the local one as the job
+trains, Ray's once it ends), so the runner can tell which job the episodes belong to.
 """
 
 from __future__ import annotations

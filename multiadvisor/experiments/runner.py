@@ -343,14 +343,26 @@ class StudyRunner:
                                 desc=f"{study} ({len(missing)} of {len(specs)} runs)")
         try:
             jobs = self._jobs(missing)
+            # Both executors report a job's episodes after the previous outcome and before its
+            # own, so what arrives between two outcomes belongs to the second.
+            spent = [0]
+
+            def progress(episodes: int) -> None:
+                spent[0] += episodes
+                bar.update(episodes)
+
             while jobs:
                 retry = []
-                for index, outcome in self.executor.run(jobs, bar.update):
-                    job = jobs[index]
+                for index, outcome in self.executor.run(jobs, progress):
+                    job, done_for_job, spent[0] = jobs[index], spent[0], 0
                     if outcome.error is not None and len(job.specs) > 1:  # find the failing run
                         retry.extend(dataclasses.replace(job, specs=(spec,), advice=job.advice[k:k + 1], batch_size=1)
                                      for k, spec in enumerate(job.specs))
+                        bar.total += done_for_job  # those episodes are trained again, one run at a time
+                        bar.refresh()
                         continue
+                    if outcome.error is not None:
+                        bar.update(job.episodes - done_for_job)  # a failed run is finished too
                     self._record(study, study_id, job, outcome)
                 jobs = retry
         finally:
