@@ -123,24 +123,26 @@ def test_make_trainer_rejects_bad_episode_counts():
 
 
 def test_grouped_batches_equal_one_vmap(short_trainer):
-    """``train_batch`` in groups (of 1 agent, and of 2), run one after another, gives the
-    numbers of one vmap over the batch."""
-    doors = [(12, 12), (0, 25), (20, 3), (5, 9)]
-    keys = jnp.stack([jax.random.key(k) for k in (7, 8, 9, 10)])
+    """``train_batch`` in groups run one after another (of 1 agent; of 2, the last padded with
+    a copy) gives the numbers of one vmap over the batch."""
+    doors = [(12, 12), (0, 25), (20, 3), (5, 9), (25, 0)]
+    keys = jnp.stack([jax.random.key(k) for k in (7, 8, 9, 10, 11)])
     params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[five_rooms.make_params(d) for d in doors])
     advice = jnp.stack([uniform_advice(five_rooms.N_CELLS, five_rooms.N_ACTIONS)] * 2
-                       + [jnp.asarray(_softened_oracle((0, 25), 0.5))] * 2)
+                       + [jnp.asarray(_softened_oracle((0, 25), 0.5))] * 3)
     want = jax.jit(jax.vmap(short_trainer.train))(keys, params, advice)
-    for group in (1, 3):  # 3 does not divide 4: groups of its largest divisor below 3, 2
+    for group in (1, 2):  # 5 agents in groups of 2: three groups, one padding agent
         got = jax.jit(lambda k, p, a: short_trainer.train_batch(k, p, a, group=group))(keys, params, advice)
         for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+            assert g.shape == w.shape
             np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
 
 
 def test_agent_group_setting(monkeypatch):
-    from multiadvisor.learner.train import _group_width, default_group
+    from multiadvisor.learner.train import _group_shape, default_group
 
-    assert [_group_width(64, 16), _group_width(24, 16), _group_width(7, 4), _group_width(8, 0)] == [16, 12, 1, 8]
+    shapes = [_group_shape(64, 16), _group_shape(59, 16), _group_shape(17, 16), _group_shape(7, 1), _group_shape(8, 0)]
+    assert shapes == [(4, 16), (4, 15), (2, 9), (7, 1), (1, 8)]
     monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "8")
     assert default_group() == 8
     for bad in ("eight", "-1"):

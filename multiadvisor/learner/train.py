@@ -197,16 +197,24 @@ class Trainer:
         at most ``group`` agents that run one after another (``lax.map``). On a CPU a group's
         tables and buffers stay in the caches for its whole chunk, where one vmapped batch of
         64 sweeps 25 MB every step: 2-3x the agent-steps/s (docs/performance.md). ``None``:
-        ``default_group()``. Same numbers as one vmap: agents never interact."""
+        ``default_group()``. The groups are of equal width; a batch that does not split evenly
+        is padded with copies of its last agent, computed and dropped (at most one agent a
+        group). Same numbers as one vmap: agents never interact."""
         size = jax.tree_util.tree_leaves(carry.counters)[0].shape[0]
-        width = _group_width(size, default_group() if group is None else group)
+        groups, width = _group_shape(size, default_group() if group is None else group)
         if width == 1:  # each agent alone: a vmap of one agent compiles to other roundings
             return jax.lax.map(self.run_chunk, carry)
-        if width >= size:
+        if groups == 1:
             return jax.vmap(self.run_chunk)(carry)
-        grouped = jax.tree_util.tree_map(lambda x: x.reshape(size // width, width, *x.shape[1:]), carry)
-        out = jax.lax.map(jax.vmap(self.run_chunk), grouped)
-        return jax.tree_util.tree_map(lambda x: x.reshape(size, *x.shape[2:]), out)
+        pad = groups * width - size
+
+        def split(x):
+            if pad:
+                x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])
+            return x.reshape(groups, width, *x.shape[1:])
+
+        out = jax.lax.map(jax.vmap(self.run_chunk), jax.tree_util.tree_map(split, carry))
+        return jax.tree_util.tree_map(lambda x: x.reshape(groups * width, *x.shape[2:])[:size], out)
 
     def train_batch(self, keys: jax.Array, env_params, advice_tables: jax.Array, group: int | None = None):
         """``train`` for a batch of agents (one key, parameter set and advice table each),
@@ -246,11 +254,13 @@ def default_group() -> int:
     return DEFAULT_CPU_GROUP if jax.default_backend() == "cpu" else 0
 
 
-def _group_width(size: int, group: int) -> int:
-    """The largest divisor of ``size`` that is at most ``group`` (``size`` when ``group`` is 0)."""
+def _group_shape(size: int, group: int) -> tuple[int, int]:
+    """(groups, width): the fewest groups of at most ``group`` agents that hold ``size``, all
+    of one width (one group when ``group`` is 0)."""
     if group <= 0 or group >= size:
-        return size
-    return max(d for d in range(1, group + 1) if size % d == 0)
+        return 1, size
+    groups = -(-size // group)
+    return groups, -(-size // groups)
 
 
 def make_trainer(
