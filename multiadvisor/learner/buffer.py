@@ -71,7 +71,8 @@ def buffer_init(capacity: int, num_actions: int, obs_shape: tuple[int, ...] = ()
 
 def buffer_init_indexed(capacity: int, advice_table: jax.Array) -> ReplayBuffer:
     """The indexed layout for index observations and a fixed advice table (S, A); transitions
-    added must carry ``advice_table[obs]`` as their advice (the fused loop's do)."""
+    added must carry ``advice_table[obs]`` as their advice, as the fused loop's do (the
+    advice field is not stored)."""
     num_observations, num_actions = advice_table.shape
     if not packable(num_observations, num_actions):
         raise ValueError(f"{num_observations} observations x {num_actions} actions do not fit the packed layout")
@@ -87,8 +88,7 @@ def _layout(advice_table: jax.Array) -> tuple[int, int]:
 
 def _pack(transition: Transitions, advice_table: jax.Array) -> PackedTransitions:
     obs_bits, action_bits = _layout(advice_table)
-    obs = jnp.asarray(transition.obs, jnp.int32)
-    code = obs
+    code = jnp.asarray(transition.obs, jnp.int32)
     code = (code << action_bits) | jnp.asarray(transition.action, jnp.int32)
     code = (code << obs_bits) | jnp.asarray(transition.next_obs, jnp.int32)
     code = (code << 1) | jnp.asarray(transition.terminated, jnp.int32)
