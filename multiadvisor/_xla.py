@@ -44,3 +44,20 @@ def configure_compilation_cache() -> None:
         jax.config.update(
             "jax_persistent_cache_min_compile_time_secs", float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"])
         )
+
+
+def unroll_threefry_on_cpu() -> None:
+    """Lowers JAX's threefry PRNG on the CPU with its 20 rounds unrolled, as JAX does on other
+    platforms, instead of a 5-step loop: the same bits (a test compares them), XLA fuses the
+    rounds, and the 2 048 batch indices of a tabular step cost 2-3 us instead of 10
+    (docs/performance.md). Uses JAX internals; if they moved, nothing changes. Skipped with
+    ``MULTIADVISOR_KEEP_XLA_FLAGS=1``."""
+    if os.environ.get("MULTIADVISOR_KEEP_XLA_FLAGS") == "1":
+        return
+    try:
+        from jax._src.interpreters import mlir
+        from jax._src.random import threefry2x32 as threefry
+
+        mlir.register_lowering(threefry.threefry2x32_p, threefry._threefry2x32_lowering_rule, platform="cpu")
+    except (ImportError, AttributeError):  # another JAX: its own lowering stays
+        pass

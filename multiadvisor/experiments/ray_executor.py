@@ -36,7 +36,7 @@ INSTALL_HINT = "--executor ray needs Ray: pip install 'multiadvisor[ray]'"
 #: environment variables of the driver that workers get too (when set): they decide how
 #: JAX computes, and so the numbers. JAX_PLATFORMS is left out when tasks ask for GPUs.
 FORWARDED_ENV = ("JAX_PLATFORMS", "XLA_FLAGS", "JAX_ENABLE_X64", "JAX_DEFAULT_MATMUL_PRECISION",
-                 "MULTIADVISOR_KEEP_XLA_FLAGS", "MULTIADVISOR_JAX_CACHE")
+                 "MULTIADVISOR_KEEP_XLA_FLAGS", "MULTIADVISOR_JAX_CACHE", "MULTIADVISOR_AGENT_GROUP")
 
 MIB = 2 ** 20
 
