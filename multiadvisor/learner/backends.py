@@ -31,6 +31,30 @@ import optax
 from . import adam, equations
 
 
+from jax import custom_batching
+
+
+@custom_batching.custom_vmap
+def _rows(table, index):
+    """``table[index]``; vmapped over agents, the agents' tables are addressed as one flat
+    table (agent k's rows offset by k N) instead of the batched gather that XLA's CPU
+    backend feeds with concatenated (agent, row) index pairs: same values, 1.03-1.34x in
+    the fused loop (docs/performance.md)."""
+    return table[index]
+
+
+@_rows.def_vmap
+def _rows_vmap(axis_size, in_batched, table, index):
+    table_batched, index_batched = in_batched
+    if not table_batched:
+        return _rows(table, index), index_batched
+    if not index_batched:
+        index = jnp.broadcast_to(index, (axis_size, *index.shape))
+    n = table.shape[1]
+    offset = (jnp.arange(axis_size, dtype=index.dtype) * n).reshape((axis_size,) + (1,) * (index.ndim - 1))
+    return _rows(table.reshape(axis_size * n, *table.shape[2:]), index + offset), True
+
+
 def duplicate_weights(keys: jax.Array, size: int) -> jax.Array:
     """1 / (number of batch entries sharing each entry's key): weights that turn a
     scatter-add of (target - current) into a write of the mean target."""
@@ -95,7 +119,7 @@ class StackedTabularCritic:
         return obs + self.single.num_states * jnp.arange(self.num_critics, dtype=obs.dtype)[:, None]
 
     def apply(self, params, obs):
-        return params.reshape(-1, self.single.num_actions)[self._rows(obs)]
+        return _rows(params.reshape(-1, self.single.num_actions), self._rows(obs))
 
     def prepare(self, obs, action):
         keys = (self._rows(obs) * self.single.num_actions + action).reshape(-1)
