@@ -27,15 +27,13 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import optax
+from jax import custom_batching
 
 from . import adam, equations
 
 
-from jax import custom_batching
-
-
 @custom_batching.custom_vmap
-def _rows(table, index):
+def _gather_rows(table, index):
     """``table[index]``; vmapped over agents, the agents' tables are addressed as one flat
     table (agent k's rows offset by k N) instead of the batched gather that XLA's CPU
     backend feeds with concatenated (agent, row) index pairs: same values, 1.03-1.34x in
@@ -43,16 +41,16 @@ def _rows(table, index):
     return table[index]
 
 
-@_rows.def_vmap
-def _rows_vmap(axis_size, in_batched, table, index):
+@_gather_rows.def_vmap
+def _gather_rows_vmap(axis_size, in_batched, table, index):
     table_batched, index_batched = in_batched
     if not table_batched:
-        return _rows(table, index), index_batched
+        return _gather_rows(table, index), index_batched
     if not index_batched:
         index = jnp.broadcast_to(index, (axis_size, *index.shape))
     n = table.shape[1]
     offset = (jnp.arange(axis_size, dtype=index.dtype) * n).reshape((axis_size,) + (1,) * (index.ndim - 1))
-    return _rows(table.reshape(axis_size * n, *table.shape[2:]), index + offset), True
+    return _gather_rows(table.reshape(axis_size * n, *table.shape[2:]), index + offset), True
 
 
 def duplicate_weights(keys: jax.Array, size: int) -> jax.Array:
@@ -119,7 +117,7 @@ class StackedTabularCritic:
         return obs + self.single.num_states * jnp.arange(self.num_critics, dtype=obs.dtype)[:, None]
 
     def apply(self, params, obs):
-        return _rows(params.reshape(-1, self.single.num_actions), self._rows(obs))
+        return _gather_rows(params.reshape(-1, self.single.num_actions), self._rows(obs))
 
     def prepare(self, obs, action):
         keys = (self._rows(obs) * self.single.num_actions + action).reshape(-1)

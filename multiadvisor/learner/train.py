@@ -13,6 +13,7 @@ batch of agents gives the same results as each agent alone.
 from __future__ import annotations
 
 import dataclasses
+import os
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -240,8 +241,6 @@ DEFAULT_CPU_GROUP = 16  # K = 64 at a full buffer: groups of 8-16 fastest (docs/
 def default_group() -> int:
     """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else 16 on a CPU; on an
     accelerator one vmap over the whole batch (0 = no grouping)."""
-    import os
-
     value = os.environ.get("MULTIADVISOR_AGENT_GROUP")
     if value is not None:
         try:
