@@ -27,37 +27,15 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import optax
-from jax import custom_batching
-
 from . import adam, equations
-
-
-@custom_batching.custom_vmap
-def _gather_rows(table, index):
-    """``table[index]``; vmapped over agents, the agents' tables are addressed as one flat
-    table (agent k's rows offset by k N) instead of the batched gather that XLA's CPU
-    backend feeds with concatenated (agent, row) index pairs: same values, 1.03-1.34x in
-    the fused loop (docs/performance.md)."""
-    return table[index]
-
-
-@_gather_rows.def_vmap
-def _gather_rows_vmap(axis_size, in_batched, table, index):
-    table_batched, index_batched = in_batched
-    if not table_batched:
-        return _gather_rows(table, index), index_batched
-    if not index_batched:
-        index = jnp.broadcast_to(index, (axis_size, *index.shape))
-    n = table.shape[1]
-    offset = (jnp.arange(axis_size, dtype=index.dtype) * n).reshape((axis_size,) + (1,) * (index.ndim - 1))
-    return _gather_rows(table.reshape(axis_size * n, *table.shape[2:]), index + offset), True
+from .flat import gather_rows, scatter_add_rows
 
 
 def duplicate_weights(keys: jax.Array, size: int) -> jax.Array:
     """1 / (number of batch entries sharing each entry's key): weights that turn a
     scatter-add of (target - current) into a write of the mean target."""
-    counts = jnp.zeros(size, jnp.float32).at[keys].add(1.0)
-    return 1.0 / counts[keys]
+    counts = scatter_add_rows(jnp.zeros(size, jnp.float32), keys, jnp.ones(keys.shape, jnp.float32))
+    return 1.0 / gather_rows(counts, keys)
 
 
 def _write_mean(flat_table: jax.Array, keys: jax.Array, values: jax.Array, weights: jax.Array, active,
@@ -65,9 +43,9 @@ def _write_mean(flat_table: jax.Array, keys: jax.Array, values: jax.Array, weigh
     """Writes ``values`` at ``keys`` of a flat table; keys that repeat get the mean of their
     values. ``current``: ``flat_table[keys]`` when the caller has it. An exact no-op when not
     ``active`` (the indices fall out of range and drop)."""
-    delta = (values - (flat_table[keys] if current is None else current)) * weights
+    delta = (values - (gather_rows(flat_table, keys) if current is None else current)) * weights
     index = jnp.where(active, keys, flat_table.size)
-    return flat_table.at[index].add(delta, mode="drop")
+    return scatter_add_rows(flat_table, index, delta)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,7 +63,7 @@ class TabularCritic:
         return table, ()
 
     def apply(self, params, obs):
-        return params[obs]
+        return gather_rows(params, obs)
 
     def prepare(self, obs, action):
         """Per-batch data shared by the N_t fits on one batch: entry keys and duplicate weights."""
@@ -117,19 +95,22 @@ class StackedTabularCritic:
         return obs + self.single.num_states * jnp.arange(self.num_critics, dtype=obs.dtype)[:, None]
 
     def apply(self, params, obs):
-        return _gather_rows(params.reshape(-1, self.single.num_actions), self._rows(obs))
+        return gather_rows(params.reshape(-1, self.single.num_actions), self._rows(obs))
 
     def prepare(self, obs, action):
         keys = (self._rows(obs) * self.single.num_actions + action).reshape(-1)
         return keys, duplicate_weights(keys, self.num_critics * self.single.num_states * self.single.num_actions)
 
-    def fit(self, params, opt_state, obs, action, targets, active, prepared, current_rows=None):
-        """``current_rows``: Q(s, .) of the batch under ``params`` when the caller has them
-        (then the taken entries are picked from them, not gathered again)."""
+    def entries(self, params, obs, action):
+        """Q(s, a) of each critic's batch (obs, action: (N_c, B)): one scalar lookup each."""
+        keys = self._rows(obs) * self.single.num_actions + action
+        return gather_rows(params.reshape(-1), keys)
+
+    def fit_entries(self, params, opt_state, targets, current, active, prepared):
+        """Writes Eq. 1's targets (N_c, B) at the batch's entries, the mean where an entry
+        repeats; ``current``: those entries' values under ``params`` (``entries``)."""
         keys, weights = prepared
-        entry = equations.pick_actions(targets, action).reshape(-1)
-        current = None if current_rows is None else equations.pick_actions(current_rows, action).reshape(-1)
-        flat = _write_mean(params.reshape(-1), keys, entry, weights, active, current)
+        flat = _write_mean(params.reshape(-1), keys, targets.reshape(-1), weights, active, current.reshape(-1))
         return flat.reshape(params.shape), opt_state
 
 
@@ -148,17 +129,22 @@ class TabularActor:
         return jnp.full((self.num_states, self.num_actions), 1.0 / self.num_actions, jnp.float32), ()
 
     def apply(self, params, obs):
-        return params[obs]
+        return gather_rows(params, obs)
 
     def prepare(self, obs, action):
         del action
         return duplicate_weights(obs, self.num_states)
 
+    def prepare_stacked(self, obs):
+        """``prepare`` for N_c batches at once, obs (N_c, B): one count table of N_c S rows."""
+        rows = obs + self.num_states * jnp.arange(obs.shape[0], dtype=obs.dtype)[:, None]
+        return duplicate_weights(rows.reshape(-1), obs.shape[0] * self.num_states).reshape(obs.shape)
+
     def fit(self, params, opt_state, obs, action, targets, active, prepared):
         del action
         rows = targets / jnp.sum(targets, axis=-1, keepdims=True)
-        delta = (rows - params[obs]) * prepared[:, None]
-        return params.at[jnp.where(active, obs, self.num_states)].add(delta, mode="drop"), opt_state
+        delta = (rows - gather_rows(params, obs)) * prepared[:, None]
+        return scatter_add_rows(params, jnp.where(active, obs, self.num_states), delta), opt_state
 
 
 def _glorot(key, fan_in: int, fan_out: int) -> jax.Array:

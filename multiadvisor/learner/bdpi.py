@@ -65,27 +65,43 @@ def init_agent(learner: Learner, key: jax.Array) -> AgentState:
 def update_critics(learner: Learner, critics: CriticState, batches: Transitions, active) -> CriticState:
     """N_t Clipped-DQN iterations (Eq. 1) for every critic on its own batch: vmapped over
     the critics, or, for an approximator that can treat all critics as one (``stacked``:
-    the tabular one), on the stacked critics directly."""
+    the tabular one), on the stacked critics directly.
+
+    An approximator with ``entries``/``fit_entries`` (the tables) reads and writes only the
+    entries Eq. 1 needs: Q^A(s, a), and in the last iteration Q^B(s', argmax Q^A(s', .)),
+    not whole rows; the others fit full target rows (the current values for the actions not
+    taken, SPEC.md section 2)."""
     cfg, critic = learner.config, learner.critic
     stacked = hasattr(critic, "stacked")
     if stacked:
         critic = critic.stacked(cfg.num_critics)
+    entrywise = hasattr(critic, "fit_entries")
 
     def one_critic(q_a, q_b, opt_a, opt_b, batch):
         prepared = critic.prepare(batch.obs, batch.action)
         b_next = None
-        for _ in range(cfg.critic_iterations):  # unrolled at trace time: the swap is free
+        for iteration in range(cfg.critic_iterations):  # unrolled at trace time: the swap is free
             q_a, q_b, opt_a, opt_b = q_b, q_a, opt_b, opt_a
             # This Q^A is the previous iteration's Q^B, which that iteration did not fit:
             # its values at s' are the ones computed there (same numbers, one lookup less).
             a_next = critic.apply(q_a, batch.next_obs) if b_next is None else b_next
-            b_next = critic.apply(q_b, batch.next_obs)
-            q_a_s = critic.apply(q_a, batch.obs)
-            targets = equations.critic_target_rows(
-                q_a_s, batch.action, batch.reward, a_next, b_next, batch.terminated, cfg.critic_lr, cfg.discount
-            )
-            extra = {"current_rows": q_a_s} if stacked else {}  # the table's fit reuses Q^A(s, .)
-            q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared, **extra)
+            best = equations.argmax_actions(a_next)
+            if entrywise and iteration == cfg.critic_iterations - 1:  # no next iteration needs Q^B(s', .)
+                b_best = critic.entries(q_b, batch.next_obs, best)
+            else:
+                b_next = critic.apply(q_b, batch.next_obs)
+                b_best = equations.pick_actions(b_next, best)
+            next_value = equations.clipped_value(equations.pick_actions(a_next, best), b_best, batch.terminated)
+            if entrywise:
+                q_sa = critic.entries(q_a, batch.obs, batch.action)
+                target = equations.critic_target(q_sa, batch.reward, next_value, cfg.critic_lr, cfg.discount)
+                q_a, opt_a = critic.fit_entries(q_a, opt_a, target, q_sa, active, prepared)
+            else:
+                q_a_s = critic.apply(q_a, batch.obs)
+                q_sa = equations.pick_actions(q_a_s, batch.action)
+                target = equations.critic_target(q_sa, batch.reward, next_value, cfg.critic_lr, cfg.discount)
+                targets = equations.with_taken(q_a_s, batch.action, target)
+                q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared)
         return CriticState(q_a, q_b, opt_a, opt_b)
 
     if stacked:
@@ -102,27 +118,37 @@ def update_actor(
     because pi_L . pi_E was 0 (see ``equations.corrected_actor_target_safe``).
     """
     cfg, critic, actor = learner.config, learner.critic, learner.actor
+    if hasattr(critic, "stacked"):
+        # Tables: the actor's fits change neither the critics nor the batches, so every
+        # critic's greedy policy and duplicate weights are computed at once, outside the
+        # sequential updates (fewer, larger operations; the same numbers).
+        greedy_all = equations.greedy_policy(critic.stacked(cfg.num_critics).apply(agent.critics.q_a, batches.obs))
+        prepared_all = actor.prepare_stacked(batches.obs)
+    else:
+        greedy_all = prepared_all = None
 
     def one_update(carry, per_critic):
         params, opt = carry
-        q_a, batch = per_critic
+        q_a, greedy, prepared, batch = per_critic
+        if greedy is None:
+            greedy = equations.greedy_policy(critic.apply(q_a, batch.obs))
+        if prepared is None:
+            prepared = actor.prepare(batch.obs, batch.action)
         pi = actor.apply(params, batch.obs)
-        greedy = equations.greedy_policy(critic.apply(q_a, batch.obs))
         if correction:
             greedy, fell_back = equations.corrected_actor_target_safe(pi, greedy, batch.advice, cfg.correction_eps)
             fallbacks = jnp.sum(fell_back, dtype=jnp.int32)
         else:
             fallbacks = jnp.int32(0)
         targets = equations.actor_target(pi, greedy, cfg.actor_lr)
-        params, opt = actor.fit(params, opt, batch.obs, batch.action, targets, active, actor.prepare(batch.obs, batch.action))
+        params, opt = actor.fit(params, opt, batch.obs, batch.action, targets, active, prepared)
         return (params, opt), fallbacks
 
     # Unrolled for tables (1.06-1.28x in the fused loop, same numbers); a network's fit is
     # large enough that unrolling would only multiply its compile time.
     unroll = cfg.backend == "tabular"
-    (params, opt), fallbacks = jax.lax.scan(
-        one_update, (agent.actor, agent.actor_opt), (agent.critics.q_a, batches), unroll=unroll
-    )
+    per_critic = (agent.critics.q_a, greedy_all, prepared_all, batches)
+    (params, opt), fallbacks = jax.lax.scan(one_update, (agent.actor, agent.actor_opt), per_critic, unroll=unroll)
     return agent._replace(actor=params, actor_opt=opt), jnp.where(active, jnp.sum(fallbacks), 0)
 
 

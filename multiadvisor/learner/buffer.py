@@ -21,6 +21,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .flat import gather_rows
+
 
 class Transitions(NamedTuple):
     """A batch (or the buffer's storage) of experience tuples, leading axis = transitions."""
@@ -104,7 +106,7 @@ def _unpack(packed: PackedTransitions, advice_table: jax.Array) -> Transitions:
     code = code >> obs_bits
     action = code & ((1 << action_bits) - 1)
     obs = code >> action_bits
-    return Transitions(obs, action, packed.reward, next_obs, terminated, advice_table[obs])
+    return Transitions(obs, action, packed.reward, next_obs, terminated, gather_rows(advice_table, obs))
 
 
 def buffer_add(buffer: ReplayBuffer, transition: Transitions, active=True) -> ReplayBuffer:
@@ -132,7 +134,7 @@ def buffer_sample(buffer: ReplayBuffer, key: jax.Array, shape: tuple[int, ...]) 
     buffer of 20 000), for a third of ``jax.random.randint``'s cost on the CPU."""
     bits = jax.random.bits(key, shape, jnp.uint32)
     index = (bits % jnp.maximum(buffer.size, 1).astype(jnp.uint32)).astype(jnp.int32)
-    picked = jax.tree_util.tree_map(lambda store: store[index], buffer.data)
+    picked = jax.tree_util.tree_map(lambda store: gather_rows(store, index), buffer.data)
     return picked if buffer.advice_table is None else _unpack(picked, buffer.advice_table)
 
 

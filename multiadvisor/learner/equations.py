@@ -121,8 +121,13 @@ def greedy_policy(q_values: jax.Array) -> jax.Array:
 def clipped_dqn_value(q_a_next: jax.Array, q_b_next: jax.Array, terminated: jax.Array) -> jax.Array:
     """V(s') of Eq. 1: min over l in {A, B} of Q^l(s', argmax_a' Q^A(s', a')); 0 where terminated."""
     best = argmax_actions(q_a_next)
-    value = jnp.minimum(pick_actions(q_a_next, best), pick_actions(q_b_next, best))
-    return jnp.where(terminated, 0.0, value)
+    return clipped_value(pick_actions(q_a_next, best), pick_actions(q_b_next, best), terminated)
+
+
+def clipped_value(q_a_best: jax.Array, q_b_best: jax.Array, terminated: jax.Array) -> jax.Array:
+    """V(s') of Eq. 1 from Q^A(s', a*) and Q^B(s', a*), a* = argmax_a' Q^A(s', a'): their
+    minimum, 0 where terminated."""
+    return jnp.where(terminated, 0.0, jnp.minimum(q_a_best, q_b_best))
 
 
 def critic_target(
@@ -146,8 +151,14 @@ def critic_target_rows(
     values for the other actions (SPEC.md section 2)."""
     next_value = clipped_dqn_value(q_a_next, q_b_next, terminated)
     target = critic_target(pick_actions(q_a_s, action), reward, next_value, alpha, gamma)
-    taken = action[..., None] == jnp.arange(q_a_s.shape[-1])
-    return jnp.where(taken, target[..., None], q_a_s)
+    return with_taken(q_a_s, action, target)
+
+
+def with_taken(rows: jax.Array, action: jax.Array, value: jax.Array) -> jax.Array:
+    """``rows`` with entry ``action`` of each row replaced by ``value``: Eq. 1's full target
+    rows from the taken action's target (the other actions keep their current values)."""
+    taken = action[..., None] == jnp.arange(rows.shape[-1])
+    return jnp.where(taken, value[..., None], rows)
 
 
 def actor_target(pi_learned: jax.Array, greedy_target: jax.Array, lam: float) -> jax.Array:
