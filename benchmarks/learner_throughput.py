@@ -2,7 +2,6 @@
 
     JAX_PLATFORMS=cpu .venv/bin/python benchmarks/learner_throughput.py --quick
     JAX_PLATFORMS=cpu .venv/bin/python benchmarks/learner_throughput.py --repeats 5
-    JAX_PLATFORMS=cpu .venv/bin/python benchmarks/learner_throughput.py --quick --devices 2
 
 Measured, each after a warm-up call that compiles:
 
@@ -10,14 +9,14 @@ Measured, each after a warm-up call that compiles:
   the fused training loop (``train.make_trainer(...).run_chunk``, environment and acting
   included) for one agent and for K = 4 agents vmapped: seconds per environment step, per
   agent for K = 4;
-- tabular backend: the fused loop (``Trainer.run_chunk_batch``, the study runner's path: agents
-  vmapped in cache-sized groups) for K = 1, 16 and 64 agents, each on its own door
-  configuration (``five_rooms.all_params()`` sliced) with uniform advice, every replay buffer
-  full (20 000 random transitions: training's steady state from its 20 000th step on):
-  agent-steps per second. Also, for K = 64: one vmap over all 64 (no groups), and the run's
-  first steps from empty buffers (what sessions 1-2 measured; far faster, since a small
-  buffer stays in the caches). With ``--devices 2`` the K = 64 batch is also split over two
-  XLA CPU devices (``jax.pmap`` over a leading axis of 2), so that both cores work at once.
+- tabular backend: the fused loop (``Trainer.run_chunk_batch``, the study runner's path: the
+  agents split over the XLA devices, one per core, and vmapped in cache-sized groups on each)
+  for K = 1, 16 and 64 agents, each on its own door configuration
+  (``five_rooms.all_params()`` sliced) with uniform advice, every replay buffer full (20 000
+  random transitions: training's steady state from its 20 000th step on): agent-steps per
+  second. Also, for K = 64: on one device (no split), as one vmap over all 64 (no split, no
+  groups), and the run's first steps from empty buffers (what sessions 1-2 measured; far
+  faster, since a small buffer stays in the caches).
 
 Every figure is the median over ``--repeats`` timed calls. Timings on a shared machine are
 noisy: compare variants measured in the same run. The last line printed is one JSON object.
@@ -29,21 +28,21 @@ import argparse
 import json
 import os
 import statistics
-import sys
 import time
+
+import jax
+import jax.numpy as jnp
+
+from multiadvisor.envs import five_rooms
+from multiadvisor.learner import bdpi, train
+from multiadvisor.learner.buffer import Transitions, buffer_add, buffer_init
+from multiadvisor.learner.config import BDPIConfig
 
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps per timed call (same measurements)")
     parser.add_argument("--repeats", type=int, default=None, help="timed calls per figure (default 5, --quick 3)")
-    parser.add_argument(
-        "--devices",
-        type=int,
-        default=1,
-        choices=(1, 2),
-        help="also time tabular K=64 split over this many XLA CPU devices (sets XLA_FLAGS before jax loads)",
-    )
     parser.add_argument("--skip-neural", action="store_true", help="tabular figures only")
     args = parser.parse_args(argv)
     if args.repeats is None:
@@ -52,22 +51,6 @@ def parse_args(argv=None):
         parser.error("--repeats must be at least 1")
     return args
 
-
-ARGS = parse_args() if __name__ == "__main__" else None
-if ARGS is not None and ARGS.devices > 1:
-    if "jax" in sys.modules:
-        raise RuntimeError("--devices must be set before jax is imported")
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={ARGS.devices}"
-    ).strip()
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-
-from multiadvisor.envs import five_rooms  # noqa: E402
-from multiadvisor.learner import bdpi, train  # noqa: E402
-from multiadvisor.learner.buffer import Transitions, buffer_add, buffer_init  # noqa: E402
-from multiadvisor.learner.config import BDPIConfig  # noqa: E402
 
 NUM_EPISODES = 1_000  # never reached in a benchmark: every agent stays active
 
@@ -151,25 +134,12 @@ def _trainer_setup(config: BDPIConfig, k: int, chunk_steps: int, full_buffer: bo
 
 
 def fused_loop(config: BDPIConfig, k: int, chunk_steps: int, repeats: int, full_buffer: bool = True,
-               group: int | None = None):
-    """Seconds per call of ``run_chunk_batch`` over ``k`` agents (``group``: as there, 0 = one
-    vmap); returns (median, all)."""
+               group: int | None = None, devices: int | None = None):
+    """Seconds per call of ``run_chunk_batch`` over ``k`` agents (``group``, ``devices``: as
+    there, ``None`` the defaults, group 0 = one vmap); returns (median, all)."""
     trainer, carry = _trainer_setup(config, k, chunk_steps, full_buffer)
-    run = jax.jit(lambda c: trainer.run_chunk_batch(c, group))
+    run = jax.jit(lambda c: trainer.run_chunk_batch(c, group, devices))
     median, times, _ = _timed(run, carry, repeats=repeats)
-    return median, times
-
-
-def fused_loop_devices(config: BDPIConfig, k: int, chunk_steps: int, repeats: int, devices: int):
-    """As ``fused_loop``, the ``k`` agents split over ``devices`` XLA devices (``jax.pmap``)."""
-    if jax.device_count() < devices:
-        raise RuntimeError(f"{devices} devices asked for, {jax.device_count()} present")
-    if k % devices:
-        raise ValueError("k must be a multiple of the device count")
-    trainer, carry = _trainer_setup(config, k, chunk_steps)
-    split = jax.tree_util.tree_map(lambda x: x.reshape(devices, k // devices, *x.shape[1:]), carry)
-    run = jax.pmap(trainer.run_chunk_batch)
-    median, times, _ = _timed(run, split, repeats=repeats)
     return median, times
 
 
@@ -179,7 +149,8 @@ def _fmt(times, scale=1.0, digits=3):
 
 def main(args) -> None:
     repeats = args.repeats
-    result = {"repeats": repeats, "quick": args.quick, "device": str(jax.devices()[0]), "devices": args.devices}
+    devices = train.default_devices()
+    result = {"repeats": repeats, "quick": args.quick, "device": str(jax.devices()[0]), "devices": devices}
     print(f"device: {jax.devices()[0]} (x{jax.device_count()}); repeats {repeats}; quick {args.quick}")
     print(f"load average before: {os.getloadavg()[0]:.2f}")
 
@@ -207,35 +178,31 @@ def main(args) -> None:
 
     tabular = BDPIConfig(backend="tabular")
     chunk = 250 if args.quick else 1_000
-    print(f"tabular: agents vmapped in groups of {train.default_group() or 'all'} (MULTIADVISOR_AGENT_GROUP)")
-    variants = [(f"K={k}, full buffers", f"tabular_agent_steps_per_s_k{k}", k, True, None) for k in (1, 16, 64)]
+    print(
+        f"tabular: agents split over {devices} device(s) (MULTIADVISOR_DEVICES), vmapped in groups of "
+        f"{train.default_group() or 'all'} on each (MULTIADVISOR_AGENT_GROUP)"
+    )
+    variants = [(f"K={k}, full buffers", f"tabular_agent_steps_per_s_k{k}", k, True, None, None) for k in (1, 16, 64)]
     variants += [
-        ("K=64, full buffers, one vmap (no groups)", "tabular_agent_steps_per_s_k64_one_vmap", 64, True, 0),
-        ("K=64, from empty buffers", "tabular_agent_steps_per_s_k64_empty_buffers", 64, False, None),
+        ("K=64, full buffers, one device", "tabular_agent_steps_per_s_k64_one_device", 64, True, None, 1),
+        ("K=64, full buffers, one vmap (one device, no groups)", "tabular_agent_steps_per_s_k64_one_vmap", 64, True, 0, 1),
+        ("K=64, from empty buffers", "tabular_agent_steps_per_s_k64_empty_buffers", 64, False, None, None),
     ]
-    for label, name, k, full, group in variants:
-        med, times = fused_loop(tabular, k, chunk, repeats, full_buffer=full, group=group)
+    for label, name, k, full, group, on in variants:
+        med, times = fused_loop(tabular, k, chunk, repeats, full_buffer=full, group=group, devices=on)
         rate = k * chunk / med
         result[name] = rate
         print(
             f"tabular fused loop, {label}, chunk {chunk}: {rate:,.0f} agent-steps/s "
             f"(median; {_fmt([k * chunk / t for t in times], digits=0)})"
         )
-    result["tabular_k64_groups_ratio"] = result["tabular_agent_steps_per_s_k64"] / result[
+    k64 = result["tabular_agent_steps_per_s_k64"]
+    result["tabular_k64_devices_ratio"] = k64 / result["tabular_agent_steps_per_s_k64_one_device"]
+    result["tabular_k64_groups_ratio"] = result["tabular_agent_steps_per_s_k64_one_device"] / result[
         "tabular_agent_steps_per_s_k64_one_vmap"]
-    if args.devices > 1:
-        med, times = fused_loop_devices(tabular, 64, chunk, repeats, args.devices)
-        rate = 64 * chunk / med
-        result["tabular_agent_steps_per_s_k64_devices"] = rate
-        result["tabular_k64_devices_ratio"] = rate / result["tabular_agent_steps_per_s_k64"]
-        print(
-            f"tabular fused loop, K=64 over {args.devices} devices (pmap x vmap): {rate:,.0f} agent-steps/s "
-            f"(median; {_fmt([64 * chunk / t for t in times], digits=0)}); "
-            f"x{result['tabular_k64_devices_ratio']:.2f} of one device"
-        )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     print(json.dumps(result))
 
 
 if __name__ == "__main__":
-    main(ARGS)
+    main(parse_args())

@@ -1,10 +1,16 @@
 """XLA settings applied before JAX creates its CPU client.
 
-XLA's CPU backend (jaxlib 0.10) hands small fusions to the YNNPACK library by default;
-for this project's many tiny gathers, scatters and reductions that costs about 3x in
-tabular throughput (docs/performance.md has the measurement). Library fusions are turned
-off unless the user set ``xla_cpu_experimental_ynn_fusion_type`` themselves, or set
-``MULTIADVISOR_KEEP_XLA_FLAGS=1`` to leave XLA_FLAGS untouched.
+- XLA's CPU backend (jaxlib 0.10) hands small fusions to the YNNPACK library by default;
+  for this project's many tiny gathers, scatters and reductions that costs about 3x in
+  tabular throughput (docs/performance.md has the measurement). Library fusions are
+  turned off unless the user set ``xla_cpu_experimental_ynn_fusion_type`` themselves.
+- One XLA CPU device per usable core (``xla_force_host_platform_device_count``, unless the
+  user set it), so that a batch of agents can be split over the cores
+  (``Trainer.run_chunk_batch``): XLA runs one device's program on one thread, where it
+  splits a single device's small operations over threads at a loss (docs/performance.md,
+  "One device per core").
+
+``MULTIADVISOR_KEEP_XLA_FLAGS=1`` leaves XLA_FLAGS untouched.
 """
 
 from __future__ import annotations
@@ -12,14 +18,37 @@ from __future__ import annotations
 import os
 
 YNN_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
+DEVICE_COUNT_FLAG = "--xla_force_host_platform_device_count="
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (its affinity mask where the platform has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+_USER_FLAGS: list[str | None] = []  # XLA_FLAGS as the user set them, before the first change
+
+
+def user_xla_flags() -> str | None:
+    """XLA_FLAGS as they were before this package added its own (None: unset). Other
+    machines (Ray workers) get these, and add their own device count."""
+    return _USER_FLAGS[0] if _USER_FLAGS else os.environ.get("XLA_FLAGS")
 
 
 def configure_xla_flags() -> None:
+    if not _USER_FLAGS:
+        _USER_FLAGS.append(os.environ.get("XLA_FLAGS"))
     if os.environ.get("MULTIADVISOR_KEEP_XLA_FLAGS") == "1":
         return
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_cpu_experimental_ynn_fusion_type" not in flags:
-        os.environ["XLA_FLAGS"] = (flags + " " + YNN_FLAG).strip()
+        flags = flags + " " + YNN_FLAG
+    if "xla_force_host_platform_device_count" not in flags:
+        flags = flags + f" {DEVICE_COUNT_FLAG}{usable_cores()}"
+    os.environ["XLA_FLAGS"] = flags.strip()
 
 
 def configure_compilation_cache() -> None:

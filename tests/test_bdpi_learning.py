@@ -7,6 +7,8 @@ the five others on the optimum; a deterministic tabular actor stops exploring on
 path works.
 """
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -122,9 +124,13 @@ def test_make_trainer_rejects_bad_episode_counts():
         make_trainer(BDPIConfig(), num_episodes=0)
 
 
-def test_grouped_batches_equal_one_vmap(short_trainer):
+@pytest.mark.parametrize("devices", [1, 2])
+def test_grouped_batches_equal_one_vmap(short_trainer, devices):
     """``train_batch`` in groups run one after another (of 1 agent; of 2, the last padded with
-    a copy) gives the numbers of one vmap over the batch."""
+    a copy), on one device or split over two (5 agents: 3 a device, one padding copy), gives
+    the numbers of one vmap over the batch."""
+    if jax.local_device_count() < devices:
+        pytest.skip(f"{devices} XLA devices needed (one per core: this machine has fewer cores)")
     doors = [(12, 12), (0, 25), (20, 3), (5, 9), (25, 0)]
     keys = jnp.stack([jax.random.key(k) for k in (7, 8, 9, 10, 11)])
     params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[five_rooms.make_params(d) for d in doors])
@@ -132,7 +138,8 @@ def test_grouped_batches_equal_one_vmap(short_trainer):
                        + [jnp.asarray(_softened_oracle((0, 25), 0.5))] * 3)
     want = jax.jit(jax.vmap(short_trainer.train))(keys, params, advice)
     for group in (1, 2):  # 5 agents in groups of 2: three groups, one padding agent
-        got = jax.jit(lambda k, p, a: short_trainer.train_batch(k, p, a, group=group))(keys, params, advice)
+        got = jax.jit(lambda k, p, a: short_trainer.train_batch(k, p, a, group=group, devices=devices))(
+            keys, params, advice)
         for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
             assert g.shape == w.shape
             np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
@@ -149,6 +156,30 @@ def test_agent_group_setting(monkeypatch):
         monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", bad)
         with pytest.raises(ValueError, match="MULTIADVISOR_AGENT_GROUP"):
             default_group()
+
+
+def test_device_setting(monkeypatch):
+    import re
+
+    from multiadvisor._xla import configure_xla_flags, usable_cores
+    from multiadvisor.learner.train import default_devices
+
+    # The package asks for one XLA CPU device per core before JAX starts, and JAX made them.
+    count = re.search(r"--xla_force_host_platform_device_count=(\d+)", os.environ["XLA_FLAGS"])
+    assert count is not None and jax.local_device_count() == int(count.group(1))
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/nowhere")
+    configure_xla_flags()
+    assert f"--xla_force_host_platform_device_count={usable_cores()}" in os.environ["XLA_FLAGS"]
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3")
+    configure_xla_flags()  # the user's own count stays
+    assert os.environ["XLA_FLAGS"].count("device_count") == 1 and "count=3" in os.environ["XLA_FLAGS"]
+
+    monkeypatch.setenv("MULTIADVISOR_DEVICES", "1")
+    assert default_devices() == 1
+    for bad, message in (("two", "positive integer"), ("0", "positive integer"), ("999", "999, but JAX has")):
+        monkeypatch.setenv("MULTIADVISOR_DEVICES", bad)
+        with pytest.raises(ValueError, match=message):
+            default_devices()
 
 
 def test_an_advice_table_of_the_wrong_shape_is_refused(short_trainer):

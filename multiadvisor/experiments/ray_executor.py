@@ -29,6 +29,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from .._xla import user_xla_flags
 from .executors import BatchJob, BatchOutcome, ProgressFn, run_job
 
 INSTALL_HINT = "--executor ray needs Ray: pip install 'multiadvisor[ray]'"
@@ -36,7 +37,8 @@ INSTALL_HINT = "--executor ray needs Ray: pip install 'multiadvisor[ray]'"
 #: environment variables of the driver that workers get too (when set): they decide how
 #: JAX computes, and so the numbers. JAX_PLATFORMS is left out when tasks ask for GPUs.
 FORWARDED_ENV = ("JAX_PLATFORMS", "XLA_FLAGS", "JAX_ENABLE_X64", "JAX_DEFAULT_MATMUL_PRECISION",
-                 "MULTIADVISOR_KEEP_XLA_FLAGS", "MULTIADVISOR_JAX_CACHE", "MULTIADVISOR_AGENT_GROUP")
+                 "MULTIADVISOR_KEEP_XLA_FLAGS", "MULTIADVISOR_JAX_CACHE", "MULTIADVISOR_AGENT_GROUP",
+                 "MULTIADVISOR_DEVICES")
 
 MIB = 2 ** 20
 
@@ -196,6 +198,13 @@ def worker_env(gpus: bool = False) -> dict[str, str]:
     """The driver's settings that workers must share (JAX_PLATFORMS not for GPU tasks: the
     driver may well be a CPU machine)."""
     env = {name: os.environ[name] for name in FORWARDED_ENV if name in os.environ}
+    # The user's XLA flags, not the driver's device count: each worker makes one device per
+    # core of its own machine (multiadvisor._xla).
+    user_flags = user_xla_flags()
+    if user_flags is None:
+        env.pop("XLA_FLAGS", None)
+    else:
+        env["XLA_FLAGS"] = user_flags
     if gpus:
         env.pop("JAX_PLATFORMS", None)
     return env

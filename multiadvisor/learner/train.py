@@ -18,6 +18,7 @@ from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import equations
 from .bdpi import AgentState, Learner, init_agent, learn_step, make_learner
@@ -193,36 +194,49 @@ class Trainer:
         return carry.agent, carry.log
 
     # -- many agents ---------------------------------------------------------------------
-    def run_chunk_batch(self, carry: Carry, group: int | None = None) -> Carry:
-        """``run_chunk`` for a batch of agents (leading axis of every leaf), vmapped in groups of
-        at most ``group`` agents that run one after another (``lax.map``). On a CPU a group's
-        tables and buffers stay in the caches for its whole chunk, where one vmapped batch of
-        64 sweeps 25 MB every step: 2-3x the agent-steps/s (docs/performance.md). ``None``:
-        ``default_group()``. The groups are of equal width; a batch that does not split evenly
-        is padded with copies of its last agent, computed and dropped (at most one agent a
-        group). Same numbers as one vmap: agents never interact."""
-        size = jax.tree_util.tree_leaves(carry.counters)[0].shape[0]
+    def run_chunk_batch(self, carry: Carry, group: int | None = None, devices: int | None = None) -> Carry:
+        """``run_chunk`` for a batch of agents (leading axis of every leaf).
+
+        The batch is split over ``devices`` devices (``shard_map``; ``None``:
+        ``default_devices()``), and on each device vmapped in groups of at most ``group``
+        agents that run one after another (``lax.map``; ``None``: ``default_group()``). On a
+        CPU a group's tables and buffers stay in the caches for its whole chunk, where one
+        vmapped batch of 64 sweeps 25 MB every step (2-3x the agent-steps/s), and one device
+        per core runs the cores' shares side by side (docs/performance.md). Splits and groups
+        are of equal width; a batch that does not split evenly is padded with copies of its
+        last agent, computed and dropped. Same numbers as one vmap: agents never interact."""
+        size = _batch_size(carry)
+        devices = min(default_devices() if devices is None else devices, size)
+        if devices <= 1:
+            return self._run_groups(carry, group)
+        from jax.sharding import Mesh, PartitionSpec
+
+        share = -(-size // devices)
+        mesh = Mesh(np.array(jax.devices()[:devices]), ("agents",))
+        spec = PartitionSpec("agents")
+        run = jax.shard_map(lambda c: self._run_groups(c, group), mesh=mesh, in_specs=spec, out_specs=spec)
+        out = run(_pad(carry, share * devices))
+        return out if share * devices == size else jax.tree_util.tree_map(lambda x: x[:size], out)
+
+    def _run_groups(self, carry: Carry, group: int | None) -> Carry:
+        """``run_chunk`` for a batch on one device, vmapped in groups (``run_chunk_batch``)."""
+        size = _batch_size(carry)
         groups, width = _group_shape(size, default_group() if group is None else group)
         if width == 1:  # each agent alone: a vmap of one agent compiles to other roundings
             return jax.lax.map(self.run_chunk, carry)
         if groups == 1:
             return jax.vmap(self.run_chunk)(carry)
-        pad = groups * width - size
-
-        def split(x):
-            if pad:
-                x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])
-            return x.reshape(groups, width, *x.shape[1:])
-
-        out = jax.lax.map(jax.vmap(self.run_chunk), jax.tree_util.tree_map(split, carry))
+        split = jax.tree_util.tree_map(lambda x: x.reshape(groups, width, *x.shape[1:]), _pad(carry, groups * width))
+        out = jax.lax.map(jax.vmap(self.run_chunk), split)
         return jax.tree_util.tree_map(lambda x: x.reshape(groups * width, *x.shape[2:])[:size], out)
 
-    def train_batch(self, keys: jax.Array, env_params, advice_tables: jax.Array, group: int | None = None):
+    def train_batch(self, keys: jax.Array, env_params, advice_tables: jax.Array, group: int | None = None,
+                    devices: int | None = None):
         """``train`` for a batch of agents (one key, parameter set and advice table each),
-        grouped as in ``run_chunk_batch``; the same results as ``jax.vmap(train)``."""
+        split and grouped as in ``run_chunk_batch``; the same results as ``jax.vmap(train)``."""
         carry = jax.lax.while_loop(
             lambda c: ~jnp.all(self.finished(c)),
-            lambda c: self.run_chunk_batch(c, group),
+            lambda c: self.run_chunk_batch(c, group, devices),
             jax.vmap(self.init)(keys, env_params, advice_tables),
         )
         return self.result(carry)
@@ -235,11 +249,43 @@ class Trainer:
         return self.result(carry)
 
 
-DEFAULT_CPU_GROUP = 16  # K = 64 at a full buffer: groups of 8-16 fastest (docs/performance.md)
+def _batch_size(carry: Carry) -> int:
+    return jax.tree_util.tree_leaves(carry.counters)[0].shape[0]
+
+
+def _pad(carry: Carry, size: int) -> Carry:
+    """The batch padded to ``size`` agents with copies of its last one."""
+    pad = size - _batch_size(carry)
+    if not pad:
+        return carry
+    return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), carry)
+
+
+def default_devices() -> int:
+    """Devices a batch of agents is split over: ``MULTIADVISOR_DEVICES`` if set, else every
+    local device of the default backend (on a CPU, one per core: ``_xla.configure_xla_flags``)."""
+    value = os.environ.get("MULTIADVISOR_DEVICES")
+    if value is None:
+        return jax.local_device_count()
+    try:
+        devices = int(value)
+    except ValueError:
+        raise ValueError(f"MULTIADVISOR_DEVICES must be a positive integer, got {value!r}") from None
+    if devices < 1:
+        raise ValueError(f"MULTIADVISOR_DEVICES must be a positive integer, got {devices}")
+    if devices > jax.local_device_count():
+        raise ValueError(
+            f"MULTIADVISOR_DEVICES={devices}, but JAX has {jax.local_device_count()} local devices "
+            "(on a CPU: set before JAX starts, with XLA_FLAGS=--xla_force_host_platform_device_count=N)"
+        )
+    return devices
+
+
+DEFAULT_CPU_GROUP = 8  # K = 64, full buffers, a device per core: 4-8 fastest; on one device 8-16 (docs/performance.md)
 
 
 def default_group() -> int:
-    """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else 16 on a CPU; on an
+    """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else 8 on a CPU; on an
     accelerator one vmap over the whole batch (0 = no grouping)."""
     value = os.environ.get("MULTIADVISOR_AGENT_GROUP")
     if value is not None:
