@@ -5,10 +5,11 @@
   tabular throughput (docs/performance.md has the measurement). Library fusions are
   turned off unless the user set ``xla_cpu_experimental_ynn_fusion_type`` themselves.
 - One XLA CPU device per usable core (``xla_force_host_platform_device_count``, unless the
-  user set it), so that a batch of agents can be split over the cores
-  (``Trainer.run_chunk_batch``): XLA runs one device's program on one thread, where it
-  splits a single device's small operations over threads at a loss (docs/performance.md,
-  "One device per core").
+  user set a count), so that a batch of agents can be split over the cores
+  (``Trainer.run_chunk_batch``): on one device XLA splits each of the fused loop's many
+  small operations over the threads, which gains little; two devices with half the agents
+  each ran 1.7-1.8x one device with all of them (docs/performance.md, "One device per
+  core"). Other JAX code sees the extra devices and still runs on the first by default.
 
 ``MULTIADVISOR_KEEP_XLA_FLAGS=1`` leaves XLA_FLAGS untouched.
 """

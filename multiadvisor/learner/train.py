@@ -261,18 +261,27 @@ def _pad(carry: Carry, size: int) -> Carry:
     return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), carry)
 
 
+def _int_setting(name: str, minimum: int, meaning: str) -> int | None:
+    """The integer environment variable ``name`` (None if unset); ValueError if it is not an
+    integer of at least ``minimum``."""
+    value = os.environ.get(name)
+    if value is None:
+        return None
+    try:
+        number = int(value)
+    except ValueError:
+        number = None
+    if number is None or number < minimum:
+        raise ValueError(f"{name} must be {meaning}, got {value!r}")
+    return number
+
+
 def default_devices() -> int:
     """Devices a batch of agents is split over: ``MULTIADVISOR_DEVICES`` if set, else every
     local device of the default backend (on a CPU, one per core: ``_xla.configure_xla_flags``)."""
-    value = os.environ.get("MULTIADVISOR_DEVICES")
-    if value is None:
+    devices = _int_setting("MULTIADVISOR_DEVICES", 1, "a positive integer")
+    if devices is None:
         return jax.local_device_count()
-    try:
-        devices = int(value)
-    except ValueError:
-        raise ValueError(f"MULTIADVISOR_DEVICES must be a positive integer, got {value!r}") from None
-    if devices < 1:
-        raise ValueError(f"MULTIADVISOR_DEVICES must be a positive integer, got {devices}")
     if devices > jax.local_device_count():
         raise ValueError(
             f"MULTIADVISOR_DEVICES={devices}, but JAX has {jax.local_device_count()} local devices "
@@ -287,14 +296,8 @@ DEFAULT_CPU_GROUP = 8  # K = 64, full buffers, a device per core: 4-8 fastest; o
 def default_group() -> int:
     """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else 8 on a CPU; on an
     accelerator one vmap over the whole batch (0 = no grouping)."""
-    value = os.environ.get("MULTIADVISOR_AGENT_GROUP")
-    if value is not None:
-        try:
-            group = int(value)
-        except ValueError:
-            raise ValueError(f"MULTIADVISOR_AGENT_GROUP must be an integer, got {value!r}") from None
-        if group < 0:
-            raise ValueError(f"MULTIADVISOR_AGENT_GROUP must be 0 (no grouping) or positive, got {group}")
+    group = _int_setting("MULTIADVISOR_AGENT_GROUP", 0, "0 (no grouping) or a positive integer")
+    if group is not None:
         return group
     return DEFAULT_CPU_GROUP if jax.default_backend() == "cpu" else 0
 
