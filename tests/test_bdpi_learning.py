@@ -176,6 +176,8 @@ def test_device_setting(monkeypatch):
 
     monkeypatch.setenv("MULTIADVISOR_DEVICES", "1")
     assert default_devices() == 1
+    with pytest.raises(ValueError, match="devices=999: JAX has"):
+        make_trainer(BDPIConfig(), 1).run_chunk_batch(None, devices=999)
     for bad, message in (("two", "positive integer"), ("0", "positive integer"), ("999", "999, but JAX has")):
         monkeypatch.setenv("MULTIADVISOR_DEVICES", bad)
         with pytest.raises(ValueError, match=message):

@@ -10,6 +10,12 @@ Each approximator is a small frozen dataclass (static, so jitted code can close 
   entry of each row Eq. 1 changed (the tabular critic writes only those entries); when
   ``active`` is False the call is an exact no-op.
 
+The stacked tabular critic (all N_c tables as one, ``TabularCritic.stacked``) has, in place of
+``fit``, ``entries(params, obs, action)`` (Q(s, a) of each batch entry) and
+``fit_entries(params, opt_state, targets, current, active, prepared)`` (Eq. 1's target of
+the taken action only), so the critics' update reads and writes single entries
+(``bdpi.update_critics``).
+
 Observations are either indices (``Discrete`` spaces: one-hot inputs, computed as row
 lookups) or float vectors (1-D ``Box`` spaces, neural backend only).
 
@@ -84,8 +90,8 @@ class TabularCritic:
 class StackedTabularCritic:
     """All N_c tabular critics as one approximator: params (N_c, S, A), obs and actions
     (N_c, B). The N_c tables are addressed as one flat table (critic c's entries offset by
-    c S A), so each fit is one gather and one scatter where ``jax.vmap`` over the critics
-    made batched ones, which XLA's CPU backend runs about twice as slowly
+    c S A), so each lookup is one gather and each fit one scatter where ``jax.vmap`` over
+    the critics made batched ones, which XLA's CPU backend runs about twice as slowly
     (docs/performance.md). Same numbers: the critics' entries never collide."""
 
     single: TabularCritic
