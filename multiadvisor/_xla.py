@@ -30,18 +30,16 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-_USER_FLAGS: list[str | None] = []  # XLA_FLAGS as the user set them, before the first change
+_USER_FLAGS = os.environ.get("XLA_FLAGS")  # as the user set them: read before configure_xla_flags
 
 
 def user_xla_flags() -> str | None:
     """XLA_FLAGS as they were before this package added its own (None: unset). Other
     machines (Ray workers) get these, and add their own device count."""
-    return _USER_FLAGS[0] if _USER_FLAGS else os.environ.get("XLA_FLAGS")
+    return _USER_FLAGS
 
 
 def configure_xla_flags() -> None:
-    if not _USER_FLAGS:
-        _USER_FLAGS.append(os.environ.get("XLA_FLAGS"))
     if os.environ.get("MULTIADVISOR_KEEP_XLA_FLAGS") == "1":
         return
     flags = os.environ.get("XLA_FLAGS", "")

@@ -208,11 +208,11 @@ def test_worker_env_forwards_jax_settings(monkeypatch):
     monkeypatch.setenv("MULTIADVISOR_DEVICES", "1")
     # The user's flags reach the workers; the driver's device count (one per core of the
     # driver's machine) does not: each worker counts its own cores.
-    monkeypatch.setattr(_xla, "_USER_FLAGS", ["--xla_dump_to=/tmp/dump"])
+    monkeypatch.setattr(_xla, "_USER_FLAGS", "--xla_dump_to=/tmp/dump")
     monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/dump --xla_force_host_platform_device_count=2")
     assert worker_env()["JAX_PLATFORMS"] == "cpu"
     assert worker_env()["MULTIADVISOR_DEVICES"] == "1"
     assert worker_env()["XLA_FLAGS"] == "--xla_dump_to=/tmp/dump"
-    monkeypatch.setattr(_xla, "_USER_FLAGS", [None])
+    monkeypatch.setattr(_xla, "_USER_FLAGS", None)
     assert "XLA_FLAGS" not in worker_env()
     assert "JAX_PLATFORMS" not in worker_env(gpus=True)  # GPU tasks pick their own platform

@@ -33,8 +33,14 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import optax
+
 from . import adam, equations
 from .flat import gather_rows, scatter_add_rows
+
+
+def _stacked_rows(obs: jax.Array, num_states: int) -> jax.Array:
+    """Rows of N stacked tables of ``num_states`` rows for a batch per table, obs (N, B)."""
+    return obs + num_states * jnp.arange(obs.shape[0], dtype=obs.dtype)[:, None]
 
 
 def duplicate_weights(keys: jax.Array, size: int) -> jax.Array:
@@ -98,7 +104,7 @@ class StackedTabularCritic:
     num_critics: int
 
     def _rows(self, obs):
-        return obs + self.single.num_states * jnp.arange(self.num_critics, dtype=obs.dtype)[:, None]
+        return _stacked_rows(obs, self.single.num_states)
 
     def apply(self, params, obs):
         return gather_rows(params.reshape(-1, self.single.num_actions), self._rows(obs))
@@ -143,8 +149,8 @@ class TabularActor:
 
     def prepare_stacked(self, obs):
         """``prepare`` for N_c batches at once, obs (N_c, B): one count table of N_c S rows."""
-        rows = obs + self.num_states * jnp.arange(obs.shape[0], dtype=obs.dtype)[:, None]
-        return duplicate_weights(rows.reshape(-1), obs.shape[0] * self.num_states).reshape(obs.shape)
+        rows = _stacked_rows(obs, self.num_states).reshape(-1)
+        return duplicate_weights(rows, obs.shape[0] * self.num_states).reshape(obs.shape)
 
     def fit(self, params, opt_state, obs, action, targets, active, prepared):
         del action

@@ -85,22 +85,23 @@ def update_critics(learner: Learner, critics: CriticState, batches: Transitions,
             # This Q^A is the previous iteration's Q^B, which that iteration did not fit:
             # its values at s' are the ones computed there (same numbers, one lookup less).
             a_next = critic.apply(q_a, batch.next_obs) if b_next is None else b_next
-            best = equations.argmax_actions(a_next)
-            if entrywise and iteration == cfg.critic_iterations - 1:  # no next iteration needs Q^B(s', .)
-                b_best = critic.entries(q_b, batch.next_obs, best)
-            else:
-                b_next = critic.apply(q_b, batch.next_obs)
-                b_best = equations.pick_actions(b_next, best)
-            next_value = equations.clipped_value(equations.pick_actions(a_next, best), b_best, batch.terminated)
             if entrywise:
+                best = equations.argmax_actions(a_next)
+                if iteration == cfg.critic_iterations - 1:  # no next iteration needs Q^B(s', .)
+                    b_best = critic.entries(q_b, batch.next_obs, best)
+                else:
+                    b_next = critic.apply(q_b, batch.next_obs)
+                    b_best = equations.pick_actions(b_next, best)
+                next_value = equations.clipped_value(equations.pick_actions(a_next, best), b_best, batch.terminated)
                 q_sa = critic.entries(q_a, batch.obs, batch.action)
                 target = equations.critic_target(q_sa, batch.reward, next_value, cfg.critic_lr, cfg.discount)
                 q_a, opt_a = critic.fit_entries(q_a, opt_a, target, q_sa, active, prepared)
             else:
+                b_next = critic.apply(q_b, batch.next_obs)
                 q_a_s = critic.apply(q_a, batch.obs)
-                q_sa = equations.pick_actions(q_a_s, batch.action)
-                target = equations.critic_target(q_sa, batch.reward, next_value, cfg.critic_lr, cfg.discount)
-                targets = equations.with_taken(q_a_s, batch.action, target)
+                targets = equations.critic_target_rows(
+                    q_a_s, batch.action, batch.reward, a_next, b_next, batch.terminated, cfg.critic_lr, cfg.discount
+                )
                 q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared)
         return CriticState(q_a, q_b, opt_a, opt_b)
 

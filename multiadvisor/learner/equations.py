@@ -151,14 +151,8 @@ def critic_target_rows(
     values for the other actions (SPEC.md section 2)."""
     next_value = clipped_dqn_value(q_a_next, q_b_next, terminated)
     target = critic_target(pick_actions(q_a_s, action), reward, next_value, alpha, gamma)
-    return with_taken(q_a_s, action, target)
-
-
-def with_taken(rows: jax.Array, action: jax.Array, value: jax.Array) -> jax.Array:
-    """``rows`` with entry ``action`` of each row replaced by ``value``: Eq. 1's full target
-    rows from the taken action's target (the other actions keep their current values)."""
-    taken = action[..., None] == jnp.arange(rows.shape[-1])
-    return jnp.where(taken, value[..., None], rows)
+    taken = action[..., None] == jnp.arange(q_a_s.shape[-1])
+    return jnp.where(taken, target[..., None], q_a_s)
 
 
 def actor_target(pi_learned: jax.Array, greedy_target: jax.Array, lam: float) -> jax.Array:
