@@ -202,9 +202,11 @@ class Trainer:
         agents that run one after another (``lax.map``; ``None``: ``default_group()``). On a
         CPU a group's tables and buffers stay in the caches for its whole chunk, where one
         vmapped batch of 64 sweeps 25 MB every step (1.5-2.5x the agent-steps/s), and one
-        device per core runs the cores' shares side by side (1.7-2.2x; docs/performance.md). Splits and groups
-        are of equal width; a batch that does not split evenly is padded with copies of its
-        last agent, computed and dropped. Same numbers as one vmap: agents never interact."""
+        device per core runs the cores' shares side by side (1.7-2.2x; docs/performance.md).
+        Splits and groups are of equal width; a batch that does not split evenly is padded
+        with copies of its last agent, computed and dropped. Agents never interact: on the
+        tabular backend the numbers are those of one vmap, bit for bit; on the neural one the
+        split and the group width change float roundings, as any other vmap width does."""
         if devices is not None and not 1 <= devices <= jax.local_device_count():
             raise ValueError(f"devices={devices}: JAX has {jax.local_device_count()} local devices")
         size = _batch_size(carry)
