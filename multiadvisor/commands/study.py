@@ -1,4 +1,5 @@
-"""``multiadvisor study NAME``: run one of the paper's studies (or all), then report."""
+"""``multiadvisor study NAME`` or ``multiadvisor study --file STUDY.toml``: run a built-in
+study (or all of the paper's) or a study file (docs/study-files.md), then report."""
 
 from __future__ import annotations
 
@@ -12,16 +13,21 @@ import tyro
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    name: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="NAME")]
-    """Study: fig3, fig5, fig7, fig9, growing or all."""
+    name: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="NAME")] = None
+    """Built-in study: fig3, fig5, fig7, fig9, growing, rho-map, or all (the paper's five)."""
+    file: pathlib.Path | None = None
+    """A study file (TOML, docs/study-files.md) to run instead of a built-in study; it sets
+    its own scale, family, backend and seed (--seed overrides the file's)."""
     profile: str = "quick"
-    """Scale: smoke (tests), quick (the README's main job) or paper (the paper's run counts)."""
+    """Scale of a built-in study: smoke (tests), quick (the README's main job) or paper (the
+    paper's run counts)."""
     db: pathlib.Path = pathlib.Path("out/results.sqlite")
     """The SQLite results store (created if missing; a study already in it resumes)."""
     out: pathlib.Path = pathlib.Path("out/study")
     """Folder for the figures and report.md."""
-    seed: int = 0
-    """Seed of the study: pool, targets, advisor subsets and agents' keys derive from it."""
+    seed: int | None = None
+    """Seed of the study: pool, targets, advisor subsets and agents' keys derive from it
+    (default: the study file's, else 0)."""
     backend: str = "tabular"
     """Function approximator: tabular or neural."""
     progress: bool = True
@@ -53,33 +59,59 @@ class Args:
 
 def run(args: Args) -> int:
     from multiadvisor.experiments.executors import make_executor
-    from multiadvisor.experiments.runner import StudyRunner, check_study, resolve_profile
+    from multiadvisor.experiments.runner import StudyRunner
 
-    # bad names, a pool too small, a bad family, backend or executor fail before anything is created
-    check_study(args.name, resolve_profile(args.profile, args.pool_size, args.family), args.family)
-    from multiadvisor.learner.config import BDPIConfig
-
-    BDPIConfig(backend=args.backend)
+    # bad names, a bad study file, a pool too small, a bad family, backend or executor fail
+    # before anything is created
+    setup = study_setup(args)
     if args.batch_size is not None and args.batch_size < 1:
         raise ValueError(f"batch size must be at least 1, got {args.batch_size}")
     started = time.perf_counter()  # Ray's start-up counts
     executor = make_executor(args.executor, address=args.ray_address, max_retries=args.max_retries,
                              num_cpus=args.num_cpus, num_gpus=args.num_gpus)
     try:
-        with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, pool_size=args.pool_size,
-                         family=args.family, executor=executor, batch_size=args.batch_size) as runner:
+        with StudyRunner(args.db, setup["profile"], setup["seed"], setup["backend"], args.progress,
+                         pool_size=args.pool_size, family=setup["family"], executor=executor,
+                         batch_size=args.batch_size, studies=setup["studies"]) as runner:
             if args.retry_failed:
-                runner.discard_failed(args.name)
-            runner.run(args.name)
+                runner.discard_failed(setup["name"])
+            runner.run(setup["name"])
             if args.report:
-                write_study_report(runner, args.name, args.out)
+                write_study_report(runner, setup["name"], args.out)
     finally:
         executor.close()
-    print(f"study {args.name} ({args.profile}, {args.family}) done in {time.perf_counter() - started:.0f} s; "
-          f"results in {args.db}")
+    print(f"study {setup['name']} ({runner.profile.name}, {setup['family']}) done in "
+          f"{time.perf_counter() - started:.0f} s; results in {args.db}")
     if args.report:
         print(f"report: {args.out / 'report.md'}")
     return 0
+
+
+def study_setup(args: Args) -> dict:
+    """What the runner needs, checked: from the study file, or a built-in study and profile."""
+    from multiadvisor.experiments.runner import check_study, resolve_profile
+    from multiadvisor.experiments.study_file import load_study_file
+    from multiadvisor.learner.config import BDPIConfig
+
+    if (args.name is None) == (args.file is None):
+        raise ValueError("name a built-in study (fig3, fig5, fig7, fig9, growing, rho-map, all) or give --file, "
+                         "not both")
+    if args.file is None:
+        profile = resolve_profile(args.profile, args.pool_size, args.family)
+        check_study(args.name, profile, args.family)
+        BDPIConfig(backend=args.backend)
+        return {"name": args.name, "profile": profile, "seed": 0 if args.seed is None else args.seed,
+                "backend": args.backend, "family": args.family, "studies": None}
+    if args.pool_size is not None:
+        raise ValueError("--pool-size applies to built-in studies; a study file sets [pool] size")
+    study = load_study_file(args.file)
+    for option, given, default in (("--family", args.family, "five_rooms"), ("--backend", args.backend, "tabular")):
+        if given != default and given != getattr(study, option[2:]):
+            raise ValueError(f"{option} {given} disagrees with the study file {args.file}, which sets "
+                             f"{option[2:]} = {getattr(study, option[2:])!r}: set it in the file")
+    check_study(study.name, study.profile, study.family, study.studies)
+    return {"name": study.name, "profile": study.profile, "seed": study.seed if args.seed is None else args.seed,
+            "backend": study.backend, "family": study.family, "studies": study.studies}
 
 
 def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pathlib
 
-from .definitions import FIGURES, expand_studies
+from .definitions import expand_studies
 
 
 def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]:
@@ -18,7 +18,7 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
 
     family = runner.family
     paths: list[pathlib.Path] = []
-    figures = [s for s in expand_studies(name) if s in FIGURES]
+    figures = [s for s in expand_studies(name, runner.studies) if runner.studies[s] is not None]
     if not figures or family.grid_shape is None:
         return paths
     pool = runner.plan_pool()

@@ -1,7 +1,8 @@
-"""The paper's experiments as data (SPEC.md section 4): curves, run counts, profiles.
+"""The built-in studies as data (docs/design.md): the figures' curves with their run
+counts (study files in ``studies/``), and the profiles that scale them.
 
 A *profile* sets the scale: ``paper`` uses the paper's run counts and a pool of 100,
-``quick`` is the README's main job (the whole pipeline in about 15 minutes on 2 cores: a
+``quick`` is the README's main job (the whole pipeline in a few minutes on 2 cores: a
 pool of 30, advisor counts capped at it), ``smoke`` is for the tests (a reduced learner, a
 pool of 6). Episode counts are not given by the paper; they were chosen from where the
 tabular learning curves flatten (the mean return of pool agents from scratch reaches its
@@ -10,71 +11,20 @@ plateau by episode 30, docs/experiments.md) and are the same for every curve of 
 
 from __future__ import annotations
 
-import dataclasses
+from .study_file import Curve, Profile, builtin_curves
 
-from .claims import curve_label
-
+#: the paper's studies, which 'all' runs
 STUDIES = ("fig3", "fig5", "fig7", "fig9", "growing")
-STUDY_CHOICES = STUDIES + ("all",)
+#: every built-in figure: the paper's and the rho map
+FIGURE_STUDIES = ("fig3", "fig5", "fig7", "fig9", "rho-map")
+STUDY_CHOICES = STUDIES + ("rho-map", "all")
 
 
-@dataclasses.dataclass(frozen=True)
-class Curve:
-    """One curve of a figure: n_advisors is 0 (no advice), a count, or 'best'."""
-
-    n_advisors: int | str
-    rho: float | None
-    correction: bool = True
-    paper_runs: int = 20
-
-    @property
-    def role(self) -> str:
-        """The paper's label of this curve: the key the claims refer to."""
-        return curve_label(self.n_advisors, self.rho, self.correction)
-
-
-# Runs per curve as in the paper (SPEC.md section 4's table).
-FIGURES: dict[str, tuple[Curve, ...]] = {
-    "fig3": (
-        Curve(0, None, paper_runs=100),
-        Curve(50, 1.0, paper_runs=25),
-        Curve(50, 0.8, paper_runs=25),
-        Curve(50, 0.7, paper_runs=25),
-    ),
-    "fig5": tuple(Curve(n, rho, paper_runs=20) for n in (100, 4, 1) for rho in (1.0, 0.8)),
-    "fig7": tuple(Curve(n, rho, paper_runs=20) for n in (100, 4, "best") for rho in (1.0, 0.8)),
-    "fig9": tuple(Curve(100, rho, correction, paper_runs=10) for rho in (1.0, 0.8) for correction in (True, False)),
-}
-
-
-@dataclasses.dataclass(frozen=True)
-class Profile:
-    name: str
-    pool_size: int
-    pool_episodes: int
-    episodes: int
-    """Episodes of every advised (and growing-pool) agent."""
-    runs_per_curve: int | None
-    """None: the paper's run counts; else this many runs for every curve."""
-    growing_start: int
-    """Growing pool: agents trained from scratch before the first advised one."""
-    growing_total: int
-    """Growing pool: agents in all, per chain."""
-    growing_rhos: tuple[float, ...]
-    batch_size: int
-    """Agents vmapped in one compiled call."""
-    cap_advisors: bool = False
-    """Cap advisor counts at the pool size (smoke only: its pool is tiny)."""
-    config_overrides: tuple[tuple[str, object], ...] = ()
-    """BDPIConfig fields changed from SPEC.md section 2 (smoke only)."""
-
-    def runs(self, curve: Curve) -> int:
-        return curve.paper_runs if self.runs_per_curve is None else self.runs_per_curve
-
-    def advisors(self, curve: Curve) -> int | str:
-        if curve.n_advisors in (0, "best") or not self.cap_advisors:
-            return curve.n_advisors
-        return min(int(curve.n_advisors), self.pool_size)
+# The paper's figures, read from the study files shipped in ``studies/`` (their run counts
+# are the paper's, docs/design.md); the rho map goes beyond the paper.
+FIGURES: dict[str, tuple[Curve, ...]] = {name: builtin_curves(name) for name in FIGURE_STUDIES}
+#: every built-in study: a figure's curves, or None for the growing pool
+BUILTIN_STUDIES: dict[str, tuple[Curve, ...] | None] = {**FIGURES, "growing": None}
 
 
 PROFILES: dict[str, Profile] = {
@@ -95,17 +45,21 @@ def get_profile(name: str) -> Profile:
     return PROFILES[name]
 
 
-def expand_studies(name: str) -> tuple[str, ...]:
-    if name == "all":
+def expand_studies(name: str, studies: dict | None = None) -> tuple[str, ...]:
+    """The studies ``name`` stands for among ``studies`` (default: the built-in ones, where
+    'all' means the paper's)."""
+    studies = BUILTIN_STUDIES if studies is None else studies
+    if name == "all" and studies is BUILTIN_STUDIES:
         return STUDIES
-    if name not in STUDIES:
-        raise ValueError(f"unknown study {name!r}; choose one of {', '.join(STUDY_CHOICES)}")
+    if name not in studies:
+        raise ValueError(f"unknown study {name!r}; choose one of {', '.join(studies)}"
+                         + (", all" if studies is BUILTIN_STUDIES else ""))
     return (name,)
 
 
-def required_pool_size(study: str, profile: Profile) -> int:
-    """The most advisors any curve of the study needs from the pool."""
-    if study == "growing":
+def required_pool_size(curves: tuple[Curve, ...] | None, profile: Profile) -> int:
+    """The most advisors any of the curves needs from the pool (0 for the growing pool)."""
+    if curves is None:
         return 0
-    counts = [profile.advisors(c) for c in FIGURES[study]]
+    counts = [profile.advisors(c) for c in curves]
     return max([c for c in counts if isinstance(c, int)] + [1])

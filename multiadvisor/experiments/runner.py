@@ -30,7 +30,7 @@ from typing import Sequence
 import numpy as np
 
 from .claims import curve_label
-from .definitions import FIGURES, Profile, expand_studies, get_profile, required_pool_size
+from .definitions import BUILTIN_STUDIES, Profile, expand_studies, get_profile, required_pool_size
 from .store import ResultsStore
 
 DEFAULT_FAMILY = "five_rooms"
@@ -98,27 +98,30 @@ def _family(family):
     return get_family(family)
 
 
-def check_study(name: str, profile: Profile, family=DEFAULT_FAMILY) -> tuple[str, ...]:
-    """The studies ``name`` stands for, after checking the pool and the family are large
-    enough for each: call it before anything is written."""
+def check_study(name: str, profile: Profile, family=DEFAULT_FAMILY, studies: dict | None = None) -> tuple[str, ...]:
+    """The studies ``name`` stands for among ``studies`` (a name -> curves mapping, None for
+    a growing pool; default: the built-in studies), after checking the pool and the family
+    are large enough for each: call it before anything is written."""
     family = _family(family)
-    names = expand_studies(name)
-    if profile.pool_size >= family.num_members and any(s != "growing" for s in names):
+    studies = BUILTIN_STUDIES if studies is None else studies
+    names = expand_studies(name, studies)
+    if profile.pool_size >= family.num_members and any(studies[s] is not None for s in names):
         raise ValueError(
             f"the pool of {profile.pool_size} advisors leaves no target in the {family.name} family "
             f"({family.num_members} members): use a smaller --pool-size"
         )
     for study in names:
-        if study == "growing" and profile.growing_total > family.num_members:
+        curves = studies[study]
+        if curves is None and profile.growing_total > family.num_members:
             raise ValueError(f"the growing pool needs {profile.growing_total} members; the {family.name} family has "
                              f"{family.num_members}")
-        if study != "growing" and any(c.n_advisors == "best" for c in FIGURES[study]):
+        if curves is not None and any(c.n_advisors == "best" for c in curves):
             try:
                 family.distance(0, 0)
             except NotImplementedError:
                 raise ValueError(f"study {study!r} has a 'best advisor' curve, and the {family.name} family "
                                  "defines no distance between members") from None
-        need = required_pool_size(study, profile)
+        need = required_pool_size(curves, profile)
         if need > profile.pool_size:
             raise ValueError(
                 f"the pool of {profile.pool_size} advisors is too small for study {study!r} with profile "
@@ -148,12 +151,13 @@ def plan_pool(profile: Profile, seed: int, size: int | None = None, episodes: in
 
 
 def plan_figure(study: str, profile: Profile, seed: int, pool: Sequence[RunSpec],
-                family=DEFAULT_FAMILY) -> list[RunSpec]:
+                family=DEFAULT_FAMILY, curves=None) -> list[RunSpec]:
+    """The runs of figure ``study``: its curves (default: the built-in figure's), paired."""
     from multiadvisor.families import best_member
 
     family = _family(family)
-    curves = FIGURES[study]
-    need = required_pool_size(study, profile)
+    curves = BUILTIN_STUDIES[study] if curves is None else curves
+    need = required_pool_size(curves, profile)
     if need > len(pool):
         raise ValueError(
             f"the pool of {len(pool)} advisors is too small for study {study!r} with profile "
@@ -190,18 +194,18 @@ def plan_figure(study: str, profile: Profile, seed: int, pool: Sequence[RunSpec]
     return specs
 
 
-def plan_growing(profile: Profile, seed: int, family=DEFAULT_FAMILY) -> list[list[RunSpec]]:
-    """Stages of the growing pool: stage k holds agent k of every chain (one chain per rho);
-    agent k is advised by agents 0..k-1 of its chain. The first agents come from scratch and
-    are shared by the chains."""
+def plan_growing(profile: Profile, seed: int, family=DEFAULT_FAMILY, study: str = "growing") -> list[list[RunSpec]]:
+    """Stages of the growing pool ``study``: stage k holds agent k of every chain (one chain
+    per rho); agent k is advised by agents 0..k-1 of its chain. The first agents come from
+    scratch and are shared by the chains."""
     members = _family(family).num_members
     total, start = profile.growing_total, profile.growing_start
     if not 1 <= start < total <= members:
         raise ValueError(f"growing pool: need 1 <= start ({start}) < total ({total}) <= family members ({members})")
-    ids = np.random.default_rng(seed_for(seed, "growing", "targets")).choice(members, total, replace=False)
+    ids = np.random.default_rng(seed_for(seed, study, "targets")).choice(members, total, replace=False)
     scratch_label = "growing pool: from scratch"
     stages = [[RunSpec(f"scratch-{k:03d}", "growing", scratch_label, scratch_label, int(ids[k]), (),
-                       None, True, profile.episodes, seed_for(seed, "growing", k), "growing")]
+                       None, True, profile.episodes, seed_for(seed, study, k), study)]
               for k in range(start)]
     for k in range(start, total):
         stage = []
@@ -210,7 +214,7 @@ def plan_growing(profile: Profile, seed: int, family=DEFAULT_FAMILY) -> list[lis
             earlier = tuple(f"scratch-{m:03d}" for m in range(start)) + tuple(
                 f"{_slug(label)}-{m:03d}" for m in range(start, k))
             stage.append(RunSpec(f"{_slug(label)}-{k:03d}", "growing", label, label, int(ids[k]),
-                                 earlier, float(rho), True, profile.episodes, seed_for(seed, "growing", k), "growing"))
+                                 earlier, float(rho), True, profile.episodes, seed_for(seed, study, k), study))
         stages.append(stage)
     return stages
 
@@ -227,7 +231,7 @@ class StudyRunner:
 
     def __init__(self, db: str | os.PathLike, profile: str | Profile = "quick", seed: int = 0,
                  backend: str = "tabular", progress: bool = True, batch_size: int | None = None,
-                 pool_size: int | None = None, family=DEFAULT_FAMILY, executor=None):
+                 pool_size: int | None = None, family=DEFAULT_FAMILY, executor=None, studies: dict | None = None):
         from .executors import LocalExecutor
 
         self.family = _family(family)
@@ -243,6 +247,8 @@ class StudyRunner:
         self.progress = progress
         self.batch_size = int(batch_size or self.profile.batch_size)
         self.executor = executor if executor is not None else LocalExecutor()
+        #: the studies this runner knows: name -> a figure's curves, or None for a growing pool
+        self.studies = BUILTIN_STUDIES if studies is None else dict(studies)
         self.version = code_version()
         self._tables: dict[tuple[str, str], np.ndarray] = {}
 
@@ -272,7 +278,8 @@ class StudyRunner:
         return plan_pool(self.profile, self.seed, family=self.family)
 
     def plan_figure(self, study: str, pool: Sequence[RunSpec] | None = None) -> list[RunSpec]:
-        return plan_figure(study, self.profile, self.seed, self.plan_pool() if pool is None else pool, self.family)
+        return plan_figure(study, self.profile, self.seed, self.plan_pool() if pool is None else pool, self.family,
+                           self.studies[study])
 
     def run_pool(self, size: int | None = None, episodes: int | None = None) -> tuple[int, list[RunSpec]]:
         specs = plan_pool(self.profile, self.seed, size, episodes, self.family)
@@ -286,36 +293,36 @@ class StudyRunner:
 
     def run(self, name: str) -> list[int]:
         """Runs study ``name`` (or 'all'), the pool first; returns the study ids."""
-        names = check_study(name, self.profile, self.family)
+        names = check_study(name, self.profile, self.family, self.studies)
         ids = []
         pool_specs = None
         for study in names:
-            if study == "growing":
-                ids.append(self._run_growing())
+            if self.studies[study] is None:
+                ids.append(self._run_growing(study))
                 continue
             if pool_specs is None:
                 pool_study, pool_specs = self.run_pool()
                 ids.append(pool_study)
             specs = self.plan_figure(study, pool_specs)
             study_id = self._study_id(study, self._definition(
-                curves=[dataclasses.asdict(c) for c in FIGURES[study]],
+                curves=[dataclasses.asdict(c) for c in self.studies[study]],
                 curve_roles={s.role: s.curve for s in specs},
             ))
             self._run_specs(study, study_id, specs)
             ids.append(study_id)
         return sorted(set(ids))
 
-    def _run_growing(self) -> int:
-        stages = plan_growing(self.profile, self.seed, self.family)
+    def _run_growing(self, study: str = "growing") -> int:
+        stages = plan_growing(self.profile, self.seed, self.family, study)
         labels = {s.curve: s.curve for stage in stages for s in stage}
-        study_id = self._study_id("growing", self._definition(curve_roles=labels))
+        study_id = self._study_id(study, self._definition(curve_roles=labels))
         done = self.store.completed_run_keys(study_id)
         missing = [s for stage in stages for s in stage if s.run_key not in done]
         bar = _progress_bar(self.progress, total=sum(s.episodes for s in missing),
-                            desc=f"growing ({len(missing)} of {sum(map(len, stages))} runs)")
+                            desc=f"{study} ({len(missing)} of {sum(map(len, stages))} runs)")
         try:
             for stage in stages:  # agent k needs agents 0..k-1: one stage at a time
-                self._run_specs("growing", study_id, stage, bar)
+                self._run_specs(study, study_id, stage, bar)
         finally:
             bar.close()
         return study_id
@@ -323,7 +330,7 @@ class StudyRunner:
     def discard_failed(self, name: str) -> int:
         """Forget the failed runs of study ``name`` (or 'all') and its pool, so that the next
         ``run`` computes them again; returns how many were discarded."""
-        names = set(check_study(name, self.profile, self.family)) | {"pool"}
+        names = set(check_study(name, self.profile, self.family, self.studies)) | {"pool"}
         return sum(self.store.discard_failed_runs(int(row["id"])) for row in self._own_studies(names))
 
     def _own_studies(self, names) -> list[dict]:
