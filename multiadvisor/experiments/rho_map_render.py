@@ -1,0 +1,165 @@
+"""Figures and markdown of a rho map (``rho_map.analyse``'s data): heatmaps over rho x
+advisors of each cell metric with and without the correction, AUC against 1 - rho on a log
+axis with 95 % bands, and the claims over the map. Formatting only: every number drawn or
+written is in the data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .rho_map import CELL_METRICS, cell
+
+TITLES = {
+    "jumpstart": "jump-start (first 10 % of episodes)",
+    "auc": "AUC (mean return over all episodes)",
+    "long_run": "long run (last 10 % of episodes)",
+    "never_reached": "share of runs that never reach the goal",
+}
+#: where rho = 1 (1 - rho = 0) sits on the log axis of 1 - rho
+RHO_ONE_AT = 1e-5
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def draw(data: dict, out: Path, stem: str) -> list[str]:
+    """Both figures of the map; returns their file names."""
+    return [draw_heatmaps(data, out / f"{stem}_heatmaps.png").name, draw_auc(data, out / f"{stem}_auc.png").name]
+
+
+def _grid(data: dict, metric: str, correction: bool) -> np.ndarray:
+    grid = np.full((len(data["advisors"]), len(data["rhos"])), np.nan)
+    for i, n in enumerate(data["advisors"]):
+        for j, rho in enumerate(data["rhos"]):
+            c = cell(data, n, rho, correction)
+            if c is not None:
+                grid[i, j] = c[metric]["value"]
+    return grid
+
+
+def draw_heatmaps(data: dict, path: Path) -> Path:
+    plt = _plt()
+    fig, axes = plt.subplots(len(CELL_METRICS), 2, figsize=(2.0 + 0.85 * len(data["rhos"]) * 2, 2.6 * len(CELL_METRICS)),
+                             squeeze=False)
+    for row, metric in enumerate(CELL_METRICS):
+        grids = [_grid(data, metric, correction) for correction in (True, False)]
+        finite = np.concatenate([g[np.isfinite(g)] for g in grids]) if any(np.isfinite(g).any() for g in grids) else None
+        low, high = (0.0, 1.0) if metric == "never_reached" or finite is None else (finite.min(), finite.max())
+        cmap = "viridis_r" if metric == "never_reached" else "viridis"
+        for col, (grid, correction) in enumerate(zip(grids, (True, False))):
+            ax = axes[row, col]
+            image = ax.imshow(grid, cmap=cmap, vmin=low, vmax=high, aspect="auto")
+            for (i, j), value in np.ndenumerate(grid):
+                if np.isfinite(value):
+                    text = f"{value:.2f}" if metric == "never_reached" else f"{value:.0f}"
+                    shade = (value - low) / (high - low) if high > low else 0.5
+                    dark = shade < 0.5 if metric != "never_reached" else shade > 0.5
+                    ax.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black")
+            ax.set_xticks(range(len(data["rhos"])), [f"{r:g}" for r in data["rhos"]], fontsize=7)
+            ax.set_yticks(range(len(data["advisors"])), [str(n) for n in data["advisors"]], fontsize=7)
+            ax.set_xlabel("rho")
+            ax.set_ylabel("advisors")
+            ax.set_title(f"{TITLES[metric]}\n{'with' if correction else 'without'} the correction", fontsize=8)
+            fig.colorbar(image, ax=ax, fraction=0.04)
+    fig.suptitle(f"{data['study']}: the rho map (no advice: AUC "
+                 f"{data['no_advice']['auc']['value']:.0f})" if data.get("no_advice") else data["study"], fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _x(rho: float) -> float:
+    return 1.0 - rho if rho < 1.0 else RHO_ONE_AT
+
+
+def draw_auc(data: dict, path: Path) -> Path:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    rhos = data["rhos"]
+    xs = [_x(r) for r in rhos]
+    for ax, correction in zip(axes, (True, False)):
+        for n in data["advisors"]:
+            points = [(x, c["auc"]) for x, rho in zip(xs, rhos) if (c := cell(data, n, rho, correction)) is not None]
+            if not points:
+                continue
+            x = [p[0] for p in points]
+            line = ax.plot(x, [p[1]["value"] for p in points], marker="o", ms=3, label=f"{n} advisor{'s' if n != 1 else ''}")
+            ax.fill_between(x, [p[1]["low"] for p in points], [p[1]["high"] for p in points],
+                            color=line[0].get_color(), alpha=0.15)
+        base = data.get("no_advice")
+        if base:
+            ax.axhline(base["auc"]["value"], color="black", lw=1, ls="--", label="no advice")
+            ax.axhspan(base["auc"]["low"], base["auc"]["high"], color="black", alpha=0.08)
+        ax.set_xscale("log")
+        ticks = sorted(set(xs))
+        ax.set_xticks(ticks, ["0\n(rho=1)" if t == RHO_ONE_AT else f"{t:g}" for t in ticks], fontsize=7)
+        ax.minorticks_off()
+        ax.set_xlabel("1 - rho")
+        ax.set_title(f"{'with' if correction else 'without'} the correction", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("AUC: mean return over all episodes (95 % band)")
+    axes[1].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"{data['study']}: sample efficiency against 1 - rho", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _fmt(interval: dict, digits: int = 1) -> str:
+    return f"{interval['value']:.{digits}f} [{interval['low']:.{digits}f}, {interval['high']:.{digits}f}]"
+
+
+def markdown(data: dict, figures: list[str]) -> list[str]:
+    """The map's section of report.md."""
+    lines = [f"## The rho map: {data['study']}", ""]
+    lines += [f"![{name}]({name})" for name in figures] + [""]
+    base = data.get("no_advice")
+    if base:
+        lines += [f"No advice ({base['runs']} runs): jump-start {_fmt(base['jumpstart'])}, AUC {_fmt(base['auc'])}, "
+                  f"long run {_fmt(base['long_run'])}, never reach the goal {_fmt(base['never_reached'], 2)}.", ""]
+    for correction in (True, False):
+        lines += [f"AUC {'with' if correction else 'without'} the correction (mean over runs, 95 % interval):", ""]
+        lines.append("| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |")
+        lines.append("|---" * (len(data["rhos"]) + 1) + "|")
+        for n in data["advisors"]:
+            row = [_fmt(c["auc"], 0) if (c := cell(data, n, rho, correction)) else "" for rho in data["rhos"]]
+            lines.append(f"| {n} | " + " | ".join(row) + " |")
+        lines.append("")
+        lines += [f"Share of runs that never reach the goal, {'with' if correction else 'without'} the correction:", ""]
+        lines.append("| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |")
+        lines.append("|---" * (len(data["rhos"]) + 1) + "|")
+        for n in data["advisors"]:
+            row = [f"{c['never_reached']['value']:.2f}" if (c := cell(data, n, rho, correction)) else ""
+                   for rho in data["rhos"]]
+            lines.append(f"| {n} | " + " | ".join(row) + " |")
+        lines.append("")
+    lines += ["### The claims over the map", "",
+              "Each claim as a comparison at every rho of the map (difference of means, A - B, with its 95 % "
+              "bootstrap interval; it holds where the interval lies above 0).", ""]
+    for claim in data["claims"]:
+        holds = ", ".join(f"{r:g}" for r in claim["holds_for"]) or "none"
+        against = ", ".join(f"{r:g}" for r in claim["contradicted_for"]) or "none"
+        lines += [f"**Claim {claim['number']}** ({claim['text']}; {claim['metric']}): holds at rho in {{{holds}}}; "
+                  f"contradicted at rho in {{{against}}}.", ""]
+        if claim["per_rho"]:
+            first = claim["per_rho"][0]
+            heads = [f"{c['a']} - {c['b']}".replace(f"rho={first['rho']!r}", "rho") for c in first["comparisons"]]
+            lines.append("| rho | outcome | " + " | ".join(heads) + " |")
+            lines.append("|---|---|" + "---|" * len(claim["per_rho"][0]["comparisons"]))
+            for entry in claim["per_rho"]:
+                diffs = [_fmt(c["diff"]) if "diff" in c else c["outcome"] for c in entry["comparisons"]]
+                lines.append(f"| {entry['rho']:g} | {entry['outcome']} | " + " | ".join(diffs) + " |")
+        lines.append("")
+    for number, why in data["not_in_map"].items():
+        lines += [f"**Claim {number}**: not evaluated over the map ({why}).", ""]
+    return lines

@@ -1,0 +1,160 @@
+"""Study files: the format's expansion rules, its checks (each names the field and the file,
+and nothing is created), the built-in figures as files, and a file study run for real."""
+
+import sqlite3
+
+import pytest
+
+from multiadvisor.cli import main
+from multiadvisor.experiments.definitions import FIGURES
+from multiadvisor.experiments.runner import plan_figure, plan_pool
+from multiadvisor.experiments.study_file import StudyFileError, load_study_file
+
+TINY = """
+name = "tiny"
+episodes = 3
+seed = 2
+[pool]
+size = 5
+episodes = 3
+[config]
+num_critics = 2
+critic_iterations = 1
+batch_size = 32
+buffer_size = 2000
+[[curve]]
+advisors = 0
+runs = 2
+[[curve]]
+rho = [1.0, 0.9]
+advisors = [1, 5]
+correction = [true, false]
+runs = 2
+"""
+
+
+def _write(tmp_path, text, name="study.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_lists_expand_to_their_product_first_field_outermost(tmp_path):
+    study = load_study_file(_write(tmp_path, TINY))
+    labels = [c.role for c in study.curves]
+    assert labels == [
+        "no advice",
+        "1 advisor, rho=1.0", "1 advisor, rho=1.0, no correction",
+        "5 advisors, rho=1.0", "5 advisors, rho=1.0, no correction",
+        "1 advisor, rho=0.9", "1 advisor, rho=0.9, no correction",
+        "5 advisors, rho=0.9", "5 advisors, rho=0.9, no correction",
+    ]
+    assert study.profile.pool_size == 5 and study.profile.episodes == 3 and study.seed == 2
+    assert dict(study.profile.config_overrides) == {"num_critics": 2, "critic_iterations": 1, "batch_size": 32,
+                                                    "buffer_size": 2000}
+    assert study.profile.name == "tiny"  # the store key of its pool, by default its name
+
+
+def test_builtin_figures_are_the_papers_curves():
+    assert [c.role for c in FIGURES["fig5"]] == [
+        f"{n} advisor{'s' if n > 1 else ''}, rho={rho}" for n in (100, 4, 1) for rho in (1.0, 0.8)]
+    assert [(c.role, c.paper_runs) for c in FIGURES["fig3"]] == [
+        ("no advice", 100), ("50 advisors, rho=1.0", 25), ("50 advisors, rho=0.8", 25), ("50 advisors, rho=0.7", 25)]
+    assert [c.role for c in FIGURES["fig9"]] == [
+        "100 advisors, rho=1.0", "100 advisors, rho=1.0, no correction",
+        "100 advisors, rho=0.8", "100 advisors, rho=0.8, no correction"]
+    rho_map = FIGURES["rho-map"]
+    assert len(rho_map) == 1 + 9 * 5 * 2 and all(c.paper_runs == 10 for c in rho_map)
+    assert {c.rho for c in rho_map if c.rho is not None} == {1.0, 0.9999, 0.999, 0.99, 0.95, 0.9, 0.8, 0.7, 0.5}
+
+
+def test_curves_of_a_file_study_are_paired(tmp_path):
+    study = load_study_file(_write(tmp_path, TINY))
+    pool = plan_pool(study.profile, study.seed)
+    specs = plan_figure(study.name, study.profile, study.seed, pool, curves=study.curves)
+    by_run = {}
+    for spec in specs:
+        by_run.setdefault(spec.run_key[-3:], set()).add((spec.member, spec.seed))
+    assert all(len(v) == 1 for v in by_run.values())  # run r: one target and one key on every curve
+    five = {s.advisors for s in specs if len(s.advisors) == 5}
+    assert five == {tuple(p.run_key for p in pool)}
+
+
+BAD = [
+    ("colour = 1\n", "colour"),
+    ("[[curve]]\nadvisors = 1\nrho = 1.5\nruns = 2\n", "curve[2].rho"),
+    ("[[curve]]\nadvisors = [1, 4]\nrho = [0.9, -0.1]\nruns = 2\n", "curve[2].rho"),
+    ("[[curve]]\nadvisors = 6\nrho = 0.9\nruns = 2\n", "curve[2].advisors"),
+    ("[[curve]]\nadvisors = 1\nrho = 0.9\nruns = 0\n", "curve[2].runs"),
+    ("[[curve]]\nadvisors = 1\nrho = 0.9\nruns = 2\nshade = 3\n", "curve[2].shade"),
+    ("[[curve]]\nadvisors = 1\nruns = 2\n", "curve[2].rho"),
+    ("[[curve]]\nadvisors = 0\nrho = 0.9\nruns = 2\n", "curve[2].rho"),
+    ("[[curve]]\nadvisors = 0\nruns = 2\n", "curve[2]"),  # repeats curve[1]
+]
+
+
+@pytest.mark.parametrize("extra, field", BAD)
+def test_bad_curves_are_refused_naming_the_field_and_the_file(tmp_path, extra, field):
+    base = 'name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n'
+    text = extra + base if not extra.startswith("[[") else base + extra
+    path = _write(tmp_path, text)
+    with pytest.raises(StudyFileError) as error:
+        load_study_file(path)
+    assert error.value.field == field
+    assert str(path) in str(error.value) and field in str(error.value)
+
+
+@pytest.mark.parametrize("text, field", [
+    ('name = "s"\nepisodes = 3\nfamily = "no_such_family"\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n',
+     "family"),
+    ('name = "s"\nepisodes = 3\n[config]\ncritics = 2\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n',
+     "config.critics"),
+    ('name = "s"\nepisodes = 3\n[config]\ndiscount = 2.0\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n',
+     "config"),
+    ('name = "s"\nepisodes = 0\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "episodes"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 676\n[[curve]]\nadvisors = 0\nruns = 1\n', "pool.size"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\ncolour = 2\n[[curve]]\nadvisors = 0\nruns = 1\n', "pool.colour"),
+    ('name = "s"\nepisodes = 3\n[[curve]]\nadvisors = 0\nruns = 1\n', "pool"),
+    ('name = "s"\nepisodes = 3\n[growing]\nstart = 2\ntotal = 2\nrho = 0.9\n', "growing.total"),
+    ('name = "s"\nepisodes = 3\nbackend = "lookup"\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n',
+     "backend"),
+    ('name = "s"\nepisodes = [\n', "file"),
+])
+def test_bad_study_fields_are_refused(tmp_path, text, field):
+    path = _write(tmp_path, text)
+    with pytest.raises(StudyFileError) as error:
+        load_study_file(path)
+    assert error.value.field == field and str(path) in str(error.value)
+
+
+def test_a_bad_file_runs_nothing_and_creates_no_store(tmp_path, capsys):
+    path = _write(tmp_path, TINY.replace("rho = [1.0, 0.9]", "rho = [1.0, 1.2]"))
+    db = tmp_path / "results.sqlite"
+    assert main(["study", "--file", str(path), "--db", str(db), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    assert "rho" in capsys.readouterr().err
+    assert not db.exists() and not (tmp_path / "out").exists()
+
+
+def test_a_file_study_runs_every_expanded_curve(tmp_path):
+    path = _write(tmp_path, TINY.replace("advisors = [1, 5]", "advisors = [1, 5]").replace("[true, false]", "false"))
+    db = tmp_path / "results.sqlite"
+    args = ["study", "--file", str(path), "--db", str(db), "--out", str(tmp_path / "out"), "--no-progress"]
+    assert main(args) == 0
+    with sqlite3.connect(db) as conn:
+        rows = conn.execute("SELECT s.name, s.profile, r.curve, r.rho, r.correction, COUNT(*), SUM(r.episodes) "
+                            "FROM runs r JOIN studies s ON s.id = r.study_id GROUP BY 1, 2, 3 ORDER BY 1, 3").fetchall()
+        episodes = conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+    assert rows[0] == ("pool", "tiny", "pool (no advice)", None, 1, 5, 15)
+    advised = {r[2]: r[3:] for r in rows[1:]}
+    assert advised == {
+        "no advice": (None, 1, 2, 6),
+        "1 advisor, rho=1.0, no correction": (1.0, 0, 2, 6),
+        "1 advisor, rho=0.9, no correction": (0.9, 0, 2, 6),
+        "5 advisors, rho=1.0, no correction": (1.0, 0, 2, 6),
+        "5 advisors, rho=0.9, no correction": (0.9, 0, 2, 6),
+    }
+    assert episodes == 15 + 5 * 2 * 3
+    assert (tmp_path / "out" / "report.md").exists()
+    assert main(args) == 0  # run again: everything is recorded, nothing runs twice
+    with sqlite3.connect(db) as conn:
+        assert conn.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 5 + 10
