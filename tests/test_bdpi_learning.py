@@ -113,7 +113,7 @@ def test_vmapped_agents_equal_each_agent_alone(short_trainer):
 
 
 def test_rho_one_with_a_deterministic_distant_advisor_fires_no_fallback_but_stalls(short_trainer):
-    """The SPEC's 'stuck' mechanism: advice that forbids actions keeps the agent at -500."""
+    """The 'stuck' mechanism of docs/design.md section 14: advice that forbids actions keeps the agent at -500."""
     stuck = equations.combine_advisors(jnp.asarray(paths.optimal_policy((0, 25)))[None], 1.0)
     _, log = jax.jit(short_trainer.train)(jax.random.key(0), five_rooms.make_params(TARGET), stuck)
     np.testing.assert_array_equal(np.asarray(log.returns), -500.0)

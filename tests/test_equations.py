@@ -1,4 +1,4 @@
-"""Each equation against a hand computation on small arrays (SPEC.md sections 2-3)."""
+"""Each equation against a hand computation on small arrays (docs/design.md sections 3, 6 and 7)."""
 
 import jax.numpy as jnp
 import numpy as np

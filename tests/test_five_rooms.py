@@ -1,7 +1,7 @@
-"""Five Rooms (SPEC.md section 1): layout, dynamics, shortest paths, Gymnasium shell, and
+"""Five Rooms (docs/design.md section 2): layout, dynamics, shortest paths, Gymnasium shell, and
 that the JAX core and the Gymnasium class agree step for step on all 676 configurations.
 
-Expectations are written out by hand here from SPEC.md, not derived from the package.
+Expectations are written out by hand here from the table of docs/design.md section 2, not derived from the package.
 """
 
 from __future__ import annotations
@@ -40,13 +40,13 @@ from multiadvisor.envs import (
     wall_mask,
 )
 
-# SPEC section 1, by hand: the 26 columns that are not 9 or 18.
+# docs/design.md section 2, by hand: the 26 columns that are not 9 or 18.
 HAND_DOOR_COLUMNS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11, 12, 13, 14, 15, 16, 17, 19, 20, 21, 22, 23, 24, 25, 26, 27)
 MOVES = {UP: (-1, 0), DOWN: (1, 0), LEFT: (0, -1), RIGHT: (0, 1)}
 
 
 def hand_walls(i: int, j: int) -> set[tuple[int, int]]:
-    """The wall cells (y, x) of configuration (i, j), straight from the SPEC's table."""
+    """The wall cells (y, x) of configuration (i, j), straight from the table of docs/design.md section 2."""
     walls = set()
     for x in range(28):
         if x != HAND_DOOR_COLUMNS[i]:

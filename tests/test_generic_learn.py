@@ -46,7 +46,7 @@ def test_tabular_learns_frozen_lake_4x4():
 
 
 def test_tabular_finds_the_sparse_reward_of_frozen_lake_8x8():
-    """SPEC section 2, "Ties": with zero tables and argmax-to-first every greedy target would
+    """docs/design.md section 5 (ties): with zero tables and argmax-to-first every greedy target would
     be action 0 (left) until a reward differs, and the agent would never reach the goal.
     The tiny random initial Q-values break the ties; with them BDPI also learns to avoid
     the holes (their value goes to 0 while the others keep their small positive noise),

@@ -19,7 +19,7 @@ SMALL = BDPIConfig(backend="neural", num_critics=2, critic_iterations=1, gradien
 
 
 def test_paper_configuration_learn_step_shapes():
-    """SPEC.md section 2 exactly: 8 critics x 4 iterations x 10 Adam steps, 256 tanh units."""
+    """docs/design.md section 3 exactly: 8 critics x 4 iterations x 10 Adam steps, 256 tanh units."""
     config = BDPIConfig(backend="neural")
     learner = bdpi.make_learner(config, five_rooms.N_CELLS, five_rooms.N_ACTIONS)
     agent = bdpi.init_agent(learner, jax.random.key(0))

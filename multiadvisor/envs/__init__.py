@@ -1,4 +1,4 @@
-"""The task family: Five Rooms with moving doors (SPEC.md section 1).
+"""The task family: Five Rooms with moving doors (docs/design.md section 2).
 
 ``five_rooms`` is the pure-JAX functional core, ``paths`` the shortest-path helpers,
 ``five_rooms_gym`` the Gymnasium class and ``render`` the pictures; ``grid`` and ``grid_gym``

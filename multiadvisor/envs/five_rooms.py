@@ -1,4 +1,4 @@
-"""Five Rooms with moving doors (SPEC.md section 1, paper section 5.1): the pure-JAX core.
+"""Five Rooms with moving doors (docs/design.md section 2, paper section 5.1): the pure-JAX core.
 
 The layout of a configuration (i, j) is one NumPy transition table, built in one place
 (``transition_table``); the JAX ``params`` and the Gymnasium class both carry that table, so

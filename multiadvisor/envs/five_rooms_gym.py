@@ -2,7 +2,7 @@
 
 A thin shell over the NumPy transition table that the JAX core also uses
 (``five_rooms.transition_table``), so the two step identically by construction. The class
-truncates itself after ``max_episode_steps`` (500 by default, SPEC section 1); the id is
+truncates itself after ``max_episode_steps`` (500 by default, docs/design.md section 2); the id is
 registered without Gymnasium's own TimeLimit so there is only one limit. The stepping itself
 is ``grid_gym.GridEnv``'s, shared with Offices.
 """

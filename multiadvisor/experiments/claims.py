@@ -1,4 +1,4 @@
-"""The paper's five claims (SPEC.md section 4) as data, the curve labels they refer to, and
+"""The paper's five claims (docs/design.md section 12) as data, the curve labels they refer to, and
 the rule that turns bootstrap intervals into a verdict.
 
 Curve labels are the join key between a study's runs (``runs.curve`` in the results store)
@@ -19,7 +19,7 @@ def curve_label(n_advisors: int | str, rho: float | None, correction: bool = Tru
     "best advisor, rho=1.0", "100 advisors, rho=1.0, no correction".
 
     ``n_advisors`` is 0 (no advice; then rho must be None), a positive int, or 'best' (the
-    pool member nearest the target's doors, SPEC 3). rho is printed with ``repr`` so that
+    pool member nearest the target's doors, docs/design.md section 8). rho is printed with ``repr`` so that
     distinct values never share a label (0.75 stays 0.75)."""
     if n_advisors == 0 and not isinstance(n_advisors, bool):
         if rho is not None:

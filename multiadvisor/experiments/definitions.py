@@ -1,9 +1,9 @@
-"""The paper's experiments as data (SPEC.md section 4): curves, run counts, profiles.
+"""The paper's experiments as data (docs/design.md section 10): curves, run counts, profiles.
 
 A *profile* sets the scale: ``paper`` uses the paper's run counts and a pool of 100,
-``quick`` is the README's main job (the whole pipeline in about 15 minutes on 2 cores: a
+``quick`` is the README's main job (the whole pipeline in about 2-4 minutes on 2 cores: a
 pool of 30, advisor counts capped at it), ``smoke`` is for the tests (a reduced learner, a
-pool of 6). Episode counts are not given by the paper; they were chosen from where the
+pool of 6). Episode counts are not given by the paper; they are chosen from where the
 tabular learning curves flatten (the mean return of pool agents from scratch reaches its
 plateau by episode 30, docs/experiments.md) and are the same for every curve of a figure.
 """
@@ -33,7 +33,7 @@ class Curve:
         return curve_label(self.n_advisors, self.rho, self.correction)
 
 
-# Runs per curve as in the paper (SPEC.md section 4's table).
+# Runs per curve as in the paper (the table of docs/design.md section 10).
 FIGURES: dict[str, tuple[Curve, ...]] = {
     "fig3": (
         Curve(0, None, paper_runs=100),
@@ -64,9 +64,9 @@ class Profile:
     batch_size: int
     """Agents vmapped in one compiled call."""
     cap_advisors: bool = False
-    """Cap advisor counts at the pool size (smoke only: its pool is tiny)."""
+    """Cap advisor counts at the pool size (quick and smoke: their pools are smaller than 100)."""
     config_overrides: tuple[tuple[str, object], ...] = ()
-    """BDPIConfig fields changed from SPEC.md section 2 (smoke only)."""
+    """BDPIConfig fields changed from their defaults (docs/design.md section 3; smoke only)."""
 
     def runs(self, curve: Curve) -> int:
         return curve.paper_runs if self.runs_per_curve is None else self.runs_per_curve

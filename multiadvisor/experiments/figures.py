@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from multiadvisor.experiments.stats import WORST_RETURN, curve_with_band, moving_average, normalised_score
 
 GRID_ROWS, GRID_COLS = 29, 28
-#: columns a moving door can occupy (SPEC 1): every column but the vertical walls 9 and 18
+#: columns a moving door can occupy (docs/design.md section 2): every column but the vertical walls 9 and 18
 DOOR_COLUMNS = tuple(x for x in range(GRID_COLS) if x not in (9, 18))
 DOOR_ROWS = (9, 19)
 _DPI = 130

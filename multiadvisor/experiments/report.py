@@ -208,7 +208,7 @@ def _study_summary(study: _Study, boot: dict) -> dict:
                                  "episodes": curve.n_episodes, "truncated": curve.truncated}
         if _usable(curve):
             ep = curve.episodes
-            reached = ep["return"] > -ep["length"] + 0.5  # SPEC 1: only the goal step pays +100
+            reached = ep["return"] > -ep["length"] + 0.5  # docs/design.md section 2: only the goal step pays +100
             entry.update(
                 auc=_interval(ep["return"].mean(axis=1), boot),
                 goal_reached=float(reached.mean()),
@@ -412,7 +412,7 @@ def _safety_section(data: dict) -> list[str]:
         "## Safety: wall bumps, and the zero fallback",
         "",
         "The paper says advice makes the new agent safer. A bump is a move into a wall or the "
-        "grid's edge (the agent stays in place). The zero fallbacks of SPEC 3: an acting "
+        "grid's edge (the agent stays in place). The zero fallbacks (docs/design.md section 7): an acting "
         "fallback is a step acted on the advice alone because the Eq.-4 product of actor and "
         "advice vanished; a correction fallback is an actor update whose Eq.-6 weight fell back. "
         "Many fallbacks mean the advice forbids what the actor wants.",
@@ -450,7 +450,7 @@ def _safety_section(data: dict) -> list[str]:
         ]
         if any(s["family"] == "tabular" for s, _, _ in stuck):
             lines += [
-                "SPEC.md section 4 describes a known mechanism for this with tabular advisors at "
+                "docs/design.md section 14 describes a known mechanism for this with tabular advisors at "
                 "rho = 1.0: their probabilities are exactly 0 for most actions, so the combined "
                 "advice forbids actions that, never tried, keep their initial Q-values and stay "
                 "greedy; the actor chases an action it can never execute, and the agent is held "

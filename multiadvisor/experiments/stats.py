@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-#: return of an episode that never reaches the goal: -1 on each of the 500 steps (SPEC 1)
+#: return of an episode that never reaches the goal: -1 on each of the 500 steps (docs/design.md section 2)
 WORST_RETURN = -500.0
 
 

@@ -1,4 +1,4 @@
-"""Advisors in, advice out (SPEC.md section 3).
+"""Advisors in, advice out (docs/design.md sections 6 and 8).
 
 An advisor is a trained ``Agent`` (its actor pi_L is the advice), a callable
 ``obs -> probabilities``, or, for discrete observations, a raw (S, A) array. With discrete

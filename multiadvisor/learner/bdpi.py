@@ -70,7 +70,7 @@ def update_critics(learner: Learner, critics: CriticState, batches: Transitions,
     An approximator with ``entries``/``fit_entries`` (the tables) reads and writes only the
     entries Eq. 1 needs: Q^A(s, a), and in the last iteration Q^B(s', argmax Q^A(s', .)),
     not whole rows; the others fit full target rows (the current values for the actions not
-    taken, SPEC.md section 2)."""
+    taken, docs/design.md section 3)."""
     cfg, critic = learner.config, learner.critic
     stacked = hasattr(critic, "stacked")
     if stacked:

@@ -1,4 +1,4 @@
-"""BDPIConfig: every hyper-parameter of the learner, defaults from SPEC.md section 2."""
+"""BDPIConfig: every hyper-parameter of the learner, defaults from docs/design.md section 3."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ class BDPIConfig:
     """epsilon of the learning correction (Eq. 6)."""
     tabular_init_scale: float = 1e-4
     """Tabular backend: initial Q-values are uniform in [-scale, scale], which breaks the
-    ties of Gamma(Q) at random (SPEC.md section 2, "Ties"). 0 gives zero tables, whose
+    ties of Gamma(Q) at random (docs/design.md section 5). 0 gives zero tables, whose
     greedy targets all go to action 0 until rewards differ (kept to show that failure)."""
 
     def __post_init__(self) -> None:

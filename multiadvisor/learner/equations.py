@@ -1,8 +1,8 @@
 """The paper's equations, each one small pure function (last axis = actions).
 
 Every function broadcasts over leading axes and takes and returns JAX arrays. The
-``*_safe`` variants add the documented fallbacks for exact zeros (SPEC.md section 3,
-"Zeros") and report where they fired, so the training loop can count them.
+``*_safe`` variants add the documented fallbacks for exact zeros (docs/design.md
+section 7) and report where they fired, so the training loop can count them.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ def greedy_policy(q_values: jax.Array) -> jax.Array:
     """Gamma(Q): one-hot of argmax_a Q(s, a).
 
     Ties go to the lowest action; the tabular backend starts from tiny random Q-values so
-    exact ties do not occur in practice (SPEC.md section 2, "Ties").
+    exact ties do not occur in practice (docs/design.md section 5).
     """
     best = argmax_actions(q_values)
     return (best[..., None] == jnp.arange(q_values.shape[-1])).astype(q_values.dtype)
@@ -148,7 +148,7 @@ def critic_target_rows(
     gamma: float,
 ) -> jax.Array:
     """Full regression targets for Q^A(s, .): Eq. 1 for the taken action, the current
-    values for the other actions (SPEC.md section 2)."""
+    values for the other actions (docs/design.md section 3)."""
     next_value = clipped_dqn_value(q_a_next, q_b_next, terminated)
     target = critic_target(pick_actions(q_a_s, action), reward, next_value, alpha, gamma)
     taken = action[..., None] == jnp.arange(q_a_s.shape[-1])

@@ -1,0 +1,44 @@
+"""``python -m multiadvisor`` is the console script: run in a subprocess, it prints the same
+usage, runs a command, and exits with the command's code (0, or 2 for bad input)."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import subprocess
+import sys
+
+import multiadvisor
+from multiadvisor.cli import COMMANDS
+
+REPO = pathlib.Path(multiadvisor.__file__).resolve().parents[1]
+
+
+def _python_m(*args: str, cwd: pathlib.Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    return subprocess.run([sys.executable, "-m", "multiadvisor", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_help_lists_every_command(tmp_path):
+    done = _python_m("--help", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("usage: multiadvisor COMMAND [ARGS...]")
+    for name in COMMANDS:
+        assert f"\n  {name} " in done.stdout
+
+
+def test_a_command_runs_and_writes_its_file(tmp_path):
+    done = _python_m("render", "--doors", "3,20", "--path", "--out", "doors.png", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "doors.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "doors.png" in done.stdout
+
+
+def test_bad_input_exits_2_with_the_commands_message(tmp_path):
+    done = _python_m("render", "--doors", "26,0", "--out", "x.png", cwd=tmp_path)
+    assert done.returncode == 2
+    assert done.stderr.startswith("multiadvisor render: error: doors must be a pair")
+    assert "Traceback" not in done.stderr and not (tmp_path / "x.png").exists()
+    unknown = _python_m("nosuch", cwd=tmp_path)
+    assert unknown.returncode == 2 and "unknown command 'nosuch'" in unknown.stderr
