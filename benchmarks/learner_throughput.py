@@ -15,8 +15,8 @@ Measured, each after a warm-up call that compiles:
   (``five_rooms.all_params()`` sliced) with uniform advice, every replay buffer full (20 000
   random transitions: training's steady state from its 20 000th step on): agent-steps per
   second. Also, for K = 64: on one device (no split), as one vmap over all 64 (no split, no
-  groups), and the run's first steps from empty buffers (what sessions 1-2 measured; far
-  faster, since a small buffer stays in the caches).
+  groups), and the run's first steps from empty buffers (far faster, since a small buffer
+  stays in the caches; training spends almost all its steps with a full one).
 
 Every figure is the median over ``--repeats`` timed calls. Timings on a shared machine are
 noisy: compare variants measured in the same run. The last line printed is one JSON object.

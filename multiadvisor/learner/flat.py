@@ -4,7 +4,7 @@ one flat table (agent k's rows offset by k N).
 ``jax.vmap`` of ``table[index]`` or ``table.at[index].add(...)`` gives XLA a batched gather
 or scatter whose (agent, row) index pairs its CPU backend builds by concatenation and walks
 with two-dimensional bounds checks; one flat table with offset indices is the same
-operation, element for element, and is cheaper (docs/performance.md, "One device per core, flat tables, entry-wise critics"). The
+operation, element for element, and is cheaper (docs/performance.md, "What each step is made of"). The
 values are identical: only the addressing changes, and agents' rows never collide.
 """
 
