@@ -1,10 +1,10 @@
-"""The built-in studies as data (docs/design.md): the figures' curves with their run
-counts (study files in ``studies/``), and the profiles that scale them.
+"""The built-in studies as data (docs/design.md section 10): the figures' curves with their
+run counts (study files in ``studies/``), and the profiles that scale them.
 
 A *profile* sets the scale: ``paper`` uses the paper's run counts and a pool of 100,
-``quick`` is the README's main job (the whole pipeline in a few minutes on 2 cores: a
+``quick`` is the README's main job (the whole pipeline in about 2-4 minutes on 2 cores: a
 pool of 30, advisor counts capped at it), ``smoke`` is for the tests (a reduced learner, a
-pool of 6). Episode counts are not given by the paper; they were chosen from where the
+pool of 6). Episode counts are not given by the paper; they are chosen from where the
 tabular learning curves flatten (the mean return of pool agents from scratch reaches its
 plateau by episode 30, docs/experiments.md) and are the same for every curve of a figure.
 """
@@ -21,7 +21,7 @@ STUDY_CHOICES = STUDIES + ("rho-map", "all")
 
 
 # The paper's figures, read from the study files shipped in ``studies/`` (their run counts
-# are the paper's, docs/design.md); the rho map goes beyond the paper.
+# are the paper's, docs/design.md section 10); the rho map goes beyond the paper.
 FIGURES: dict[str, tuple[Curve, ...]] = {name: builtin_curves(name) for name in FIGURE_STUDIES}
 #: every built-in study: a figure's curves, or None for the growing pool
 BUILTIN_STUDIES: dict[str, tuple[Curve, ...] | None] = {**FIGURES, "growing": None}
