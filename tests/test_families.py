@@ -249,3 +249,63 @@ def test_a_failing_run_is_recorded_failed_the_rest_go_on_and_retry_failed_reruns
     with sqlite3.connect(db) as conn:
         assert conn.execute("SELECT status, COUNT(*) FROM runs GROUP BY status").fetchall() == [
             ("done", PROFILES["smoke"].pool_size)]
+
+
+def _play(env, actions):
+    """(return, length) of one episode that plays ``actions`` until it ends."""
+    env.reset(seed=0)
+    total, length = 0.0, 0
+    for action in actions:
+        _, reward, terminated, truncated, _ = env.step(int(action))
+        total, length = total + float(reward), length + 1
+        if terminated or truncated:
+            break
+    return total, length
+
+
+@pytest.mark.parametrize("name, member", [("five_rooms", 26 * 3 + 20), ("offices", 24)])
+def test_episode_success_reads_the_goal_from_return_and_length(name, member):
+    """An episode along the shortest path reaches the goal, one that only pushes against the
+    top wall never does; the family tells them apart from (return, length) alone."""
+    family = get_family(name)
+    env = family.make_env(member)
+    if name == "five_rooms":
+        from multiadvisor.envs import five_rooms, paths
+
+        doors = family.doors(member)
+        distance, table, cell = paths.distances_to_goal(doors), five_rooms.transition_table(doors), five_rooms.START_CELL
+    else:
+        from multiadvisor.envs import offices
+
+        distance, table, cell = offices._distances(member), offices.transition_table(member), offices.START_CELL
+    distance, table, path = np.asarray(distance).reshape(-1), np.asarray(table), []
+    while distance[cell] > 0:  # greedy descent of the distance to the goal: a shortest path
+        action = int(np.argmin([distance[table[cell, a]] if distance[table[cell, a]] >= 0 else 1e9 for a in range(4)]))
+        path.append(action)
+        cell = int(table[cell, action])
+    success = _play(env, path)
+    failure = _play(env, [0] * 1000)  # up, forever: truncated at the step limit
+    returns, lengths = np.array([success[0], failure[0]]), np.array([success[1], failure[1]])
+    np.testing.assert_array_equal(family.episode_success(returns, lengths), [True, False])
+    assert failure == (family.worst_return, -family.worst_return)  # -1 on each step of the limit
+    # a goal reached on the very last allowed step is still a success
+    limit = int(-family.worst_return)
+    assert family.episode_success(np.array([100.0 - (limit - 1)]), np.array([limit])).tolist() == [True]
+    with pytest.raises(ValueError, match="same shape"):
+        family.episode_success(returns, lengths[:1])
+
+
+def test_five_rooms_marks_its_doors_and_other_families_nothing():
+    from multiadvisor.envs.five_rooms import wall_mask
+
+    family = get_family("five_rooms")
+    cells = family.marked_cells(family.member((3, 20)))
+    assert cells == [(9, 3), (19, 22)]  # door columns skip the vertical walls at x = 9 and 18
+    walls = np.asarray(wall_mask((3, 20)))
+    assert not any(walls[y, x] for y, x in cells) and walls[9, 4] and walls[19, 21]
+    assert family.door_pair(family.member((3, 20))) == (3, 20) and family.member_from_doors((3, 20)) == 98
+    offices = get_family("offices")
+    assert offices.marked_cells(5) == [] and offices.door_pair(5) is None
+    with pytest.raises(NotImplementedError):
+        offices.member_from_doors((1, 2))
+    assert GoalRooms().episode_success(np.zeros(2), np.ones(2)) is None  # a family that cannot tell

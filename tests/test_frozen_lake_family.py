@@ -152,3 +152,16 @@ def test_tabular_learns_a_family_member():
     agent, log = learn(family.make_env(0), episodes=100, seed=0)
     assert log["return"][-10:].sum() >= 8, log["return"]
     assert agent.advice_table().shape == (16, 4)
+
+
+def test_episode_success_is_a_return_of_one():
+    family = FrozenLakeFamily()
+    env = family.make_env(0)
+    env.reset(seed=0)
+    for action in hand_path(family.map(0)):
+        _, goal_reward, terminated, _, _ = env.step(action)
+    env.reset(seed=0)
+    _, hole_reward, _, _, _ = env.step(DOWN)  # map 0 has a hole below the start
+    returns = np.array([goal_reward, hole_reward, 0.0])
+    np.testing.assert_array_equal(family.episode_success(returns, np.array([6, 1, 100])), [True, False, False])
+    assert family.worst_return == 0.0

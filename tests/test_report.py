@@ -13,20 +13,25 @@ from multiadvisor.experiments import stats
 from multiadvisor.experiments.claims import CLAIMS, curve_label
 from multiadvisor.experiments.report import write_report
 from multiadvisor.experiments.store import ResultsStore
+from multiadvisor.families import get_family
 
 WITH = curve_label(100, 1.0)
 WITHOUT = curve_label(100, 1.0, correction=False)
 N_EPISODES = 40
 
 
-def add_curve(store, study_id, label, returns, rho=1.0, correction=True, n_advisors=100, kind="advised"):
-    """One run per row of ``returns`` (runs, episodes), with made-up but consistent logs."""
+def add_curve(store, study_id, label, returns, rho=1.0, correction=True, n_advisors=100, kind="advised",
+              seed_offset=0, length=120, backend="tabular"):
+    """One run per row of ``returns`` (runs, episodes), with made-up but consistent logs. Run k
+    is keyed ``...-00k`` and has doors (k % 26, 3k % 26) and seed k + seed_offset, as the
+    planner pairs the runs of one figure."""
+    slug = "".join(ch if ch.isalnum() else "-" for ch in label)
     for k, row in enumerate(np.asarray(returns, dtype=float)):
         n = row.size
-        length = np.full(n, 120)
+        length = np.full(n, length)
         run = {
-            "run_key": f"{label}/{k}", "kind": kind, "curve": label, "backend": "tabular",
-            "config_json": {"lr": 0.2}, "seed": k, "doors_i": k % 26, "doors_j": (3 * k) % 26,
+            "run_key": f"{slug}-{k:03d}", "kind": kind, "curve": label, "backend": backend,
+            "config_json": {"lr": 0.2}, "seed": k + seed_offset, "doors_i": k % 26, "doors_j": (3 * k) % 26,
             "advisor_ids_json": list(range(n_advisors)), "rho": rho if n_advisors else None,
             "correction": correction, "episodes": n, "code_version": "v-test", "wall_s": 2.0 + k,
         }
@@ -37,14 +42,15 @@ def add_curve(store, study_id, label, returns, rho=1.0, correction=True, n_advis
         })
 
 
-def fig9_store(path, mean_with, mean_without, same_noise=False, runs=8):
+def fig9_store(path, mean_with, mean_without, same_noise=False, runs=8, seed_offset=0, backend="tabular"):
     rng = np.random.default_rng(0)
     noise_a = rng.normal(0, 10, size=(runs, N_EPISODES))
     noise_b = noise_a.copy() if same_noise else rng.normal(0, 10, size=(runs, N_EPISODES))
     with ResultsStore(path) as store:
-        sid = store.ensure_study("fig9", "smoke", "tabular", 0, {"episodes": N_EPISODES})
-        add_curve(store, sid, WITH, mean_with + noise_a)
-        add_curve(store, sid, WITHOUT, mean_without + noise_b, correction=False)
+        sid = store.ensure_study("fig9", "smoke", "five_rooms", 0, {"episodes": N_EPISODES, "backend": backend})
+        add_curve(store, sid, WITH, mean_with + noise_a, backend=backend)
+        add_curve(store, sid, WITHOUT, mean_without + noise_b, correction=False, seed_offset=seed_offset,
+                  backend=backend)
     return path
 
 
@@ -89,8 +95,20 @@ def test_report_numbers_match_an_independent_computation(tmp_path):
     for entry in (comp["A"], comp["B"], comp["diff"]):
         assert entry["low"] <= entry["value"] <= entry["high"]
     assert (comp["A"]["low"], comp["A"]["high"]) == pytest.approx(stats.bootstrap_ci(a, n_boot=800, seed=7)[1:])
-    assert (comp["diff"]["low"], comp["diff"]["high"]) == pytest.approx(
-        stats.bootstrap_difference(a, b, n_boot=800, seed=7)[1:])
+    # run k of both curves shares its doors and seed: the planner's pairs, resampled together
+    assert comp["paired"] and comp["pairs"] == 8 and comp["unpaired_because"] == ""
+    index = np.random.default_rng(7).integers(0, 8, size=(800, 8))
+    low, high = np.percentile(a[index].mean(axis=1) - b[index].mean(axis=1), [2.5, 97.5])
+    assert (comp["diff"]["low"], comp["diff"]["high"]) == pytest.approx((low, high), rel=1e-12)
+    # rliable's statistics beside the means: IQM (mean of the middle 50%) and P(A > B)
+    def hand_iqm(v):
+        v = np.sort(v)
+        return v[len(v) // 4: len(v) - len(v) // 4].mean()  # 8 runs: the middle 4
+    assert comp["iqm_A"]["value"] == pytest.approx(hand_iqm(a)) and comp["iqm_B"]["value"] == pytest.approx(hand_iqm(b))
+    iqm_boot = [hand_iqm(a[i]) - hand_iqm(b[i]) for i in index]
+    assert (comp["iqm_diff"]["low"], comp["iqm_diff"]["high"]) == pytest.approx(np.percentile(iqm_boot, [2.5, 97.5]))
+    hand_poi = np.mean([[1.0 if x > y else 0.5 if x == y else 0.0 for y in b] for x in a])
+    assert comp["probability_of_improvement"]["value"] == pytest.approx(hand_poi) == 1.0  # means 200 apart
 
     wall, steps = conn.execute("SELECT SUM(wall_s), SUM(env_steps) FROM runs").fetchone()
     assert report["total_wall_s"] == pytest.approx(wall) and report["total_env_steps"] == steps
@@ -104,7 +122,117 @@ def test_report_numbers_match_an_independent_computation(tmp_path):
     assert study["curves"][WITH]["runs"] == 8
     total = conn.execute("SELECT SUM(correction_fallbacks) FROM episodes").fetchone()[0]
     assert sum(c["correction_fallbacks_total"] for c in study["curves"].values()) == total
+    # Five Rooms pays +100 only on the goal step: with 120 steps a return above -69.5 reached it
+    reached = conn.execute(
+        'SELECT AVG(e."return" > -e.length + 50.5) FROM episodes e JOIN runs r ON r.id = e.run_id WHERE r.curve = ?',
+        (WITH,)).fetchone()[0]
+    assert study["curves"][WITH]["goal_reached"] == pytest.approx(reached) and 0 < reached < 1
+    assert study["backend"] == "tabular" and study["curves"][WITH]["iqm_auc"]["value"] == pytest.approx(
+        comp["iqm_A"]["value"])
+    # the figures' curves: per-episode means over the runs, smoothed over 2% of the episodes (1)
+    plot = study["plots"]["fig9_return.png"]
+    returns = np.array([[r[0] for r in conn.execute('SELECT "return" FROM episodes WHERE run_id = ? ORDER BY idx', (i,))]
+                        for (i,) in conn.execute("SELECT id FROM runs WHERE curve = ? ORDER BY id", (WITH,))])
+    assert plot["window"] == 1 and plot["curves"][WITH]["mean"] == pytest.approx(returns.mean(axis=0).tolist())
+    # performance profile: the share of runs whose mean normalised score exceeds each tau
+    profile = study["plots"]["fig9_profile.png"]
+    family = get_family("five_rooms")
+    doors = conn.execute("SELECT doors_i, doors_j FROM runs WHERE curve = ? ORDER BY id", (WITH,)).fetchall()
+    optimal = np.array([family.optimal_return(family.member(d)) for d in doors])
+    scores = ((returns + 500.0) / (optimal + 500.0)[:, None]).mean(axis=1)
+    taus = np.array(profile["taus"])
+    assert profile["curves"][WITH]["scores"] == pytest.approx(scores.tolist())
+    assert profile["curves"][WITH]["profile"] == pytest.approx([(scores > t).mean() for t in taus])
     conn.close()
+
+
+def test_unpaired_runs_fall_back_to_the_independent_bootstrap_and_say_so(tmp_path):
+    db = fig9_store(tmp_path / "r.db", -100.0, -300.0, seed_offset=50)  # run k's seeds differ
+    md = write_report(db, tmp_path / "out", n_boot=400, seed=3).read_text()
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    (comp,) = claim(report, 5)["results"][0]["comparisons"]
+    assert not comp["paired"] and comp["unpaired_because"] == "run 0 of the two curves differs in target or seed"
+    conn = sqlite3.connect(db)
+    def per_run_auc(label):
+        return np.array([conn.execute('SELECT AVG("return") FROM episodes WHERE run_id = ?', (i,)).fetchone()[0]
+                         for (i,) in conn.execute("SELECT id FROM runs WHERE curve = ? ORDER BY id", (label,))])
+    a, b = per_run_auc(WITH), per_run_auc(WITHOUT)
+    conn.close()
+    assert (comp["diff"]["low"], comp["diff"]["high"]) == pytest.approx(
+        stats.bootstrap_difference(a, b, n_boot=400, seed=3)[1:])
+    assert "(unpaired: run 0 of the two curves differs in target or seed)" in md
+
+
+def test_paired_intervals_are_narrower_when_the_targets_dominate(tmp_path):
+    """Run k of both curves meets the same target, whose difficulty dominates the return: the
+    paired interval of the difference is far narrower than the unpaired one."""
+    target = np.linspace(-400.0, 0.0, 10)[:, None] * np.ones((1, N_EPISODES))
+    paired_db, unpaired_db = tmp_path / "p.db", tmp_path / "u.db"
+    for path, offset in ((paired_db, 0), (unpaired_db, 100)):
+        with ResultsStore(path) as store:
+            sid = store.ensure_study("fig9", "smoke", "five_rooms", 0, {"episodes": N_EPISODES})
+            noise = np.random.default_rng(5).normal(0, 1, size=(10, N_EPISODES))
+            add_curve(store, sid, WITH, target + 10.0 + noise)
+            add_curve(store, sid, WITHOUT, target + noise[::-1], correction=False, seed_offset=offset)
+    widths = {}
+    for path in (paired_db, unpaired_db):
+        write_report(path, tmp_path / path.stem, n_boot=1000)
+        (comp,) = claim(json.loads((tmp_path / path.stem / "report.json").read_text()), 5)["results"][0]["comparisons"]
+        widths[path.stem] = (comp["diff"]["high"] - comp["diff"]["low"], comp["outcome"], comp["paired"])
+    assert widths["p"][2] and not widths["u"][2]
+    assert widths["p"][0] < widths["u"][0] / 10
+    assert widths["p"][1] == "holds" and widths["u"][1] == "not shown"
+
+
+@pytest.mark.parametrize("backend, explained", [("tabular", True), ("neural", False)])
+def test_the_stuck_runs_note_keys_on_the_backend(tmp_path, backend, explained):
+    db = tmp_path / "r.db"
+    with ResultsStore(db) as store:
+        sid = store.ensure_study("fig9", "smoke", "five_rooms", 0, {"episodes": N_EPISODES, "backend": backend})
+        add_curve(store, sid, WITH, np.full((3, N_EPISODES), -500.0), length=500, backend=backend)  # never the goal
+        add_curve(store, sid, WITHOUT, np.full((3, N_EPISODES), -20.0), correction=False, length=20, backend=backend)
+    md = write_report(db, tmp_path / "out", n_boot=100).read_text()
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    (study,) = report["studies"]
+    assert study["backend"] == backend
+    assert study["curves"][WITH]["goal_reached"] == 0.0 and study["curves"][WITHOUT]["goal_reached"] == 0.0
+    assert "Curves whose agents never reached the goal" in md
+    assert ("A known mechanism does this with tabular advisors" in md) == explained
+
+
+def test_a_study_without_a_recorded_backend_takes_its_runs(tmp_path):
+    db = fig9_store(tmp_path / "r.db", -100.0, -300.0, backend="neural")
+    with ResultsStore(db) as store:  # an older store: the definition holds no backend
+        store._conn.execute("UPDATE studies SET definition_json = ?", (json.dumps({"episodes": N_EPISODES}),))
+    write_report(db, tmp_path / "out", n_boot=100)
+    (study,) = json.loads((tmp_path / "out" / "report.json").read_text())["studies"]
+    assert study["backend"] == "neural"
+
+
+def test_a_frozen_lake_study_reports_the_goal_share_of_its_store(tmp_path):
+    """FrozenLake pays 1 at the goal and 0 elsewhere; the report's goal-reached share is the
+    store's share of episodes with return 1, not Five Rooms' reading of the rewards."""
+    from multiadvisor.experiments.runner import StudyRunner
+
+    db = tmp_path / "fl.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False, family="frozen_lake") as runner:
+        runner.run("fig5")
+    md = write_report(db, tmp_path / "out", n_boot=100).read_text()
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    conn = sqlite3.connect(db)
+    shares = dict(conn.execute(
+        'SELECT r.curve, AVG(e."return" = 1.0) FROM episodes e JOIN runs r ON r.id = e.run_id GROUP BY r.curve'))
+    assert {v for (v,) in conn.execute('SELECT DISTINCT "return" FROM episodes')} <= {0.0, 1.0}
+    conn.close()
+    reported = {label: c["goal_reached"] for s in report["studies"] for label, c in s["curves"].items()}
+    assert reported == pytest.approx(shares)
+    assert min(shares.values()) < 1.0
+    for study in report["studies"]:
+        assert study["family"] == "frozen_lake" and study["backend"] == "tabular"
+        assert study["worst_return"] == 0.0
+    stuck = [label for label, share in shares.items() if share == 0.0]
+    if stuck:  # the smoke scale leaves some curves that never reached the goal
+        assert "Curves whose agents never reached the goal" in md
 
 
 def test_fig3_claims_use_their_own_windows_and_draw_figures(tmp_path):
@@ -115,7 +243,7 @@ def test_fig3_claims_use_their_own_windows_and_draw_figures(tmp_path):
         return np.where(early, start, np.where(late, end, -250.0)) + rng.normal(0, 5, (10, N_EPISODES))
     db = tmp_path / "r.db"
     with ResultsStore(db) as store:
-        sid = store.ensure_study("fig3", "smoke", "tabular", 0, {"episodes": N_EPISODES})
+        sid = store.ensure_study("fig3", "smoke", "five_rooms", 0, {"episodes": N_EPISODES})
         add_curve(store, sid, curve_label(0, None), curve(-480, -20), n_advisors=0, kind="pool")
         add_curve(store, sid, curve_label(50, 1.0), curve(-100, -60))
         add_curve(store, sid, curve_label(50, 0.8), curve(-200, -30), rho=0.8)
@@ -134,7 +262,7 @@ def test_fig3_claims_use_their_own_windows_and_draw_figures(tmp_path):
     assert claim(report, 2)["metric"] == "long_run, jumpstart"
     first = c1["comparisons"][0]
     assert first["A"]["value"] == pytest.approx(-100, abs=5)  # jumpstart window only
-    for name in ("fig3_return.png", "fig3_normalised.png", "fig3_bumps.png"):
+    for name in ("fig3_return.png", "fig3_normalised.png", "fig3_bumps.png", "fig3_profile.png"):
         assert (out / name).stat().st_size > 1000
         assert f"]({name})" in md
 

@@ -84,6 +84,61 @@ def test_curve_with_band_is_fast_at_paper_scale():
 
 def test_normalised_score_and_moving_average():
     returns = np.array([[-500.0, 46.0], [-500.0, -8.0]])
-    np.testing.assert_allclose(stats.normalised_score(returns, [46.0, -8.0]), [[0.0, 1.0], [0.0, 1.0]])
+    np.testing.assert_allclose(stats.normalised_score(returns, [46.0, -8.0], -500.0), [[0.0, 1.0], [0.0, 1.0]])
     np.testing.assert_allclose(stats.moving_average([1.0, 3.0, 5.0, 7.0], 2), [1.0, 2.0, 4.0, 6.0])
     np.testing.assert_allclose(stats.moving_average([[1.0, 3.0]], 1), [[1.0, 3.0]])
+
+
+def test_paired_bootstrap_resamples_the_pairs_with_the_same_indices():
+    a, b = np.array([1.0, 5.0, 2.0, 9.0]), np.array([0.0, 2.0, 2.0, 4.0])
+    diff, low, high = stats.paired_bootstrap_difference(a, b, n_boot=300, seed=4)
+    index = np.random.default_rng(4).integers(0, 4, size=(300, 4))  # the draws of bootstrap_ci
+    hand = np.percentile(a[index].mean(axis=1) - b[index].mean(axis=1), [2.5, 97.5])
+    assert diff == pytest.approx(a.mean() - b.mean()) and (low, high) == pytest.approx(tuple(hand))
+    # perfectly correlated pairs: every pair differs by exactly 3, whatever its level
+    level = np.random.default_rng(0).normal(0.0, 100.0, size=30)
+    _, low, high = stats.paired_bootstrap_difference(level + 3.0, level)
+    assert (low, high) == pytest.approx((3.0, 3.0))
+    _, u_low, u_high = stats.bootstrap_difference(level + 3.0, level)
+    assert u_high - u_low > 50.0 and u_low < 0.0 < u_high  # unpaired: the levels' spread hides it
+    with pytest.raises(ValueError, match="equal sizes"):
+        stats.paired_bootstrap_difference([1.0, 2.0], [1.0])
+
+
+def test_stratified_indices_resample_within_each_stratum():
+    strata = np.array(["x", "x", "y", "y", "y", "z"])
+    index = stats.bootstrap_indices(6, n_boot=500, seed=1, strata=strata)
+    assert index.shape == (500, 6)
+    assert np.all(strata[index] == strata[None, :])  # each position keeps its stratum
+    assert np.all(index[:, 5] == 5)  # a stratum of one is never resampled away
+    assert set(np.unique(index[:, :2])) == {0, 1} and set(np.unique(index[:, 2:5])) == {2, 3, 4}
+    np.testing.assert_array_equal(stats.bootstrap_indices(6, 500, 1, strata), index)
+    np.testing.assert_array_equal(stats.bootstrap_indices(6, 50, 2),
+                                  np.random.default_rng(2).integers(0, 6, size=(50, 6)))
+    with pytest.raises(ValueError, match="one label per run"):
+        stats.bootstrap_indices(3, 10, 0, strata=["a", "b"])
+
+
+def test_iqm_and_probability_of_improvement_are_rliables():
+    from rliable.metrics import aggregate_iqm, probability_of_improvement
+
+    x = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 1000.0])
+    assert stats.iqm(x) == pytest.approx(4.5)  # the middle four: 3, 4, 5, 6; the outlier is cut
+    assert aggregate_iqm(x[:, None]) == pytest.approx(4.5)
+    samples = np.random.default_rng(3).normal(size=(20, 12))
+    np.testing.assert_allclose(stats.iqm(samples, axis=1), [aggregate_iqm(row[:, None]) for row in samples])
+    # P(X > Y) by hand: pairs (1, 2) (1, 2) lose, (2, 2) (2, 2) tie, (3, 2) (3, 2) win -> 3 / 6
+    assert stats.probability_of_improvement([1.0, 2.0, 3.0], [2.0, 2.0]) == pytest.approx(0.5)
+    assert stats.probability_of_improvement([3.0, 4.0], [1.0, 2.0]) == 1.0
+    ys = np.round(np.random.default_rng(4).normal(size=(20, 9)), 1)  # rounding makes ties
+    xs = np.round(samples, 1)
+    vectorised = stats.probability_of_improvement(xs, ys, axis_samples=True)
+    np.testing.assert_allclose(vectorised, [probability_of_improvement(a[:, None], b[:, None])
+                                            for a, b in zip(xs, ys)])
+
+
+def test_performance_profile_is_the_share_of_runs_above_each_threshold():
+    scores = np.array([0.1, 0.5, 0.5, 0.9])
+    np.testing.assert_allclose(stats.performance_profile(scores, [0.0, 0.5, 0.6, 1.0]), [1.0, 0.25, 0.25, 0.0])
+    resamples = np.array([[0.1, 0.1, 0.9, 0.9], [0.5, 0.5, 0.5, 0.5]])
+    np.testing.assert_allclose(stats.performance_profile(resamples, [0.0, 0.5]), [[1.0, 0.5], [1.0, 0.0]])

@@ -101,16 +101,16 @@ def test_open_existing_requires_the_file(tmp_path):
 
 
 def test_ensure_study_is_idempotent_and_rejects_a_changed_definition(store):
-    sid = store.ensure_study("fig3", "smoke", "tabular", 0, DEFINITION)
-    assert store.ensure_study("fig3", "smoke", "tabular", 0, dict(DEFINITION)) == sid
-    assert store.ensure_study("fig3", "smoke", "tabular", 1, DEFINITION) != sid
+    sid = store.ensure_study("fig3", "smoke", "five_rooms", 0, DEFINITION)
+    assert store.ensure_study("fig3", "smoke", "five_rooms", 0, dict(DEFINITION)) == sid
+    assert store.ensure_study("fig3", "smoke", "five_rooms", 1, DEFINITION) != sid
     with pytest.raises(ValueError, match="different definition.*episodes"):
-        store.ensure_study("fig3", "smoke", "tabular", 0, {**DEFINITION, "episodes": 6})
+        store.ensure_study("fig3", "smoke", "five_rooms", 0, {**DEFINITION, "episodes": 6})
     assert [s["definition_json"] for s in store.studies()][0] == DEFINITION
 
 
 def test_round_trip_of_runs_episodes_and_agents(store):
-    sid = store.ensure_study("fig5", "smoke", "tabular", 0, DEFINITION)
+    sid = store.ensure_study("fig5", "smoke", "five_rooms", 0, DEFINITION)
     episodes = make_episodes(5)
     rid = store.record_run(sid, make_run("r0"), episodes, agent_path="agents/r0.npz")
     (run,) = store.runs(sid)
@@ -123,7 +123,7 @@ def test_round_trip_of_runs_episodes_and_agents(store):
     table = store.episode_table([rid, rid])
     assert table["return"].shape == (2, 5)
     assert store.agents(study_id=sid) == [
-        {"run_id": rid, "path": "agents/r0.npz", "doors_i": 4, "doors_j": 20, "family": "tabular"}
+        {"run_id": rid, "path": "agents/r0.npz", "doors_i": 4, "doors_j": 20, "family": "five_rooms"}
     ]
     assert store.completed_run_keys(sid) == {"r0"}
     # correction_fallbacks is optional on input: stored as zeros
@@ -133,7 +133,7 @@ def test_round_trip_of_runs_episodes_and_agents(store):
 
 
 def test_duplicate_run_key_is_rejected(store):
-    sid = store.ensure_study("fig5", "smoke", "tabular", 0, DEFINITION)
+    sid = store.ensure_study("fig5", "smoke", "five_rooms", 0, DEFINITION)
     store.record_run(sid, make_run("r0"), make_episodes())
     with pytest.raises(ValueError, match="already recorded"):
         store.record_run(sid, make_run("r0"), make_episodes())
@@ -143,7 +143,7 @@ def test_duplicate_run_key_is_rejected(store):
 def test_record_run_is_atomic_when_an_episode_insert_fails(tmp_path):
     path = tmp_path / "results.db"
     with ResultsStore(path) as store:
-        sid = store.ensure_study("fig5", "smoke", "tabular", 0, DEFINITION)
+        sid = store.ensure_study("fig5", "smoke", "five_rooms", 0, DEFINITION)
         # A trigger makes the database itself fail half way through the episode rows.
         store._conn.execute(
             "CREATE TRIGGER fail_midway BEFORE INSERT ON episodes WHEN NEW.idx = 3 "
@@ -158,7 +158,7 @@ def test_record_run_is_atomic_when_an_episode_insert_fails(tmp_path):
 
 
 def test_invalid_runs_are_refused(store):
-    sid = store.ensure_study("fig5", "smoke", "tabular", 0, DEFINITION)
+    sid = store.ensure_study("fig5", "smoke", "five_rooms", 0, DEFINITION)
     with pytest.raises(ValueError, match="episode rows"):
         store.record_run(sid, make_run("short", n=6), make_episodes(5))
     with pytest.raises(ValueError, match="rho is None exactly"):
@@ -180,7 +180,7 @@ WRITER = textwrap.dedent(
     import numpy as np
     from multiadvisor.experiments.store import ResultsStore
     store = ResultsStore(sys.argv[1])
-    sid = store.ensure_study("fig3", "smoke", "tabular", 0, {"episodes": 3000})
+    sid = store.ensure_study("fig3", "smoke", "five_rooms", 0, {"episodes": 3000})
     n = 3000
     for k in range(10_000):
         run = {"run_key": f"r{k}", "kind": "pool", "curve": "no advice", "backend": "tabular",

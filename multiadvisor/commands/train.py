@@ -74,11 +74,12 @@ def _target(args: Args):
 
     family = get_family(args.family)
     if args.doors is not None:
-        if family.name != "five_rooms":
-            raise ValueError(f"--doors is for Five Rooms; give --member for the {family.name} family")
         if args.member is not None:
             raise ValueError("give --doors or --member, not both")
-        member = family.member(parse_doors(args.doors))
+        try:
+            member = family.member_from_doors(parse_doors(args.doors))
+        except NotImplementedError:
+            raise ValueError(f"--doors is for Five Rooms; give --member for the {family.name} family") from None
     elif args.member is not None:
         member = family.check_member(args.member)
     else:
@@ -90,7 +91,7 @@ def _target(args: Args):
 
 def run(args: Args) -> int:
     family, member, label = _target(args)
-    doors = family.doors(member) if family.name == "five_rooms" else None
+    doors = family.door_pair(member)
     if isinstance(args.episodes, bool) or args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
     if not 0.0 <= args.rho <= 1.0:

@@ -2,8 +2,8 @@
 
 For the first target of a figure, the entropy of the combined advice (Eq. 7) in every cell,
 for the curve with the most advisors and for the one with the fewest. Any family whose
-observations are grid cells (``TaskFamily.grid_shape``) gets maps; Five Rooms also shows
-the target's doors and the advisors' doors.
+observations are grid cells (``TaskFamily.grid_shape``) gets maps, with the target's and the
+advisors' ``TaskFamily.marked_cells`` (Five Rooms: their doors).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from .definitions import FIGURES, expand_studies
 
 
 def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]:
-    from .figures import door_cells, plot_advice_map
+    from .figures import plot_advice_map
 
     family = runner.family
     paths: list[pathlib.Path] = []
@@ -23,7 +23,6 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
         return paths
     pool = runner.plan_pool()
     member_of = {p.run_key: p.member for p in pool}
-    five_rooms = family.name == "five_rooms"
     for study in figures:
         specs = [s for s in runner.plan_figure(study, pool) if s.advisors and s.run_key.endswith("-000")]
         if not specs:
@@ -32,11 +31,9 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
         fewest = min(specs, key=lambda s: len(s.advisors))
         for tag, spec in (("many", most), ("few", fewest)):
             advisors = [member_of[k] for k in spec.advisors]
-            marks = {}
-            if five_rooms:
-                marks = dict(target_cells=door_cells(family.doors(spec.member)),
-                             advisor_cells=[c for m in advisors for c in door_cells(family.doors(m))],
-                             n_advisors=len(advisors))
+            marks = dict(target_cells=family.marked_cells(spec.member),
+                         advisor_cells=[c for m in advisors for c in family.marked_cells(m)],
+                         n_advisors=len(advisors))
             path = out / f"{study}_advice_map_{tag}.png"
             plot_advice_map(
                 runner.advice_for(spec), family.blocked_cells(spec.member), path,

@@ -1,5 +1,5 @@
-"""The paper's five claims (SPEC.md section 4) as data, the curve labels they refer to, and
-the rule that turns bootstrap intervals into a verdict.
+"""The paper's five claims as data, the curve labels they refer to, and the rule that turns
+bootstrap intervals into a verdict.
 
 Curve labels are the join key between a study's runs (``runs.curve`` in the results store)
 and the claims, so every label is made by ``curve_label`` and nowhere else.
@@ -19,7 +19,7 @@ def curve_label(n_advisors: int | str, rho: float | None, correction: bool = Tru
     "best advisor, rho=1.0", "100 advisors, rho=1.0, no correction".
 
     ``n_advisors`` is 0 (no advice; then rho must be None), a positive int, or 'best' (the
-    pool member nearest the target's doors, SPEC 3). rho is printed with ``repr`` so that
+    pool member nearest the target's doors). rho is printed with ``repr`` so that
     distinct values never share a label (0.75 stays 0.75)."""
     if n_advisors == 0 and not isinstance(n_advisors, bool):
         if rho is not None:
@@ -49,10 +49,6 @@ class Comparison:
     metric: str
     primary: bool = True
 
-    @property
-    def direction(self) -> str:
-        return f"{self.a} > {self.b}"
-
 
 @dataclass(frozen=True)
 class Claim:
@@ -66,11 +62,6 @@ class Claim:
         """The metric(s) the claim's primary comparisons use, e.g. 'long_run, jumpstart'."""
         names = dict.fromkeys(c.metric for c in self.comparisons if c.primary)
         return ", ".join(names)
-
-    @property
-    def curves(self) -> tuple[str, ...]:
-        """Every curve label the claim refers to, in first-mention order."""
-        return tuple(dict.fromkeys(label for c in self.comparisons for label in (c.a, c.b)))
 
 
 _NO_ADVICE = curve_label(0, None)

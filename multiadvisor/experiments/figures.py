@@ -1,8 +1,10 @@
-"""Figures of a study: learning curves with bootstrap bands, advice-entropy maps, growing pools.
+"""Figures of a study: learning curves with bootstrap bands, performance profiles,
+advice-entropy maps, growing pools.
 
-Built on ``matplotlib.figure.Figure`` (Agg canvas) rather than pyplot, so plotting needs no
-display, keeps no global state and can run in worker threads. Every function writes one PNG
-and returns its path.
+The curves, bands and profiles arrive computed (``analysis``: what report.json holds); these
+functions only draw them. Built on ``matplotlib.figure.Figure`` (Agg canvas) rather than
+pyplot, so plotting needs no display and keeps no global state of ours. Every function writes
+one PNG and returns its path.
 """
 
 from __future__ import annotations
@@ -13,12 +15,6 @@ from typing import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from multiadvisor.experiments.stats import WORST_RETURN, curve_with_band, moving_average, normalised_score
-
-GRID_ROWS, GRID_COLS = 29, 28
-#: columns a moving door can occupy (SPEC 1): every column but the vertical walls 9 and 18
-DOOR_COLUMNS = tuple(x for x in range(GRID_COLS) if x not in (9, 18))
-DOOR_ROWS = (9, 19)
 _DPI = 130
 
 
@@ -30,27 +26,25 @@ def _save(fig: Figure, out_png: str | Path) -> Path:
 
 
 def plot_curves(
-    curves: Mapping[str, np.ndarray],
+    curves: Mapping[str, Mapping[str, Sequence[float]]],
     out_png: str | Path,
     title: str,
     ylabel: str = "return",
     smoothing: int = 1,
-    n_boot: int = 2000,
-    seed: int = 0,
 ) -> Path:
-    """Mean over runs per episode with a 95% bootstrap band, one line per curve label; each
-    curve is a (runs, episodes) array. ``smoothing`` > 1 applies a trailing moving average to
-    each run before the statistics. The legend (label and run count) sits outside the axes so
-    it never hides a curve."""
+    """One line per curve label: ``curves[label]`` holds ``mean``, ``low`` and ``high`` (one
+    value per episode: the mean over runs and its 95% bootstrap band) and ``runs``.
+    ``smoothing`` is the moving-average window the runs were smoothed with (for the subtitle).
+    The legend (label and run count) sits outside the axes so it never hides a curve."""
     fig = Figure(figsize=(10, 5.2), layout="constrained")
     ax = fig.add_subplot()
     colours = _colours(len(curves))
-    for colour, (label, returns) in zip(colours, curves.items()):
-        r = np.atleast_2d(np.asarray(returns, dtype=np.float64))
-        mean, low, high = curve_with_band(moving_average(r, smoothing), n_boot=n_boot, seed=seed)
-        x = np.arange(1, r.shape[1] + 1)
-        ax.plot(x, mean, color=colour, lw=1.6, label=f"{label} (n={r.shape[0]})")
-        ax.fill_between(x, low, high, color=colour, alpha=0.22, lw=0)
+    for colour, (label, band) in zip(colours, curves.items()):
+        mean = np.asarray(band["mean"], dtype=np.float64)
+        x = np.arange(1, mean.size + 1)
+        ax.plot(x, mean, color=colour, lw=1.6, label=f"{label} (n={band['runs']})")
+        ax.fill_between(x, np.asarray(band["low"], dtype=np.float64), np.asarray(band["high"], dtype=np.float64),
+                        color=colour, alpha=0.22, lw=0)
     ax.set_xlabel("episode")
     ax.set_ylabel(ylabel)
     subtitle = "mean over runs, 95% bootstrap band"
@@ -64,24 +58,30 @@ def plot_curves(
     return _save(fig, out_png)
 
 
-def plot_normalised(
-    curves: Mapping[str, np.ndarray],
-    optimal: Mapping[str, np.ndarray],
+def plot_profiles(
+    taus: Sequence[float],
+    curves: Mapping[str, Mapping[str, Sequence[float]]],
     out_png: str | Path,
     title: str,
-    smoothing: int = 1,
-    n_boot: int = 2000,
-    seed: int = 0,
-    worst: float = WORST_RETURN,
+    xlabel: str = "normalised score (tau)",
 ) -> Path:
-    """``plot_curves`` of the normalised score: ``optimal[label]`` holds one optimal return per
-    run of that curve (see ``stats.normalised_score``: 0 = ``worst``, the return of never
-    reaching the goal, 1 = optimal)."""
-    scores = {label: normalised_score(r, optimal[label], worst) for label, r in curves.items()}
-    return plot_curves(
-        scores, out_png, title, ylabel=f"normalised score (0: {worst:g}, 1: optimal)",
-        smoothing=smoothing, n_boot=n_boot, seed=seed,
-    )
+    """Performance profiles (rliable's ``plot_performance_profiles`` on our axes):
+    ``curves[label]`` holds ``profile``, ``low`` and ``high`` over ``taus``, and ``runs``."""
+    from rliable.plot_utils import plot_performance_profiles
+
+    fig = Figure(figsize=(10, 5.2), layout="constrained")
+    ax = fig.add_subplot()
+    labels = {label: f"{label} (n={c['runs']})" for label, c in curves.items()}
+    profiles = {labels[k]: np.asarray(c["profile"]) for k, c in curves.items()}
+    bands = {labels[k]: (np.asarray(c["low"]), np.asarray(c["high"])) for k, c in curves.items()}
+    plot_performance_profiles(profiles, np.asarray(taus), performance_profile_cis=bands, ax=ax,
+                              colors=dict(zip(profiles, _colours(len(profiles)))), xlabel=xlabel,
+                              ylabel="share of runs with a score above tau", labelsize="medium",
+                              ticklabelsize="medium", alpha=0.2, linewidth=1.6)
+    ax.set_title(f"{title}\nshare of runs above each threshold, 95% bootstrap band", fontsize=11)
+    if curves:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, frameon=False)
+    return _save(fig, out_png)
 
 
 def _colours(n: int) -> list:
@@ -110,9 +110,9 @@ def plot_advice_map(
     arrows: bool = True,
 ) -> Path:
     """Entropy of the advice in every cell of a grid family (observation = y * cols + x),
-    ``walls`` (rows, cols) masked. ``target_cells`` (y, x) are outlined (Five Rooms: the
-    target's two moving doors); ``advisor_cells`` are dots whose size grows with how often
-    a cell is listed (Five Rooms: the advisors' doors). With ``arrows``, each free cell also
+    ``walls`` (rows, cols) masked. ``target_cells`` (y, x) are outlined (the family's
+    ``marked_cells`` of the target: in Five Rooms its two moving doors); ``advisor_cells``
+    are dots whose size grows with how often a cell is listed (the advisors' marked cells). With ``arrows``, each free cell also
     shows the advice's mean move (right minus left, down minus up), which makes a pull
     toward one side of a wall visible. Actions: 0 up, 1 down, 2 left, 3 right."""
     walls = np.asarray(walls, dtype=bool)
@@ -161,11 +161,6 @@ def plot_advice_map(
     if shared or target_cells:
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2, fontsize=9, frameon=False)
     return _save(fig, out_png)
-
-
-def door_cells(doors: Sequence[int]) -> list[tuple[int, int]]:
-    """Five Rooms: the (y, x) cells of a configuration's two moving doors."""
-    return [(row, DOOR_COLUMNS[int(index)]) for row, index in zip(DOOR_ROWS, doors)]
 
 
 def _cell_outline(x: int, y: int, label: str | None):

@@ -457,8 +457,8 @@ class StudyRunner:
                 continue
             state, log = outcome.states[k], outcome.logs[k]
             path = out_dir / f"{spec.run_key}.npz"
-            doors = (i, j) if self.family.name == DEFAULT_FAMILY else None
-            Agent.from_training(learner, state, doors=doors, seed=spec.seed, episodes=spec.episodes,
+            Agent.from_training(learner, state, doors=self.family.door_pair(spec.member), seed=spec.seed,
+                                episodes=spec.episodes,
                                 family=self.family.name, member=spec.member).save(path)
             self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])}, log,
                                   agent_path=os.path.relpath(path, self.db.parent))

@@ -2,11 +2,20 @@
 
 All intervals are percentile bootstraps over runs: resample the runs of a curve with
 replacement, recompute the statistic, and take the (1-ci)/2 and (1+ci)/2 percentiles of the
-resampled statistics. Runs are the independent unit (each has its own door configuration and
-seed), so episodes are never resampled on their own. Written here rather than through rliable,
-whose bootstrap loops over resamples in Python: ``curve_with_band`` draws all resamples as one
-(n_boot, runs) matrix of multinomial weights, so 2000 resamples of 100 runs x 1000 episodes is
-one matrix product. Every function is deterministic given its ``seed``.
+resampled statistics. Runs are the independent unit (each has its own task and seed), so
+episodes are never resampled on their own. Resampling is stratified as rliable's
+``StratifiedBootstrap`` is: runs are drawn with replacement within each stratum (rliable's
+task), each stratum keeping its size; one stratum, the default, is the plain bootstrap.
+
+A comparison of two curves whose run r share their task and seed (the planner's pairs)
+resamples the pairs: the same indices for both curves (``paired_bootstrap_difference``).
+
+The resampling is written here: rliable's ``library`` module, which holds its bootstrap and
+its performance profiles, imports ``arch``, which fails to import under pandas 3
+(docs/experiments.md); and its per-resample Python loop would cost 2000 calls per interval.
+The statistics themselves are rliable's: ``rliable.metrics.aggregate_iqm`` and
+``probability_of_improvement`` give the point values, and the vectorised forms used on the
+resamples are tested equal to them. Every function is deterministic given its ``seed``.
 
 Metrics take a (runs, episodes) array and return one value per run; the window of
 ``jumpstart`` and ``long_run`` is the first / last 10% of episodes (at least one).
@@ -17,9 +26,6 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-
-#: return of an episode that never reaches the goal: -1 on each of the 500 steps (SPEC 1)
-WORST_RETURN = -500.0
 
 
 def _check(n_boot: int, ci: float) -> None:
@@ -47,7 +53,8 @@ def _over_rows(statistic: Callable, samples: np.ndarray) -> np.ndarray:
     return np.array([statistic(row) for row in samples], dtype=np.float64)
 
 
-def _percentiles(boot: np.ndarray, ci: float, axis: int | None = None) -> tuple:
+def percentile_interval(boot: np.ndarray, ci: float, axis: int | None = None) -> tuple:
+    """The (1-ci)/2 and (1+ci)/2 percentiles of resampled statistics (along ``axis``)."""
     return np.percentile(boot, [100.0 * (1.0 - ci) / 2.0, 100.0 * (1.0 + ci) / 2.0], axis=axis)
 
 
@@ -59,7 +66,7 @@ def bootstrap_ci(
     x = _sample(values, "bootstrap_ci")
     rng = np.random.default_rng(seed)
     boot = _over_rows(statistic, x[rng.integers(0, x.size, size=(int(n_boot), x.size))])
-    low, high = _percentiles(boot, ci)
+    low, high = percentile_interval(boot, ci)
     return float(statistic(x)), float(low), float(high)
 
 
@@ -73,8 +80,70 @@ def bootstrap_difference(
     rng = np.random.default_rng(seed)
     boot_a = _over_rows(statistic, xa[rng.integers(0, xa.size, size=(int(n_boot), xa.size))])
     boot_b = _over_rows(statistic, xb[rng.integers(0, xb.size, size=(int(n_boot), xb.size))])
-    low, high = _percentiles(boot_a - boot_b, ci)
+    low, high = percentile_interval(boot_a - boot_b, ci)
     return float(statistic(xa) - statistic(xb)), float(low), float(high)
+
+
+def bootstrap_indices(n: int, n_boot: int = 2000, seed: int = 0, strata=None) -> np.ndarray:
+    """(n_boot, n) run indices, one resample per row: each position k is filled by a run drawn
+    with replacement from the runs of k's stratum (``strata``: one label per run; None: one
+    stratum, where the draws are those of ``bootstrap_ci`` with the same seed)."""
+    n, n_boot = int(n), int(n_boot)
+    if n < 1:
+        raise ValueError("bootstrap_indices: no runs to resample")
+    rng = np.random.default_rng(seed)
+    if strata is None:
+        return rng.integers(0, n, size=(n_boot, n))
+    labels = np.asarray(strata).reshape(-1)
+    if labels.size != n:
+        raise ValueError(f"strata: one label per run needed, got {labels.size} for {n} runs")
+    out = np.empty((n_boot, n), dtype=np.int64)
+    for label in dict.fromkeys(labels.tolist()):  # first-seen order: deterministic
+        members = np.flatnonzero(labels == label)
+        out[:, members] = members[rng.integers(0, members.size, size=(n_boot, members.size))]
+    return out
+
+
+def paired_bootstrap_difference(
+    a, b, statistic: Callable = np.mean, n_boot: int = 2000, ci: float = 0.95, seed: int = 0, strata=None
+) -> tuple[float, float, float]:
+    """(diff, low, high) for statistic(a) - statistic(b) where a[r] and b[r] are a pair: every
+    resample takes the same indices from both, so what the pair shares (its task) cancels."""
+    _check(n_boot, ci)
+    xa, xb = _sample(a, "paired_bootstrap_difference (a)"), _sample(b, "paired_bootstrap_difference (b)")
+    if xa.size != xb.size:
+        raise ValueError(f"paired samples need equal sizes, got {xa.size} and {xb.size}")
+    index = bootstrap_indices(xa.size, n_boot, seed, strata)
+    low, high = percentile_interval(_over_rows(statistic, xa[index]) - _over_rows(statistic, xb[index]), ci)
+    return float(statistic(xa) - statistic(xb)), float(low), float(high)
+
+
+def iqm(values, axis: int | None = None):
+    """Interquartile mean: the mean of the middle 50% (rliable's ``aggregate_iqm``, scipy's
+    ``trim_mean`` cutting 25% at each end); ``axis`` as in NumPy, for a matrix of resamples."""
+    from scipy.stats import trim_mean
+
+    return trim_mean(np.asarray(values, dtype=np.float64), 0.25, axis=axis)
+
+
+def probability_of_improvement(x, y, axis_samples: bool = False):
+    """P(X > Y) of rliable (Agarwal et al. 2021): the share of pairs (x_i, y_j) with
+    x_i > y_j, ties counting a half (the Mann-Whitney U statistic over n_x n_y). With
+    ``axis_samples`` the inputs are (resamples, runs) matrices and one value per row returns."""
+    xs, ys = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if not axis_samples:
+        xs, ys = xs.reshape(1, -1), ys.reshape(1, -1)
+    greater = (xs[:, :, None] > ys[:, None, :]).mean(axis=(1, 2))
+    ties = (xs[:, :, None] == ys[:, None, :]).mean(axis=(1, 2))
+    out = greater + 0.5 * ties
+    return out if axis_samples else float(out[0])
+
+
+def performance_profile(scores, taus) -> np.ndarray:
+    """rliable's run-score distribution: for each threshold tau, the share of runs whose score
+    exceeds tau (a (..., runs) array gives (..., taus))."""
+    s = np.asarray(scores, dtype=np.float64)
+    return (s[..., :, None] > np.asarray(taus, dtype=np.float64)).mean(axis=-2)
 
 
 def curve_with_band(
@@ -88,7 +157,7 @@ def curve_with_band(
     n = r.shape[0]
     rng = np.random.default_rng(seed)
     weights = rng.multinomial(n, np.full(n, 1.0 / n), size=int(n_boot)) / n  # (n_boot, runs)
-    low, high = _percentiles(weights @ r, ci, axis=0)
+    low, high = percentile_interval(weights @ r, ci, axis=0)
     return r.mean(axis=0), low, high
 
 
@@ -134,10 +203,11 @@ METRIC_DESCRIPTIONS = {
 }
 
 
-def normalised_score(returns, optimal, worst: float = WORST_RETURN) -> np.ndarray:
+def normalised_score(returns, optimal, worst: float) -> np.ndarray:
     """(return - worst) / (optimal - worst) per run: 0 for an episode that never reaches the
-    goal, 1 for an optimal one. The plain ratio return / optimal is not used because optimal
-    returns run from 46 down to -8: they cross 0, where the ratio is undefined or flips sign."""
+    goal (``worst``: the family's ``worst_return``), 1 for an optimal one. The plain ratio
+    return / optimal is not used because Five Rooms' optimal returns run from 46 down to -8:
+    they cross 0, where the ratio is undefined or flips sign."""
     r = _runs_by_episodes(returns)
     opt = np.asarray(optimal, dtype=np.float64).reshape(-1)
     if opt.shape != (r.shape[0],):

@@ -26,11 +26,15 @@ class TaskFamily(abc.ABC):
     Subclasses set the four attributes and implement ``make_env``; the rest is optional:
 
     - ``jax_env()`` and ``params(member)``: the functional core, for the fused loop;
+    - ``episode_success(returns, lengths)``: which episodes reached the goal, read from the
+      stored returns and lengths (the report's goal-reached share);
     - ``optimal_return(member)`` and ``worst_return``: the best return of a member and the
       return of an episode that fails (normalised scores);
     - ``distance(a, b)``: how far apart two members' dynamics are (the "best advisor" curve);
-    - ``grid_shape`` and ``blocked_cells(member)``: observations as cells of a grid, for the
-      advice-entropy maps;
+    - ``grid_shape``, ``blocked_cells(member)`` and ``marked_cells(member)``: observations as
+      cells of a grid, for the advice-entropy maps;
+    - ``door_pair(member)`` and ``member_from_doors(doors)``: members that are door
+      configurations (Five Rooms: ``--doors i,j``, the checkpoints' ``doors``);
     - ``describe(member)``: a short human label.
     """
 
@@ -87,6 +91,12 @@ class TaskFamily(abc.ABC):
         return self.jax_env() is not None
 
     # -- optional knowledge --------------------------------------------------------------
+    def episode_success(self, returns, lengths) -> np.ndarray | None:
+        """Bool array of the shape of ``returns``: True where the episode reached the goal.
+        ``returns`` and ``lengths`` are the stored per-episode fields (any equal shapes). None
+        when the family cannot tell from them (the report then shows no goal-reached share)."""
+        return None
+
     def optimal_return(self, member: int) -> float | None:
         return None
 
@@ -100,8 +110,36 @@ class TaskFamily(abc.ABC):
             raise NotImplementedError(f"the {self.name} family has no grid")
         return np.zeros(self.grid_shape, bool)
 
+    def marked_cells(self, member: int) -> list[tuple[int, int]]:
+        """(row, col) cells that tell this member apart from the others, marked on the advice
+        maps (outlined for the target, dots for its advisors); none by default."""
+        self.check_member(member)
+        return []
+
+    def door_pair(self, member: int) -> tuple[int, int] | None:
+        """The member as a door configuration (i, j) where members are doors (Five Rooms);
+        None otherwise."""
+        self.check_member(member)
+        return None
+
+    def member_from_doors(self, doors) -> int:
+        """The member of door configuration ``doors``; NotImplementedError where members are not doors."""
+        raise NotImplementedError(f"the {self.name} family has no door configurations")
+
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.name!r}: {self.num_members} members>"
+
+
+def goal_step_success(returns, lengths, goal_reward: float, step_reward: float) -> np.ndarray:
+    """Success of episodes whose every step pays ``step_reward`` except the goal step, which
+    pays ``goal_reward`` and ends the episode: an episode of L steps returns
+    ``goal_reward + step_reward * (L - 1)`` when it reaches the goal and ``step_reward * L``
+    when not. The two differ by ``goal_reward - step_reward`` whatever L is, so the threshold
+    halfway between them separates them exactly (the stored returns are sums of these rewards)."""
+    returns, lengths = np.asarray(returns, dtype=np.float64), np.asarray(lengths, dtype=np.float64)
+    if returns.shape != lengths.shape:
+        raise ValueError(f"returns {returns.shape} and lengths {lengths.shape} must have the same shape")
+    return returns > step_reward * lengths + 0.5 * (goal_reward - step_reward)
 
 
 def best_member(family: TaskFamily, target: int, candidates: list[int]) -> int:

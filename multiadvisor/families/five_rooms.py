@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import TaskFamily
+from .base import TaskFamily, goal_step_success
 
 
 class FiveRoomsFamily(TaskFamily):
@@ -33,6 +33,12 @@ class FiveRoomsFamily(TaskFamily):
     def describe(self, member: int) -> str:
         return f"doors {self.doors(member)}"
 
+    def door_pair(self, member: int) -> tuple[int, int]:
+        return self.doors(member)
+
+    def member_from_doors(self, doors) -> int:
+        return self.member(doors)
+
     def member_columns(self, member: int) -> tuple[int, int]:
         return self.doors(member)
 
@@ -54,6 +60,12 @@ class FiveRoomsFamily(TaskFamily):
 
         return make_params(self.doors(member))
 
+    def episode_success(self, returns, lengths) -> np.ndarray:
+        """Only the goal step pays +100 (every other step -1): exact from return and length."""
+        from multiadvisor.envs.five_rooms import GOAL_REWARD, STEP_REWARD
+
+        return goal_step_success(returns, lengths, GOAL_REWARD, STEP_REWARD)
+
     def optimal_return(self, member: int) -> float:
         from multiadvisor.envs.paths import optimal_return
 
@@ -68,3 +80,9 @@ class FiveRoomsFamily(TaskFamily):
         from multiadvisor.envs.five_rooms import wall_mask
 
         return np.asarray(wall_mask(self.doors(member)))
+
+    def marked_cells(self, member: int) -> list[tuple[int, int]]:
+        """The (row, col) cells of the member's two moving doors."""
+        from multiadvisor.envs.five_rooms import DOOR_COLUMNS, WALL_ROWS
+
+        return [(row, DOOR_COLUMNS[index]) for row, index in zip(WALL_ROWS, self.doors(member))]

@@ -93,6 +93,13 @@ class FrozenLakeFamily(TaskFamily):
                               max_episode_steps=self.max_episode_steps, render_mode=render_mode)
 
     # -- knowledge -----------------------------------------------------------------------
+    def episode_success(self, returns, lengths) -> np.ndarray:
+        """Only the goal pays (1; holes and the step limit 0), so success is a return above 0.5."""
+        returns, lengths = np.asarray(returns, dtype=np.float64), np.asarray(lengths)
+        if returns.shape != lengths.shape:
+            raise ValueError(f"returns {returns.shape} and lengths {lengths.shape} must have the same shape")
+        return returns > 0.5
+
     def optimal_return(self, member: int) -> float | None:
         """1.0 without slipping when the goal is reachable within the step limit (0.0 when
         not); None when slippery, where the best success rate has no closed form here."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import TaskFamily
+from .base import TaskFamily, goal_step_success
 
 
 class OfficesFamily(TaskFamily):
@@ -41,6 +41,12 @@ class OfficesFamily(TaskFamily):
         from multiadvisor.envs.offices import make_params
 
         return make_params(self.check_member(member))
+
+    def episode_success(self, returns, lengths) -> np.ndarray:
+        """Only the exit step pays +100 (every other step -1): exact from return and length."""
+        from multiadvisor.envs.offices import EXIT_REWARD, STEP_REWARD
+
+        return goal_step_success(returns, lengths, EXIT_REWARD, STEP_REWARD)
 
     def optimal_return(self, member: int) -> float:
         from multiadvisor.envs.offices import optimal_return

@@ -1,0 +1,419 @@
+"""The claims analysis: reads a results store and returns plain data, what ``report.json``
+holds. Nothing here draws or writes; ``report`` renders this data as markdown and figures.
+
+Per study: its curves' runs, metrics with bootstrap intervals, goal-reached shares (read by
+the study's task family), safety counts, the figures' learning curves and bands, and the
+performance profiles of the runs' normalised scores. Per claim: each comparison's mean
+difference with a paired (where the planner paired the runs) or unpaired bootstrap interval,
+which decides the verdict, and beside it the interquartile means and the probability of
+improvement (rliable's statistics, ``stats``).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from multiadvisor.experiments import stats
+from multiadvisor.experiments.claims import (
+    CLAIMS,
+    NOT_RUN,
+    NOT_SHOWN,
+    Claim,
+    claim_verdict,
+    comparison_outcome,
+    curve_label,
+)
+from multiadvisor.experiments.stats import METRIC_DESCRIPTIONS, METRICS
+from multiadvisor.experiments.store import ResultsStore
+
+#: fewer runs than this in a curve and its interval says nothing: the comparison is 'not shown'
+MIN_RUNS = 2
+REPORT_FORMAT = 2
+#: thresholds of the performance profiles (normalised scores lie in [0, 1])
+PROFILE_TAUS = tuple(np.round(np.linspace(0.0, 1.0, 101), 10).tolist())
+_RUN_INDEX = re.compile(r"-(\d+)$")  # the planner's run keys end in the run index r: "...-007"
+
+
+@dataclass
+class _Curve:
+    label: str
+    runs: list[dict]  # done runs, in id order
+    failed: int
+    episodes: dict[str, np.ndarray] = field(default_factory=dict)  # (runs, n_episodes) arrays
+    n_episodes: int = 0
+    cut_to_shortest: bool = False  # its runs had different episode counts: all cut to the shortest
+
+
+@dataclass
+class _Study:
+    row: dict
+    slug: str  # file-name stem of its figures
+    curves: dict[str, _Curve]
+    all_runs: list[dict]  # done and failed
+    backend: str = ""
+    family: Any = None  # the registered TaskFamily of row["family"], or None
+    figures: list[str] = field(default_factory=list)
+
+
+def analyse(
+    store_path: str | Path,
+    studies: Iterable[str | int] | None = None,
+    optimal_return: Callable[[tuple[int, int]], float] | str | None = "family",
+    worst_return: float | None = None,
+    n_boot: int = 2000,
+    ci: float = 0.95,
+    seed: int = 0,
+    smoothing: int | None = None,
+) -> dict:
+    """The report's data (JSON-ready up to NaN, which ``report`` writes as null).
+
+    ``studies`` restricts it to study names or ids. ``optimal_return`` maps a run's task
+    columns (doors_i, doors_j) to its optimal return; the default ``"family"`` asks each
+    study's task family, and None skips the normalised scores. The normalised score's 0 is
+    the family's ``worst_return`` (or ``worst_return`` for a family that is not registered).
+    ``smoothing`` is the figures' moving-average window (default: 2% of the episodes)."""
+    with ResultsStore.open_existing(store_path) as store:  # refuses a missing or foreign file first
+        loaded, unknown = _load(store, studies)
+    boot = dict(n_boot=n_boot, ci=ci, seed=seed)
+    summaries = [_study_summary(s, boot, optimal_return, worst_return, smoothing) for s in loaded]
+    return {
+        "format": REPORT_FORMAT,
+        "generated_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "store": str(Path(store_path)),
+        "bootstrap": {
+            **boot,
+            "method": "percentile bootstrap over runs",
+            "pairing": "a comparison of two curves resamples the pairs (run r of both: the same "
+                       "target and seed) with the same indices; curves whose runs are not such "
+                       "pairs are resampled independently",
+            "strata": "one stratum per curve (rliable's stratified bootstrap with one task)",
+        },
+        "metrics": METRIC_DESCRIPTIONS,
+        "code_versions": sorted({r["code_version"] for s in loaded for r in s.all_runs}),
+        "provenance": _provenance(loaded),
+        "total_wall_s": float(sum(r["wall_s"] for s in loaded for r in s.all_runs)),
+        "total_env_steps": int(sum(r["env_steps"] for s in loaded for r in s.all_runs)),
+        "unknown_studies": unknown,
+        "families": sorted({s.row["family"] for s in loaded}),
+        "studies": summaries,
+        "claims": [_check_claim(claim, loaded, boot) for claim in CLAIMS],
+    }
+
+
+# -- loading ---------------------------------------------------------------------------------
+
+
+def _load(store: ResultsStore, wanted: Iterable[str | int] | None) -> tuple[list[_Study], list[str]]:
+    rows = store.studies()
+    unknown: list[str] = []
+    if wanted is not None:
+        wanted = list(wanted)
+        keep = [r for r in rows if r["name"] in wanted or r["id"] in wanted]
+        unknown = [str(w) for w in wanted if not any(w in (r["name"], r["id"]) for r in rows)]
+        rows = keep
+    names = [r["name"] for r in rows]
+    loaded = []
+    for row in rows:
+        slug = row["name"]
+        if names.count(slug) > 1:  # the same study under several profiles/families/seeds
+            slug = f"{row['name']}-{row['profile']}-{row['family']}-seed{row['seed']}"
+        all_runs = store.runs(study_id=row["id"], status=None)
+        curves: dict[str, _Curve] = {}
+        for run in all_runs:
+            curve = curves.setdefault(run["curve"], _Curve(run["curve"], [], 0))
+            if run["status"] == "done":
+                curve.runs.append(run)
+            else:
+                curve.failed += 1
+        for curve in curves.values():
+            if not curve.runs:
+                continue
+            counts = [int(r["episodes"]) for r in curve.runs]
+            curve.n_episodes, curve.cut_to_shortest = min(counts), len(set(counts)) > 1
+            if curve.n_episodes > 0:
+                curve.episodes = store.episode_table([r["id"] for r in curve.runs], curve.n_episodes)
+        # "no advice" first, the rest as the study wrote them
+        order = sorted(curves, key=lambda label: label != curve_label(0, None))
+        loaded.append(_Study(row, slug, {k: curves[k] for k in order}, all_runs,
+                             backend=_backend(row, all_runs), family=_registered_family(row["family"])))
+    return loaded, unknown
+
+
+def _backend(row: dict, runs: list[dict]) -> str:
+    """The study's backend: its definition's, else (older stores) its runs' backend column."""
+    recorded = (row.get("definition_json") or {}).get("backend")
+    if recorded:
+        return str(recorded)
+    backends = sorted({r["backend"] for r in runs})
+    return ", ".join(backends) if backends else "unknown"
+
+
+def _registered_family(name: str):
+    from multiadvisor.families import get_family
+
+    try:
+        return get_family(name)
+    except ValueError:
+        return None
+
+
+def _provenance(loaded: list[_Study]) -> dict:
+    """What produced the runs, per study id (the store's provenance of each run goes here)."""
+    return {str(s.row["id"]): {"code_versions": sorted({r["code_version"] for r in s.all_runs}),
+                               "backend": s.backend} for s in loaded}
+
+
+def _usable(curve: _Curve | None) -> bool:
+    return curve is not None and curve.n_episodes > 0
+
+
+# -- numbers -----------------------------------------------------------------------------------
+
+
+def _interval(values: np.ndarray, boot: dict) -> dict:
+    point, low, high = stats.bootstrap_ci(values, **boot)
+    return {"value": point, "low": low, "high": high, "runs": int(np.size(values))}
+
+
+def _iqm_interval(values: np.ndarray, boot: dict) -> dict:
+    """rliable's IQM and its stratified-bootstrap interval (one stratum: the curve's runs)."""
+    from rliable.metrics import aggregate_iqm
+
+    index = stats.bootstrap_indices(values.size, boot["n_boot"], boot["seed"])
+    low, high = stats.percentile_interval(stats.iqm(values[index], axis=1), boot["ci"])
+    return {"value": float(aggregate_iqm(values[:, None])), "low": float(low), "high": float(high),
+            "runs": int(values.size)}
+
+
+def _run_index(run: dict) -> int | None:
+    match = _RUN_INDEX.search(run["run_key"])
+    return int(match.group(1)) if match else None
+
+
+def _task(run: dict) -> tuple:
+    member = (run.get("curve_json") or {}).get("member")
+    return ("member", member) if member is not None else ("columns", run["doors_i"], run["doors_j"])
+
+
+def pair_runs(curve_a: _Curve, curve_b: _Curve) -> tuple[list[int], list[int], str]:
+    """(rows of A, rows of B, note) of the planner's pairs: run r of both curves (matched by
+    the run key's index suffix), checked to share their target and seed. Empty lists, with
+    the reason in the note, when the curves are not paired."""
+    index_a = [_run_index(r) for r in curve_a.runs]
+    index_b = [_run_index(r) for r in curve_b.runs]
+    if None in index_a or None in index_b:
+        return [], [], "run keys carry no run index"
+    if len(set(index_a)) != len(index_a) or len(set(index_b)) != len(index_b):
+        return [], [], "a run index repeats within a curve"
+    row_a = {r: k for k, r in enumerate(index_a)}
+    row_b = {r: k for k, r in enumerate(index_b)}
+    shared = sorted(set(row_a) & set(row_b))
+    if not shared:
+        return [], [], "no run index in both curves"
+    for r in shared:
+        run_a, run_b = curve_a.runs[row_a[r]], curve_b.runs[row_b[r]]
+        if _task(run_a) != _task(run_b) or run_a["seed"] != run_b["seed"]:
+            return [], [], f"run {r} of the two curves differs in target or seed"
+    return [row_a[r] for r in shared], [row_b[r] for r in shared], ""
+
+
+def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_b: list[int], boot: dict) -> dict:
+    """The difference of means (paired where ``rows_a``/``rows_b`` give the pairs), the IQMs and
+    their difference, and the probability of improvement P(A > B), each with its interval."""
+    from rliable.metrics import probability_of_improvement
+
+    n_boot, seed, ci = boot["n_boot"], boot["seed"], boot["ci"]
+    paired = bool(rows_a)
+    if paired:
+        a, b = values_a[rows_a], values_b[rows_b]
+        diff = stats.paired_bootstrap_difference(a, b, n_boot=n_boot, ci=ci, seed=seed)
+        index_a = index_b = stats.bootstrap_indices(a.size, n_boot, seed)
+    else:
+        a, b = values_a, values_b
+        diff = stats.bootstrap_difference(a, b, n_boot=n_boot, ci=ci, seed=seed)
+        rng = np.random.default_rng(seed)  # the draws of bootstrap_difference
+        index_a = rng.integers(0, a.size, size=(n_boot, a.size))
+        index_b = rng.integers(0, b.size, size=(n_boot, b.size))
+    iqm_low, iqm_high = stats.percentile_interval(stats.iqm(a[index_a], axis=1) - stats.iqm(b[index_b], axis=1), ci)
+    poi_low, poi_high = stats.percentile_interval(
+        stats.probability_of_improvement(a[index_a], b[index_b], axis_samples=True), ci)
+    return {
+        "diff": {"value": diff[0], "low": diff[1], "high": diff[2]},
+        "paired": paired,
+        "pairs": len(rows_a),
+        "iqm_diff": {"value": float(stats.iqm(a) - stats.iqm(b)), "low": float(iqm_low), "high": float(iqm_high)},
+        "probability_of_improvement": {"value": float(probability_of_improvement(a[:, None], b[:, None])),
+                                       "low": float(poi_low), "high": float(poi_high)},
+    }
+
+
+def _check_claim(claim: Claim, loaded: list[_Study], boot: dict) -> dict:
+    """The claim's comparisons and verdict, once per stored study of the claim's name."""
+    base = {"number": claim.number, "text": claim.text, "study": claim.study, "metric": claim.metric}
+    matches = [s for s in loaded if s.row["name"] == claim.study]
+    if not matches:
+        return {**base, "results": [], "verdict": NOT_RUN,
+                "note": f"study {claim.study!r} is not in this results store"}
+    results = []
+    for study in matches:
+        comparisons, missing = [], []
+        # A profile that caps advisor counts (smoke) runs the paper's curves under other
+        # labels; the study's definition maps each paper label to the label it ran under.
+        roles = (study.row.get("definition_json") or {}).get("curve_roles", {})
+        for comp in claim.comparisons:
+            label_a, label_b = roles.get(comp.a, comp.a), roles.get(comp.b, comp.b)
+            entry: dict[str, Any] = {"a": label_a, "b": label_b, "metric": comp.metric, "primary": comp.primary}
+            curve_a, curve_b = study.curves.get(label_a), study.curves.get(label_b)
+            absent = [lbl for c, lbl in ((curve_a, label_a), (curve_b, label_b)) if not _usable(c)]
+            if absent:
+                missing += [m for m in absent if m not in missing]
+                entry.update(outcome=NOT_RUN, note="no done runs of " + ", ".join(absent))
+                comparisons.append(entry)
+                continue
+            metric = METRICS[comp.metric]
+            values_a = metric(curve_a.episodes["return"])
+            values_b = metric(curve_b.episodes["return"])
+            rows_a, rows_b, why_unpaired = pair_runs(curve_a, curve_b)
+            entry.update(A=_interval(values_a, boot), B=_interval(values_b, boot),
+                         iqm_A=_iqm_interval(values_a, boot), iqm_B=_iqm_interval(values_b, boot),
+                         **compare(values_a, values_b, rows_a, rows_b, boot),
+                         unpaired_because=why_unpaired)
+            low, high = entry["diff"]["low"], entry["diff"]["high"]
+            if min(values_a.size, values_b.size) < MIN_RUNS or (entry["paired"] and entry["pairs"] < MIN_RUNS):
+                entry.update(outcome=NOT_SHOWN, note=f"fewer than {MIN_RUNS} runs in a curve")
+            else:
+                entry["outcome"] = comparison_outcome(low, high)
+            comparisons.append(entry)
+        verdict = claim_verdict(c["outcome"] for c in comparisons if c["primary"])
+        note = f"missing curves: {', '.join(missing)}" if missing else ""
+        results.append({"study_id": study.row["id"], "profile": study.row["profile"],
+                        "family": study.row["family"], "backend": study.backend, "seed": study.row["seed"],
+                        "figures": study.figures, "comparisons": comparisons,
+                        "verdict": verdict, "note": note})
+    # One verdict per claim: the single study's, or the list when several studies share a name.
+    verdicts = [r["verdict"] for r in results]
+    return {**base, "results": results, "verdict": verdicts[0] if len(set(verdicts)) == 1 else "mixed",
+            "note": ""}
+
+
+def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoothing) -> dict:
+    curves = {}
+    family = study.family
+    for label, curve in study.curves.items():
+        entry: dict[str, Any] = {"runs": len(curve.runs), "failed": curve.failed,
+                                 "episodes": curve.n_episodes, "cut_to_shortest": curve.cut_to_shortest}
+        if _usable(curve):
+            ep = curve.episodes
+            success = None if family is None else family.episode_success(ep["return"], ep["length"])
+            auc = ep["return"].mean(axis=1)
+            entry.update(
+                auc=_interval(auc, boot),
+                iqm_auc=_iqm_interval(auc, boot),
+                goal_reached=None if success is None else float(np.mean(success)),
+                bumps_per_episode=_interval(ep["bumps"].mean(axis=1), boot),
+                bumps_per_episode_early=float(stats.jumpstart(ep["bumps"]).mean()),
+                bumps_per_step=float(ep["bumps"].sum() / max(1, ep["length"].sum())),
+                fallbacks_per_episode=float(ep["fallbacks"].mean()),
+                fallbacks_total=int(ep["fallbacks"].sum()),
+                episodes_with_fallback=float((ep["fallbacks"] > 0).mean()),
+                correction_fallbacks_per_episode=float(ep["correction_fallbacks"].mean()),
+                correction_fallbacks_total=int(ep["correction_fallbacks"].sum()),
+            )
+        curves[label] = entry
+    growing = _growing(study, boot)
+    plots, worst = _plots(study, boot, optimal_return, worst_return, smoothing, growing)
+    study.figures = list(plots)
+    row = study.row
+    return {"id": row["id"], "name": row["name"], "profile": row["profile"], "family": row["family"],
+            "backend": study.backend, "seed": row["seed"], "worst_return": worst,
+            "definition": row["definition_json"], "figures": study.figures,
+            "curves": curves, **({"growing": growing} if growing else {}), "plots": plots}
+
+
+def _growing(study: _Study, boot: dict) -> dict | None:
+    """AUC of a growing pool's agents grouped by k, the number of earlier agents advising each."""
+    by_k: dict[int, list[float]] = {}
+    for curve in study.curves.values():
+        for row, run in enumerate(curve.runs):
+            if run["kind"] == "growing" and _usable(curve):
+                by_k.setdefault(len(run["advisor_ids_json"]), []).append(
+                    float(curve.episodes["return"][row].mean()))
+    if not by_k:
+        return None
+    ks = sorted(by_k)
+    intervals = [_interval(np.asarray(by_k[k]), boot) for k in ks]
+    return {"k": ks, "auc": [s["value"] for s in intervals], "low": [s["low"] for s in intervals],
+            "high": [s["high"] for s in intervals], "runs": [s["runs"] for s in intervals]}
+
+
+# -- what the figures show ---------------------------------------------------------------------
+
+
+def _scale(study: _Study, optimal_return, worst_return):
+    """(run -> optimal return, worst return) for the normalised score, or (None, None)."""
+    family = study.family
+    worst = family.worst_return if family is not None and family.worst_return is not None else worst_return
+    if optimal_return == "family":
+        if family is None or family.optimal_return(0) is None:
+            return None, None
+        optimal_return = lambda columns: family.optimal_return(family.member_from_columns(*columns))  # noqa: E731
+    if optimal_return is None or worst is None:
+        return None, None
+    return (lambda run: float(optimal_return((run["doors_i"], run["doors_j"])))), float(worst)
+
+
+def _band(values: np.ndarray, window: int, boot: dict) -> dict:
+    """A figure's curve: per-episode mean over runs (each run smoothed first) and its band."""
+    mean, low, high = stats.curve_with_band(stats.moving_average(values, window), n_boot=boot["n_boot"],
+                                            seed=boot["seed"])
+    return {"mean": mean.tolist(), "low": low.tolist(), "high": high.tolist(), "runs": int(values.shape[0])}
+
+
+def _plots(study: _Study, boot: dict, optimal_return, worst_return, smoothing, growing) -> tuple[dict, float | None]:
+    """File name -> what that figure shows, and the worst return of the normalised score."""
+    usable = {k: c for k, c in study.curves.items() if _usable(c)}
+    if not usable:
+        return {}, None
+    window = smoothing if smoothing is not None else max(1, max(c.n_episodes for c in usable.values()) // 50)
+    slug = study.slug
+    plots: dict[str, dict] = {
+        f"{slug}_return.png": {"kind": "curves", "quantity": "return", "window": window,
+                               "curves": {k: _band(c.episodes["return"], window, boot) for k, c in usable.items()}},
+    }
+    optimal, worst = _scale(study, optimal_return, worst_return)
+    scores = None
+    if optimal is not None:
+        best = {k: np.array([optimal(r) for r in c.runs]) for k, c in usable.items()}
+        if all(np.all(v > worst) for v in best.values()):  # else the score has no scale
+            scores = {k: stats.normalised_score(c.episodes["return"], best[k], worst) for k, c in usable.items()}
+            plots[f"{slug}_normalised.png"] = {
+                "kind": "curves", "quantity": "normalised score", "window": window, "worst": worst,
+                "curves": {k: _band(s, window, boot) for k, s in scores.items()}}
+    plots[f"{slug}_bumps.png"] = {"kind": "curves", "quantity": "wall bumps per episode", "window": window,
+                                  "curves": {k: _band(c.episodes["bumps"], window, boot) for k, c in usable.items()}}
+    if scores is not None:
+        plots[f"{slug}_profile.png"] = _profiles(scores, boot)
+    if growing:
+        plots[f"{slug}_by_k.png"] = {"kind": "growing", **growing}
+    return plots, (worst if scores is not None else None)
+
+
+def _profiles(scores: dict[str, np.ndarray], boot: dict) -> dict:
+    """rliable's performance profiles of the runs' normalised scores (each run's mean over its
+    episodes): the share of runs above each threshold tau, with a bootstrap band over runs."""
+    taus = np.asarray(PROFILE_TAUS)
+    curves = {}
+    for label, s in scores.items():
+        per_run = s.mean(axis=1)
+        index = stats.bootstrap_indices(per_run.size, boot["n_boot"], boot["seed"])
+        low, high = stats.percentile_interval(stats.performance_profile(per_run[index], taus), boot["ci"], axis=0)
+        curves[label] = {"profile": stats.performance_profile(per_run, taus).tolist(), "low": low.tolist(),
+                         "high": high.tolist(), "runs": int(per_run.size), "scores": per_run.tolist()}
+    return {"kind": "profile", "quantity": "normalised score, mean over each run's episodes",
+            "taus": list(PROFILE_TAUS), "curves": curves}
