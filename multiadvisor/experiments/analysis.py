@@ -237,9 +237,7 @@ def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_
     else:
         a, b = values_a, values_b
         diff = stats.bootstrap_difference(a, b, n_boot=n_boot, ci=ci, seed=seed)
-        rng = np.random.default_rng(seed)  # the draws of bootstrap_difference
-        index_a = rng.integers(0, a.size, size=(n_boot, a.size))
-        index_b = rng.integers(0, b.size, size=(n_boot, b.size))
+        index_a, index_b = stats.independent_indices(a.size, b.size, n_boot, seed)
     iqm_low, iqm_high = stats.percentile_interval(stats.iqm(a[index_a], axis=1) - stats.iqm(b[index_b], axis=1), ci)
     poi_low, poi_high = stats.percentile_interval(
         stats.probability_of_improvement(a[index_a], b[index_b], axis_samples=True), ci)

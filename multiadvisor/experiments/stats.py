@@ -77,10 +77,8 @@ def bootstrap_difference(
     (they are different runs, not pairs)."""
     _check(n_boot, ci)
     xa, xb = _sample(a, "bootstrap_difference (a)"), _sample(b, "bootstrap_difference (b)")
-    rng = np.random.default_rng(seed)
-    boot_a = _over_rows(statistic, xa[rng.integers(0, xa.size, size=(int(n_boot), xa.size))])
-    boot_b = _over_rows(statistic, xb[rng.integers(0, xb.size, size=(int(n_boot), xb.size))])
-    low, high = percentile_interval(boot_a - boot_b, ci)
+    index_a, index_b = independent_indices(xa.size, xb.size, n_boot, seed)
+    low, high = percentile_interval(_over_rows(statistic, xa[index_a]) - _over_rows(statistic, xb[index_b]), ci)
     return float(statistic(xa) - statistic(xb)), float(low), float(high)
 
 
@@ -102,6 +100,13 @@ def bootstrap_indices(n: int, n_boot: int = 2000, seed: int = 0, strata=None) ->
         members = np.flatnonzero(labels == label)
         out[:, members] = members[rng.integers(0, members.size, size=(n_boot, members.size))]
     return out
+
+
+def independent_indices(n_a: int, n_b: int, n_boot: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Run indices of two unpaired samples, (n_boot, n_a) and (n_boot, n_b), drawn one after
+    the other from one generator (those of ``bootstrap_difference``)."""
+    rng = np.random.default_rng(seed)
+    return rng.integers(0, int(n_a), size=(int(n_boot), int(n_a))), rng.integers(0, int(n_b), size=(int(n_boot), int(n_b)))
 
 
 def paired_bootstrap_difference(
