@@ -12,14 +12,13 @@ improvement (rliable's statistics, ``stats``).
 from __future__ import annotations
 
 import datetime as _dt
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from multiadvisor.experiments import stats
+from multiadvisor.experiments import rho_map, stats
 from multiadvisor.experiments.claims import (
     CLAIMS,
     NOT_RUN,
@@ -29,6 +28,7 @@ from multiadvisor.experiments.claims import (
     comparison_outcome,
     curve_label,
 )
+from multiadvisor.experiments.comparisons import compare, interval as _interval, iqm_interval as _iqm_interval, pair_runs
 from multiadvisor.experiments.stats import METRIC_DESCRIPTIONS, METRICS
 from multiadvisor.experiments.store import ResultsStore
 
@@ -37,7 +37,6 @@ MIN_RUNS = 2
 REPORT_FORMAT = 2
 #: thresholds of the performance profiles (normalised scores lie in [0, 1])
 PROFILE_TAUS = tuple(np.round(np.linspace(0.0, 1.0, 101), 10).tolist())
-_RUN_INDEX = re.compile(r"-(\d+)$")  # the planner's run keys end in the run index r: "...-007"
 
 
 @dataclass
@@ -82,6 +81,10 @@ def analyse(
         loaded, unknown = _load(store, studies)
     boot = dict(n_boot=n_boot, ci=ci, seed=seed)
     summaries = [_study_summary(s, boot, optimal_return, worst_return, smoothing) for s in loaded]
+    maps = [rho_map.analyse(s, boot) for s in loaded if rho_map.is_map_study(s.row.get("definition_json") or {})]
+    claims = [_check_claim(claim, loaded, boot) for claim in CLAIMS]
+    for claim in claims:  # where each claim holds over the rho of each map
+        claim["over_map"] = rho_map.claim_over_maps(claim["number"], maps)
     return {
         "format": REPORT_FORMAT,
         "generated_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -102,7 +105,8 @@ def analyse(
         "unknown_studies": unknown,
         "families": sorted({s.row["family"] for s in loaded}),
         "studies": summaries,
-        "claims": [_check_claim(claim, loaded, boot) for claim in CLAIMS],
+        "claims": claims,
+        "maps": maps,
     }
 
 
@@ -174,81 +178,6 @@ def _usable(curve: _Curve | None) -> bool:
 
 
 # -- numbers -----------------------------------------------------------------------------------
-
-
-def _interval(values: np.ndarray, boot: dict) -> dict:
-    point, low, high = stats.bootstrap_ci(values, **boot)
-    return {"value": point, "low": low, "high": high, "runs": int(np.size(values))}
-
-
-def _iqm_interval(values: np.ndarray, boot: dict) -> dict:
-    """rliable's IQM and its stratified-bootstrap interval (one stratum: the curve's runs)."""
-    from rliable.metrics import aggregate_iqm
-
-    index = stats.bootstrap_indices(values.size, boot["n_boot"], boot["seed"])
-    low, high = stats.percentile_interval(stats.iqm(values[index], axis=1), boot["ci"])
-    return {"value": float(aggregate_iqm(values[:, None])), "low": float(low), "high": float(high),
-            "runs": int(values.size)}
-
-
-def _run_index(run: dict) -> int | None:
-    match = _RUN_INDEX.search(run["run_key"])
-    return int(match.group(1)) if match else None
-
-
-def _task(run: dict) -> tuple:
-    member = (run.get("curve_json") or {}).get("member")
-    return ("member", member) if member is not None else ("columns", run["doors_i"], run["doors_j"])
-
-
-def pair_runs(curve_a: _Curve, curve_b: _Curve) -> tuple[list[int], list[int], str]:
-    """(rows of A, rows of B, note) of the planner's pairs: run r of both curves (matched by
-    the run key's index suffix), checked to share their target and seed. Empty lists, with
-    the reason in the note, when the curves are not paired."""
-    index_a = [_run_index(r) for r in curve_a.runs]
-    index_b = [_run_index(r) for r in curve_b.runs]
-    if None in index_a or None in index_b:
-        return [], [], "run keys carry no run index"
-    if len(set(index_a)) != len(index_a) or len(set(index_b)) != len(index_b):
-        return [], [], "a run index repeats within a curve"
-    row_a = {r: k for k, r in enumerate(index_a)}
-    row_b = {r: k for k, r in enumerate(index_b)}
-    shared = sorted(set(row_a) & set(row_b))
-    if not shared:
-        return [], [], "no run index in both curves"
-    for r in shared:
-        run_a, run_b = curve_a.runs[row_a[r]], curve_b.runs[row_b[r]]
-        if _task(run_a) != _task(run_b) or run_a["seed"] != run_b["seed"]:
-            return [], [], f"run {r} of the two curves differs in target or seed"
-    return [row_a[r] for r in shared], [row_b[r] for r in shared], ""
-
-
-def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_b: list[int], boot: dict) -> dict:
-    """The difference of means (paired where ``rows_a``/``rows_b`` give the pairs), the IQMs and
-    their difference, and the probability of improvement P(A > B), each with its interval."""
-    from rliable.metrics import probability_of_improvement
-
-    n_boot, seed, ci = boot["n_boot"], boot["seed"], boot["ci"]
-    paired = bool(rows_a)
-    if paired:
-        a, b = values_a[rows_a], values_b[rows_b]
-        diff = stats.paired_bootstrap_difference(a, b, n_boot=n_boot, ci=ci, seed=seed)
-        index_a = index_b = stats.bootstrap_indices(a.size, n_boot, seed)
-    else:
-        a, b = values_a, values_b
-        diff = stats.bootstrap_difference(a, b, n_boot=n_boot, ci=ci, seed=seed)
-        index_a, index_b = stats.independent_indices(a.size, b.size, n_boot, seed)
-    iqm_low, iqm_high = stats.percentile_interval(stats.iqm(a[index_a], axis=1) - stats.iqm(b[index_b], axis=1), ci)
-    poi_low, poi_high = stats.percentile_interval(
-        stats.probability_of_improvement(a[index_a], b[index_b], axis_samples=True), ci)
-    return {
-        "diff": {"value": diff[0], "low": diff[1], "high": diff[2]},
-        "paired": paired,
-        "pairs": len(rows_a),
-        "iqm_diff": {"value": float(stats.iqm(a) - stats.iqm(b)), "low": float(iqm_low), "high": float(iqm_high)},
-        "probability_of_improvement": {"value": float(probability_of_improvement(a[:, None], b[:, None])),
-                                       "low": float(poi_low), "high": float(poi_high)},
-    }
 
 
 def _check_claim(claim: Claim, loaded: list[_Study], boot: dict) -> dict:

@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from multiadvisor.experiments import figures
+from multiadvisor.experiments import figures, rho_map_render
 from multiadvisor.experiments.analysis import analyse
 from multiadvisor.experiments.claims import NOT_RUN
 
@@ -38,6 +38,8 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     for study in data["studies"]:
         draw_study(study, out)
+    for rho_map in data["maps"]:
+        rho_map_render.draw(rho_map, out)
     (out / "report.json").write_text(to_json(data))
     path = out / "report.md"
     path.write_text(markdown(data, out))
@@ -161,7 +163,7 @@ def markdown(data: dict, out: Path) -> str:
         lines += [f"## Claim {claim['number']}", "", f"> {claim['text']}", "",
                   f"Study `{claim['study']}`, metric: {claim['metric']}.", ""]
         if not claim["results"]:
-            lines += [f"**Not run**: {claim['note']}.", ""]
+            lines += [f"**Not run**: {claim['note']}.", ""] + _over_map_lines(claim)
             continue
         for result in claim["results"]:
             if len(claim["results"]) > 1:
@@ -192,10 +194,28 @@ def markdown(data: dict, out: Path) -> str:
                 lines += figs + [""]
             elif result["figures"]:
                 lines += ["Figures: see the first claim on this study.", ""]
+        lines += _over_map_lines(claim)
 
+    for rho_map in data["maps"]:
+        lines += rho_map_render.markdown(rho_map)
     lines += _safety_section(data)
     lines += _other_sections(data, out)
     return "\n".join(lines) + "\n"
+
+
+def _over_map_lines(claim: dict) -> list[str]:
+    """Where the claim holds over the rho of each map study (``rho_map``)."""
+    lines = []
+    for entry in claim.get("over_map", []):
+        if "note" in entry:
+            lines += [f"Over the rho map `{entry['study']}`: not evaluated ({entry['note']}).", ""]
+            continue
+        def rhos(values):
+            return "{" + ", ".join(f"{r:g}" for r in values) + "}" if values else "none"
+        lines += [f"Over the rho map `{entry['study']}` ({entry['text']}): holds at rho in {rhos(entry['holds_for'])}, "
+                  f"contradicted at {rhos(entry['contradicted_for'])}, not shown at {rhos(entry['not_shown_for'])}.",
+                  ""]
+    return lines
 
 
 def _pairing(comp: dict) -> str:

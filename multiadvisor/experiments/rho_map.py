@@ -3,8 +3,9 @@ as plain data, and the paper's claims evaluated at every rho of the map.
 
 A *map study* is a figure whose advised curves form a grid of advisor counts x rho values,
 with and without the correction, beside one curve without advice (the built-in ``rho-map``,
-or any study file of that shape). Everything here reads the store and returns numbers; the
-figures and the markdown are drawn from those numbers by ``rho_map_render``.
+or any study file of that shape). It works on the studies ``analysis`` loaded from the store
+and returns plain data (``report.json``'s ``maps``); the figures and the markdown are drawn
+from it by ``rho_map_render``. Comparisons are paired as the claims' are (``comparisons``).
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from typing import Any, Callable
 import numpy as np
 
 from .claims import CONTRADICTED, HOLDS, NOT_RUN, NOT_SHOWN, claim_verdict, comparison_outcome, curve_label
-from .stats import METRICS, bootstrap_ci, bootstrap_difference
+from .comparisons import compare, interval, pair_runs
+from .stats import METRICS
 
 #: cell metrics: the report's learning-curve metrics and the share of runs that never reach the goal
 CELL_METRICS = ("jumpstart", "auc", "long_run", "never_reached")
@@ -59,33 +61,19 @@ def is_map_study(definition: dict) -> bool:
     return len({c["rho"] for c in advised}) > 2 and len({c["n_advisors"] for c in advised}) > 1
 
 
-def analyse(store, study: dict, success: Callable[[np.ndarray, np.ndarray], np.ndarray], boot: dict) -> dict:
-    """The map of one stored study: its rho values, advisor counts, every cell's metrics with
-    intervals, and the map's claims. ``success(returns, lengths)`` says which episodes reached
-    the goal (the family's rule); ``boot`` holds n_boot, ci and seed."""
-    definition = study.get("definition_json") or {}
+def analyse(study, boot: dict) -> dict:
+    """The map of one loaded study (``analysis``'s: its curves' runs and episode tables, its
+    family): its rho values, advisor counts, every cell's metrics with intervals, and the
+    claims at every rho. ``boot`` holds n_boot, ci and seed."""
+    definition = study.row.get("definition_json") or {}
     roles = definition.get("curve_roles", {})
-    runs = store.runs(study_id=study["id"])
-    by_label: dict[str, list[dict]] = {}
-    for run in runs:
-        by_label.setdefault(run["curve"], []).append(run)
-
-    def curve_runs(role: str) -> dict | None:
-        rows = by_label.get(roles.get(role, role), [])
-        if not rows:
-            return None
-        n = min(int(r["episodes"]) for r in rows)
-        table = store.episode_table([r["id"] for r in rows], n)
-        reached = success(table["return"], table["length"])
-        return {"returns": table["return"], "never": ~reached.any(axis=1),
-                "keys": [r["run_key"] for r in rows]}
-
+    success = getattr(study.family, "episode_success", None)
     curves = {}
     for c in definition.get("curves", []):
         role = curve_label(c["n_advisors"], c["rho"], c["correction"])
-        data = curve_runs(role)
-        if data is not None:
-            curves[role] = data
+        curve = study.curves.get(roles.get(role, role))
+        if curve is not None and curve.n_episodes > 0:
+            curves[role] = curve
     advised = [c for c in definition.get("curves", []) if c["n_advisors"] != 0]
     rhos = sorted({float(c["rho"]) for c in advised}, reverse=True)
     counts = sorted({c["n_advisors"] for c in advised}, key=lambda n: (isinstance(n, str), n))
@@ -94,27 +82,24 @@ def analyse(store, study: dict, success: Callable[[np.ndarray, np.ndarray], np.n
         role = curve_label(c["n_advisors"], c["rho"], c["correction"])
         if role in curves:
             cells.append({"advisors": c["n_advisors"], "rho": float(c["rho"]), "correction": bool(c["correction"]),
-                          "label": role, **_cell(curves[role], boot)})
-    data: dict[str, Any] = {
-        "study": study["name"], "study_id": study["id"], "rhos": rhos, "advisors": counts,
-        "no_advice": _cell(curves[NO_ADVICE], boot) if NO_ADVICE in curves else None,
+                          "label": role, **_cell(curves[role], success, boot)})
+    return {
+        "study": study.row["name"], "study_id": study.row["id"], "rhos": rhos, "advisors": counts,
+        "figures": [f"{study.slug}_map_heatmaps.png", f"{study.slug}_map_auc.png"],
+        "no_advice": _cell(curves[NO_ADVICE], success, boot) if NO_ADVICE in curves else None,
         "cells": cells,
         "claims": [_map_claim(claim, rhos, curves, boot) for claim in MAP_CLAIMS],
         "not_in_map": NOT_IN_MAP,
     }
-    return data
 
 
-def _interval(values: np.ndarray, boot: dict) -> dict:
-    point, low, high = bootstrap_ci(values, **boot)
-    return {"value": point, "low": low, "high": high}
-
-
-def _cell(curve: dict, boot: dict) -> dict:
-    out = {"runs": int(curve["returns"].shape[0])}
+def _cell(curve, success, boot: dict) -> dict:
+    returns = curve.episodes["return"]
+    out: dict[str, Any] = {"runs": int(returns.shape[0])}
     for name in ("jumpstart", "auc", "long_run"):
-        out[name] = _interval(METRICS[name](curve["returns"]), boot)
-    out["never_reached"] = _interval(curve["never"].astype(np.float64), boot)
+        out[name] = interval(METRICS[name](returns), boot)
+    reached = None if success is None else success(returns, curve.episodes["length"])
+    out["never_reached"] = None if reached is None else interval((~np.asarray(reached).any(axis=1)).astype(float), boot)
     return out
 
 
@@ -130,17 +115,35 @@ def _map_claim(claim: MapClaim, rhos: list[float], curves: dict, boot: dict) -> 
             if a not in curves or b not in curves:
                 entry["outcome"] = NOT_RUN
             else:
-                va = METRICS[claim.metric](curves[a]["returns"])
-                vb = METRICS[claim.metric](curves[b]["returns"])
-                diff, low, high = bootstrap_difference(va, vb, **boot)
-                entry["diff"] = {"value": diff, "low": low, "high": high}
-                entry["outcome"] = NOT_SHOWN if min(va.size, vb.size) < MIN_RUNS else comparison_outcome(low, high)
+                va = METRICS[claim.metric](curves[a].episodes["return"])
+                vb = METRICS[claim.metric](curves[b].episodes["return"])
+                rows_a, rows_b, why = pair_runs(curves[a], curves[b])
+                entry.update(compare(va, vb, rows_a, rows_b, boot), unpaired_because=why)
+                low, high = entry["diff"]["low"], entry["diff"]["high"]
+                few = min(va.size, vb.size) < MIN_RUNS or (entry["paired"] and entry["pairs"] < MIN_RUNS)
+                entry["outcome"] = NOT_SHOWN if few else comparison_outcome(low, high)
             comparisons.append(entry)
-        outcome = claim_verdict(c["outcome"] for c in comparisons)
-        per_rho.append({"rho": rho, "outcome": outcome, "comparisons": comparisons})
+        per_rho.append({"rho": rho, "outcome": claim_verdict(c["outcome"] for c in comparisons),
+                        "comparisons": comparisons})
     return {"number": claim.number, "text": claim.text, "metric": claim.metric, "per_rho": per_rho,
             "holds_for": [p["rho"] for p in per_rho if p["outcome"] == HOLDS],
             "contradicted_for": [p["rho"] for p in per_rho if p["outcome"] == CONTRADICTED]}
+
+
+def claim_over_maps(number: int, maps: list[dict]) -> list[dict]:
+    """Where claim ``number`` holds over each map: the rho values, or why it is not evaluated."""
+    out = []
+    for data in maps:
+        if number in data["not_in_map"]:
+            out.append({"study": data["study"], "note": data["not_in_map"][number]})
+            continue
+        for claim in data["claims"]:
+            if claim["number"] == number:
+                out.append({"study": data["study"], "text": claim["text"], "holds_for": claim["holds_for"],
+                            "contradicted_for": claim["contradicted_for"],
+                            "not_shown_for": [p["rho"] for p in claim["per_rho"]
+                                              if p["rho"] not in claim["holds_for"] + claim["contradicted_for"]]})
+    return out
 
 
 def cell(data: dict, advisors, rho: float, correction: bool) -> dict | None:

@@ -30,9 +30,10 @@ def _plt():
     return plt
 
 
-def draw(data: dict, out: Path, stem: str) -> list[str]:
-    """Both figures of the map; returns their file names."""
-    return [draw_heatmaps(data, out / f"{stem}_heatmaps.png").name, draw_auc(data, out / f"{stem}_auc.png").name]
+def draw(data: dict, out: Path) -> list[Path]:
+    """Both figures of the map, under the names its data gives."""
+    heatmaps, auc = data["figures"]
+    return [draw_heatmaps(data, out / heatmaps), draw_auc(data, out / auc)]
 
 
 def _grid(data: dict, metric: str, correction: bool) -> np.ndarray:
@@ -119,14 +120,15 @@ def _fmt(interval: dict, digits: int = 1) -> str:
     return f"{interval['value']:.{digits}f} [{interval['low']:.{digits}f}, {interval['high']:.{digits}f}]"
 
 
-def markdown(data: dict, figures: list[str]) -> list[str]:
+def markdown(data: dict) -> list[str]:
     """The map's section of report.md."""
     lines = [f"## The rho map: {data['study']}", ""]
-    lines += [f"![{name}]({name})" for name in figures] + [""]
+    lines += [f"![{name}]({name})" for name in data["figures"]] + [""]
     base = data.get("no_advice")
     if base:
+        never = f", never reach the goal {_fmt(base['never_reached'], 2)}" if base["never_reached"] else ""
         lines += [f"No advice ({base['runs']} runs): jump-start {_fmt(base['jumpstart'])}, AUC {_fmt(base['auc'])}, "
-                  f"long run {_fmt(base['long_run'])}, never reach the goal {_fmt(base['never_reached'], 2)}.", ""]
+                  f"long run {_fmt(base['long_run'])}{never}.", ""]
     for correction in (True, False):
         lines += [f"AUC {'with' if correction else 'without'} the correction (mean over runs, 95 % interval):", ""]
         lines.append("| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |")
@@ -139,13 +141,14 @@ def markdown(data: dict, figures: list[str]) -> list[str]:
         lines.append("| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |")
         lines.append("|---" * (len(data["rhos"]) + 1) + "|")
         for n in data["advisors"]:
-            row = [f"{c['never_reached']['value']:.2f}" if (c := cell(data, n, rho, correction)) else ""
-                   for rho in data["rhos"]]
+            row = [f"{c['never_reached']['value']:.2f}" if (c := cell(data, n, rho, correction))
+                   and c["never_reached"] else "" for rho in data["rhos"]]
             lines.append(f"| {n} | " + " | ".join(row) + " |")
         lines.append("")
     lines += ["### The claims over the map", "",
-              "Each claim as a comparison at every rho of the map (difference of means, A - B, with its 95 % "
-              "bootstrap interval; it holds where the interval lies above 0).", ""]
+              "Each claim as a comparison at every rho of the map: the difference of means A - B with its "
+              "95 % bootstrap interval over the paired runs (run r of both curves: the same target, key and, "
+              "for equal advisor counts, advisors); it holds where the interval lies above 0.", ""]
     for claim in data["claims"]:
         holds = ", ".join(f"{r:g}" for r in claim["holds_for"]) or "none"
         against = ", ".join(f"{r:g}" for r in claim["contradicted_for"]) or "none"
@@ -157,7 +160,8 @@ def markdown(data: dict, figures: list[str]) -> list[str]:
             lines.append("| rho | outcome | " + " | ".join(heads) + " |")
             lines.append("|---|---|" + "---|" * len(claim["per_rho"][0]["comparisons"]))
             for entry in claim["per_rho"]:
-                diffs = [_fmt(c["diff"]) if "diff" in c else c["outcome"] for c in entry["comparisons"]]
+                diffs = [_fmt(c["diff"]) + ("" if c["paired"] else " (unpaired)") if "diff" in c else c["outcome"]
+                         for c in entry["comparisons"]]
                 lines.append(f"| {entry['rho']:g} | {entry['outcome']} | " + " | ".join(diffs) + " |")
         lines.append("")
     for number, why in data["not_in_map"].items():
