@@ -87,10 +87,10 @@ def test_newer_schema_is_refused(tmp_path):
     path = tmp_path / "future.db"
     ResultsStore(path).close()
     conn = sqlite3.connect(path)
-    conn.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
+    conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION + 1),))
     conn.commit()
     conn.close()
-    with pytest.raises(ValueError, match=r"newer multiadvisor.*schema 2 > 1"):
+    with pytest.raises(ValueError, match=rf"newer multiadvisor.*schema {SCHEMA_VERSION + 1} > {SCHEMA_VERSION}"):
         ResultsStore(path)
 
 
@@ -210,3 +210,105 @@ def test_sigkill_while_writing_leaves_only_complete_runs(tmp_path):
         assert len(runs) >= 5
         for run in runs:
             assert len(store.episodes(run["id"])["return"]) == run["episodes"] == 3000
+
+
+# -- schema migration and provenance ------------------------------------------------------------
+
+PROVENANCE = {"python": "3.11.7", "jax": "0.10.2", "jaxlib": "0.10.2", "numpy": "2.4.6", "platform": "cpu",
+              "device": "Some CPU (x86_64)", "device_count": 2, "xla_flags": "--xla_cpu_experimental_ynn_fusion_type=",
+              "jax_config_json": {"jax_enable_x64": False}}
+
+
+def _dump(path: Path) -> dict:
+    """Every row of the version-1 tables, for comparing a store before and after migration."""
+    conn = sqlite3.connect(path)
+    try:
+        return {t: conn.execute(f"SELECT * FROM {t} ORDER BY 1, 2").fetchall()
+                for t in ("studies", "episodes", "agents")} | {
+            "runs": conn.execute(
+                "SELECT id, study_id, run_key, kind, curve, curve_json, backend, config_json, seed, doors_i, "
+                "doors_j, advisor_ids_json, rho, correction, episodes, code_version, status, error, wall_s, "
+                "env_steps, created_at FROM runs ORDER BY id").fetchall()}
+    finally:
+        conn.close()
+
+
+@pytest.mark.parametrize("committed", ["docs/results/paper.sqlite", "docs/results/offices/offices.sqlite"])
+def test_committed_version_1_stores_open_read_only_untouched_and_migrate_on_a_copy(committed, tmp_path):
+    original = REPO / committed
+    before = original.read_bytes()
+    with ResultsStore.open_existing(original) as store:  # read as it is
+        assert store.schema_version == 1
+        runs = store.runs(status=None)
+        assert runs and all(r["provenance_id"] is None for r in runs)
+        assert store.provenances() == {}
+    assert original.read_bytes() == before
+
+    copy = tmp_path / original.name
+    copy.write_bytes(before)
+    rows = _dump(copy)
+    with ResultsStore(copy) as store:  # opened for writing: migrated in place
+        assert store.schema_version == SCHEMA_VERSION
+        assert all(r["provenance_id"] is None for r in store.runs(status=None))
+        study = store.studies()[0]["id"]
+        store.record_run(study, make_run("after-migration", advisor_ids_json=[], rho=None), make_episodes(),
+                         provenance=PROVENANCE)
+    after = _dump(copy)
+    assert after["studies"] == rows["studies"] and after["agents"] == rows["agents"]
+    assert after["runs"][:-1] == rows["runs"]
+    assert set(rows["episodes"]) <= set(after["episodes"]) and len(after["episodes"]) == len(rows["episodes"]) + 5
+    conn = sqlite3.connect(copy)
+    meta = dict(conn.execute("SELECT key, value FROM meta"))
+    conn.close()
+    assert meta["schema_version"] == str(SCHEMA_VERSION) and "migrated_at" in meta
+    with ResultsStore(copy) as store:  # reopening migrates nothing twice
+        assert store.runs(status=None)[-1]["provenance_id"] == 1
+        assert len(store.provenances()) == 1
+
+
+def test_provenance_is_stored_once_and_read_back(store):
+    sid = store.ensure_study("fig5", "smoke", "tabular", 0, DEFINITION)
+    store.record_run(sid, make_run("r0"), make_episodes(), provenance=PROVENANCE)
+    store.record_run(sid, make_run("r1"), make_episodes(), provenance=dict(PROVENANCE))
+    store.record_run(sid, make_run("r2"), make_episodes(), provenance={**PROVENANCE, "jax": "0.11.0"})
+    store.record_run(sid, make_run("r3"), make_episodes())
+    ids = [r["provenance_id"] for r in store.runs(sid)]
+    assert ids == [1, 1, 2, None]
+    table = store.provenances()
+    assert table[1]["jax_config_json"] == {"jax_enable_x64": False} and table[1]["device_count"] == 2
+    assert table[2]["jax"] == "0.11.0" and table[1]["jax"] == "0.10.2"
+    with pytest.raises(ValueError, match=r"missing \['jaxlib'\]"):
+        store.record_run(sid, make_run("r4"), make_episodes(),
+                         provenance={k: v for k, v in PROVENANCE.items() if k != "jaxlib"})
+    assert store.completed_run_keys(sid) == {"r0", "r1", "r2", "r3"}
+
+
+def test_a_store_busy_past_the_timeout_is_retried_with_a_message(tmp_path, monkeypatch, capsys):
+    import threading
+
+    from multiadvisor.experiments import store as store_module
+
+    monkeypatch.setattr(store_module, "BUSY_TIMEOUT_S", 0.2)
+    path = tmp_path / "busy.db"
+    ResultsStore(path).close()
+    other = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+    other.execute("BEGIN IMMEDIATE")  # another writer holds the lock
+    release = threading.Timer(0.9, lambda: other.execute("COMMIT"))
+    release.start()
+    with ResultsStore(path) as store:
+        store.ensure_study("fig5", "smoke", "tabular", 0, DEFINITION)  # waits, retries, then writes
+    release.join()
+    err = capsys.readouterr().err
+    assert "is busy" in err and "trying again (1 of" in err
+    # held past every retry: a clear error, nothing written
+    monkeypatch.setattr(store_module, "BUSY_RETRIES", 1)
+    with ResultsStore(path) as store:
+        other.execute("BEGIN IMMEDIATE")
+        with pytest.raises(ValueError, match="stayed busy.*nothing was written"):
+            store.ensure_study("fig7", "smoke", "tabular", 0, DEFINITION)
+        with pytest.raises(ValueError, match="stayed busy"):  # opening for writing waits the same way
+            ResultsStore(path)
+    other.execute("ROLLBACK")
+    other.close()
+    with ResultsStore(path) as store:
+        assert [s["name"] for s in store.studies()] == ["fig5"]

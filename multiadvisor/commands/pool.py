@@ -25,6 +25,9 @@ class Args:
     """Show a progress bar (--no-progress to hide)."""
     family: str = "five_rooms"
     """Task family: five_rooms, offices, frozen_lake, or your own as package.module:ClassName."""
+    allow_mixed: bool = False
+    """Resume a pool even where its recorded runs came from other numerics (another JAX,
+    jaxlib, NumPy, device or XLA flags); the report then marks it mixed."""
 
 
 def run(args: Args) -> int:
@@ -35,7 +38,8 @@ def run(args: Args) -> int:
         raise ValueError(f"episodes must be at least 1, got {args.episodes}")
     from multiadvisor.experiments.runner import StudyRunner
 
-    with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, family=args.family) as runner:
+    with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, family=args.family,
+                     allow_mixed=args.allow_mixed) as runner:
         study_id, specs = runner.run_pool(args.size, args.episodes)
     print(f"pool of {len(specs)} agents ({args.episodes} episodes each) recorded in {args.db} as study {study_id}")
     return 0

@@ -49,6 +49,9 @@ class Args:
     batches spread a study over more Ray workers; results do not depend on it."""
     retry_failed: bool = False
     """Run again the runs recorded as failed (they are kept, with their error, otherwise)."""
+    allow_mixed: bool = False
+    """Resume even where the recorded runs came from other numerics (another JAX, jaxlib,
+    NumPy, device or XLA flags); the report then marks the study mixed."""
 
 
 def run(args: Args) -> int:
@@ -67,7 +70,9 @@ def run(args: Args) -> int:
                              num_cpus=args.num_cpus, num_gpus=args.num_gpus)
     try:
         with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, pool_size=args.pool_size,
-                         family=args.family, executor=executor, batch_size=args.batch_size) as runner:
+                         family=args.family, executor=executor, batch_size=args.batch_size,
+                         allow_mixed=args.allow_mixed) as runner:
+            runner.check_numerics(args.name)  # before anything is computed
             if args.retry_failed:
                 runner.discard_failed(args.name)
             runner.run(args.name)
@@ -85,7 +90,10 @@ def run(args: Args) -> int:
 def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:
     from multiadvisor.experiments.advice_map import draw_advice_maps
     from multiadvisor.experiments.report import write_report
+    from multiadvisor.experiments.study_lock import StoreLock
 
     out.mkdir(parents=True, exist_ok=True)
-    draw_advice_maps(runner, name, out)
-    return write_report(runner.db, out)  # optimal returns from each study's family
+    # one report at a time per store: two studies ending together may share --out
+    with StoreLock(runner.db, "report", f"the report of {runner.db}", quiet=True):
+        draw_advice_maps(runner, name, out)
+        return write_report(runner.db, out)  # optimal returns from each study's family

@@ -59,6 +59,7 @@ class BatchOutcome:
     logs: list | None
     error: str | None
     wall_s: float
+    provenance: dict | None = None  # where it was computed (provenance.current()); None: unknown
 
 
 def run_job(job: BatchJob, on_progress: ProgressFn | None = None) -> BatchOutcome:
@@ -74,7 +75,9 @@ def run_job(job: BatchJob, on_progress: ProgressFn | None = None) -> BatchOutcom
         states = [jax.device_get(s) for s in states]  # plain NumPy: cheap to ship between processes
     except Exception as error:  # noqa: BLE001 - recorded with the run, the study goes on
         return BatchOutcome(None, None, _describe_error(error), time.perf_counter() - started)
-    return BatchOutcome(states, logs, None, time.perf_counter() - started)
+    from .provenance import current
+
+    return BatchOutcome(states, logs, None, time.perf_counter() - started, current())
 
 
 def _describe_error(error: BaseException) -> str:
@@ -90,6 +93,12 @@ class LocalExecutor:
     def run(self, jobs: Sequence[BatchJob], on_progress: ProgressFn | None = None) -> Iterator[tuple[int, BatchOutcome]]:
         for index, job in enumerate(jobs):
             yield index, run_job(job, on_progress)
+
+    def provenance(self) -> dict:
+        """Where the jobs will be computed: this process."""
+        from .provenance import current
+
+        return current()
 
     def close(self) -> None:
         pass

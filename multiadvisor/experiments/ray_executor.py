@@ -95,6 +95,8 @@ class RayExecutor:
         if env:
             options["runtime_env"] = {"env_vars": env}
         self._task = ray.remote(run_batch).options(**options)
+        self._probe = ray.remote(worker_provenance).options(**options)
+        self._provenance: dict | None = None
 
     def _init(self, address: str | None, init_options: dict) -> None:
         ray = self._ray
@@ -140,6 +142,13 @@ class RayExecutor:
                     ray.cancel(ref)
                 except Exception:  # noqa: BLE001 - best effort on the way out
                     pass
+
+    def provenance(self) -> dict:
+        """Where the tasks compute: asked of a worker once, by a task with their resources
+        and environment (a study checks it before it resumes)."""
+        if self._provenance is None:
+            self._provenance = self._ray.get(self._probe.remote())
+        return self._provenance
 
     def _family_ref(self, family) -> tuple[str, Any]:
         from ray import cloudpickle
@@ -189,6 +198,13 @@ def run_batch(job: BatchJob, family_key: str, family_ref: list, advice: np.ndarr
         family = _FAMILIES[family_key] = cloudpickle.loads(ray.get(family_ref[0]))
     # advice arrives read-only from the object store; the computation gets its own copy
     return run_job(dataclasses.replace(job, family=family, advice=np.array(advice)))
+
+
+def worker_provenance() -> dict:
+    """The Ray task behind ``RayExecutor.provenance``."""
+    from .provenance import current
+
+    return current()
 
 
 # -- helpers -------------------------------------------------------------------------------

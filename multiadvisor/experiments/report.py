@@ -25,6 +25,9 @@ from multiadvisor.experiments.claims import (
     comparison_outcome,
     curve_label,
 )
+from multiadvisor.experiments.provenance import header as provenance_header
+from multiadvisor.experiments.provenance import markdown as provenance_markdown
+from multiadvisor.experiments.provenance import summary as provenance_summary
 from multiadvisor.experiments.stats import (
     METRIC_DESCRIPTIONS,
     METRICS,
@@ -78,6 +81,7 @@ def write_report(
     the episodes)."""
     with ResultsStore.open_existing(store_path) as store:  # refuses a missing or foreign file first
         loaded, unknown = _load(store, studies)
+        provenance = provenance_summary(store, [s.row for s in loaded])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     boot = dict(n_boot=n_boot, ci=ci, seed=seed)
@@ -98,6 +102,7 @@ def write_report(
         "families": sorted({s.row["family"] for s in loaded}),
         "studies": [_study_summary(s, boot) for s in loaded],
         "claims": claim_results,
+        "provenance": provenance,
     }
     (out / "report.json").write_text(json.dumps(_finite(data), indent=2) + "\n")
     path = out / "report.md"
@@ -346,6 +351,7 @@ def _markdown(data: dict, out: Path) -> str:
         "being the return of an episode that never reaches the goal (-500 in Five Rooms): 0 for "
         "such an episode, 1 for an optimal one (the plain ratio return / optimal is undefined "
         "where the optimal return is 0 and flips sign below it).",
+        provenance_header(data["provenance"]),
         "",
     ]
     if data["unknown_studies"]:
@@ -404,6 +410,7 @@ def _markdown(data: dict, out: Path) -> str:
 
     lines += _safety_section(data)
     lines += _other_sections(data, out)
+    lines += provenance_markdown(data["provenance"])
     return "\n".join(lines) + "\n"
 
 

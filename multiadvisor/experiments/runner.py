@@ -227,7 +227,7 @@ class StudyRunner:
 
     def __init__(self, db: str | os.PathLike, profile: str | Profile = "quick", seed: int = 0,
                  backend: str = "tabular", progress: bool = True, batch_size: int | None = None,
-                 pool_size: int | None = None, family=DEFAULT_FAMILY, executor=None):
+                 pool_size: int | None = None, family=DEFAULT_FAMILY, executor=None, allow_mixed: bool = False):
         from .executors import LocalExecutor
 
         self.family = _family(family)
@@ -245,6 +245,9 @@ class StudyRunner:
         self.executor = executor if executor is not None else LocalExecutor()
         self.version = code_version()
         self._tables: dict[tuple[str, str], np.ndarray] = {}
+        # Resuming under other numerics (provenance.NUMERICS_FIELDS) is refused unless allowed.
+        self.allow_mixed = bool(allow_mixed)
+        self._provenance: dict | None = None
 
     def close(self) -> None:
         self.store.close()
@@ -331,12 +334,75 @@ class StudyRunner:
         return [row for row in self.store.studies() if row["name"] in names and row["profile"] == self.profile.name
                 and row["seed"] == self.seed and row["family"] == self.family.name]
 
+    # -- resuming: numerics and other processes ----------------------------------------------
+    def provenance(self) -> dict:
+        """Where this runner's runs are computed (the executor's workers; else this process)."""
+        if self._provenance is None:
+            from .provenance import current
+
+            probe = getattr(self.executor, "provenance", None)
+            self._provenance = probe() if probe is not None else current()
+        return self._provenance
+
+    def check_numerics(self, name: str) -> None:
+        """Before anything of study ``name`` (or 'all') is computed: refuse to resume it where
+        its recorded runs, or those of its advisors, came from other numerics (unless
+        ``allow_mixed``). ``_run_specs`` checks each study again as it reaches it."""
+        if self.allow_mixed:
+            return
+        plans: dict[str, list[RunSpec]] = {}
+        for study in check_study(name, self.profile, self.family):
+            if study == "growing":
+                plans[study] = [s for stage in plan_growing(self.profile, self.seed, self.family) for s in stage]
+            else:
+                plans.setdefault("pool", self.plan_pool())
+                plans[study] = self.plan_figure(study, plans["pool"])
+        stored = {row["name"]: int(row["id"]) for row in self._own_studies(set(plans))}
+        for study, specs in plans.items():
+            done = self.store.completed_run_keys(stored[study]) if study in stored else set()
+            missing = [s for s in specs if s.run_key not in done]
+            advisor_studies = {s.advisor_study for s in missing if s.advisors} - {study}
+            ids = [stored[n] for n in [study, *sorted(advisor_studies)] if n in stored]
+            if missing and ids:
+                self._check_numerics(study, ids)
+
+    def _check_numerics(self, study: str, study_ids: Sequence[int]) -> None:
+        """Raise if the done runs of ``study_ids`` (a study and where its advisors live) came
+        from numerics other than this runner's; runs of unknown provenance are compatible."""
+        if self.allow_mixed:
+            return
+        from .provenance import mixing_error
+
+        table = self.store.provenances()
+        counts: dict[int, int] = {}
+        for study_id in study_ids:
+            for run in self.store.runs(study_id=study_id):
+                if run["provenance_id"] is not None:
+                    counts[run["provenance_id"]] = counts.get(run["provenance_id"], 0) + 1
+        error = mixing_error(f"{self.db}: study {study!r} (profile {self.profile.name!r}, family "
+                             f"{self.family.name!r}, seed {self.seed}) or its advisors",
+                             [(table[p], n) for p, n in counts.items()], self.provenance())
+        if error:
+            raise ValueError(error)
+
+    def _lock(self, study: str, study_id: int):
+        """Held while a study's missing runs are planned, computed and recorded (study_lock)."""
+        from .study_lock import StoreLock
+
+        return StoreLock(self.db, f"study-{study_id}", f"study {study!r} (id {study_id}) of {self.db}")
+
     # -- running -----------------------------------------------------------------------------
     def _run_specs(self, study: str, study_id: int, specs: Sequence[RunSpec], bar=None) -> None:
-        done = self.store.completed_run_keys(study_id)
-        missing = [s for s in specs if s.run_key not in done]
-        if not missing:
-            return
+        with self._lock(study, study_id):  # another process running it: wait, then see what it left
+            done = self.store.completed_run_keys(study_id)
+            missing = [s for s in specs if s.run_key not in done]
+            if not missing:
+                return
+            advisor_studies = {s.advisor_study for s in missing if s.advisors} - {study}
+            self._check_numerics(study, [study_id] + [int(r["id"]) for r in self._own_studies(advisor_studies)])
+            self._run_missing(study, study_id, specs, missing, bar)
+
+    def _run_missing(self, study: str, study_id: int, specs, missing, bar) -> None:
         own_bar = bar is None
         if own_bar:
             bar = _progress_bar(self.progress, total=sum(s.episodes for s in missing),
@@ -439,6 +505,15 @@ class StudyRunner:
         advisor_ids = {name: self._run_ids(name) for name in {s.advisor_study for s in job.specs if s.advisors}}
         out_dir = self.agents_dir(study)
         out_dir.mkdir(parents=True, exist_ok=True)
+        provenance = outcome.provenance or self.provenance()
+        if not self.allow_mixed:  # a worker unlike the one asked before the study resumed
+            from .provenance import differences
+
+            different = differences(self.provenance(), provenance)
+            if different:
+                raise ValueError(f"{self.db}: study {study!r}: a batch was computed with other numerics than the "
+                                 f"study's ({'; '.join(different)}); nothing of it is recorded. Give every worker "
+                                 "the same software and devices, or pass --allow-mixed")
         for k, spec in enumerate(job.specs):
             i, j = self.family.member_columns(spec.member)
             run = {
@@ -453,7 +528,7 @@ class StudyRunner:
             }
             if outcome.error is not None:
                 self.store.record_run(study_id, {**run, "status": "failed", "error": outcome.error, "env_steps": 0},
-                                      _no_episodes())
+                                      _no_episodes(), provenance=provenance)
                 continue
             state, log = outcome.states[k], outcome.logs[k]
             path = out_dir / f"{spec.run_key}.npz"
@@ -461,7 +536,7 @@ class StudyRunner:
             Agent.from_training(learner, state, doors=doors, seed=spec.seed, episodes=spec.episodes,
                                 family=self.family.name, member=spec.member).save(path)
             self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])}, log,
-                                  agent_path=os.path.relpath(path, self.db.parent))
+                                  agent_path=os.path.relpath(path, self.db.parent), provenance=provenance)
 
 
 def _no_episodes() -> dict[str, np.ndarray]:

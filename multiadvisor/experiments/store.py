@@ -10,6 +10,8 @@ The schema is documented in ``docs/results-store.md``. Design points:
   database, or one written by a newer schema is refused before anything is written.
 - JSON columns (``*_json``) go in as Python objects (or already-encoded JSON text) and come
   out as Python objects.
+- Older stores are brought up to this schema when opened for writing (``_MIGRATIONS``, in
+  one transaction); opened read-only they are read as they are.
 """
 
 from __future__ import annotations
@@ -17,12 +19,14 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import sqlite3
+import sys
+import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 APPLICATION = "multiadvisor"
 RUN_KINDS = ("pool", "advised", "growing")
 RUN_STATUSES = ("done", "failed")
@@ -31,10 +35,16 @@ EPISODE_FIELDS = ("return", "length", "env_steps", "bumps", "fallbacks", "correc
 OPTIONAL_EPISODE_FIELDS = ("correction_fallbacks",)
 _EPISODE_COLUMNS = ", ".join(f'"{f}"' for f in EPISODE_FIELDS)
 BUSY_TIMEOUT_S = 60.0
+#: how often a write that found the store busy past BUSY_TIMEOUT_S tries again before giving up
+BUSY_RETRIES = 4
+#: where and with what a run was computed (``multiadvisor.experiments.provenance``)
+PROVENANCE_FIELDS = ("python", "jax", "jaxlib", "numpy", "platform", "device", "device_count",
+                     "xla_flags", "jax_config_json")
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _ID_CHUNK = 500  # stays far below SQLite's limit on bound parameters
 
+# The schema of version 1; later versions are reached through _MIGRATIONS, from a new file too.
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (
     key   TEXT PRIMARY KEY,
@@ -119,7 +129,55 @@ _RUN_INPUT: dict[str, Any] = {
 _REQUIRED_RUN_FIELDS = tuple(
     k for k, default in _RUN_INPUT.items() if default is None and k not in ("rho", "error", "env_steps")
 )
-_JSON_COLUMNS = ("curve_json", "config_json", "advisor_ids_json", "definition_json")
+_JSON_COLUMNS = ("curve_json", "config_json", "advisor_ids_json", "definition_json", "jax_config_json")
+
+
+# -- schema migrations ---------------------------------------------------------------------------
+# Each entry takes a store from version N - 1 to N. They run in order inside the write
+# transaction that opens the store (a new file is created at version 1 first), so a store
+# is always at one version, and two processes opening an old store migrate it once.
+# Migrations only add: a store of any older version keeps every row it had.
+_MIGRATIONS: dict[int, tuple[str, ...]] = {
+    # 2: provenance of each run (docs/results-store.md); runs recorded before have NULL.
+    2: (
+        """CREATE TABLE IF NOT EXISTS provenance (
+            id              INTEGER PRIMARY KEY,
+            python          TEXT NOT NULL,
+            jax             TEXT NOT NULL,
+            jaxlib          TEXT NOT NULL,
+            numpy           TEXT NOT NULL,
+            platform        TEXT NOT NULL,
+            device          TEXT NOT NULL,
+            device_count    INTEGER NOT NULL CHECK (device_count >= 1),
+            xla_flags       TEXT NOT NULL,
+            jax_config_json TEXT NOT NULL,
+            created_at      TEXT NOT NULL,
+            UNIQUE (python, jax, jaxlib, numpy, platform, device, device_count, xla_flags, jax_config_json)
+        )""",
+        "ALTER TABLE runs ADD COLUMN provenance_id INTEGER REFERENCES provenance(id)",
+    ),
+}
+assert sorted(_MIGRATIONS) == list(range(2, SCHEMA_VERSION + 1)), "one migration per schema version"
+
+
+def _stored_version(conn: sqlite3.Connection) -> int:
+    return int(conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()[0])
+
+
+def _migrate(conn: sqlite3.Connection, note: bool = True) -> None:
+    """Bring a store of ours up to SCHEMA_VERSION; the caller holds the write transaction.
+    ``note``: record when (meta ``migrated_at``), for a store that existed before."""
+    version = _stored_version(conn)
+    for target in range(version + 1, SCHEMA_VERSION + 1):
+        for statement in _MIGRATIONS[target]:
+            conn.execute(statement)
+    if version < SCHEMA_VERSION:
+        conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),))
+    if version < SCHEMA_VERSION and note:
+        conn.execute("INSERT OR REPLACE INTO meta (key, value) VALUES ('migrated_at', ?)", (_now(),))
+
+
+# -- end of schema migrations --------------------------------------------------------------------
 
 
 def _now() -> str:
@@ -242,10 +300,11 @@ class ResultsStore:
         return conn
 
     def _create_schema(self) -> None:
-        self._conn.execute("PRAGMA journal_mode = WAL")
+        self._when_free(lambda: self._conn.execute("PRAGMA journal_mode = WAL"), "switching it to WAL mode")
         with self._write():
             # Checked again under the write lock: another process may have created it meanwhile.
-            if _inspect(self._conn, self.path) == "empty":
+            created = _inspect(self._conn, self.path) == "empty"
+            if created:
                 # Statement by statement: executescript() would COMMIT our transaction.
                 for statement in _SCHEMA.split(";"):
                     if statement.strip():
@@ -254,18 +313,45 @@ class ResultsStore:
                     "INSERT INTO meta (key, value) VALUES (?, ?)",
                     [
                         ("application", APPLICATION),
-                        ("schema_version", str(SCHEMA_VERSION)),
+                        ("schema_version", "1"),
                         ("created_at", _now()),
                     ],
                 )
+            _migrate(self._conn, note=not created)
+
+    @property
+    def schema_version(self) -> int:
+        """The schema of the file (a store opened read-only may be older than SCHEMA_VERSION)."""
+        return _stored_version(self._conn)
 
     def _write(self):
         """A write transaction: BEGIN IMMEDIATE takes the write lock up front (waiting up to the
-        busy timeout), and ``with conn`` commits, or rolls back on any exception."""
+        busy timeout, then retrying), and ``with conn`` commits, or rolls back on any exception."""
         if self.read_only:
             raise ValueError(f"{self.path}: opened read-only")
-        self._conn.execute("BEGIN IMMEDIATE")
+        self._when_free(lambda: self._conn.execute("BEGIN IMMEDIATE"), "writing")
         return self._conn
+
+    def _when_free(self, action, doing: str):
+        """``action()``, tried again when another connection held the store past the busy
+        timeout: a message each time, and a ValueError (no traceback on the command line)
+        once BUSY_RETRIES more tries failed. Nothing is written by a try that failed."""
+        for attempt in range(BUSY_RETRIES + 1):
+            try:
+                return action()
+            except sqlite3.OperationalError as error:
+                if "locked" not in str(error) and "busy" not in str(error):
+                    raise
+                if attempt == BUSY_RETRIES:
+                    raise ValueError(
+                        f"{self.path}: the store stayed busy ({error}) while {doing}, "
+                        f"{BUSY_RETRIES + 1} times {BUSY_TIMEOUT_S:g} s: another process holds "
+                        "its write lock; nothing was written, try again once it is done"
+                    ) from None
+                print(f"multiadvisor: {self.path} is busy (another process has held its write lock "
+                      f"for {BUSY_TIMEOUT_S:g} s) while {doing}; trying again "
+                      f"({attempt + 1} of {BUSY_RETRIES})", file=sys.stderr, flush=True)
+                time.sleep(min(1.0, BUSY_TIMEOUT_S))
 
     # -- studies ---------------------------------------------------------------------------
 
@@ -315,13 +401,16 @@ class ResultsStore:
         run: Mapping[str, Any],
         episodes: Mapping[str, Any],
         agent_path: str | Path | None = None,
+        provenance: Mapping[str, Any] | None = None,
     ) -> int:
         """Write one run, its episode rows and (optionally) its agent checkpoint row in one
         transaction, returning the run id. ``run`` holds the columns of ``runs`` (see the docs);
         ``episodes`` maps each of EPISODE_FIELDS to a 1-D array, one entry per episode
-        (``correction_fallbacks`` may be left out: zeros)."""
+        (``correction_fallbacks`` may be left out: zeros). ``provenance`` holds the
+        PROVENANCE_FIELDS of where it was computed (``provenance.current()``); None: unknown."""
         values = _run_values(run)
         rows = _episode_rows(episodes, values)
+        prov = _provenance_values(provenance) if provenance is not None else None
         if values["status"] == "done" and len(rows) != values["episodes"]:
             raise ValueError(
                 f"run {values['run_key']!r}: {len(rows)} episode rows for a done run that "
@@ -346,6 +435,8 @@ class ResultsStore:
                         f"{self.path}: run {values['run_key']!r} is already recorded in study "
                         f"{study_id}; a run key is recorded once"
                     )
+                if prov is not None:
+                    columns, params = columns + ["provenance_id"], params + [self._provenance_id(prov)]
                 cursor = self._conn.execute(
                     f"INSERT INTO runs ({', '.join(columns)}) VALUES ({', '.join('?' * len(columns))})",
                     params,
@@ -364,6 +455,28 @@ class ResultsStore:
         except sqlite3.IntegrityError as error:
             raise ValueError(f"{self.path}: could not record run {values['run_key']!r}: {error}") from None
         return run_id
+
+    def _provenance_id(self, values: Mapping[str, Any]) -> int:
+        """The id of this provenance row, inserted if new (inside the caller's transaction)."""
+        marks = " AND ".join(f"{f} = ?" for f in PROVENANCE_FIELDS)
+        key = [values[f] for f in PROVENANCE_FIELDS]
+        row = self._conn.execute(f"SELECT id FROM provenance WHERE {marks}", key).fetchone()
+        if row is not None:
+            return int(row[0])
+        cursor = self._conn.execute(
+            f"INSERT INTO provenance ({', '.join(PROVENANCE_FIELDS)}, created_at) "
+            f"VALUES ({', '.join('?' * len(PROVENANCE_FIELDS))}, ?)",
+            key + [_now()],
+        )
+        return int(cursor.lastrowid)
+
+    def provenances(self) -> dict[int, dict[str, Any]]:
+        """Every provenance row by id, ``jax_config_json`` decoded ({} in a store older than
+        provenance, whose runs are all of unknown provenance)."""
+        if self.schema_version < 2:
+            return {}
+        rows = self._conn.execute("SELECT * FROM provenance ORDER BY id").fetchall()
+        return {int(r["id"]): _decode_row(r) for r in rows}
 
     def discard_failed_runs(self, study_id: int) -> int:
         """Delete a study's failed runs (and their rows) so they can be run again; returns how many."""
@@ -384,7 +497,10 @@ class ResultsStore:
                 params.append(value)
         where = f" WHERE {' AND '.join(clauses)}" if clauses else ""
         rows = self._conn.execute(f"SELECT * FROM runs{where} ORDER BY id", params).fetchall()
-        return [_decode_row(r) for r in rows]
+        runs = [_decode_row(r) for r in rows]
+        for run in runs:  # a store read as it is, older than provenance: unknown
+            run.setdefault("provenance_id", None)
+        return runs
 
     # -- episodes and agents ----------------------------------------------------------------
 
@@ -517,6 +633,17 @@ def _run_values(run: Mapping[str, Any]) -> dict[str, Any]:
         values["error"] = str(values["error"])
     for column in ("curve_json", "config_json", "advisor_ids_json"):
         values[column] = _to_json(values[column], column)
+    return values
+
+
+def _provenance_values(provenance: Mapping[str, Any]) -> dict[str, Any]:
+    missing = [f for f in PROVENANCE_FIELDS if provenance.get(f) is None]
+    extra = sorted(set(provenance) - set(PROVENANCE_FIELDS))
+    if missing or extra:
+        raise ValueError(f"provenance needs the fields {PROVENANCE_FIELDS}; missing {missing}, unknown {extra}")
+    values = {f: str(provenance[f]) for f in PROVENANCE_FIELDS}
+    values["device_count"] = _as_int(provenance["device_count"], "device_count")
+    values["jax_config_json"] = _to_json(provenance["jax_config_json"], "jax_config_json")
     return values
 
 

@@ -1,0 +1,234 @@
+"""Provenance of a run: what computed its numbers, recorded with it in the results store.
+
+``current()`` describes this process: the versions of Python, JAX, jaxlib and NumPy, JAX's
+platform, the device (the GPU's name, or the CPU's model), the device count, the XLA flags
+that can change numbers and the JAX settings that do. Its ``NUMERICS_FIELDS`` decide
+whether two runs' numbers are comparable bit for bit (docs/results-store.md, "Provenance"):
+
+- jax, jaxlib: the compiler and its lowerings; numpy: it draws the study plans (pool,
+  targets, advisor subsets), and NumPy keeps a Generator's draws fixed only within a version;
+- platform and device: XLA compiles for the device it runs on (a CPU's instruction set
+  included), so another GPU or CPU model may round differently;
+- XLA flags, except the host device count (tabular numbers do not depend on the device
+  split, tested bit for bit; neural ones change with it as with any batch width, which a
+  resumed study changes anyway) and dump options (they only write files);
+- JAX settings: 64-bit mode, default matmul precision, the PRNG and its partitionable mode,
+  the dtype promotion.
+
+Python's version and the device count are recorded but not compared. A run recorded before
+provenance existed has none ("unknown"): it is compatible with any other and is reported.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import platform as _platform
+import shlex
+import subprocess
+from typing import Any, Iterable, Mapping
+
+from .store import PROVENANCE_FIELDS
+
+NUMERICS_FIELDS = ("jax", "jaxlib", "numpy", "platform", "device", "xla_flags", "jax_config_json")
+#: XLA flags (by name) that change no number
+NON_NUMERICS_FLAGS = ("xla_force_host_platform_device_count",)
+NON_NUMERICS_FLAG_PREFIXES = ("xla_dump",)
+#: JAX settings that change numbers
+JAX_SETTINGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_default_prng_impl",
+                "jax_threefry_partitionable", "jax_numpy_dtype_promotion")
+UNKNOWN = "unknown"
+
+
+@functools.lru_cache(maxsize=1)
+def current() -> dict[str, Any]:
+    """This process's provenance (PROVENANCE_FIELDS), computed once; starts JAX's backend."""
+    import jax
+    import jaxlib
+    import numpy as np
+
+    devices = jax.devices()
+    backend = devices[0].platform
+    return {
+        "python": _platform.python_version(),
+        "jax": jax.__version__,
+        "jaxlib": getattr(jaxlib, "__version__", None) or _jaxlib_version(),
+        "numpy": np.__version__,
+        "platform": backend,
+        "device": cpu_model() if backend == "cpu" else str(devices[0].device_kind),
+        "device_count": len(devices),
+        "xla_flags": numerics_flags(os.environ.get("XLA_FLAGS", "")),
+        "jax_config_json": {name: _setting(jax, name) for name in JAX_SETTINGS},
+    }
+
+
+def _jaxlib_version() -> str:
+    from jaxlib import version
+
+    return version.__version__
+
+
+def _setting(jax, name: str) -> Any:
+    try:
+        value = getattr(jax.config, name)
+    except AttributeError:  # a JAX without this setting
+        return None
+    return value if value is None or isinstance(value, (bool, int, float, str)) else str(value)
+
+
+def numerics_flags(xla_flags: str) -> str:
+    """The XLA flags that can change numbers, as ``--name=value`` sorted by name (the last
+    of a repeated flag wins, as in XLA); '' for none."""
+    try:
+        tokens = shlex.split(xla_flags)
+    except ValueError:  # unbalanced quotes: XLA splits on blanks
+        tokens = xla_flags.split()
+    flags: dict[str, str | None] = {}
+    for token in tokens:
+        name, eq, value = token.lstrip("-").partition("=")
+        if name in NON_NUMERICS_FLAGS or name.startswith(NON_NUMERICS_FLAG_PREFIXES):
+            continue
+        flags[name] = value if eq else None
+    return " ".join(f"--{n}" if v is None else f"--{n}={v}" for n, v in sorted(flags.items()))
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux: /proc/cpuinfo, else lscpu) and the machine architecture."""
+    name = ""
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                key, _, value = line.partition(":")
+                if key.strip() in ("model name", "Model", "Hardware", "cpu model"):
+                    name = value.strip()
+                    break
+    except OSError:
+        pass
+    if not name:
+        try:
+            out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=5).stdout
+            name = next((line.split(":", 1)[1].strip() for line in out.splitlines()
+                         if line.startswith("Model name")), "")
+        except (OSError, subprocess.SubprocessError):
+            pass
+    name = name or _platform.processor() or "unknown CPU"
+    return f"{name} ({_platform.machine()})" if _platform.machine() else name
+
+
+# -- comparing -----------------------------------------------------------------------------------
+
+
+def numerics(provenance: Mapping[str, Any]) -> tuple:
+    """What decides a run's numbers: equal tuples, comparable numbers."""
+    return tuple(_hashable(provenance.get(f)) for f in NUMERICS_FIELDS)
+
+
+def _hashable(value: Any) -> Any:
+    return tuple(sorted(value.items())) if isinstance(value, dict) else value
+
+
+def differences(recorded: Mapping[str, Any], here: Mapping[str, Any]) -> list[str]:
+    """The numerics fields that differ, as 'field: recorded X, here Y'."""
+    out = []
+    for field in NUMERICS_FIELDS:
+        a, b = recorded.get(field), here.get(field)
+        if _hashable(a) == _hashable(b):
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            changed = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            a = {k: a.get(k) for k in changed}
+            b = {k: b.get(k) for k in changed}
+        out.append(f"{_label(field)}: recorded {a!r}, here {b!r}")
+    return out
+
+
+def _label(field: str) -> str:
+    return {"xla_flags": "XLA flags", "jax_config_json": "JAX settings"}.get(field, field)
+
+
+def mixing_error(what: str, recorded: Iterable[tuple[Mapping[str, Any], int]], here: Mapping[str, Any]) -> str | None:
+    """None when every recorded provenance (with its run count) has the numerics of ``here``;
+    else the message that refuses to mix them."""
+    parts = []
+    for prov, runs in recorded:
+        diff = differences(prov, here)
+        if diff:
+            parts.append(f"{runs} run{'s' if runs != 1 else ''} recorded with other numerics ({'; '.join(diff)})")
+    if not parts:
+        return None
+    return (f"{what}: {', and '.join(parts)}; resuming here would mix two numerics in one study. "
+            "Resume it where it was computed, use another results file, or pass --allow-mixed "
+            "to record both (the report then marks the study mixed)")
+
+
+# -- the report ----------------------------------------------------------------------------------
+
+
+def summary(store, studies: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """The report's ``provenance`` key: each provenance with its runs per study, and per study
+    whether its runs, or the advisors they were advised by, come from several numerics."""
+    table = store.provenances()
+    all_runs = {r["id"]: r for r in store.runs(status="done")}
+    out_studies = []
+    used: dict[int, int] = {}
+    for row in studies:
+        runs = [r for r in all_runs.values() if r["study_id"] == row["id"]]
+        counts: dict[Any, int] = {}
+        for run in runs:
+            counts[run["provenance_id"]] = counts.get(run["provenance_id"], 0) + 1
+            if run["provenance_id"] is not None:
+                used[run["provenance_id"]] = used.get(run["provenance_id"], 0) + 1
+        advisors = {a for r in runs for a in r["advisor_ids_json"]}
+        ids = {r["provenance_id"] for r in runs} | {all_runs[a]["provenance_id"] for a in advisors if a in all_runs}
+        kinds = {numerics(table[p]) for p in ids if p in table}
+        out_studies.append({
+            "id": row["id"], "name": row["name"], "profile": row["profile"], "family": row["family"],
+            "seed": row["seed"], "mixed": len(kinds) > 1,
+            "runs": {UNKNOWN if p is None else str(p): n for p, n in sorted(counts.items(), key=lambda kv: (kv[0] is None, kv[0] or 0))},
+        })
+    return {
+        "numerics_fields": list(NUMERICS_FIELDS),
+        "provenances": {str(p): {f: table[p][f] for f in PROVENANCE_FIELDS} for p in sorted(used)},
+        "studies": out_studies,
+        "mixed": any(s["mixed"] for s in out_studies),
+    }
+
+
+def header(data: Mapping[str, Any]) -> str:
+    """One line for the report's head: how many provenances, and which studies are mixed."""
+    mixed = [s["name"] for s in data["studies"] if s["mixed"]]
+    unknown = sum(s["runs"].get(UNKNOWN, 0) for s in data["studies"])
+    text = f"- Provenance: {len(data['provenances'])} recorded (section Provenance)"
+    if unknown:
+        text += f", {unknown:,} runs unknown"
+    if mixed:
+        text += f"; **mixed numerics** in {', '.join(mixed)}"
+    return text
+
+
+def markdown(data: Mapping[str, Any]) -> list[str]:
+    """The report's "Provenance" section."""
+    lines = ["## Provenance", ""]
+    provs = data["provenances"]
+    if provs:
+        lines += ["| provenance | Python | JAX | jaxlib | NumPy | platform | device | devices | XLA flags (numerics) | JAX settings |",
+                  "|---|---|---|---|---|---|---|---:|---|---|"]
+        for key, p in provs.items():
+            settings = ", ".join(f"{k.removeprefix('jax_')}={v}" for k, v in sorted(p["jax_config_json"].items()))
+            lines.append(f"| {key} | {p['python']} | {p['jax']} | {p['jaxlib']} | {p['numpy']} | {p['platform']} | "
+                         f"{p['device']} | {p['device_count']} | `{p['xla_flags'] or '(none)'}` | {settings} |")
+        lines.append("")
+    runs_of = []
+    for s in data["studies"]:
+        parts = ", ".join(f"{n} run{'s' if n != 1 else ''} of " + ("unknown provenance" if k == UNKNOWN else f"provenance {k}")
+                          for k, n in s["runs"].items())
+        mark = " **mixed**: its runs and advisors come from more than one numerics" if s["mixed"] else ""
+        runs_of.append(f"- {s['name']} (profile `{s['profile']}`, family `{s['family']}`, seed {s['seed']}): "
+                       f"{parts or 'no done runs'}{mark}")
+    lines += runs_of
+    if any(UNKNOWN in s["runs"] for s in data["studies"]):
+        lines += ["", "Unknown provenance: runs recorded before the store kept provenance; they count as "
+                  "compatible with any other."]
+    lines += ["", "Numbers are comparable bit for bit between runs of equal "
+              + ", ".join(_label(f) for f in data["numerics_fields"]) + ".", ""]
+    return lines

@@ -1,0 +1,146 @@
+"""Provenance of runs: recorded with each run, compared when a study resumes, reported."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sqlite3
+
+import jax
+import numpy as np
+import pytest
+
+from multiadvisor.cli import main
+from multiadvisor.experiments import provenance
+from multiadvisor.experiments.executors import LocalExecutor
+from multiadvisor.experiments.runner import StudyRunner
+from multiadvisor.experiments.store import PROVENANCE_FIELDS, ResultsStore
+
+
+def _episode_rows(db):
+    with sqlite3.connect(db) as conn:
+        return conn.execute(
+            "SELECT s.name, r.run_key, e.idx, e.return, e.length, e.bumps FROM episodes e JOIN runs r "
+            "ON r.id = e.run_id JOIN studies s ON s.id = r.study_id ORDER BY s.name, r.run_key, e.idx").fetchall()
+
+
+@pytest.fixture(scope="module")
+def fig3_store(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("prov")
+    db = folder / "results.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
+        runner.run("fig3")
+    return db
+
+
+@pytest.fixture
+def copy(fig3_store, tmp_path):
+    """A copy of the smoke store (agents folder included) to change."""
+    db = tmp_path / fig3_store.name
+    shutil.copy(fig3_store, db)
+    shutil.copytree(fig3_store.parent / f"{fig3_store.stem}-agents", tmp_path / f"{fig3_store.stem}-agents")
+    return db
+
+
+def _sql(db, *statements):
+    conn = sqlite3.connect(db)
+    conn.execute("PRAGMA foreign_keys = ON")
+    for statement in statements:
+        conn.execute(statement)
+    conn.commit()
+    conn.close()
+
+
+DROP_TWO_FIG3_RUNS = ("DELETE FROM runs WHERE id IN (SELECT r.id FROM runs r JOIN studies s ON s.id = r.study_id "
+                      "WHERE s.name = 'fig3' ORDER BY r.id DESC LIMIT 2)")
+
+
+def _count(db):
+    with sqlite3.connect(db) as conn:
+        return conn.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+
+
+def _study(db, *extra):
+    return main(["study", "fig3", "--profile", "smoke", "--db", str(db), "--out", str(db.parent / "out"),
+                 "--no-progress", *extra])
+
+
+def test_numerics_flags_drop_the_device_count_and_dumps_and_keep_the_last_value():
+    flags = ("--xla_force_host_platform_device_count=2 --xla_cpu_foo=1 --xla_dump_to=/tmp/x "
+             "--xla_cpu_foo=3 --xla_bar")
+    assert provenance.numerics_flags(flags) == "--xla_bar --xla_cpu_foo=3"
+    assert provenance.numerics_flags("") == ""
+
+
+def test_current_provenance_describes_this_process():
+    here = provenance.current()
+    assert set(here) == set(PROVENANCE_FIELDS)
+    assert here["jax"] == jax.__version__ and here["numpy"] == np.__version__
+    assert here["platform"] == jax.devices()[0].platform and here["device_count"] == len(jax.devices())
+    if here["platform"] == "cpu":
+        import platform
+
+        assert here["device"].endswith(f"({platform.machine()})")
+    assert "device_count" not in here["xla_flags"]
+    assert here["jax_config_json"]["jax_enable_x64"] is False
+
+
+def test_every_run_records_the_provenance_it_was_computed_with(fig3_store):
+    here = provenance.current()
+    with ResultsStore.open_existing(fig3_store) as store:
+        runs = store.runs(status=None)
+        table = store.provenances()
+    assert len(runs) == 14 and {r["provenance_id"] for r in runs} == {1}
+    assert table[1] == {**{f: here[f] for f in PROVENANCE_FIELDS}, "id": 1, "created_at": table[1]["created_at"]}
+
+
+def test_resuming_under_other_numerics_is_refused_unless_allowed(copy, capsys):
+    _sql(copy, "UPDATE provenance SET jax = '0.0.1', xla_flags = '--xla_other=1'", DROP_TWO_FIG3_RUNS)
+    before = _count(copy)
+    assert _study(copy, "--no-report") == 2
+    err = capsys.readouterr().err
+    assert "jax: recorded '0.0.1', here" in err and "XLA flags: recorded '--xla_other=1'" in err
+    assert "--allow-mixed" in err and "12 runs" in err
+    assert _count(copy) == before  # refused before anything was computed
+    # a new study advised by that pool is refused too: its advisors have the other numerics
+    assert main(["study", "fig5", "--profile", "smoke", "--db", str(copy), "--no-progress", "--no-report"]) == 2
+    assert "study 'fig5'" in capsys.readouterr().err and _count(copy) == before
+
+    assert _study(copy, "--allow-mixed") == 0
+    assert _count(copy) == before + 2
+    report = json.loads((copy.parent / "out" / "report.json").read_text())
+    marks = {s["name"]: s["mixed"] for s in report["provenance"]["studies"]}
+    assert marks == {"pool": False, "fig3": True} and report["provenance"]["mixed"]
+    assert sorted(report["provenance"]["provenances"]) == ["1", "2"]
+    assert report["provenance"]["provenances"]["1"]["jax"] == "0.0.1"
+    text = (copy.parent / "out" / "report.md").read_text()
+    assert "**mixed numerics** in fig3" in text and "## Provenance" in text
+
+
+def test_runs_of_unknown_provenance_are_compatible_and_reported(copy, fig3_store):
+    reference = _episode_rows(fig3_store)
+    _sql(copy, "UPDATE runs SET provenance_id = NULL", "DELETE FROM provenance", DROP_TWO_FIG3_RUNS)
+    assert _study(copy) == 0
+    assert _episode_rows(copy) == reference  # the two runs again, bit for bit
+    report = json.loads((copy.parent / "out" / "report.json").read_text())
+    fig3 = next(s for s in report["provenance"]["studies"] if s["name"] == "fig3")
+    assert fig3 == {**fig3, "mixed": False, "runs": {"1": 2, "unknown": 6}}
+    assert "6 runs of unknown provenance" in (copy.parent / "out" / "report.md").read_text()
+
+
+def test_a_batch_computed_with_other_numerics_is_not_recorded(tmp_path):
+    class OtherWorker(LocalExecutor):  # a worker unlike the one the study was checked against
+        def run(self, jobs, on_progress=None):
+            for index, outcome in super().run(jobs, on_progress):
+                outcome.provenance = {**outcome.provenance, "jaxlib": "9.9.9"}
+                yield index, outcome
+
+    db = tmp_path / "worker.sqlite"
+    with StudyRunner(db, "smoke", seed=3, progress=False, executor=OtherWorker()) as runner:
+        with pytest.raises(ValueError, match="jaxlib: recorded .*, here '9.9.9'"):
+            runner.run_pool()
+    assert _count(db) == 0
+    with StudyRunner(db, "smoke", seed=3, progress=False, executor=OtherWorker(), allow_mixed=True) as runner:
+        runner.run_pool()
+    with ResultsStore.open_existing(db) as store:
+        assert {p["jaxlib"] for p in store.provenances().values()} == {"9.9.9"}
