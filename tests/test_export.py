@@ -90,3 +90,17 @@ def test_study_filter_and_refusals(db, tmp_path, capsys):
     assert main(["export", "--db", str(foreign), "--out", str(tmp_path / "z.csv")]) == 2
     assert "not a multiadvisor results store" in capsys.readouterr().err
     assert not any((tmp_path / name).exists() for name in ("x.csv", "y.csv", "z.csv"))
+
+
+def test_a_committed_store_of_the_first_schema_exports_every_episode(tmp_path):
+    from pathlib import Path
+
+    committed = Path(__file__).resolve().parents[1] / "docs" / "results" / "offices" / "offices.sqlite"
+    out = tmp_path / "offices.csv"
+    assert main(["export", "--db", str(committed), "--out", str(out)]) == 0
+    rows = _read(out)
+    with sqlite3.connect(committed) as conn:
+        assert len(rows) == conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+        runs = conn.execute("SELECT COUNT(*) FROM runs WHERE episodes > 0 AND status = 'done'").fetchone()[0]
+    assert len({r["run_id"] for r in rows}) == runs
+    assert {r["family"] for r in rows} == {"offices"} and all(r["member"] == r["doors_i"] for r in rows)

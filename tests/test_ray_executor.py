@@ -62,6 +62,13 @@ def test_ray_gives_the_local_rows_whatever_the_batch_size(reference, ray_executo
     assert _run_keys(db) == _run_keys(reference)
     assert len(_run_keys(db)) == SMOKE.pool_size + SMOKE.runs_per_curve * len(FIGURES["fig3"])
     assert _episode_rows(db) == _episode_rows(reference)  # bit for bit: the tabular backend
+    # each run records the worker's provenance: here the same numerics as this process
+    from multiadvisor.experiments import provenance
+    from multiadvisor.experiments.store import ResultsStore
+
+    with ResultsStore.open_existing(db) as store:
+        recorded = {provenance.numerics(store.provenances()[r["provenance_id"]]) for r in store.runs()}
+    assert recorded == {provenance.numerics(ray_executor.provenance())} == {provenance.numerics(provenance.current())}
 
 
 @needs_ray

@@ -327,7 +327,11 @@ class StudyRunner:
         """Forget the failed runs of study ``name`` (or 'all') and its pool, so that the next
         ``run`` computes them again; returns how many were discarded."""
         names = set(check_study(name, self.profile, self.family)) | {"pool"}
-        return sum(self.store.discard_failed_runs(int(row["id"])) for row in self._own_studies(names))
+        discarded = 0
+        for row in self._own_studies(names):
+            with self._lock(row["name"], int(row["id"])):  # not while another process runs it
+                discarded += self.store.discard_failed_runs(int(row["id"]))
+        return discarded
 
     def _own_studies(self, names) -> list[dict]:
         """The store's studies named in ``names`` of this runner's family, profile and seed."""
