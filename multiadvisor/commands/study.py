@@ -55,6 +55,9 @@ class Args:
     batches spread a study over more Ray workers; results do not depend on it."""
     retry_failed: bool = False
     """Run again the runs recorded as failed (they are kept, with their error, otherwise)."""
+    allow_mixed: bool = False
+    """Resume even where the recorded runs came from other numerics (another JAX, jaxlib,
+    NumPy, device or XLA flags); the report then marks the study mixed."""
 
 
 def run(args: Args) -> int:
@@ -72,7 +75,8 @@ def run(args: Args) -> int:
     try:
         with StudyRunner(args.db, setup["profile"], setup["seed"], setup["backend"], args.progress,
                          pool_size=args.pool_size, family=setup["family"], executor=executor,
-                         batch_size=args.batch_size, studies=setup["studies"]) as runner:
+                         batch_size=args.batch_size, studies=setup["studies"], allow_mixed=args.allow_mixed) as runner:
+            runner.check_numerics(setup["name"])  # before anything is computed
             if args.retry_failed:
                 runner.discard_failed(setup["name"])
             runner.run(setup["name"])
@@ -117,7 +121,10 @@ def study_setup(args: Args) -> dict:
 def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:
     from multiadvisor.experiments.advice_map import draw_advice_maps
     from multiadvisor.experiments.report import write_report
+    from multiadvisor.experiments.study_lock import StoreLock
 
     out.mkdir(parents=True, exist_ok=True)
-    draw_advice_maps(runner, name, out)
-    return write_report(runner.db, out)  # optimal returns from each study's family
+    # one report at a time per store: two studies ending together may share --out
+    with StoreLock(runner.db, "report", f"the report of {runner.db}", quiet=True):
+        draw_advice_maps(runner, name, out)
+        return write_report(runner.db, out)  # optimal returns from each study's family

@@ -29,6 +29,7 @@ from multiadvisor.experiments.claims import (
     curve_label,
 )
 from multiadvisor.experiments.comparisons import compare, interval as _interval, iqm_interval as _iqm_interval, pair_runs
+from multiadvisor.experiments.provenance import summary as provenance_summary
 from multiadvisor.experiments.stats import METRIC_DESCRIPTIONS, METRICS
 from multiadvisor.experiments.store import ResultsStore
 
@@ -79,6 +80,7 @@ def analyse(
     ``smoothing`` is the figures' moving-average window (default: 2% of the episodes)."""
     with ResultsStore.open_existing(store_path) as store:  # refuses a missing or foreign file first
         loaded, unknown = _load(store, studies)
+        provenance = provenance_summary(store, [s.row for s in loaded])
     boot = dict(n_boot=n_boot, ci=ci, seed=seed)
     summaries = [_study_summary(s, boot, optimal_return, worst_return, smoothing) for s in loaded]
     maps = [rho_map.analyse(s, boot) for s in loaded if rho_map.is_map_study(s.row.get("definition_json") or {})]
@@ -99,7 +101,7 @@ def analyse(
         },
         "metrics": METRIC_DESCRIPTIONS,
         "code_versions": sorted({r["code_version"] for s in loaded for r in s.all_runs}),
-        "provenance": _provenance(loaded),
+        "provenance": provenance,
         "total_wall_s": float(sum(r["wall_s"] for s in loaded for r in s.all_runs)),
         "total_env_steps": int(sum(r["env_steps"] for s in loaded for r in s.all_runs)),
         "unknown_studies": unknown,
@@ -165,12 +167,6 @@ def _registered_family(name: str):
         return get_family(name)
     except ValueError:
         return None
-
-
-def _provenance(loaded: list[_Study]) -> dict:
-    """What produced the runs, per study id (the store's provenance of each run goes here)."""
-    return {str(s.row["id"]): {"code_versions": sorted({r["code_version"] for r in s.all_runs}),
-                               "backend": s.backend} for s in loaded}
 
 
 def _usable(curve: _Curve | None) -> bool:

@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from multiadvisor.experiments import figures, rho_map_render
+from multiadvisor.experiments import figures, provenance, rho_map_render
 from multiadvisor.experiments.analysis import analyse
 from multiadvisor.experiments.claims import NOT_RUN
 
@@ -134,11 +134,11 @@ def markdown(data: dict, out: Path) -> str:
         + ": 0 for such an episode, 1 for an optimal one (the plain ratio return / optimal is undefined "
         "where the optimal return is 0 and flips sign below it). The performance profiles show, for "
         "each threshold tau, the share of runs whose mean normalised score exceeds it.",
+        provenance.header(data["provenance"]),
         "",
     ]
     if data["unknown_studies"]:
         lines += [f"Requested but not in the store: {', '.join(data['unknown_studies'])}.", ""]
-    lines += _provenance_section(data)
     lines += ["## Runs per curve", ""]
     if not data["studies"]:
         lines += ["The store holds no studies.", ""]
@@ -200,6 +200,7 @@ def markdown(data: dict, out: Path) -> str:
         lines += rho_map_render.markdown(rho_map)
     lines += _safety_section(data)
     lines += _other_sections(data, out)
+    lines += provenance.markdown(data["provenance"])
     return "\n".join(lines) + "\n"
 
 
@@ -222,19 +223,6 @@ def _pairing(comp: dict) -> str:
     if comp["paired"]:
         return f"(paired, {comp['pairs']} pairs)"
     return f"(unpaired: {comp['unpaired_because']})"
-
-
-def _provenance_section(data: dict) -> list[str]:
-    """What produced each study's runs (``data["provenance"]``, one entry per study id)."""
-    provenance = data.get("provenance") or {}
-    if not provenance:
-        return []
-    names = {str(s["id"]): s["name"] for s in data["studies"]}
-    lines = ["## Provenance", "", "| study | backend | code version(s) |", "|---|---|---|"]
-    for study_id, entry in provenance.items():
-        versions = ", ".join(f"`{v}`" for v in entry.get("code_versions", []))
-        lines.append(f"| {names.get(study_id, study_id)} (id {study_id}) | {entry.get('backend', '')} | {versions} |")
-    return lines + [""]
 
 
 def _safety_section(data: dict) -> list[str]:
