@@ -39,8 +39,9 @@ class Args:
     """seed of the agent's initialisation, acting and batches"""
     advisors: str | None = None
     """comma-separated advisor checkpoints (.npz written by this command); none: plain BDPI"""
-    rho: float = 1.0
-    """Eq. 7's rho in [0, 1]: 1 averages the advisors, lower values raise the advice's entropy"""
+    rho: float = 0.99
+    """Eq. 7's rho in [0, 1]: 1 averages the advisors, lower values raise the advice's entropy
+    (default 0.99: advice then never forbids an action; docs/advice-defaults.md)"""
     correction: bool = True
     """apply the learning correction of Eq. 6 to the actor update (--no-correction: off)"""
     save_critics: bool = False

@@ -17,6 +17,14 @@ import numpy as np
 from . import equations
 from .agent import Agent
 
+#: Eq. 7's rho when none is given (``learn``, ``advice_table``, ``multiadvisor train``). Below 1
+#: so that advice never forbids an action: rho = 1 - d adds d to every action's probability
+#: before normalising, a floor of about d / (1 + A d) per action. Tabular advisors give most
+#: actions about 1e-37, and at rho = 1 an advised agent whose doors differ from its advisors'
+#: can stay at the step limit for good (docs/advice-defaults.md measures the choice). rho = 1.0
+#: stays available by asking for it.
+DEFAULT_RHO = 0.99
+
 Advisor = Union[Agent, Callable[[Any], Any], np.ndarray]
 
 
@@ -44,7 +52,7 @@ def check_advice(values: np.ndarray, what: str, shape: tuple[int, ...]) -> np.nd
 
 def advice_table(
     advisors: Sequence[Advisor],
-    rho: float = 1.0,
+    rho: float = DEFAULT_RHO,
     num_observations: int | None = None,
     num_actions: int | None = None,
 ) -> jax.Array:

@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import equations
-from .advice import Advisor, advice_table, advisor_probabilities, check_advice
+from .advice import DEFAULT_RHO, Advisor, advice_table, advisor_probabilities, check_advice
 from .agent import Agent
 from .bdpi import Learner, init_agent, learn_step, make_learner
 from .buffer import Transitions, buffer_add, buffer_init
@@ -94,14 +94,15 @@ def learn(
     episodes: int = 100,
     seed: int = 0,
     advisors: Sequence[Advisor] | None = None,
-    rho: float = 1.0,
+    rho: float = DEFAULT_RHO,
     correction: bool = True,
     progress: bool = False,
 ) -> tuple[Agent, dict[str, np.ndarray]]:
     """Train a BDPI agent on ``env`` (an instance, or an id for ``gymnasium.make``).
 
     ``advisors``: ``Agent``s or callables obs -> probabilities, combined by Eq. 7 with
-    ``rho``; for Discrete observations they are evaluated once into an advice table, for
+    ``rho`` (default ``DEFAULT_RHO`` = 0.99, below 1 so that advice never forbids an action;
+    rho = 1.0 is the paper's plain average); for Discrete observations they are evaluated once into an advice table, for
     vectors at every step. ``correction`` switches the learning correction (Eq. 6).
     Returns the agent and a per-episode log: NumPy arrays ``return``, ``length``,
     ``env_steps`` (of the run, at the episode's end), ``bumps`` (steps where the
