@@ -19,8 +19,8 @@ class Args:
     """A study file (TOML, docs/study-files.md) to run instead of a built-in study; it sets
     its own scale, family, backend and seed (--seed overrides the file's)."""
     profile: str = "quick"
-    """Scale of a built-in study: smoke (tests), quick (the README's main job) or paper (the
-    paper's run counts)."""
+    """Scale of a built-in study: smoke (tests), quick (the README's main job), paper (the
+    paper's run counts) or neural (neural advisors on 2 cores, docs/results/neural/)."""
     db: pathlib.Path = pathlib.Path("out/results.sqlite")
     """The SQLite results store (created if missing; a study already in it resumes)."""
     out: pathlib.Path = pathlib.Path("out/study")
@@ -28,8 +28,9 @@ class Args:
     seed: int | None = None
     """Seed of the study: pool, targets, advisor subsets and agents' keys derive from it
     (default: the study file's, else 0)."""
-    backend: str = "tabular"
-    """Function approximator: tabular or neural."""
+    backend: str | None = None
+    """Function approximator: tabular or neural (default: the profile's: neural for the
+    neural profile, tabular for the others; a study file's)."""
     progress: bool = True
     """Show progress bars (--no-progress to hide)."""
     report: bool = True
@@ -101,15 +102,21 @@ def study_setup(args: Args) -> dict:
         raise ValueError("name a built-in study (fig3, fig5, fig7, fig9, growing, rho-map, all) or give --file, "
                          "not both")
     if args.file is None:
+        from multiadvisor.experiments.definitions import PROFILE_BACKENDS
+
         profile = resolve_profile(args.profile, args.pool_size, args.family)
         check_study(args.name, profile, args.family)
-        BDPIConfig(backend=args.backend)
+        made_for = PROFILE_BACKENDS.get(profile.name)
+        backend = args.backend or made_for or "tabular"
+        if made_for is not None and backend != made_for:
+            raise ValueError(f"the {profile.name} profile is made for the {made_for} backend, not {backend}")
+        BDPIConfig(backend=backend)
         return {"name": args.name, "profile": profile, "seed": 0 if args.seed is None else args.seed,
-                "backend": args.backend, "family": args.family, "studies": None}
+                "backend": backend, "family": args.family, "studies": None}
     if args.pool_size is not None:
         raise ValueError("--pool-size applies to built-in studies; a study file sets [pool] size")
     study = load_study_file(args.file)
-    for option, given, default in (("--family", args.family, "five_rooms"), ("--backend", args.backend, "tabular")):
+    for option, given, default in (("--family", args.family, "five_rooms"), ("--backend", args.backend, None)):
         if given != default and given != getattr(study, option[2:]):
             raise ValueError(f"{option} {given} disagrees with the study file {args.file}, which sets "
                              f"{option[2:]} = {getattr(study, option[2:])!r}: set it in the file")

@@ -36,7 +36,16 @@ PROFILES: dict[str, Profile] = {
                      growing_start=2, growing_total=4, growing_rhos=(0.8,), batch_size=8, cap_advisors=True,
                      config_overrides=(("num_critics", 2), ("critic_iterations", 2), ("batch_size", 32),
                                        ("buffer_size", 2000))),
+    # Neural advisors on 2 cores (docs/results/neural/): the reduced network that learns Five
+    # Rooms in the suite (docs/learner.md), a pool of 30 trained for 100 episodes.
+    "neural": Profile("neural", pool_size=30, pool_episodes=100, episodes=60, runs_per_curve=10,
+                      growing_start=3, growing_total=8, growing_rhos=(1.0, 0.8), batch_size=64, cap_advisors=True,
+                      config_overrides=(("num_critics", 2), ("critic_iterations", 1), ("gradient_steps", 2),
+                                        ("hidden_units", 64), ("batch_size", 64), ("buffer_size", 5000),
+                                        ("adam_lr", 1e-3), ("actor_lr", 0.02), ("discount", 0.98))),
 }
+#: the backend a profile is made for (the others run on either)
+PROFILE_BACKENDS = {"neural": "neural"}
 
 
 def get_profile(name: str) -> Profile:
