@@ -7,6 +7,8 @@ numbers must stay those of dense Adam on the one-hot network, to float rounding.
 
 from __future__ import annotations
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -210,3 +212,28 @@ def test_learn_step_runs_with_the_neural_backend():
     same, _ = step(agent, jax.random.key(10), False)
     for a, b in zip(jax.tree_util.tree_leaves(same), jax.tree_util.tree_leaves(agent)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_torch_init_draws_weights_and_biases_uniformly_within_one_over_sqrt_fan_in():
+    """PyTorch nn.Linear's default (the original BDPI's networks): U(+-1/sqrt(fan_in)) for
+    weights and biases alike; the default stays Glorot weights with zero biases."""
+    _, actor = make_approximators(BDPIConfig(backend="neural", init="torch"), 812, 4)
+    params, _ = actor.init(jax.random.key(0))
+    for name, fan_in in (("w1", 812), ("b1", 812), ("w2", 256), ("b2", 256)):
+        values, bound = np.asarray(params[name]), 1.0 / np.sqrt(fan_in)
+        assert np.abs(values).max() <= bound
+        assert np.abs(values).max() > 0.9 * bound and abs(values.mean()) < 0.2 * bound  # fills the interval
+    assert abs(np.asarray(params["w1"]).std() - 1.0 / np.sqrt(3 * 812)) < 0.02 / np.sqrt(812)  # uniform's std
+    _, glorot = make_approximators(BDPIConfig(backend="neural"), 812, 4)
+    default, _ = glorot.init(jax.random.key(0))
+    assert not np.any(np.asarray(default["b1"])) and not np.any(np.asarray(default["b2"]))
+    assert np.abs(np.asarray(default["w1"])).max() <= np.sqrt(6.0 / (812 + 256))
+    assert np.abs(np.asarray(default["w1"])).max() > 0.9 * np.sqrt(6.0 / (812 + 256))
+
+
+def test_init_is_in_the_config_json_only_when_it_is_not_the_default():
+    assert "init" not in json.loads(BDPIConfig(backend="neural").to_json())  # stored definitions unchanged
+    torch = BDPIConfig(backend="neural", init="torch")
+    assert BDPIConfig.from_json(torch.to_json()) == torch
+    with pytest.raises(ValueError, match="init must be one of"):
+        BDPIConfig(init="he")

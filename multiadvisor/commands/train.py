@@ -5,6 +5,10 @@ per-episode log.
     multiadvisor train --doors 3,20 --episodes 200 --out agent.npz --log episodes.csv
     multiadvisor train --doors 5,5 --advisors a.npz,b.npz --rho 0.8 --out advised.npz
     multiadvisor train --family offices --member 24 --episodes 40 --out office24.npz
+
+A run saves its whole training state (agent, replay buffer, key, environment, episode log)
+beside --out every --checkpoint-every seconds; started again with the same arguments after
+an interruption, it resumes from there and ends with the rows of a run never interrupted.
 """
 
 from __future__ import annotations
@@ -47,6 +51,12 @@ class Args:
     """also save the critics and optimiser states (about 40 MB for the neural backend)"""
     progress: bool = True
     """show a progress bar on stderr"""
+    checkpoint: pathlib.Path | None = None
+    """the resumable training state (default: beside --out, NAME.resume.npz); removed when the run ends"""
+    checkpoint_every: float = 300.0
+    """seconds between saves of the training state (at the first chunk boundary after each; 0: every chunk)"""
+    resume: bool = True
+    """save the training state and resume from it (--no-resume: neither)"""
 
 
 def _advisor_paths(text: str | None) -> list[pathlib.Path]:
@@ -93,6 +103,8 @@ def run(args: Args) -> int:
     doors = family.doors(member) if family.name == "five_rooms" else None
     if isinstance(args.episodes, bool) or args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    if not args.checkpoint_every >= 0:
+        raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
     if not 0.0 <= args.rho <= 1.0:
         raise ValueError(f"--rho must lie in [0, 1] (Eq. 7), got {args.rho}")
     paths = _advisor_paths(args.advisors)
@@ -105,6 +117,7 @@ def run(args: Args) -> int:
     from tqdm.auto import tqdm
 
     from multiadvisor.learner import Agent, BDPIConfig, advice_table, load_agent, make_trainer
+    from multiadvisor.learner.resume import digest, run_resumable
     from multiadvisor.learner.train import uniform_advice
 
     config = BDPIConfig(backend=args.backend)
@@ -120,16 +133,27 @@ def run(args: Args) -> int:
 
     trainer = make_trainer(config, args.episodes, env=family.jax_env(), correction=args.correction)
     init, run_chunk = _compiled(trainer)
-    carry = init(jax.random.PRNGKey(args.seed), family.params(member), table)
-    started = time.perf_counter()
+    state_path = checkpoint_path(args)
+    fingerprint = {"command": "train", "config": config.to_json(), "family": family.name, "member": member,
+                   "episodes": args.episodes, "seed": args.seed, "rho": args.rho if paths else None,
+                   "correction": args.correction, "chunk_steps": trainer.chunk_steps, "advice": digest(table)}
+    if state_path is not None and state_path.exists():
+        print(f"multiadvisor train: resuming from {state_path}", file=sys.stderr)
+    started, first = time.perf_counter(), [None]
     with tqdm(total=args.episodes, disable=not args.progress, unit="episode", desc=f"train {doors or label}") as bar:
-        while not bool(trainer.finished(carry)):
-            carry = run_chunk(carry)
+
+        def show(carry):
             done = min(int(carry.counters.episode), args.episodes)
+            steps = int(carry.counters.env_steps)
+            first[0] = steps if first[0] is None else first[0]
             if done > bar.n:
-                steps = int(carry.counters.env_steps)
-                bar.set_postfix({"return": f"{float(carry.log.returns[done - 1]):.0f}", "steps/s": f"{steps / (time.perf_counter() - started):.0f}"})
+                rate = (steps - first[0]) / (time.perf_counter() - started)
+                bar.set_postfix({"return": f"{float(carry.log.returns[done - 1]):.0f}", "steps/s": f"{rate:.0f}"})
                 bar.update(done - bar.n)
+
+        carry, _ = run_resumable(lambda: init(jax.random.PRNGKey(args.seed), family.params(member), table),
+                                 run_chunk, lambda c: bool(trainer.finished(c)), state_path, fingerprint,
+                                 args.checkpoint_every, on_chunk=show)
     agent_state, log = trainer.result(carry)
     log = jax.device_get(log)
 
@@ -142,8 +166,20 @@ def run(args: Args) -> int:
     last = log.returns[-min(10, args.episodes):]
     written = f"{out}" + (f" and {args.log}" if args.log is not None else "")
     plural = "s" if args.episodes != 1 else ""
+    if state_path is not None:
+        state_path.unlink(missing_ok=True)  # the results are written: nothing left to resume
     print(f"wrote {written}: {args.episodes} episode{plural}, mean return of the last {len(last)}: {float(np.mean(last)):.1f}")
     return 0
+
+
+def checkpoint_path(args: Args) -> pathlib.Path | None:
+    """Where the run's resumable state lives (None with --no-resume)."""
+    if not args.resume:
+        return None
+    if args.checkpoint is not None:
+        return args.checkpoint
+    name = args.out.name[:-4] if args.out.name.endswith(".npz") else args.out.name
+    return args.out.with_name(f"{name}.resume.npz")
 
 
 def _write_csv(path: pathlib.Path, columns) -> None:

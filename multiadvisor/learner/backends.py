@@ -164,6 +164,12 @@ def _glorot(key, fan_in: int, fan_out: int) -> jax.Array:
     return jax.random.uniform(key, (fan_in, fan_out), jnp.float32, -limit, limit)
 
 
+def _torch_uniform(key, shape, fan_in: int) -> jax.Array:
+    """PyTorch ``nn.Linear``'s default draw: uniform in +-1/sqrt(fan_in), weights and biases alike."""
+    bound = 1.0 / jnp.sqrt(jnp.float32(fan_in))
+    return jax.random.uniform(key, shape, jnp.float32, -bound, bound)
+
+
 def _unique_rows(obs: jax.Array, num_rows: int) -> tuple[jax.Array, jax.Array]:
     """The distinct indices of a batch, padded, and each entry's position among them.
 
@@ -190,7 +196,8 @@ def _select(active, new, old):
 @dataclasses.dataclass(frozen=True)
 class NeuralNetwork:
     """The paper's network (section 5.2): one hidden layer of tanh units, one output per
-    action, Glorot-uniform weights and zero biases; a softmax output for the actor.
+    action, Glorot-uniform weights and zero biases (or PyTorch's default, ``init_scheme``
+    "torch"); a softmax output for the actor.
 
     Index observations are one-hot inputs, computed as a row lookup of the first weight
     matrix (the same numbers as the dense product). Fitting is ``gradient_steps`` Adam
@@ -220,12 +227,19 @@ class NeuralNetwork:
     gradient_steps: int
     softmax: bool
     index_inputs: bool = True
+    init_scheme: str = "glorot"  # BDPIConfig.init
 
     @property
     def optimizer(self):
         return optax.adam(self.learning_rate, eps=self.adam_eps)
 
     def init(self, key):
+        if self.init_scheme == "torch":
+            k1, k2, k3, k4 = jax.random.split(key, 4)
+            n, h, a = self.num_inputs, self.hidden_units, self.num_actions
+            params = {"w1": _torch_uniform(k1, (n, h), n), "b1": _torch_uniform(k2, (h,), n),
+                      "w2": _torch_uniform(k3, (h, a), h), "b2": _torch_uniform(k4, (a,), h)}
+            return params, self.optimizer.init(params)
         k1, k2 = jax.random.split(key)
         params = {
             "w1": _glorot(k1, self.num_inputs, self.hidden_units),
@@ -366,5 +380,6 @@ def make_approximators(config, num_observations: int, num_actions: int, index_in
         adam_eps=config.adam_eps,
         gradient_steps=config.gradient_steps,
         index_inputs=index_inputs,
+        init_scheme=config.init,
     )
     return NeuralNetwork(softmax=False, **common), NeuralNetwork(softmax=True, **common)

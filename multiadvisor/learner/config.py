@@ -7,6 +7,10 @@ import json
 from typing import Literal
 
 BACKENDS = ("tabular", "neural")
+INITS = ("glorot", "torch")
+#: fields written by ``to_json`` only when they differ from their default, so that stores and
+#: checkpoints written before the field existed keep their definitions
+_OMITTED_AT_DEFAULT = ("init",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +42,10 @@ class BDPIConfig:
     """Neural backend: Adam epsilon (optax default)."""
     gradient_steps: int = 10
     """Neural backend: Adam steps on the mean squared error per fit."""
+    init: Literal["glorot", "torch"] = "glorot"
+    """Neural backend: initial weights. 'glorot': Glorot-uniform weights, zero biases;
+    'torch': PyTorch's ``nn.Linear`` default, which the original BDPI code uses: weights and
+    biases uniform in +-1/sqrt(fan_in)."""
     correction_eps: float = 1e-6
     """epsilon of the learning correction (Eq. 6)."""
     tabular_init_scale: float = 1e-4
@@ -48,6 +56,8 @@ class BDPIConfig:
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
         for name in ("num_critics", "critic_iterations", "buffer_size", "batch_size", "hidden_units", "gradient_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -65,7 +75,12 @@ class BDPIConfig:
             raise ValueError(f"tabular_init_scale must be >= 0, got {self.tabular_init_scale!r}")
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+        data = dataclasses.asdict(self)
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        for name in _OMITTED_AT_DEFAULT:
+            if data[name] == defaults[name]:
+                del data[name]
+        return json.dumps(data, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> "BDPIConfig":

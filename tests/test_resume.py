@@ -1,0 +1,158 @@
+"""Resumable training: a run stopped at a chunk boundary and resumed from its checkpoint ends
+with the episode rows and agent of the run never stopped, bit for bit (tabular, small neural,
+a batch of agents, and ``multiadvisor train`` killed with SIGKILL); checkpoints of other
+runs and damaged files are refused."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from multiadvisor.envs import five_rooms
+from multiadvisor.learner import load_agent
+from multiadvisor.learner.config import BDPIConfig
+from multiadvisor.learner.resume import digest, load_carry, run_resumable, save_carry
+from multiadvisor.learner.train import make_trainer, uniform_advice
+
+SMALL = BDPIConfig(backend="neural", num_critics=2, critic_iterations=1, gradient_steps=2, hidden_units=16,
+                   batch_size=32, buffer_size=512)  # tests/test_neural_training.py's reduced configuration
+
+
+def _assert_same(a, b):
+    leaves_a, tree_a = jax.tree_util.tree_flatten(a)
+    leaves_b, tree_b = jax.tree_util.tree_flatten(b)
+    assert tree_a == tree_b
+    for x, y in zip(leaves_a, leaves_b):
+        if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+            x, y = jax.random.key_data(x), jax.random.key_data(y)
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def _single(config, episodes, seed, doors=(12, 12), chunk_steps=100):
+    trainer = make_trainer(config, episodes, chunk_steps=chunk_steps)
+    init = jax.jit(trainer.init)
+    start = lambda: init(jax.random.key(seed), five_rooms.make_params(doors), uniform_advice(812, 4))  # noqa: E731
+    return trainer, start, jax.jit(trainer.run_chunk), lambda c: bool(trainer.finished(c))
+
+
+@pytest.mark.parametrize("config", [BDPIConfig(), SMALL], ids=["tabular", "neural"])
+def test_a_run_stopped_after_k_chunks_and_resumed_matches_the_uninterrupted_run(config, tmp_path):
+    trainer, start, chunk, finished = _single(config, episodes=3, seed=5)
+    whole, done = run_resumable(start, chunk, finished, None, {})
+    assert done and int(whole.counters.episode) == 3
+    path, fingerprint = tmp_path / "run.resume.npz", {"run": "x"}
+    stopped, done = run_resumable(start, chunk, finished, path, fingerprint, stop_after_chunks=7)
+    assert not done and path.is_file() and 0 < int(stopped.counters.env_steps) == 700
+    stops = 0
+    while not done:  # several interruptions, each after a few chunks
+        resumed, done = run_resumable(start, chunk, finished, path, fingerprint, every_s=1e9, stop_after_chunks=4)
+        stops += 1
+    assert stops > 1
+    _assert_same(whole, resumed)  # agent with Adam moments, buffer, key, env, counters, log
+
+
+def test_a_batch_of_neural_agents_resumes_bit_for_bit(tmp_path):
+    trainer = make_trainer(SMALL, 2, chunk_steps=150)
+    keys = jnp.stack([jax.random.key(1), jax.random.key(2)])
+    params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), five_rooms.make_params((12, 12)), five_rooms.make_params((3, 20)))
+    init = jax.jit(jax.vmap(trainer.init))
+    start = lambda: init(keys, params, jnp.stack([uniform_advice(812, 4)] * 2))  # noqa: E731
+    chunk = jax.jit(lambda c: trainer.run_chunk_batch(c, group=2, devices=1))
+    finished = lambda c: bool(jnp.all(trainer.finished(c)))  # noqa: E731
+    whole, _ = run_resumable(start, chunk, finished, None, {})
+    path = tmp_path / "batch.npz"
+    _, done = run_resumable(start, chunk, finished, path, {}, stop_after_chunks=3)
+    assert not done
+    resumed, done = run_resumable(start, chunk, finished, path, {})
+    assert done
+    _assert_same(whole, resumed)
+
+
+def test_saves_come_every_interval_at_chunk_boundaries(tmp_path):
+    _, start, chunk, finished = _single(BDPIConfig(), episodes=2, seed=0)
+    now = [0.0]
+
+    def clock():  # each chunk takes 10 "seconds"
+        now[0] += 10.0
+        return now[0]
+
+    saved = []
+    run_resumable(start, chunk, finished, tmp_path / "c.npz", {}, every_s=25.0,
+                  on_save=lambda c: saved.append(int(c.counters.env_steps)), clock=clock)
+    assert saved == [300, 600, 900]  # 10 chunks of 100 steps; a finished run is not saved
+
+
+def test_refuses_another_runs_checkpoint_and_damaged_files(tmp_path):
+    trainer, start, chunk, finished = _single(BDPIConfig(), episodes=1, seed=0)
+    carry = start()
+    path = tmp_path / "c.npz"
+    save_carry(path, carry, {"seed": 0, "episodes": 1})
+    template = jax.eval_shape(start)
+    _assert_same(load_carry(path, template, {"seed": 0, "episodes": 1}), carry)
+    with pytest.raises(ValueError, match=r"another run \(seed: checkpoint 0, now 1\)"):
+        load_carry(path, template, {"seed": 1, "episodes": 1})
+    with pytest.raises(ValueError, match="another run"):
+        run_resumable(start, chunk, finished, path, {"seed": 1, "episodes": 1})
+    _, other, _, _ = _single(SMALL, episodes=1, seed=0)
+    with pytest.raises(ValueError, match="has shape|missing the array|unexpected arrays"):
+        load_carry(path, jax.eval_shape(other), {"seed": 0, "episodes": 1})
+    truncated = tmp_path / "t.npz"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(ValueError, match="truncated or corrupt"):
+        load_carry(truncated, template, {"seed": 0, "episodes": 1})
+    foreign = tmp_path / "f.npz"
+    np.savez(foreign, x=np.zeros(3))
+    with pytest.raises(ValueError, match="not a multiadvisor training checkpoint"):
+        load_carry(foreign, template, {})
+    assert digest(np.zeros(3, np.float32)) != digest(np.zeros(3, np.float64))
+
+
+def _cli(*args):
+    code = "from multiadvisor.cli import main; import sys; sys.exit(main(sys.argv[1:]))"
+    return [sys.executable, "-c", code, "train", "--doors", "3,20", "--episodes", "30", "--seed", "2",
+            "--no-progress", *args]
+
+
+def _rows(path):
+    with open(path, newline="") as handle:
+        return list(csv.reader(handle))
+
+
+def test_train_killed_with_sigkill_resumes_to_the_rows_of_an_uninterrupted_run(tmp_path):
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    whole = tmp_path / "whole"
+    subprocess.run(_cli("--out", str(whole / "a.npz"), "--log", str(whole / "e.csv"), "--no-resume"),
+                   check=True, env=env, timeout=300)
+    cut = tmp_path / "cut"
+    args = _cli("--out", str(cut / "a.npz"), "--log", str(cut / "e.csv"), "--checkpoint-every", "0")
+    state = cut / "a.resume.npz"
+    process = subprocess.Popen(args, env=env)
+    try:
+        deadline = time.monotonic() + 240
+        while not state.exists() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert state.exists(), "no checkpoint was written"
+        process.send_signal(signal.SIGKILL)
+    finally:
+        process.wait(timeout=60)
+    if process.returncode == 0:
+        pytest.skip("the run finished before it could be killed")
+    assert process.returncode == -signal.SIGKILL and not (cut / "e.csv").exists() and state.exists()
+    subprocess.run(args, check=True, env=env, timeout=300)
+    assert _rows(cut / "e.csv") == _rows(whole / "e.csv")
+    assert max(float(row[1]) for row in _rows(whole / "e.csv")[1:]) > 0  # it learned: the goal is reached
+    np.testing.assert_array_equal(load_agent(cut / "a.npz").actor, load_agent(whole / "a.npz").actor)
+    assert not state.exists()  # removed once the results are written
+    # a checkpoint of other arguments is refused with a clear message
+    save_carry(state, {"x": np.zeros(1)}, {"command": "train"})
+    failed = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
+    assert failed.returncode == 2 and "a training checkpoint of another run" in failed.stderr
