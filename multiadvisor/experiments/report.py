@@ -101,7 +101,9 @@ def write_report(
     }
     (out / "report.json").write_text(json.dumps(_finite(data), indent=2) + "\n")
     path = out / "report.md"
-    path.write_text(_markdown(data, out))
+    from .entropy import entropy_section
+
+    path.write_text(_markdown(data, out) + entropy_section([store_path], out))
     return path
 
 

@@ -30,6 +30,7 @@ from typing import Sequence
 import numpy as np
 
 from .claims import curve_label
+from .entropy import ADVISOR_KINDS, record_entropy
 from .definitions import FIGURES, Profile, expand_studies, get_profile, required_pool_size
 from .store import ResultsStore
 
@@ -458,10 +459,13 @@ class StudyRunner:
             state, log = outcome.states[k], outcome.logs[k]
             path = out_dir / f"{spec.run_key}.npz"
             doors = (i, j) if self.family.name == DEFAULT_FAMILY else None
-            Agent.from_training(learner, state, doors=doors, seed=spec.seed, episodes=spec.episodes,
-                                family=self.family.name, member=spec.member).save(path)
-            self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])}, log,
-                                  agent_path=os.path.relpath(path, self.db.parent))
+            agent = Agent.from_training(learner, state, doors=doors, seed=spec.seed, episodes=spec.episodes,
+                                        family=self.family.name, member=spec.member)
+            agent.save(path)
+            run_id = self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])},
+                                           log, agent_path=os.path.relpath(path, self.db.parent))
+            if spec.kind in ADVISOR_KINDS:  # an advisor: its entropy lives in the store (experiments/entropy.py)
+                record_entropy(self.store, run_id, self.family, spec.member, agent.advice_table())
 
 
 def _no_episodes() -> dict[str, np.ndarray]:

@@ -95,6 +95,23 @@ CREATE TABLE IF NOT EXISTS agents (
 );
 """
 
+# -- advisor entropy (experiments/entropy.py) ------------------------------------------------
+# One row per advisor run: over the free cells of its task, quantiles of the smallest action
+# probability and of the entropy (bits), and shares of cells whose smallest probability is
+# below 1e-6 and 1e-3. Additive: created on every writable open of a store of this schema.
+_QUANTILE_NAMES = ("q0", "q5", "q25", "q50", "q75", "q95", "q100")
+ADVISOR_ENTROPY_COLUMNS = ("cells", *(f"min_prob_{q}" for q in _QUANTILE_NAMES),
+                           *(f"entropy_{q}" for q in _QUANTILE_NAMES),
+                           "min_prob_share_below_1e_6", "min_prob_share_below_1e_3")
+_ADVISOR_ENTROPY_SCHEMA = (
+    "CREATE TABLE IF NOT EXISTS advisor_entropy (\n"
+    "    run_id INTEGER PRIMARY KEY REFERENCES runs(id) ON DELETE CASCADE,\n"
+    "    cells  INTEGER NOT NULL CHECK (cells > 0),\n"
+    + "".join(f"    {c} REAL NOT NULL,\n" for c in ADVISOR_ENTROPY_COLUMNS[1:-1])
+    + f"    {ADVISOR_ENTROPY_COLUMNS[-1]} REAL NOT NULL\n)"
+)
+# -- end of advisor entropy ------------------------------------------------------------------
+
 # Columns of `runs` a caller provides, with defaults where one makes sense (None: required).
 _RUN_INPUT: dict[str, Any] = {
     "run_key": None,
@@ -258,6 +275,7 @@ class ResultsStore:
                         ("created_at", _now()),
                     ],
                 )
+            self._conn.execute(_ADVISOR_ENTROPY_SCHEMA)
 
     def _write(self):
         """A write transaction: BEGIN IMMEDIATE takes the write lock up front (waiting up to the
@@ -430,6 +448,26 @@ class ResultsStore:
             for field, column in _columns(rows, width).items():
                 table[field][row_index] = column
         return table
+
+    def record_advisor_entropy(self, run_id: int, row: Mapping[str, Any]) -> None:
+        """Store (or replace) a run's advisor-entropy row: ADVISOR_ENTROPY_COLUMNS, all given."""
+        if set(row) != set(ADVISOR_ENTROPY_COLUMNS):
+            raise ValueError(f"an advisor_entropy row needs exactly {ADVISOR_ENTROPY_COLUMNS}; "
+                             f"missing {sorted(set(ADVISOR_ENTROPY_COLUMNS) - set(row))}, unknown {sorted(set(row) - set(ADVISOR_ENTROPY_COLUMNS))}")
+        values = [int(row["cells"])] + [float(row[c]) for c in ADVISOR_ENTROPY_COLUMNS[1:]]
+        columns = ", ".join(("run_id",) + ADVISOR_ENTROPY_COLUMNS)
+        try:
+            with self._write():
+                self._conn.execute(f"INSERT OR REPLACE INTO advisor_entropy ({columns}) "
+                                   f"VALUES ({', '.join('?' * (len(values) + 1))})", [int(run_id), *values])
+        except sqlite3.IntegrityError as error:
+            raise ValueError(f"{self.path}: could not record the advisor entropy of run {run_id}: {error}") from None
+
+    def advisor_entropy(self) -> list[dict[str, Any]]:
+        """Every advisor-entropy row, by run id ([] for a store written before the table existed)."""
+        if not self._conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'advisor_entropy'").fetchone():
+            return []
+        return [dict(r) for r in self._conn.execute("SELECT * FROM advisor_entropy ORDER BY run_id")]
 
     def agents(self, study_id: int | None = None, family: str | None = None) -> list[dict[str, Any]]:
         """Agent checkpoints (run_id, path, doors_i, doors_j, family) of done runs, by run id."""

@@ -1,0 +1,50 @@
+"""``multiadvisor entropy``: advisor entropy of the pools in one or more results stores.
+
+Fills the ``advisor_entropy`` rows a store lacks from its agent checkpoints (a store written
+before the table existed, or with --force all of them again), then prints the markdown
+table, tabular and neural advisors side by side, and with --out writes it with the figure.
+
+    multiadvisor entropy --db out/results.sqlite
+    multiadvisor entropy --db docs/results/paper.sqlite out/neural.sqlite --out out/entropy
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    db: tuple[pathlib.Path, ...]
+    """results stores (one or several: their advisors are grouped by backend and family)"""
+    backfill: bool = True
+    """compute the rows a store lacks from its agent checkpoints (--no-backfill: only read)"""
+    force: bool = False
+    """recompute every row, not only the missing ones"""
+    out: pathlib.Path | None = None
+    """folder for entropy.md and advisor_entropy.png (none: print the table only)"""
+
+
+def run(args: Args) -> int:
+    from multiadvisor.experiments import entropy
+    from multiadvisor.experiments.store import ResultsStore
+
+    for path in args.db:
+        if not path.is_file():
+            raise ValueError(f"{path}: no such results database")
+        if args.backfill:
+            with ResultsStore(path) as store:
+                written = entropy.backfill(store, force=args.force)
+            print(f"{path}: {written} advisor-entropy row{'s' if written != 1 else ''} computed from checkpoints")
+    groups = entropy.load_groups(args.db)
+    if not groups:
+        print("no advisor-entropy rows in these stores (no pool or growing-pool agents?)")
+        return 0
+    table = entropy.entropy_table(groups)
+    print(table)
+    if args.out is not None:
+        section = entropy.entropy_section(args.db, args.out)
+        (args.out / "entropy.md").write_text(section)
+        print(f"wrote {args.out / 'entropy.md'} and {args.out / 'advisor_entropy.png'}")
+    return 0

@@ -1,0 +1,114 @@
+"""Advisor entropy: the statistics of a hand-made advice table computed by hand, the free
+cells of Five Rooms, the rows a pool run writes to the store, their backfill from
+checkpoints, and the table and figure drawn from them."""
+
+from __future__ import annotations
+
+import math
+import sqlite3
+
+import numpy as np
+import pytest
+
+from multiadvisor.cli import main
+from multiadvisor.envs.five_rooms import START_CELL, wall_mask
+from multiadvisor.experiments import entropy
+from multiadvisor.experiments.entropy import QUANTILES, advisor_entropy, free_cells
+from multiadvisor.experiments.runner import StudyRunner
+from multiadvisor.experiments.store import ADVISOR_ENTROPY_COLUMNS, ResultsStore
+from multiadvisor.families import get_family
+
+TABLE = np.array([
+    [0.25, 0.25, 0.25, 0.25],  # uniform: smallest 0.25, 2 bits
+    [0.5, 0.5, 0.0, 0.0],  # two actions forbidden: smallest 0, 1 bit
+    [0.7, 0.1, 0.1, 0.1],
+    [1 - 3e-7, 1e-7, 1e-7, 1e-7],
+    [1.0, 0.0, 0.0, 0.0],  # a wall cell, left out below
+])
+
+
+def _bits(row):
+    return -sum(p * math.log2(p) for p in row if p > 0)
+
+
+def test_statistics_of_a_hand_made_table():
+    stats = advisor_entropy(TABLE, cells=[0, 1, 2, 3])
+    assert stats.cells == 4
+    # smallest probabilities sorted: 0, 1e-7, 0.1, 0.25; quantile q at position 3q, linearly interpolated
+    smallest = [0.0, 1e-7, 0.1, 0.25]
+    expected = [0.0, 0.15 * 1e-7, 0.75 * 1e-7, (1e-7 + 0.1) / 2, 0.1 + 0.25 * 0.15, 0.1 + 0.85 * 0.15, 0.25]
+    np.testing.assert_allclose(stats.min_prob, expected, rtol=1e-9, atol=1e-15)
+    assert stats.min_prob == tuple(float(np.quantile(smallest, q)) for q in QUANTILES)
+    assert stats.share_below == (0.5, 0.5)  # 0 and 1e-7 are below 1e-6 and 1e-3
+    h = sorted([2.0, 1.0, _bits(TABLE[2]), _bits(TABLE[3])])
+    assert h[0] == pytest.approx(_bits(TABLE[3])) and h[0] < 1e-4  # 3e-7 of mass: almost no entropy
+    assert stats.entropy_bits[0] == pytest.approx(h[0]) and stats.entropy_bits[-1] == 2.0
+    assert stats.entropy_bits[3] == pytest.approx((h[1] + h[2]) / 2)
+    with_wall = advisor_entropy(TABLE)
+    assert with_wall.cells == 5 and with_wall.entropy_bits[0] == 0.0
+    row = stats.as_row()
+    assert set(row) == set(ADVISOR_ENTROPY_COLUMNS) and row["min_prob_share_below_1e_6"] == 0.5
+    assert entropy.AdvisorEntropy.from_row(row) == stats
+
+
+def test_bad_tables_are_refused():
+    with pytest.raises(ValueError, match="at least 2 actions"):
+        advisor_entropy(np.ones(4))
+    with pytest.raises(ValueError, match="non-negative"):
+        advisor_entropy(np.array([[1.5, -0.5]]))
+    with pytest.raises(ValueError, match="no cells"):
+        advisor_entropy(TABLE, cells=[])
+
+
+def test_the_free_cells_of_five_rooms_are_its_non_wall_cells():
+    family = get_family("five_rooms")
+    member = family.member((3, 20))
+    cells = free_cells(family, member)
+    walls = np.asarray(wall_mask((3, 20))).reshape(-1)
+    assert len(cells) == int((~walls).sum()) and START_CELL in cells
+    assert not walls[cells].any() and walls[np.setdiff1d(np.arange(812), cells)].all()
+
+
+def test_a_pool_run_records_its_entropy_and_a_backfill_recomputes_it(tmp_path):
+    db = tmp_path / "r.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
+        _, specs = runner.run_pool(size=2, episodes=2)
+    with ResultsStore.open_existing(db) as store:
+        rows = store.advisor_entropy()
+        runs = store.runs()
+        agents = store.agents()
+    assert len(rows) == 2 and {r["run_id"] for r in rows} == {r["id"] for r in runs}
+    family = get_family("five_rooms")
+    from multiadvisor.learner import load_agent
+
+    for row, spec, agent_row in zip(rows, specs, agents):
+        table = load_agent(db.parent / agent_row["path"]).advice_table()
+        want = advisor_entropy(table, free_cells(family, spec.member)).as_row()
+        assert {k: row[k] for k in want} == pytest.approx(want)
+        assert row["cells"] == int((~np.asarray(family.blocked_cells(spec.member))).sum())
+    with sqlite3.connect(db) as conn:  # a store written before the table existed
+        conn.execute("DROP TABLE advisor_entropy")
+    with ResultsStore.open_existing(db) as store:
+        assert store.advisor_entropy() == []
+    assert main(["entropy", "--db", str(db), "--out", str(tmp_path / "out")]) == 0
+    with ResultsStore.open_existing(db) as store:
+        again = store.advisor_entropy()
+    assert again == rows
+    text = (tmp_path / "out" / "entropy.md").read_text()
+    assert "| tabular (2 advisors) |" in text and "smallest action probability, quantile 0.5" in text
+    assert (tmp_path / "out" / "advisor_entropy.png").stat().st_size > 0
+    with ResultsStore(db) as store:
+        with pytest.raises(ValueError, match="needs exactly"):
+            store.record_advisor_entropy(rows[0]["run_id"], {"cells": 3})
+
+
+def test_the_table_sets_backends_side_by_side():
+    uniform = advisor_entropy(np.full((3, 4), 0.25))
+    sharp = advisor_entropy(np.array([[1.0, 0.0, 0.0, 0.0]] * 3))
+    groups = [entropy._Group("tabular", [sharp, sharp]), entropy._Group("neural", [uniform])]
+    text = entropy.entropy_table(groups)
+    assert text.splitlines()[0] == ("| per advisor, over its free cells | tabular (2 advisors) | "
+                                    "neural (1 advisor) |")
+    assert "| smallest action probability, quantile 0.5 | 0 | 0.25 |" in text
+    assert "| share of cells with a smallest probability below 1e-06 | 1.00 | 0.00 |" in text
+    assert "| entropy (bits), quantile 1 | 0.00 | 2.00 |" in text
