@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pool": ("multiadvisor.commands.pool", "train a pool of advisors from scratch"),
     "study": ("multiadvisor.commands.study", "run one of the paper's studies"),
     "report": ("multiadvisor.commands.report", "write the claims report from a results database"),
+    "horizon": ("multiadvisor.commands.horizon", "learning curves of the paper's neural configuration"),
     "entropy": ("multiadvisor.commands.entropy", "advisor entropy of the pools in results stores"),
 }
 

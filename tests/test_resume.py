@@ -156,3 +156,31 @@ def test_train_killed_with_sigkill_resumes_to_the_rows_of_an_uninterrupted_run(t
     save_carry(state, {"x": np.zeros(1)}, {"command": "train"})
     failed = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
     assert failed.returncode == 2 and "a training checkpoint of another run" in failed.stderr
+
+
+def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tmp_path):
+    """multiadvisor horizon's loop on the reduced network: stopped after its first chunk (the
+    partial CSV holds the episodes so far), resumed, recorded exactly as a run never stopped."""
+    from multiadvisor.experiments.horizon import HorizonRun, run_horizon
+    from multiadvisor.experiments.store import ResultsStore
+
+    small = {k: getattr(SMALL, k) for k in ("num_critics", "critic_iterations", "gradient_steps", "hidden_units",
+                                               "batch_size", "buffer_size")}
+    runs = [HorizonRun((12, 12), 4)]
+    common = dict(episodes=2, runs=runs, progress=False, say=lambda _: None, overrides=small)
+    assert run_horizon(tmp_path / "whole.sqlite", every_s=1e9, **common) == 1
+    cut = tmp_path / "cut.sqlite"
+    assert run_horizon(cut, every_s=0, stop_after_chunks=1, **common) == 0
+    partial = tmp_path / "cut-partial" / "neural-horizon-reduced" / "doors-12-12-seed4.csv"
+    assert len(_rows(partial)) == 2  # header and episode 1 (500 steps: the first chunk)
+    assert (tmp_path / "cut-agents" / "neural-horizon-reduced" / "doors-12-12-seed4.resume.npz").is_file()
+    assert run_horizon(cut, every_s=0, **common) == 1
+    assert not partial.exists()
+    rows = []
+    for db in (tmp_path / "whole.sqlite", cut):
+        with ResultsStore.open_existing(db) as store:
+            (run,) = store.runs()
+            rows.append(store.episodes(run["id"]))
+            assert len(store.advisor_entropy()) == 1 and run["backend"] == "neural"
+    for field in rows[0]:
+        np.testing.assert_array_equal(rows[0][field], rows[1][field])

@@ -223,7 +223,8 @@ def plot_entropy_cdf(groups: Sequence[_Group], path: str | pathlib.Path) -> path
     for t in THRESHOLDS:
         ax.axvline(t, color="0.6", ls=":", lw=0.8)
     ax.set_xscale("log")
-    ax.set_xlim(FLOOR / 10, 0.5)
+    lowest = min(min(a.min_prob) for g in groups for a in g.advisors)
+    ax.set_xlim(max(lowest, FLOOR) / 10, 0.5)
     ax.set_xlabel("smallest action probability in a cell, min_a pi(a|s)")
     ax.set_ylabel("share of free cells (cumulative)")
     ax.set_title("How far advisors go toward forbidding actions")

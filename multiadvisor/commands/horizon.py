@@ -1,0 +1,53 @@
+"""``multiadvisor horizon``: no-advice learning curves of the paper's neural configuration.
+
+Three seeds on the original doors (12, 12) and one seed on (3, 20) and on (20, 3), 100
+episodes each, with ``BDPIConfig(backend="neural")``'s defaults, into a results store
+(study ``neural-horizon``). Hours on a CPU: every run saves its training state every
+--checkpoint-every seconds and a restart with the same arguments resumes it; the episodes
+of the run in flight are written to ``<store>-partial/`` at each save.
+
+    multiadvisor horizon --db docs/results/neural-horizon.sqlite
+    multiadvisor horizon --estimate            # time 300 learning steps, print the expected hours
+    multiadvisor horizon --init torch --db out/horizon-torch.sqlite
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    db: pathlib.Path = pathlib.Path("out/neural-horizon.sqlite")
+    """the results store (agents and training states go beside it)"""
+    episodes: int = 100
+    """episodes per run"""
+    init: str = "glorot"
+    """initial weights: glorot (the project's default) or torch (PyTorch nn.Linear's, as the original BDPI)"""
+    checkpoint_every: float = 300.0
+    """seconds between saves of the run in flight"""
+    estimate: bool = False
+    """only time a few hundred learning steps and print the expected hours; nothing is written"""
+    estimate_steps: int = 300
+    """learning steps timed by --estimate"""
+    progress: bool = True
+    """show a progress bar (--no-progress to hide)"""
+
+
+def run(args: Args) -> int:
+    from multiadvisor.experiments import horizon
+    from multiadvisor.learner.config import INITS
+
+    if args.init not in INITS:
+        raise ValueError(f"--init must be one of {INITS}, got {args.init!r}")
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    if not args.checkpoint_every >= 0:
+        raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
+    if args.estimate:
+        horizon.main_estimate(max(1, args.estimate_steps), args.init, args.episodes)
+        return 0
+    recorded = horizon.run_horizon(args.db, args.episodes, args.init, args.checkpoint_every, progress=args.progress)
+    print(f"{recorded} run{'s' if recorded != 1 else ''} recorded in {args.db} (study {horizon.STUDY})")
+    return 0

@@ -1,0 +1,198 @@
+"""The neural horizon: no-advice learning curves of the paper's neural configuration.
+
+``BDPIConfig(backend="neural")`` with its defaults (section 5.2: 256 tanh units, Adam 1e-4,
+8 critics x 4 Clipped-DQN iterations x 10 Adam steps) learning Five Rooms from scratch:
+three seeds on the original doors (12, 12) and one seed on each of two other door
+configurations, 100 episodes each. At about 0.1 s a step on 2 cores a run takes hours, so
+every run is resumable (``learner.resume``): its whole training state is saved every few
+minutes beside the store, and a restart with the same arguments continues each run where
+it stopped. Runs go one after another; a finished run is recorded in the results store
+(study ``neural-horizon``) with its agent and advisor-entropy row, and while a run is in
+flight its episodes so far are written, at every save, to ``<store>-partial/<run>.csv``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import sys
+import time
+from typing import Callable, Sequence
+
+STUDY = "neural-horizon"
+RUNS: tuple[tuple[tuple[int, int], int], ...] = (
+    ((12, 12), 0), ((12, 12), 1), ((12, 12), 2), ((3, 20), 0), ((20, 3), 0),
+)
+CSV_COLUMNS = ("episode", "return", "length", "env_steps", "bumps", "fallbacks", "correction_fallbacks")
+
+
+@dataclasses.dataclass(frozen=True)
+class HorizonRun:
+    doors: tuple[int, int]
+    seed: int
+
+    @property
+    def run_key(self) -> str:
+        return f"doors-{self.doors[0]}-{self.doors[1]}-seed{self.seed}"
+
+
+def plan(runs: Sequence[tuple[tuple[int, int], int]] = RUNS) -> list[HorizonRun]:
+    return [HorizonRun(tuple(doors), int(seed)) for doors, seed in runs]
+
+
+def config_for(init: str = "glorot", **overrides):
+    from multiadvisor.learner.config import BDPIConfig
+
+    return BDPIConfig(backend="neural", init=init, **overrides)
+
+
+def _paths(db: pathlib.Path, run: HorizonRun, profile: str) -> tuple[pathlib.Path, pathlib.Path, pathlib.Path]:
+    agents = db.parent / f"{db.stem}-agents" / f"{STUDY}-{profile}"
+    partial = db.parent / f"{db.stem}-partial" / f"{STUDY}-{profile}"
+    return agents / f"{run.run_key}.npz", agents / f"{run.run_key}.resume.npz", partial / f"{run.run_key}.csv"
+
+
+def _log_dict(log, episodes: int | None = None) -> dict:
+    import numpy as np
+
+    fields = {"return": log.returns, "length": log.lengths, "env_steps": log.env_steps, "bumps": log.bumps,
+              "fallbacks": log.fallbacks, "correction_fallbacks": log.correction_fallbacks}
+    return {k: np.asarray(v)[:episodes] for k, v in fields.items()}
+
+
+def _write_partial(path: pathlib.Path, log, episodes: int) -> None:
+    import csv
+
+    from multiadvisor.learner.checkpoint import atomic_write
+
+    columns = _log_dict(log, episodes)
+    with atomic_write(path, "x", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(CSV_COLUMNS)
+        for k in range(episodes):
+            writer.writerow([k + 1, f"{float(columns['return'][k]):g}",
+                             *(int(columns[c][k]) for c in CSV_COLUMNS[2:])])
+
+
+def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot", every_s: float = 300.0,
+                runs: Sequence[HorizonRun] | None = None, progress: bool = True,
+                say: Callable[[str], None] = print, stop_after_chunks: int | None = None,
+                overrides: dict | None = None) -> int:
+    """Runs what the store lacks of the measurement; returns the number of runs recorded now.
+    ``stop_after_chunks``: stop the run in flight after that many chunks; ``overrides``:
+    BDPIConfig fields changed from the defaults (tests run a reduced network)."""
+    import jax
+    import numpy as np
+    from tqdm.auto import tqdm
+
+    from multiadvisor.families import get_family
+    from multiadvisor.learner.agent import Agent
+    from multiadvisor.learner.resume import digest, run_resumable
+    from multiadvisor.learner.train import make_trainer, uniform_advice
+
+    from .entropy import record_entropy
+    from .runner import code_version
+    from .store import ResultsStore
+
+    db = pathlib.Path(db)
+    runs = plan() if runs is None else list(runs)
+    config = config_for(init, **(overrides or {}))
+    profile = ("paper" if not overrides else "reduced") + ("" if init == "glorot" else f"-init-{init}")
+    family = get_family("five_rooms")
+    trainer = make_trainer(config, episodes, env=family.jax_env())
+    init_fn, chunk = jax.jit(trainer.init), jax.jit(trainer.run_chunk, donate_argnums=0)
+    advice = uniform_advice(family.num_observations, family.num_actions)
+    definition = {"config": config.to_json(), "episodes": episodes, "backend": "neural",
+                  "runs": [[list(r.doors), r.seed] for r in runs], "chunk_steps": trainer.chunk_steps}
+    recorded = 0
+    with ResultsStore(db) as store:
+        study_id = store.ensure_study(STUDY, profile, family.name, 0, definition)
+        done = store.completed_run_keys(study_id)
+        for run in runs:
+            if run.run_key in done:
+                continue
+            member = family.member(run.doors)
+            agent_path, state_path, partial_path = _paths(db, run, profile)
+            fingerprint = {"study": STUDY, "config": config.to_json(), "member": member, "seed": run.seed,
+                           "episodes": episodes, "chunk_steps": trainer.chunk_steps, "advice": digest(advice)}
+            say(f"{run.run_key}: {'resuming from ' + str(state_path) if state_path.exists() else 'starting'}")
+            started = time.perf_counter()
+            with tqdm(total=episodes, disable=not progress, unit="episode", desc=run.run_key) as bar:
+
+                def show(carry):
+                    n = min(int(carry.counters.episode), episodes)
+                    bar.set_postfix({"steps": int(carry.counters.env_steps)})
+                    bar.update(n - bar.n)
+
+                def save_partial(carry):
+                    n = min(int(carry.counters.episode), episodes)
+                    if n:
+                        _write_partial(partial_path, carry.log, n)
+
+                carry, finished = run_resumable(
+                    lambda: init_fn(jax.random.key(run.seed), family.params(member), advice), chunk,
+                    lambda c: bool(trainer.finished(c)), state_path, fingerprint, every_s, on_chunk=show,
+                    on_save=save_partial, stop_after_chunks=stop_after_chunks)
+            if not finished:
+                say(f"{run.run_key}: stopped at step {int(carry.counters.env_steps)}; state saved in {state_path}")
+                return recorded
+            state, log = trainer.result(carry)
+            state = jax.device_get(state)
+            log = _log_dict(jax.device_get(log))
+            agent = Agent.from_training(trainer.learner, state, doors=run.doors, seed=run.seed, episodes=episodes,
+                                        family=family.name, member=member)
+            agent.save(agent_path)
+            i, j = run.doors
+            run_id = store.record_run(study_id, {
+                "run_key": run.run_key, "kind": "pool", "curve": "no advice (paper neural configuration)",
+                "curve_json": {"role": "no advice", "n_advisors": 0, "rho": None, "correction": True,
+                               "member": member, "init": init},
+                "backend": "neural", "config_json": config.to_json(), "seed": run.seed, "doors_i": i, "doors_j": j,
+                "episodes": episodes, "code_version": code_version(), "wall_s": time.perf_counter() - started,
+                "env_steps": int(log["env_steps"][-1]),
+            }, log, agent_path=str(agent_path.relative_to(db.parent)))
+            record_entropy(store, run_id, family, member, agent.advice_table())
+            state_path.unlink(missing_ok=True)
+            partial_path.unlink(missing_ok=True)
+            recorded += 1
+            last = log["return"][-10:]
+            say(f"{run.run_key}: recorded, {int(log['env_steps'][-1])} steps, mean return of the last 10 "
+                f"episodes {float(np.mean(last)):.1f}")
+    return recorded
+
+
+def time_steps(steps: int = 300, init: str = "glorot", doors=(12, 12), seed: int = 0) -> float:
+    """Seconds per environment step of one run while it learns (after the buffer holds a
+    batch), measured over ``steps`` steps after a compiled warm-up chunk."""
+    import jax
+
+    from multiadvisor.families import get_family
+    from multiadvisor.learner.train import make_trainer, uniform_advice
+
+    family = get_family("five_rooms")
+    config = config_for(init)
+    warm = -(-config.batch_size // 100) + 1  # chunks until learning runs, plus one
+    trainer = make_trainer(config, 100, env=family.jax_env(), chunk_steps=100)
+    chunk = jax.jit(trainer.run_chunk, donate_argnums=0)
+    carry = jax.jit(trainer.init)(jax.random.key(seed), family.params(family.member(doors)),
+                                  uniform_advice(family.num_observations, family.num_actions))
+    for _ in range(warm):
+        carry = chunk(carry)
+    jax.block_until_ready(carry)
+    start = time.perf_counter()
+    for _ in range(-(-steps // 100)):
+        carry = chunk(carry)
+    jax.block_until_ready(carry)
+    return (time.perf_counter() - start) / (100 * -(-steps // 100))
+
+
+def main_estimate(steps: int, init: str, episodes: int, say=print) -> float:
+    per_step = time_steps(steps, init)
+    worst = len(RUNS) * episodes * 500 * per_step / 3600
+    say(f"{per_step:.3f} s per learning step; {len(RUNS)} runs x {episodes} episodes x at most 500 steps: "
+        f"at most {worst:.1f} h (less for every episode that reaches the goal)")
+    return per_step
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("use: multiadvisor horizon")
