@@ -2,7 +2,7 @@
 Glorot weights and zero biases (the project's default) against PyTorch nn.Linear's default
 (``BDPIConfig(init="torch")``, the original BDPI's): the initial actor's per-cell entropy and
 smallest probability over many seeds, the spread of the initial critics' Q-values, and the
-first episodes' returns of a few seeds, no advice, on the original doors (12, 12).
+first episodes (returns, wall bumps, distinct cells visited) of a few seeds, no advice, on the original doors (12, 12).
 
     JAX_PLATFORMS=cpu .venv/bin/python benchmarks/neural_init.py --seeds 3 --episodes 2
 
@@ -21,6 +21,7 @@ import numpy as np
 from multiadvisor.experiments.entropy import advisor_entropy, free_cells
 from multiadvisor.families import get_family
 from multiadvisor.learner import bdpi
+from multiadvisor.learner.buffer import buffer_contents
 from multiadvisor.learner.config import BDPIConfig
 from multiadvisor.learner.train import make_trainer, uniform_advice
 
@@ -42,14 +43,20 @@ def initial_actors(init: str, seeds: int, cells: np.ndarray) -> dict:
             "median_q_spread": float(np.median(q_spread))}
 
 
-def first_episodes(init: str, seeds: int, episodes: int, member: int) -> list[list[float]]:
+def first_episodes(init: str, seeds: int, episodes: int, member: int) -> dict:
+    """Returns, bumps and distinct cells visited in the first ``episodes`` episodes of ``seeds`` agents."""
     family = get_family("five_rooms")
     trainer = make_trainer(BDPIConfig(backend="neural", init=init), episodes, env=family.jax_env())
     keys = jnp.stack([jax.random.key(100 + s) for s in range(seeds)])
     params = jax.tree_util.tree_map(lambda x: jnp.stack([x] * seeds), family.params(member))
     advice = jnp.broadcast_to(uniform_advice(812, 4), (seeds, 812, 4))
-    _, log = jax.jit(jax.vmap(trainer.train))(keys, params, advice)
-    return np.asarray(log.returns).tolist()
+    carry = jax.jit(jax.vmap(trainer.init))(keys, params, advice)
+    chunk = jax.jit(jax.vmap(trainer.run_chunk))
+    while not bool(jnp.all(trainer.finished(carry))):
+        carry = chunk(carry)
+    obs, filled = np.asarray(jax.vmap(buffer_contents)(carry.buffer).obs), np.asarray(carry.buffer.size)
+    return {"returns": np.asarray(carry.log.returns).tolist(), "bumps": np.asarray(carry.log.bumps).tolist(),
+            "distinct_cells": [int(np.unique(o[:n]).size) for o, n in zip(obs, filled)]}
 
 
 def main() -> None:
@@ -67,8 +74,8 @@ def main() -> None:
         print(init, "initial actors:", out[init], flush=True)
     for init in ("glorot", "torch"):
         if args.seeds and args.episodes:
-            out[init]["returns"] = first_episodes(init, args.seeds, args.episodes, member)
-            print(init, "first episodes' returns:", out[init]["returns"], flush=True)
+            out[init]["first_episodes"] = first_episodes(init, args.seeds, args.episodes, member)
+            print(init, "first episodes:", out[init]["first_episodes"], flush=True)
     print(json.dumps(out))
 
 
