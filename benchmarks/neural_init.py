@@ -29,7 +29,7 @@ from multiadvisor.learner.train import make_trainer, uniform_advice
 def initial_actors(init: str, seeds: int, cells: np.ndarray) -> dict:
     config = BDPIConfig(backend="neural", init=init)
     learner = bdpi.make_learner(config, 812, 4)
-    entropy, smallest, q_spread = [], [], []
+    entropy, smallest, q_spread, agreement = [], [], [], []
     for seed in range(seeds):
         agent = bdpi.init_agent(learner, jax.random.key(seed))
         table = np.asarray(learner.actor_probabilities(agent, jnp.arange(812)))
@@ -38,9 +38,13 @@ def initial_actors(init: str, seeds: int, cells: np.ndarray) -> dict:
         smallest.append(stats.min_prob[3])
         q = np.asarray(jax.vmap(learner.critic.apply, in_axes=(0, None))(agent.critics.q_a, jnp.asarray(cells)))
         q_spread.append(float(np.median(q.max(-1) - q.min(-1))))  # per critic and cell: best - worst action
+        greedy = q.argmax(-1)  # (critics, cells): the actor's first targets
+        agreement.append(float(np.mean([np.bincount(g, minlength=4).max() / g.size for g in greedy])))
     return {"median_entropy_bits": [float(np.min(entropy)), float(np.median(entropy)), float(np.max(entropy))],
             "median_smallest_probability": [float(np.min(smallest)), float(np.median(smallest)), float(np.max(smallest))],
-            "median_q_spread": float(np.median(q_spread))}
+            "median_q_spread": float(np.median(q_spread)),
+            # share of a critic's cells whose greedy action is that critic's most common one (0.25: unrelated)
+            "greedy_agreement": [float(np.min(agreement)), float(np.median(agreement)), float(np.max(agreement))]}
 
 
 def first_episodes(init: str, seeds: int, episodes: int, member: int) -> dict:

@@ -90,6 +90,11 @@ def test_a_pool_run_records_its_entropy_and_a_backfill_recomputes_it(tmp_path):
         conn.execute("DROP TABLE advisor_entropy")
     with ResultsStore.open_existing(db) as store:
         assert store.advisor_entropy() == []
+    moved = db.parent / agents[0]["path"]
+    moved.rename(moved.with_suffix(".away"))
+    with ResultsStore(db) as store:  # a checkpoint that is not there is skipped and named
+        assert entropy.backfill(store) == (1, [str(moved)])
+    moved.with_suffix(".away").rename(moved)
     assert main(["entropy", "--db", str(db), "--out", str(tmp_path / "out")]) == 0
     with ResultsStore.open_existing(db) as store:
         again = store.advisor_entropy()

@@ -35,8 +35,11 @@ def run(args: Args) -> int:
             raise ValueError(f"{path}: no such results database")
         if args.backfill:
             with ResultsStore(path) as store:
-                written = entropy.backfill(store, force=args.force)
+                written, missing = entropy.backfill(store, force=args.force)
             print(f"{path}: {written} advisor-entropy row{'s' if written != 1 else ''} computed from checkpoints")
+            if missing:
+                print(f"{path}: {len(missing)} advisor checkpoint{'s' if len(missing) != 1 else ''} not found "
+                      f"(first: {missing[0]}); their rows stay missing")
     groups = entropy.load_groups(args.db)
     if not groups:
         print("no advisor-entropy rows in these stores (no pool or growing-pool agents?)")

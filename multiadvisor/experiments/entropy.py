@@ -111,29 +111,33 @@ def record_entropy(store: ResultsStore, run_id: int, family, member: int, table:
     return stats
 
 
-def backfill(store: ResultsStore, force: bool = False) -> int:
+def backfill(store: ResultsStore, force: bool = False) -> tuple[int, list[str]]:
     """Rows for every done pool and growing-pool run with an agent checkpoint and no row yet
-    (``force``: every such run again); returns how many were written."""
+    (``force``: every such run again). Returns (rows written, checkpoint paths not found:
+    agents are not committed with stores)."""
     from multiadvisor.families import get_family
     from multiadvisor.learner.agent import load_agent
 
     have = set() if force else {r["run_id"] for r in store.advisor_entropy()}
     studies = {s["id"]: s for s in store.studies()}
     runs = {r["id"]: r for r in store.runs(status="done")}
-    written = 0
+    written, missing = 0, []
     for agent_row in store.agents():
         run = runs.get(agent_row["run_id"])
         if run is None or run["kind"] not in ADVISOR_KINDS or run["id"] in have:
+            continue
+        path = pathlib.Path(agent_row["path"])
+        path = path if path.is_absolute() else store.path.parent / path
+        if not path.is_file():
+            missing.append(str(path))
             continue
         family = get_family(studies[run["study_id"]]["family"])
         member = run["curve_json"].get("member")
         if member is None:
             member = family.member_from_columns(run["doors_i"], run["doors_j"])
-        path = pathlib.Path(agent_row["path"])
-        path = path if path.is_absolute() else store.path.parent / path
         record_entropy(store, run["id"], family, int(member), load_agent(path).advice_table())
         written += 1
-    return written
+    return written, missing
 
 
 # -- rendering -------------------------------------------------------------------------------

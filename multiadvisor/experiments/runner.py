@@ -30,8 +30,8 @@ from typing import Sequence
 import numpy as np
 
 from .claims import curve_label
-from .entropy import ADVISOR_KINDS, record_entropy
 from .definitions import FIGURES, Profile, expand_studies, get_profile, required_pool_size
+from .entropy import ADVISOR_KINDS, record_entropy
 from .store import ResultsStore
 
 DEFAULT_FAMILY = "five_rooms"
