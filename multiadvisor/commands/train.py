@@ -136,7 +136,8 @@ def run(args: Args) -> int:
     state_path = checkpoint_path(args)
     fingerprint = {"command": "train", "config": config.to_json(), "family": family.name, "member": member,
                    "episodes": args.episodes, "seed": args.seed, "rho": args.rho if paths else None,
-                   "correction": args.correction, "chunk_steps": trainer.chunk_steps, "advice": digest(table)}
+                   "correction": args.correction, "chunk_steps": trainer.chunk_steps, "advice": digest(table),
+                   "jax": jax.__version__}
     if state_path is not None and state_path.exists():
         print(f"multiadvisor train: resuming from {state_path}", file=sys.stderr)
     started, first = time.perf_counter(), [None]

@@ -114,7 +114,8 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
             member = family.member(run.doors)
             agent_path, state_path, partial_path = _paths(db, run, profile)
             fingerprint = {"study": STUDY, "config": config.to_json(), "member": member, "seed": run.seed,
-                           "episodes": episodes, "chunk_steps": trainer.chunk_steps, "advice": digest(advice)}
+                           "episodes": episodes, "chunk_steps": trainer.chunk_steps, "advice": digest(advice),
+                           "jax": jax.__version__}
             say(f"{run.run_key}: {'resuming from ' + str(state_path) if state_path.exists() else 'starting'}")
             started = time.perf_counter()
             with tqdm(total=episodes, disable=not progress, unit="episode", desc=run.run_key) as bar:
