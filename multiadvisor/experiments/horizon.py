@@ -109,10 +109,12 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
         study_id = store.ensure_study(STUDY, profile, family.name, 0, definition)
         done = store.completed_run_keys(study_id)
         for run in runs:
-            if run.run_key in done:
+            agent_path, state_path, partial_path = _paths(db, run, profile)
+            if run.run_key in done:  # a state left by a stop between recording and clean-up
+                state_path.unlink(missing_ok=True)
+                partial_path.unlink(missing_ok=True)
                 continue
             member = family.member(run.doors)
-            agent_path, state_path, partial_path = _paths(db, run, profile)
             fingerprint = {"study": STUDY, "config": config.to_json(), "member": member, "seed": run.seed,
                            "episodes": episodes, "chunk_steps": trainer.chunk_steps, "advice": digest(advice),
                            "jax": jax.__version__}
