@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "study": ("multiadvisor.commands.study", "run one of the paper's studies"),
     "report": ("multiadvisor.commands.report", "write the claims report from a results database"),
     "export": ("multiadvisor.commands.export", "write every episode of a results database to a CSV file"),
+    "horizon": ("multiadvisor.commands.horizon", "learning curves of the paper's neural configuration"),
+    "entropy": ("multiadvisor.commands.entropy", "advisor entropy of the pools in results stores"),
 }
 
 

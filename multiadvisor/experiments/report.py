@@ -42,7 +42,9 @@ def write_report(
         rho_map_render.draw(rho_map, out)
     (out / "report.json").write_text(to_json(data))
     path = out / "report.md"
-    path.write_text(markdown(data, out))
+    from .entropy import entropy_section
+
+    path.write_text(markdown(data, out) + entropy_section([store_path], out))
     return path
 
 
