@@ -13,11 +13,15 @@ import json
 import statistics
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+import multiadvisor
 
-from multiadvisor.envs import N_ACTIONS, N_CONFIGURATIONS, FiveRooms, all_params, five_rooms
+multiadvisor.use_all_cores()  # the command line's XLA settings, before JAX starts
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from multiadvisor.envs import N_ACTIONS, N_CONFIGURATIONS, FiveRooms, all_params, five_rooms  # noqa: E402
 
 
 def make_rollout(steps: int, chunk: int):

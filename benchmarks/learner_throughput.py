@@ -2,6 +2,11 @@
 
     JAX_PLATFORMS=cpu .venv/bin/python benchmarks/learner_throughput.py --quick
     JAX_PLATFORMS=cpu .venv/bin/python benchmarks/learner_throughput.py --repeats 5
+    JAX_PLATFORMS=cpu .venv/bin/python benchmarks/learner_throughput.py --quick --library-default
+
+The benchmark opts in to the command line's XLA settings (``multiadvisor.use_all_cores()``:
+one CPU device per core, library fusions off); ``--library-default`` measures what a library
+user gets without it.
 
 Measured, each after a warm-up call that compiles:
 
@@ -33,6 +38,7 @@ import time
 import jax
 import jax.numpy as jnp
 
+import multiadvisor
 from multiadvisor.envs import five_rooms
 from multiadvisor.learner import bdpi, train
 from multiadvisor.learner.buffer import Transitions, buffer_add, buffer_init
@@ -44,6 +50,9 @@ def parse_args(argv=None):
     parser.add_argument("--quick", action="store_true", help="fewer steps per timed call (same measurements)")
     parser.add_argument("--repeats", type=int, default=None, help="timed calls per figure (default 5, --quick 3)")
     parser.add_argument("--skip-neural", action="store_true", help="tabular figures only")
+    parser.add_argument("--library-default", action="store_true",
+                        help="as a library user who does not call multiadvisor.use_all_cores(): JAX's own "
+                             "XLA settings (one CPU device, library fusions on)")
     args = parser.parse_args(argv)
     if args.repeats is None:
         args.repeats = 3 if args.quick else 5
@@ -148,9 +157,12 @@ def _fmt(times, scale=1.0, digits=3):
 
 
 def main(args) -> None:
+    if not args.library_default:
+        multiadvisor.use_all_cores()  # the command line's XLA settings, before JAX starts
     repeats = args.repeats
     devices = train.default_devices()
-    result = {"repeats": repeats, "quick": args.quick, "device": str(jax.devices()[0]), "devices": devices}
+    result = {"repeats": repeats, "quick": args.quick, "device": str(jax.devices()[0]), "devices": devices,
+              "library_default": args.library_default, "xla_flags": os.environ.get("XLA_FLAGS")}
     print(f"device: {jax.devices()[0]} (x{jax.device_count()}); repeats {repeats}; quick {args.quick}")
     print(f"load average before: {os.getloadavg()[0]:.2f}")
 

@@ -24,7 +24,10 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-import multiadvisor  # noqa: E402,F401  (XLA settings before JAX starts)
+import multiadvisor  # noqa: E402
+
+multiadvisor.use_all_cores()  # the command line's XLA settings, before JAX starts
+
 from multiadvisor.experiments import runner as study_runner  # noqa: E402
 from multiadvisor.experiments.definitions import FIGURES, PROFILES  # noqa: E402
 

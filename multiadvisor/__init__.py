@@ -2,16 +2,19 @@
 
 The public API is imported lazily (``multiadvisor.X`` imports the module that defines X on
 first use), so the command line and ``import multiadvisor`` stay fast. Importing the
-package registers the Gymnasium ids ``multiadvisor/FiveRooms-v0`` and ``multiadvisor/Offices-v0``.
+package registers the Gymnasium ids ``multiadvisor/FiveRooms-v0`` and ``multiadvisor/Offices-v0``
+and leaves XLA_FLAGS as they are: ``multiadvisor.use_all_cores()``, called before JAX starts,
+gives the process the XLA settings of the command line (one CPU device per core;
+docs/performance.md).
 """
 
 from __future__ import annotations
 
 import importlib
 
-from multiadvisor._xla import configure_compilation_cache, configure_xla_flags
+from multiadvisor._xla import apply_opt_in_from_environment, configure_compilation_cache, use_all_cores
 
-configure_xla_flags()  # before JAX creates its CPU client
+apply_opt_in_from_environment()  # only with MULTIADVISOR_USE_ALL_CORES=1 (Ray workers)
 configure_compilation_cache()
 
 __version__ = "0.1.0"
@@ -57,7 +60,7 @@ _EXPORTS = {
     "best_advisor": "multiadvisor.learner",
 }
 
-__all__ = sorted(_EXPORTS) + ["ENV_ID", "OFFICES_ENV_ID", "__version__"]
+__all__ = sorted(_EXPORTS) + ["ENV_ID", "OFFICES_ENV_ID", "__version__", "use_all_cores"]
 
 
 def __getattr__(name: str):

@@ -1,25 +1,35 @@
-"""XLA settings applied before JAX creates its CPU client.
+"""The XLA settings of multiadvisor's fast paths, applied only where asked for.
 
-- XLA's CPU backend (jaxlib 0.10) hands small fusions to the YNNPACK library by default;
-  for this project's many tiny gathers, scatters and reductions that costs about 3x in
-  tabular throughput (docs/performance.md has the measurement). Library fusions are
-  turned off unless the user set ``xla_cpu_experimental_ynn_fusion_type`` themselves.
+Importing the package leaves ``XLA_FLAGS`` alone. The processes multiadvisor owns set them
+before JAX starts: the command line (``cli.main``), the benchmarks, the test suite
+(``tests/conftest.py``) and Ray workers (``MULTIADVISOR_USE_ALL_CORES=1`` in their
+environment). A library user opts in with ``multiadvisor.use_all_cores()`` before JAX starts
+its backends (or ``MULTIADVISOR_USE_ALL_CORES=1`` in the environment before the import).
+The settings:
+
 - One XLA CPU device per usable core (``xla_force_host_platform_device_count``, unless the
   user set a count), so that a batch of agents can be split over the cores
   (``Trainer.run_chunk_batch``): on one device XLA splits each of the fused loop's many
   small operations over the threads, which gains little; two devices with half the agents
   each ran 1.7-1.8x one device with all of them (docs/performance.md, "One device per
-  core"). Other JAX code sees the extra devices and still runs on the first by default.
+  core"). Other JAX code in the process sees the extra devices and still runs on the first
+  by default.
+- Library fusions off: XLA's CPU backend (jaxlib 0.10) hands small fusions to the YNNPACK
+  library by default; for this project's many tiny gathers, scatters and reductions that
+  costs about 3x in tabular throughput (docs/performance.md). Left as the user set it when
+  ``xla_cpu_experimental_ynn_fusion_type`` is already in XLA_FLAGS.
 
-``MULTIADVISOR_KEEP_XLA_FLAGS=1`` leaves XLA_FLAGS untouched.
+``MULTIADVISOR_KEEP_XLA_FLAGS=1`` leaves XLA_FLAGS untouched everywhere, the opt-in included.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 
 YNN_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
 DEVICE_COUNT_FLAG = "--xla_force_host_platform_device_count="
+OPT_IN_ENV = "MULTIADVISOR_USE_ALL_CORES"
 
 
 def usable_cores() -> int:
@@ -30,24 +40,89 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-_USER_FLAGS = os.environ.get("XLA_FLAGS")  # as the user set them: read before configure_xla_flags
+_APPLIED: dict[str, str | None] = {}  # once configure_xla_flags ran: "user" -> XLA_FLAGS before it, "ours" -> after
 
 
 def user_xla_flags() -> str | None:
-    """XLA_FLAGS as they were before this package added its own (None: unset). Other
-    machines (Ray workers) get these, and add their own device count."""
-    return _USER_FLAGS
+    """XLA_FLAGS as the user set them, without what this package added (None: unset). Ray
+    workers get these, and add their own device count."""
+    if _APPLIED and os.environ.get("XLA_FLAGS") == _APPLIED["ours"]:
+        return _APPLIED["user"]
+    return os.environ.get("XLA_FLAGS")
 
 
-def configure_xla_flags() -> None:
-    if os.environ.get("MULTIADVISOR_KEEP_XLA_FLAGS") == "1":
-        return
-    flags = os.environ.get("XLA_FLAGS", "")
+def with_package_flags(flags: str, cores: int) -> str:
+    """``flags`` with the library fusions off and ``cores`` CPU devices, each unless set already."""
     if "xla_cpu_experimental_ynn_fusion_type" not in flags:
         flags = flags + " " + YNN_FLAG
     if "xla_force_host_platform_device_count" not in flags:
-        flags = flags + f" {DEVICE_COUNT_FLAG}{usable_cores()}"
-    os.environ["XLA_FLAGS"] = flags.strip()
+        flags = flags + f" {DEVICE_COUNT_FLAG}{cores}"
+    return flags.strip()
+
+
+def backends_started() -> bool:
+    """Whether JAX has created its backends (from then on XLA_FLAGS are read no more)."""
+    if "jax" not in sys.modules:
+        return False
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):  # another JAX: assume started, the safe answer
+        return True
+
+
+def configure_xla_flags() -> bool:
+    """Adds the package's flags to XLA_FLAGS (for the processes multiadvisor owns; library
+    users call ``use_all_cores``). Returns whether they take effect: False under
+    ``MULTIADVISOR_KEEP_XLA_FLAGS=1`` or once JAX's backends exist (nothing is changed then)."""
+    if os.environ.get("MULTIADVISOR_KEEP_XLA_FLAGS") == "1" or backends_started():
+        return False
+    user = os.environ.get("XLA_FLAGS")
+    if _APPLIED and user == _APPLIED["ours"]:
+        return True
+    ours = with_package_flags(user or "", usable_cores())
+    os.environ["XLA_FLAGS"] = ours
+    _APPLIED.update(user=user, ours=ours)
+    return True
+
+
+def use_all_cores() -> None:
+    """Opts this process in to the settings of multiadvisor's own processes: one XLA CPU
+    device per usable core, so that ``Trainer.train_batch`` and ``run_chunk_batch`` split a
+    batch of agents over the cores, and XLA's library fusions off (both measured in
+    docs/performance.md). Call it before the first JAX computation (``jax.devices()``
+    included): RuntimeError if JAX's backends exist already, unless it ran before they
+    started. Other JAX code in the process sees the extra CPU devices and still runs on the
+    first by default. Does nothing under ``MULTIADVISOR_KEEP_XLA_FLAGS=1``."""
+    if os.environ.get("MULTIADVISOR_KEEP_XLA_FLAGS") == "1":
+        return
+    if _APPLIED and os.environ.get("XLA_FLAGS") == _APPLIED["ours"]:
+        return  # applied before JAX started: in effect
+    if backends_started():
+        import jax
+
+        raise RuntimeError(
+            "multiadvisor.use_all_cores() must run before JAX starts its backends, but JAX is "
+            f"running already with {jax.local_device_count()} {jax.default_backend()} device(s): call it "
+            "right after `import multiadvisor`, before any JAX computation, or start Python with "
+            f"{OPT_IN_ENV}=1 (or set XLA_FLAGS=--xla_force_host_platform_device_count=N yourself)"
+        )
+    configure_xla_flags()
+
+
+def apply_opt_in_from_environment() -> None:
+    """``MULTIADVISOR_USE_ALL_CORES=1``: ``use_all_cores()`` at import (how Ray workers get it)."""
+    value = os.environ.get(OPT_IN_ENV)
+    if value in (None, "", "0"):
+        return
+    if value != "1":
+        raise ValueError(f"{OPT_IN_ENV} must be 1 (or 0/unset), got {value!r}")
+    if not configure_xla_flags() and os.environ.get("MULTIADVISOR_KEEP_XLA_FLAGS") != "1":
+        import warnings
+
+        warnings.warn(f"{OPT_IN_ENV}=1, but JAX was running before multiadvisor was imported: XLA_FLAGS "
+                      "are left as they were", RuntimeWarning, stacklevel=2)
 
 
 def configure_compilation_cache() -> None:
@@ -63,8 +138,6 @@ def configure_compilation_cache() -> None:
         return
     os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
-    import sys
-
     if "jax" in sys.modules:  # imported before us: its config has read the environment already
         import jax
 

@@ -3,6 +3,9 @@
 Each sub-command lives in its own module, which defines a frozen dataclass ``Args`` (its
 field docstrings become ``--help`` through tyro) and a function ``run(args) -> int``.
 Modules are imported lazily so ``multiadvisor --help`` does not pay for importing JAX.
+``main`` sets the XLA flags of the project's fast paths (``_xla.configure_xla_flags``: one
+CPU device per core) before a command imports JAX, for the console script and
+``python -m multiadvisor`` alike; a library user opts in with ``multiadvisor.use_all_cores()``.
 """
 
 from __future__ import annotations
@@ -39,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"multiadvisor: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
+    from multiadvisor._xla import configure_xla_flags
+
+    configure_xla_flags()  # before the command imports JAX (no-op if JAX runs already: in-process callers)
     module = importlib.import_module(COMMANDS[name][0])
     import tyro
 

@@ -1,3 +1,6 @@
-"""Shared test set-up: import the package first so its XLA settings apply before JAX starts."""
+"""Shared test set-up: the suite runs with the command line's XLA settings (one CPU device
+per core, library fusions off), opted in before JAX starts."""
 
-import multiadvisor  # noqa: F401
+import multiadvisor
+
+multiadvisor.use_all_cores()

@@ -161,18 +161,18 @@ def test_agent_group_setting(monkeypatch):
 def test_device_setting(monkeypatch):
     import re
 
-    from multiadvisor._xla import configure_xla_flags, usable_cores
+    from multiadvisor._xla import configure_xla_flags, usable_cores, with_package_flags
     from multiadvisor.learner.train import default_devices
 
-    # The package asks for one XLA CPU device per core before JAX starts, and JAX made them.
+    # The suite opts in (conftest) to one XLA CPU device per core before JAX starts, and JAX made them.
     count = re.search(r"--xla_force_host_platform_device_count=(\d+)", os.environ["XLA_FLAGS"])
-    assert count is not None and jax.local_device_count() == int(count.group(1))
-    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/nowhere")
-    configure_xla_flags()
-    assert f"--xla_force_host_platform_device_count={usable_cores()}" in os.environ["XLA_FLAGS"]
-    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3")
-    configure_xla_flags()  # the user's own count stays
-    assert os.environ["XLA_FLAGS"].count("device_count") == 1 and "count=3" in os.environ["XLA_FLAGS"]
+    assert count is not None and jax.local_device_count() == int(count.group(1)) == usable_cores()
+    added = with_package_flags("--xla_dump_to=/nowhere", 4)
+    assert added.startswith("--xla_dump_to=/nowhere ") and "--xla_force_host_platform_device_count=4" in added
+    mine = with_package_flags("--xla_force_host_platform_device_count=3", 4)  # the user's own count stays
+    assert mine.count("device_count") == 1 and "count=3" in mine
+    flags = os.environ["XLA_FLAGS"]
+    assert not configure_xla_flags() and os.environ["XLA_FLAGS"] == flags  # JAX runs: nothing changes
 
     monkeypatch.setenv("MULTIADVISOR_DEVICES", "1")
     assert default_devices() == 1

@@ -207,12 +207,17 @@ def test_worker_env_forwards_jax_settings(monkeypatch):
     monkeypatch.setenv("JAX_PLATFORMS", "cpu")
     monkeypatch.setenv("MULTIADVISOR_DEVICES", "1")
     # The user's flags reach the workers; the driver's device count (one per core of the
-    # driver's machine) does not: each worker counts its own cores.
-    monkeypatch.setattr(_xla, "_USER_FLAGS", "--xla_dump_to=/tmp/dump")
-    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/dump --xla_force_host_platform_device_count=2")
+    # driver's machine) does not: each worker opts in and counts its own cores.
+    ours = "--xla_dump_to=/tmp/dump --xla_force_host_platform_device_count=2"
+    monkeypatch.setattr(_xla, "_APPLIED", {"user": "--xla_dump_to=/tmp/dump", "ours": ours})
+    monkeypatch.setenv("XLA_FLAGS", ours)
     assert worker_env()["JAX_PLATFORMS"] == "cpu"
     assert worker_env()["MULTIADVISOR_DEVICES"] == "1"
     assert worker_env()["XLA_FLAGS"] == "--xla_dump_to=/tmp/dump"
-    monkeypatch.setattr(_xla, "_USER_FLAGS", None)
+    assert worker_env()["MULTIADVISOR_USE_ALL_CORES"] == "1"
+    monkeypatch.setattr(_xla, "_APPLIED", {"user": None, "ours": ours})
     assert "XLA_FLAGS" not in worker_env()
+    monkeypatch.setattr(_xla, "_APPLIED", {})  # a driver that never opted in: its flags are the user's
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/elsewhere")
+    assert worker_env()["XLA_FLAGS"] == "--xla_dump_to=/elsewhere"
     assert "JAX_PLATFORMS" not in worker_env(gpus=True)  # GPU tasks pick their own platform

@@ -29,7 +29,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from .._xla import user_xla_flags
+from .._xla import OPT_IN_ENV, user_xla_flags
 from .executors import BatchJob, BatchOutcome, ProgressFn, run_job
 
 INSTALL_HINT = "--executor ray needs Ray: pip install 'multiadvisor[ray]'"
@@ -198,13 +198,15 @@ def worker_env(gpus: bool = False) -> dict[str, str]:
     """The driver's settings that workers must share (JAX_PLATFORMS not for GPU tasks: the
     driver may well be a CPU machine)."""
     env = {name: os.environ[name] for name in FORWARDED_ENV if name in os.environ}
-    # The user's XLA flags, not the driver's device count: each worker makes one device per
-    # core of its own machine (multiadvisor._xla).
+    # The user's XLA flags, not the driver's device count: each worker opts in at import
+    # (MULTIADVISOR_USE_ALL_CORES) and makes one device per core of its own machine
+    # (multiadvisor._xla), whether or not the driver opted in.
     user_flags = user_xla_flags()
     if user_flags is None:
         env.pop("XLA_FLAGS", None)
     else:
         env["XLA_FLAGS"] = user_flags
+    env[OPT_IN_ENV] = "1"
     if gpus:
         env.pop("JAX_PLATFORMS", None)
     return env

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -210,6 +211,8 @@ class Trainer:
         if devices is not None and not 1 <= devices <= jax.local_device_count():
             raise ValueError(f"devices={devices}: JAX has {jax.local_device_count()} local devices")
         size = _batch_size(carry)
+        if devices is None and size > 1:
+            _hint_use_all_cores()
         devices = min(default_devices() if devices is None else devices, size)
         if devices <= 1:
             return self._run_groups(carry, group)
@@ -282,16 +285,41 @@ def _int_setting(name: str, minimum: int, meaning: str) -> int | None:
 
 def default_devices() -> int:
     """Devices a batch of agents is split over: ``MULTIADVISOR_DEVICES`` if set, else every
-    local device of the default backend (on a CPU, one per core: ``_xla.configure_xla_flags``)."""
+    local device of the default backend (on a CPU, one per core where the process opted in:
+    ``multiadvisor.use_all_cores()``, which the command line does)."""
     devices = _int_setting("MULTIADVISOR_DEVICES", 1, "a positive integer")
     if devices is None:
         return jax.local_device_count()
     if devices > jax.local_device_count():
         raise ValueError(
             f"MULTIADVISOR_DEVICES={devices}, but JAX has {jax.local_device_count()} local devices "
-            "(on a CPU: set before JAX starts, with XLA_FLAGS=--xla_force_host_platform_device_count=N)"
+            "(on a CPU: call multiadvisor.use_all_cores() before JAX starts, or set "
+            "XLA_FLAGS=--xla_force_host_platform_device_count=N)"
         )
     return devices
+
+
+_HINTED = False
+
+
+def _hint_use_all_cores() -> None:
+    """Says once per process that a batch runs on one CPU device while more cores are usable
+    (the package leaves XLA_FLAGS alone unless asked: ``multiadvisor.use_all_cores()``)."""
+    global _HINTED
+    if _HINTED or "MULTIADVISOR_DEVICES" in os.environ or jax.default_backend() != "cpu":
+        return
+    from .._xla import usable_cores
+
+    cores = usable_cores()
+    if jax.local_device_count() == 1 and cores > 1:
+        _HINTED = True
+        warnings.warn(
+            f"a batch of agents runs on one XLA CPU device while {cores} cores are usable: call "
+            "multiadvisor.use_all_cores() before JAX starts (or set MULTIADVISOR_USE_ALL_CORES=1) to "
+            "split it over the cores (docs/performance.md); MULTIADVISOR_DEVICES=1 silences this",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
 
 DEFAULT_CPU_GROUP = 8  # K = 64, full buffers, a device per core: 4-8 fastest; on one device 8-16 (docs/performance.md)
