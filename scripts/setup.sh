@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # Creates .venv (once) and installs the package with its extras: $MULTIADVISOR_EXTRAS, a
-# comma-separated list (default: dev; scripts/test.sh asks for dev,ray). Re-installs only
-# when pyproject.toml changed or an extra is asked for that is not installed yet; extras
-# installed before stay installed. Safe to run any number of times.
+# comma-separated list of dev and ray (default: dev; scripts/test.sh asks for dev,ray). The
+# dependencies come from a lock at exact versions and hashes (locks/dev.txt, or
+# locks/dev-ray.txt once ray is asked for; refreshed by scripts/lock.sh), the package itself
+# as an editable install without dependencies. Re-installs only when pyproject.toml or the
+# lock changed or an extra is asked for that is not installed yet; extras installed before
+# stay installed. Safe to run any number of times.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-}
@@ -21,10 +24,9 @@ if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv with $PY" >&2
   "$PY" -m venv .venv
 fi
-# The stamp: line 1 the hash of pyproject.toml, line 2 the extras installed (a stamp of
-# one line predates extras and means dev).
+# The stamp: line 1 the hash of pyproject.toml and the lock, line 2 the extras installed (a
+# stamp of one line predates extras and means dev).
 stamp=.venv/.multiadvisor-installed
-want=$(sha256sum pyproject.toml | cut -d' ' -f1)
 have=""; have_extras=""
 if [ -f "$stamp" ]; then
   have=$(sed -n 1p "$stamp")
@@ -33,11 +35,18 @@ if [ -f "$stamp" ]; then
 fi
 list() { tr ', ' '\n\n' | sed '/^$/d' | sort -u; }
 asked=$(list <<<"$extras")
+unknown=$(comm -23 <(echo "$asked") <(printf 'dev\nray\n'))
+[ -z "$unknown" ] || { echo "setup: unknown extra(s) $(paste -sd, - <<<"$unknown"): the locks cover dev and ray" >&2; exit 1; }
+all=$(printf '%s\n%s\n' "$asked" "$(list <<<"$have_extras")" | list | paste -sd, -)
+lock=locks/dev.txt
+if grep -qx ray <<<"$(list <<<"$all")"; then lock=locks/dev-ray.txt; fi
+[ -f "$lock" ] || { echo "setup: $lock is missing (bash scripts/lock.sh writes it)" >&2; exit 1; }
+want=$(cat pyproject.toml "$lock" | sha256sum | cut -d' ' -f1)
 missing=$(comm -23 <(echo "$asked") <(list <<<"$have_extras"))
 if [ "$have" != "$want" ] || [ -n "$missing" ]; then
-  all=$(printf '%s\n%s\n' "$asked" "$(list <<<"$have_extras")" | list | paste -sd, -)
-  echo "setup: installing multiadvisor[$all] and its dependencies into .venv" >&2
-  .venv/bin/python -m pip install --quiet --upgrade pip >/dev/null 2>&1 || true
-  .venv/bin/python -m pip install --quiet -e ".[$all]"
+  echo "setup: installing multiadvisor[$all] into .venv from $lock" >&2
+  # The lock pins setuptools and wheel too: the editable install builds without fetching anything unpinned.
+  .venv/bin/python -m pip install --quiet --require-hashes -r "$lock"
+  .venv/bin/python -m pip install --quiet --no-deps --no-build-isolation -e .
   printf '%s\n%s\n' "$want" "$all" > "$stamp"
 fi

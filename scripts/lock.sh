@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Refreshes the dependency locks from pyproject.toml: every package at an exact version with
+# the sha256 of each of its files, resolved from PyPI for CPython 3.11 on Linux x86-64.
+#   locks/dev-ray.txt  the package, its build requirements and the dev and ray extras (scripts/test.sh)
+#   locks/dev.txt      the same without ray, at the same versions (scripts/main.sh)
+# Run it after changing a dependency, an extra or the build requirements in pyproject.toml
+# (tests/test_lock.py fails until then); it needs the network. The resolver is uv, installed
+# at a pinned version into a throwaway venv unless $UV names one. Installing needs only pip:
+#   pip install --require-hashes -r locks/dev.txt && pip install --no-deps --no-build-isolation -e .
+set -euo pipefail
+cd "$(dirname "$0")/.."
+UV_VERSION=0.13.15
+PY=${PYTHON:-python3}
+uv=${UV:-}
+if [ -z "$uv" ]; then
+  tools=${TMPDIR:-/tmp}/multiadvisor-lock-tools
+  if [ ! -x "$tools/bin/uv" ] || [ "$("$tools/bin/uv" --version | cut -d' ' -f2)" != "$UV_VERSION" ]; then
+    "$PY" -m venv --clear "$tools"
+    "$tools/bin/python" -m pip install --quiet "uv==$UV_VERSION"
+  fi
+  uv=$tools/bin/uv
+fi
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+"$PY" scripts/lock_inputs.py build > "$work/build.txt"
+hash=$("$PY" scripts/lock_inputs.py hash)
+compile() {  # compile OUT [uv options...]
+  local out=$1; shift
+  {
+    echo "# pyproject-dependencies-sha256: $hash"
+    echo "# CPython 3.11, Linux x86-64, from PyPI. Refresh: bash scripts/lock.sh. Install with pip:"
+    echo "#   pip install --require-hashes -r $out && pip install --no-deps --no-build-isolation -e ."
+    "$uv" pip compile pyproject.toml "$work/build.txt" --quiet --generate-hashes --no-header \
+      --python-version 3.11 --python-platform x86_64-manylinux_2_28 \
+      --default-index https://pypi.org/simple --extra dev "$@" \
+      | sed -e "s|$work/build.txt|pyproject.toml (build-system)|" -e "s|-c $work/pins.txt|locks/dev-ray.txt (its versions)|"
+  } > "$work/out.txt"
+  mv "$work/out.txt" "$out"
+}
+compile locks/dev-ray.txt --extra ray
+# the dev lock at the versions of the full one: its pins, without their hashes, as constraints
+grep -E '^[A-Za-z0-9._-]+==' locks/dev-ray.txt | sed 's/ *\\$//' > "$work/pins.txt"
+compile locks/dev.txt --constraint "$work/pins.txt"
+echo "lock: wrote locks/dev-ray.txt ($(grep -cE '^[a-z0-9]' locks/dev-ray.txt) packages) and locks/dev.txt ($(grep -cE '^[a-z0-9]' locks/dev.txt))" >&2
