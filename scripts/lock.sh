@@ -3,6 +3,7 @@
 # the sha256 of each of its files, resolved from PyPI for CPython 3.11 on Linux x86-64.
 #   locks/dev-ray.txt  the package, its build requirements and the dev and ray extras (scripts/test.sh)
 #   locks/dev.txt      the same without ray, at the same versions (scripts/main.sh)
+#   locks/pip.txt      pip itself, which scripts/setup.sh installs first
 # Run it after changing a dependency, an extra or the build requirements in pyproject.toml
 # (tests/test_lock.py fails until then); it needs the network. The resolver is uv, installed
 # at a pinned version into a throwaway venv unless $UV names one. Installing needs only pip:
@@ -24,15 +25,17 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 "$PY" scripts/lock_inputs.py build > "$work/build.txt"
 hash=$("$PY" scripts/lock_inputs.py hash)
+resolve() {  # resolve INPUT... [uv options...]: the pins with their hashes
+  "$uv" pip compile "$@" --quiet --generate-hashes --no-header \
+    --python-version 3.11 --python-platform x86_64-manylinux_2_28 --default-index https://pypi.org/simple
+}
 compile() {  # compile OUT [uv options...]
   local out=$1; shift
   {
     echo "# pyproject-dependencies-sha256: $hash"
     echo "# CPython 3.11, Linux x86-64, from PyPI. Refresh: bash scripts/lock.sh. Install with pip:"
     echo "#   pip install --require-hashes -r $out && pip install --no-deps --no-build-isolation -e ."
-    "$uv" pip compile pyproject.toml "$work/build.txt" --quiet --generate-hashes --no-header \
-      --python-version 3.11 --python-platform x86_64-manylinux_2_28 \
-      --default-index https://pypi.org/simple --extra dev "$@" \
+    resolve pyproject.toml "$work/build.txt" --extra dev "$@" \
       | sed -e "s|$work/build.txt|pyproject.toml (build-system)|" -e "s|-c $work/pins.txt|locks/dev-ray.txt (its versions)|"
   } > "$work/out.txt"
   mv "$work/out.txt" "$out"
@@ -41,4 +44,10 @@ compile locks/dev-ray.txt --extra ray
 # the dev lock at the versions of the full one: its pins, without their hashes, as constraints
 grep -E '^[A-Za-z0-9._-]+==' locks/dev-ray.txt | sed 's/ *\\$//' > "$work/pins.txt"
 compile locks/dev.txt --constraint "$work/pins.txt"
+echo pip > "$work/pip.in"
+{
+  echo "# pip for scripts/setup.sh (a venv's own pip varies with the Python it came with). Refresh: bash scripts/lock.sh"
+  resolve "$work/pip.in" | sed -e "s|$work/pip.in|scripts/lock.sh|"
+} > "$work/out.txt"
+mv "$work/out.txt" locks/pip.txt
 echo "lock: wrote locks/dev-ray.txt ($(grep -cE '^[a-z0-9]' locks/dev-ray.txt) packages) and locks/dev.txt ($(grep -cE '^[a-z0-9]' locks/dev.txt))" >&2

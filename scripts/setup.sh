@@ -2,7 +2,8 @@
 # Creates .venv (once) and installs the package with its extras: $MULTIADVISOR_EXTRAS, a
 # comma-separated list of dev and ray (default: dev; scripts/test.sh asks for dev,ray). The
 # dependencies come from a lock at exact versions and hashes (locks/dev.txt, or
-# locks/dev-ray.txt once ray is asked for; refreshed by scripts/lock.sh), the package itself
+# locks/dev-ray.txt once ray is asked for, after pip from locks/pip.txt; refreshed by
+# scripts/lock.sh), the package itself
 # as an editable install without dependencies. Re-installs only when pyproject.toml or the
 # lock changed or an extra is asked for that is not installed yet; extras installed before
 # stay installed. Safe to run any number of times.
@@ -41,11 +42,13 @@ all=$(printf '%s\n%s\n' "$asked" "$(list <<<"$have_extras")" | list | paste -sd,
 lock=locks/dev.txt
 if grep -qx ray <<<"$(list <<<"$all")"; then lock=locks/dev-ray.txt; fi
 [ -f "$lock" ] || { echo "setup: $lock is missing (bash scripts/lock.sh writes it)" >&2; exit 1; }
-want=$(cat pyproject.toml "$lock" | sha256sum | cut -d' ' -f1)
+want=$(cat pyproject.toml locks/pip.txt "$lock" | sha256sum | cut -d' ' -f1)
 missing=$(comm -23 <(echo "$asked") <(list <<<"$have_extras"))
 if [ "$have" != "$want" ] || [ -n "$missing" ]; then
   echo "setup: installing multiadvisor[$all] into .venv from $lock" >&2
-  # The lock pins setuptools and wheel too: the editable install builds without fetching anything unpinned.
+  # pip first (the venv's own varies), then the lock; it pins setuptools and wheel too, so the
+  # editable install builds without fetching anything unpinned.
+  .venv/bin/python -m pip install --quiet --require-hashes -r locks/pip.txt
   .venv/bin/python -m pip install --quiet --require-hashes -r "$lock"
   .venv/bin/python -m pip install --quiet --no-deps --no-build-isolation -e .
   printf '%s\n%s\n' "$want" "$all" > "$stamp"

@@ -93,6 +93,8 @@ def test_the_locks_cover_every_extra_and_share_their_versions():
     assert "ray" in full and "ray" not in dev
     assert {name: full.get(name, (None,))[0] for name in dev} == {name: pin[0] for name, pin in dev.items()}
     assert "torch" not in full  # no extra asks for it: the locks stay free of its several-GB builds
+    _, pip = parse_lock((ROOT / "locks" / "pip.txt").read_text())  # what setup.sh installs first
+    assert list(pip) == ["pip"] and pip["pip"][1] >= 1
 
 
 def test_the_check_sees_a_changed_pyproject(tmp_path):
