@@ -1,6 +1,7 @@
 """The Ray executor on a local Ray cluster (num_cpus=2): the local executor's episode rows,
-whatever the batch size; a worker killed mid-study; a run failing for its own reason; the
-command line; the message without Ray."""
+whatever the batch size and the CPUs a task asks for; a task runs on as many XLA devices as
+it asks for CPUs; a worker killed mid-study; a run failing for its own reason; the command
+line; the message without Ray."""
 
 import importlib.util
 import os
@@ -69,6 +70,25 @@ def test_ray_gives_the_local_rows_whatever_the_batch_size(reference, ray_executo
     with ResultsStore.open_existing(db) as store:
         recorded = {provenance.numerics(store.provenances()[r["provenance_id"]]) for r in store.runs()}
     assert recorded == {provenance.numerics(ray_executor.provenance())} == {provenance.numerics(provenance.current())}
+
+
+@needs_ray
+@pytest.mark.parametrize("cpus", [1, 2])
+def test_a_task_runs_on_as_many_devices_as_it_asks_for_cpus(reference, ray_executor, cpus, tmp_path):
+    from multiadvisor.experiments.ray_executor import RayExecutor
+    from multiadvisor.experiments.store import ResultsStore
+
+    executor = RayExecutor(num_cpus=cpus)  # in the fixture's session (2 CPUs)
+    db = tmp_path / "pool.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False, executor=executor) as runner:
+        runner.run_pool()  # one task of 6 agents: on 2 devices, 3 each
+    with ResultsStore.open_existing(db) as store:
+        counts = {store.provenances()[r["provenance_id"]]["device_count"] for r in store.runs()}
+    assert counts == {cpus}
+    assert executor.provenance()["device_count"] == cpus
+    pool = [row for row in _episode_rows(reference) if row[0] == "pool"]
+    assert len(pool) == SMOKE.pool_size * SMOKE.pool_episodes
+    assert _episode_rows(db) == pool  # the device split changes no tabular number
 
 
 @needs_ray
@@ -194,11 +214,19 @@ def test_without_ray_the_message_says_how_to_install(monkeypatch, tmp_path, caps
 def test_ray_options_are_checked(monkeypatch):
     from multiadvisor.experiments.executors import make_executor
 
+    from multiadvisor.experiments.ray_executor import RayExecutor
+
     with pytest.raises(ValueError, match="--executor ray"):
         make_executor("local", max_retries=2)
+    for bad in (0, 0.5, 1.5, -2, float("nan"), float("inf"), "two"):  # checked before Ray is needed
+        with pytest.raises(ValueError, match=r"--num-cpus must be a whole number, 1 or more"):
+            RayExecutor(num_cpus=bad)
+    monkeypatch.setenv("MULTIADVISOR_DEVICES", "4")
+    with pytest.raises(ValueError, match=r"MULTIADVISOR_DEVICES=4 .* more devices than the 2 CPU\(s\)"):
+        RayExecutor(num_cpus=2)
+    monkeypatch.delenv("MULTIADVISOR_DEVICES")
     if importlib.util.find_spec("ray") is None:
         return
-    from multiadvisor.experiments.ray_executor import RayExecutor
 
     with pytest.raises(ValueError, match="--max-retries"):
         RayExecutor(max_retries=-1)
@@ -219,12 +247,54 @@ def test_worker_env_forwards_jax_settings(monkeypatch):
     monkeypatch.setattr(_xla, "_APPLIED", {"user": "--xla_dump_to=/tmp/dump", "ours": ours})
     monkeypatch.setenv("XLA_FLAGS", ours)
     assert worker_env()["JAX_PLATFORMS"] == "cpu"
-    assert worker_env()["MULTIADVISOR_DEVICES"] == "1"
-    assert worker_env()["XLA_FLAGS"] == "--xla_dump_to=/tmp/dump"
+    assert worker_env(cpus=2)["MULTIADVISOR_DEVICES"] == "1"  # fewer devices than CPUs: the user's choice
+    assert worker_env()["XLA_FLAGS"] == "--xla_dump_to=/tmp/dump --xla_force_host_platform_device_count=1"
     assert worker_env()["MULTIADVISOR_USE_ALL_CORES"] == "1"
     monkeypatch.setattr(_xla, "_APPLIED", {"user": None, "ours": ours})
-    assert "XLA_FLAGS" not in worker_env()
+    assert worker_env(cpus=3)["XLA_FLAGS"] == "--xla_force_host_platform_device_count=3"
     monkeypatch.setattr(_xla, "_APPLIED", {})  # a driver that never opted in: its flags are the user's
     monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/elsewhere")
-    assert worker_env()["XLA_FLAGS"] == "--xla_dump_to=/elsewhere"
+    assert worker_env()["XLA_FLAGS"] == "--xla_dump_to=/elsewhere --xla_force_host_platform_device_count=1"
     assert "JAX_PLATFORMS" not in worker_env(gpus=True)  # GPU tasks pick their own platform
+
+
+def test_worker_env_gives_a_task_one_device_per_cpu(monkeypatch):
+    from multiadvisor.experiments.ray_executor import worker_env
+
+    from multiadvisor import _xla
+
+    monkeypatch.setattr(_xla, "_APPLIED", {})
+    for name in ("XLA_FLAGS", "MULTIADVISOR_DEVICES", "MULTIADVISOR_KEEP_XLA_FLAGS"):
+        monkeypatch.delenv(name, raising=False)
+    for cpus in (1, 2, 5):
+        env = worker_env(cpus=cpus)
+        assert env["XLA_FLAGS"] == f"--xla_force_host_platform_device_count={cpus}"
+        assert env["MULTIADVISOR_DEVICES"] == str(cpus)
+    gpu = worker_env(gpus=True, cpus=2)  # the batch goes to the task's GPUs
+    assert "MULTIADVISOR_DEVICES" not in gpu
+    # a device count the user set is kept: a task uses at most its CPUs' worth of it, and
+    # a count below them is an error here rather than in every worker
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=8")
+    assert worker_env(cpus=2)["MULTIADVISOR_DEVICES"] == "2"
+    assert worker_env(cpus=2)["XLA_FLAGS"] == "--xla_force_host_platform_device_count=8"
+    monkeypatch.setenv("MULTIADVISOR_DEVICES", "4")
+    with pytest.raises(ValueError, match="pass --num-cpus 4 or lower MULTIADVISOR_DEVICES"):
+        worker_env(cpus=2)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    with pytest.raises(ValueError, match="the workers' XLA_FLAGS make 2 CPU device"):
+        worker_env(cpus=4)
+    monkeypatch.delenv("MULTIADVISOR_DEVICES")
+    # MULTIADVISOR_KEEP_XLA_FLAGS=1: the user's flags as they are (one device without a count)
+    monkeypatch.setenv("MULTIADVISOR_KEEP_XLA_FLAGS", "1")
+    monkeypatch.delenv("XLA_FLAGS")
+    env = worker_env(cpus=2)
+    assert "XLA_FLAGS" not in env and env["MULTIADVISOR_DEVICES"] == "1"
+
+
+def test_study_command_refuses_a_bad_num_cpus(tmp_path, capsys):
+    db = tmp_path / "nothing.sqlite"
+    code = main(["study", "fig3", "--profile", "smoke", "--executor", "ray", "--num-cpus", "0.5", "--db", str(db),
+                 "--no-progress"])
+    assert code == 2
+    assert "--num-cpus must be a whole number, 1 or more" in capsys.readouterr().err
+    assert not db.exists()

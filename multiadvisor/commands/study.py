@@ -48,7 +48,8 @@ class Args:
     max_retries: int | None = None
     """With --executor ray: how often Ray retries a task whose worker died (default 3)."""
     num_cpus: float | None = None
-    """With --executor ray: CPUs per task (default 1)."""
+    """With --executor ray: CPUs per task, a whole number (default 1); a task splits its batch
+    over as many XLA CPU devices."""
     num_gpus: float | None = None
     """With --executor ray: GPUs per task (for the neural backend on a GPU cluster)."""
     batch_size: int | None = None

@@ -3,7 +3,9 @@
 ``pip install 'multiadvisor[ray]'``; the study command uses it with ``--executor ray``.
 
 - Each ``BatchJob`` becomes one task (``run_batch``) that asks for ``num_cpus`` CPUs and, for
-  the neural backend on GPU nodes, ``num_gpus`` GPUs. The job's advice tables go through
+  the neural backend on GPU nodes, ``num_gpus`` GPUs. A CPU task splits its batch over as
+  many XLA CPU devices as it asks for CPUs (``worker_env``), so Ray's accounting of a node's
+  cores holds: no more tasks' devices than cores. The job's advice tables go through
   Ray's object store (``ray.put``); the rest of the job (specs, config) is small and travels
   with the task. The family is pickled once and unpickled once per worker process, so a
   worker compiles each batch shape once, not once per task.
@@ -15,7 +17,8 @@
   error, so its runs are recorded as failed, never lost.
 - The driver's JAX settings (``JAX_PLATFORMS``, ``XLA_FLAGS``, ...) reach the workers through
   the tasks' ``runtime_env``, so every worker computes what the local executor would: the
-  same episode rows, bit for bit on the tabular backend.
+  same episode rows, bit for bit on the tabular backend (whose numbers do not depend on the
+  device split).
 """
 
 from __future__ import annotations
@@ -23,13 +26,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import logging
+import math
 import os
+import shlex
 import warnings
 from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from .._xla import OPT_IN_ENV, user_xla_flags
+from .._xla import DEVICE_COUNT_FLAG, OPT_IN_ENV, user_xla_flags
 from .executors import BatchJob, BatchOutcome, ProgressFn, run_job
 
 INSTALL_HINT = "--executor ray needs Ray: pip install 'multiadvisor[ray]'"
@@ -63,24 +68,25 @@ class RayExecutor:
     None: ``$RAY_ADDRESS`` if set, otherwise a cluster started on this machine (its size and
     any other ``ray.init`` argument from ``init_options``, e.g. ``{"num_cpus": 2}``). When
     Ray is already initialised in this process, its session is used as it is.
-    ``num_cpus`` and ``num_gpus`` are what each task asks for; ``max_retries``: how often Ray
+    ``num_cpus`` and ``num_gpus`` are what each task asks for (``num_cpus``: a whole number,
+    the XLA CPU devices a CPU task splits its batch over); ``max_retries``: how often Ray
     reruns a task whose worker died. ``close()`` shuts Ray down only if this object
     started it.
     """
 
     name = "ray"
 
-    def __init__(self, address: str | None = None, num_cpus: float = 1.0, num_gpus: float = 0.0,
+    def __init__(self, address: str | None = None, num_cpus: int = 1, num_gpus: float = 0.0,
                  max_retries: int = 3, init_options: dict | None = None):
-        if not float(num_cpus) > 0:
-            raise ValueError(f"--executor ray: CPUs per task must be positive, got {num_cpus}")
+        cpus = task_cpus(num_cpus)
         if not float(num_gpus) >= 0:
             raise ValueError(f"--num-gpus must be 0 or more, got {num_gpus}")
         if int(max_retries) != max_retries or max_retries < 0:
             raise ValueError(f"--max-retries must be a whole number, 0 or more; got {max_retries}")
+        env = worker_env(gpus=float(num_gpus) > 0, cpus=cpus)  # checked before Ray starts
         ray = _import_ray()
         self._ray = ray
-        self.num_cpus = float(num_cpus)
+        self.num_cpus = cpus
         self.num_gpus = float(num_gpus)
         self.max_retries = int(max_retries)
         self._started = False
@@ -91,9 +97,7 @@ class RayExecutor:
                                    "retry_exceptions": False}
         if self.num_gpus:
             options["num_gpus"] = self.num_gpus
-        env = worker_env(gpus=self.num_gpus > 0)
-        if env:
-            options["runtime_env"] = {"env_vars": env}
+        options["runtime_env"] = {"env_vars": env}
         self._task = ray.remote(run_batch).options(**options)
         self._probe = ray.remote(worker_provenance).options(**options)
         self._provenance: dict | None = None
@@ -210,21 +214,74 @@ def worker_provenance() -> dict:
 # -- helpers -------------------------------------------------------------------------------
 
 
-def worker_env(gpus: bool = False) -> dict[str, str]:
-    """The driver's settings that workers must share (JAX_PLATFORMS not for GPU tasks: the
-    driver may well be a CPU machine)."""
+def task_cpus(num_cpus) -> int:
+    """``--num-cpus`` checked: a whole number of CPUs, 1 or more (each is one XLA CPU device
+    of the task's batch, and a device is not divisible)."""
+    try:
+        value = float(num_cpus)
+    except (TypeError, ValueError):
+        value = math.nan
+    if not (math.isfinite(value) and value >= 1 and value == int(value)):
+        raise ValueError(f"--num-cpus must be a whole number, 1 or more (a Ray task splits its batch over one "
+                         f"XLA CPU device per CPU it asks for); got {num_cpus!r}")
+    return int(value)
+
+
+def host_device_count(flags: str) -> int | None:
+    """The CPU device count that ``flags`` (XLA_FLAGS) set, None if they set none (the last
+    one wins, as in XLA)."""
+    try:
+        tokens = shlex.split(flags)
+    except ValueError:  # unbalanced quotes: XLA splits on blanks
+        tokens = flags.split()
+    count = None
+    for token in tokens:
+        name, _, value = token.partition("=")
+        if name + "=" == DEVICE_COUNT_FLAG:
+            try:
+                count = int(value)
+            except ValueError:
+                raise ValueError(f"XLA_FLAGS: {token!r} is not a device count") from None
+    return count
+
+
+def worker_env(gpus: bool = False, cpus: int = 1) -> dict[str, str]:
+    """The environment of the workers of tasks asking for ``cpus`` CPUs: the driver's settings
+    that they must share (JAX_PLATFORMS not for GPU tasks: the driver may well be a CPU
+    machine), and ``cpus`` XLA CPU devices, over which a CPU task splits its batch
+    (``MULTIADVISOR_DEVICES``). ValueError where the driver's settings would make a task use
+    more devices than the CPUs it asks for, or more than its worker has."""
     env = {name: os.environ[name] for name in FORWARDED_ENV if name in os.environ}
-    # The user's XLA flags, not the driver's device count: each worker opts in at import
-    # (MULTIADVISOR_USE_ALL_CORES) and makes one device per core of its own machine
-    # (multiadvisor._xla), whether or not the driver opted in.
-    user_flags = user_xla_flags()
-    if user_flags is None:
-        env.pop("XLA_FLAGS", None)
+    # The user's XLA flags, not the driver's device count (one per core of the driver's
+    # machine): a worker gets one device per CPU of its task.
+    flags = user_xla_flags() or ""
+    keep = os.environ.get("MULTIADVISOR_KEEP_XLA_FLAGS") == "1"
+    count = host_device_count(flags)
+    if count is None and not keep:
+        flags = f"{flags} {DEVICE_COUNT_FLAG}{cpus}".strip()
+        count = cpus
+    if flags:
+        env["XLA_FLAGS"] = flags
     else:
-        env["XLA_FLAGS"] = user_flags
-    env[OPT_IN_ENV] = "1"
-    if gpus:
+        env.pop("XLA_FLAGS", None)
+    env[OPT_IN_ENV] = "1"  # and the rest of the package's settings (multiadvisor._xla)
+    if gpus:  # the batch goes to the task's GPUs, whatever its CPUs
         env.pop("JAX_PLATFORMS", None)
+        return env
+    available = 1 if count is None else count
+    if "MULTIADVISOR_DEVICES" in os.environ:
+        devices = env["MULTIADVISOR_DEVICES"]
+        if not devices.isdigit() or int(devices) < 1:
+            raise ValueError(f"MULTIADVISOR_DEVICES must be a positive integer, got {devices!r}")
+        if int(devices) > cpus:
+            raise ValueError(f"MULTIADVISOR_DEVICES={devices} would split each Ray task's batch over more "
+                             f"devices than the {cpus} CPU(s) it asks for: pass --num-cpus {devices} or "
+                             "lower MULTIADVISOR_DEVICES")
+        if int(devices) > available:
+            raise ValueError(f"MULTIADVISOR_DEVICES={devices}, but the workers' XLA_FLAGS make {available} "
+                             "CPU device(s)")
+    else:
+        env["MULTIADVISOR_DEVICES"] = str(min(cpus, available))
     return env
 
 
