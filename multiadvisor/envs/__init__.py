@@ -1,9 +1,12 @@
-"""The task family: Five Rooms with moving doors (docs/design.md section 2).
+"""The grid worlds: Five Rooms with moving doors (docs/design.md section 2) and Offices.
 
-``five_rooms`` is the pure-JAX functional core, ``paths`` the shortest-path helpers,
-``five_rooms_gym`` the Gymnasium class and ``render`` the pictures; ``grid`` and ``grid_gym``
-hold the grid mechanics it shares with Offices (``offices*``). Importing this package
-registers the Gymnasium id ``multiadvisor/FiveRooms-v0`` (done in ``multiadvisor/__init__``).
+``five_rooms`` is Five Rooms' pure-JAX functional core, ``paths`` its shortest paths,
+``five_rooms_gym`` its Gymnasium class and ``render`` its pictures; ``offices``,
+``offices_gym`` and ``offices_render`` are Offices' (its shortest paths in ``offices``);
+``grid`` and ``grid_gym`` hold the mechanics both share. The task families built on them
+are in ``multiadvisor.families``. This package exports Five Rooms' names; the Gymnasium ids
+``multiadvisor/FiveRooms-v0`` and ``multiadvisor/Offices-v0`` are registered by importing
+``multiadvisor`` (its ``__init__``), which importing this package does first.
 """
 
 from multiadvisor.envs.five_rooms import (

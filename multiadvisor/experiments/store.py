@@ -1,4 +1,6 @@
-"""The results store: one SQLite file holding studies, runs, per-episode logs and agent checkpoints.
+"""The results store: one SQLite file holding studies, runs, per-episode logs, provenance,
+advisor entropy and where each trained agent's checkpoint lies (the ``.npz`` files
+themselves are beside it, written by the runner).
 
 The schema is documented in ``docs/results-store.md``. Design points:
 
@@ -421,7 +423,7 @@ class ResultsStore:
         agent_path: str | Path | None = None,
         provenance: Mapping[str, Any] | None = None,
     ) -> int:
-        """Write one run, its episode rows and (optionally) its agent checkpoint row in one
+        """Write one run, its episode rows and (optionally) the path of its agent checkpoint in one
         transaction, returning the run id. ``run`` holds the columns of ``runs`` (see the docs);
         ``episodes`` maps each of EPISODE_FIELDS to a 1-D array, one entry per episode
         (``correction_fallbacks`` may be left out: zeros). ``provenance`` holds the
@@ -586,7 +588,7 @@ class ResultsStore:
         return [dict(r) for r in self._conn.execute("SELECT * FROM advisor_entropy ORDER BY run_id")]
 
     def agents(self, study_id: int | None = None, family: str | None = None) -> list[dict[str, Any]]:
-        """Agent checkpoints (run_id, path, doors_i, doors_j, family) of done runs, by run id."""
+        """Where the agent checkpoints of done runs lie (run_id, path, doors_i, doors_j, family), by run id."""
         clauses, params = ["r.status = 'done'"], []
         if study_id is not None:
             clauses.append("r.study_id = ?")

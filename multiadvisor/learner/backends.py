@@ -6,15 +6,17 @@ Each approximator is a small frozen dataclass (static, so jitted code can close 
 - ``apply(params, obs) -> (B, A)``: Q-values for a critic, probabilities for an actor
 - ``prepare(obs, action)``: data computed once per batch and shared by every fit on it
 - ``fit(params, opt_state, obs, action, targets, active, prepared) -> (params, opt_state)``:
-  move the function toward ``targets`` (B, A) on the batch; ``action`` (B,) says which
-  entry of each row Eq. 1 changed (the tabular critic writes only those entries); when
-  ``active`` is False the call is an exact no-op.
+  move the function toward ``targets`` (B, A) on the batch; when ``active`` is False the
+  call is an exact no-op.
 
-The stacked tabular critic (all N_c tables as one, ``TabularCritic.stacked``) has, in place of
-``fit``, ``entries(params, obs, action)`` (Q(s, a) of each batch entry) and
-``fit_entries(params, opt_state, targets, current, active, prepared)`` (Eq. 1's target of
-the taken action only), so the critics' update reads and writes single entries
-(``bdpi.update_critics``).
+The tables differ where one operation over all N_c critics, or over their N_c batches, is
+faster (``bdpi``). The tabular critic is used only stacked (all N_c tables as one,
+``TabularCritic.stacked``), which has, in place of ``fit``, ``entries(params, obs, action)``
+(Q(s, a) of each batch entry) and ``fit_entries(params, opt_state, targets, current,
+active, prepared)`` (Eq. 1's target of the taken action only), so the critics' update
+reads and writes single entries (``bdpi.update_critics``). The tabular actor has, in place
+of ``prepare``, ``prepare_stacked(obs)`` for the N_c batches at once
+(``bdpi.update_actor``).
 
 Observations are either indices (``Discrete`` spaces: one-hot inputs, computed as row
 lookups) or float vectors (1-D ``Box`` spaces, neural backend only).
@@ -34,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from . import adam, equations
+from . import adam
 from .flat import gather_rows, scatter_add_rows
 
 
@@ -62,7 +64,8 @@ def _write_mean(flat_table: jax.Array, keys: jax.Array, values: jax.Array, weigh
 
 @dataclasses.dataclass(frozen=True)
 class TabularCritic:
-    """Q(s, .) as a (num_states, num_actions) table with tiny random initial values."""
+    """Q(s, .) as a (num_states, num_actions) table with tiny random initial values; the
+    critics' update uses it stacked (``stacked``)."""
 
     num_states: int
     num_actions: int
@@ -76,17 +79,6 @@ class TabularCritic:
 
     def apply(self, params, obs):
         return gather_rows(params, obs)
-
-    def prepare(self, obs, action):
-        """Per-batch data shared by the N_t fits on one batch: entry keys and duplicate weights."""
-        keys = obs * self.num_actions + action
-        return keys, duplicate_weights(keys, self.num_states * self.num_actions)
-
-    def fit(self, params, opt_state, obs, action, targets, active, prepared):
-        keys, weights = prepared
-        entry = equations.pick_actions(targets, action)
-        flat = _write_mean(params.reshape(-1), keys, entry, weights, active)
-        return flat.reshape(params.shape), opt_state
 
     def stacked(self, num_critics: int) -> "StackedTabularCritic":
         return StackedTabularCritic(self, num_critics)
@@ -110,6 +102,7 @@ class StackedTabularCritic:
         return gather_rows(params.reshape(-1, self.single.num_actions), self._rows(obs))
 
     def prepare(self, obs, action):
+        """Per-batch data shared by the N_t fits on the N_c batches: entry keys and duplicate weights."""
         keys = (self._rows(obs) * self.single.num_actions + action).reshape(-1)
         return keys, duplicate_weights(keys, self.num_critics * self.single.num_states * self.single.num_actions)
 
@@ -143,12 +136,9 @@ class TabularActor:
     def apply(self, params, obs):
         return gather_rows(params, obs)
 
-    def prepare(self, obs, action):
-        del action
-        return duplicate_weights(obs, self.num_states)
-
     def prepare_stacked(self, obs):
-        """``prepare`` for N_c batches at once, obs (N_c, B): one count table of N_c S rows."""
+        """The duplicate weights of N_c batches at once, obs (N_c, B), for their N_c fits:
+        one count table of N_c S rows."""
         rows = _stacked_rows(obs, self.num_states).reshape(-1)
         return duplicate_weights(rows, obs.shape[0] * self.num_states).reshape(obs.shape)
 

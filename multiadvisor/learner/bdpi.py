@@ -63,51 +63,56 @@ def init_agent(learner: Learner, key: jax.Array) -> AgentState:
 
 
 def update_critics(learner: Learner, critics: CriticState, batches: Transitions, active) -> CriticState:
-    """N_t Clipped-DQN iterations (Eq. 1) for every critic on its own batch: vmapped over
-    the critics, or, for an approximator that can treat all critics as one (``stacked``:
-    the tabular one), on the stacked critics directly.
+    """N_t Clipped-DQN iterations (Eq. 1) for every critic on its own batch.
 
-    An approximator with ``entries``/``fit_entries`` (the tables) reads and writes only the
-    entries Eq. 1 needs: Q^A(s, a), and in the last iteration Q^B(s', argmax Q^A(s', .)),
-    not whole rows; the others fit full target rows (the current values for the actions not
+    Tables (a critic with ``stacked``): all critics as one stacked table, and only the
+    entries Eq. 1 needs are read and written (``_update_stacked_tables``). Networks: vmapped
+    over the critics, each fitting full target rows (the current values for the actions not
     taken, docs/design.md section 3)."""
     cfg, critic = learner.config, learner.critic
-    stacked = hasattr(critic, "stacked")
-    if stacked:
-        critic = critic.stacked(cfg.num_critics)
-    entrywise = hasattr(critic, "fit_entries")
+    if hasattr(critic, "stacked"):
+        return _update_stacked_tables(cfg, critic.stacked(cfg.num_critics), critics, batches, active)
 
     def one_critic(q_a, q_b, opt_a, opt_b, batch):
         prepared = critic.prepare(batch.obs, batch.action)
         b_next = None
-        for iteration in range(cfg.critic_iterations):  # unrolled at trace time: the swap is free
+        for _ in range(cfg.critic_iterations):  # unrolled at trace time: the swap is free
             q_a, q_b, opt_a, opt_b = q_b, q_a, opt_b, opt_a
             # This Q^A is the previous iteration's Q^B, which that iteration did not fit:
             # its values at s' are the ones computed there (same numbers, one lookup less).
             a_next = critic.apply(q_a, batch.next_obs) if b_next is None else b_next
-            if entrywise:
-                best = equations.argmax_actions(a_next)
-                if iteration == cfg.critic_iterations - 1:  # no next iteration needs Q^B(s', .)
-                    b_best = critic.entries(q_b, batch.next_obs, best)
-                else:
-                    b_next = critic.apply(q_b, batch.next_obs)
-                    b_best = equations.pick_actions(b_next, best)
-                next_value = equations.clipped_value(equations.pick_actions(a_next, best), b_best, batch.terminated)
-                q_sa = critic.entries(q_a, batch.obs, batch.action)
-                target = equations.critic_target(q_sa, batch.reward, next_value, cfg.critic_lr, cfg.discount)
-                q_a, opt_a = critic.fit_entries(q_a, opt_a, target, q_sa, active, prepared)
-            else:
-                b_next = critic.apply(q_b, batch.next_obs)
-                q_a_s = critic.apply(q_a, batch.obs)
-                targets = equations.critic_target_rows(
-                    q_a_s, batch.action, batch.reward, a_next, b_next, batch.terminated, cfg.critic_lr, cfg.discount
-                )
-                q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared)
+            b_next = critic.apply(q_b, batch.next_obs)
+            q_a_s = critic.apply(q_a, batch.obs)
+            targets = equations.critic_target_rows(
+                q_a_s, batch.action, batch.reward, a_next, b_next, batch.terminated, cfg.critic_lr, cfg.discount
+            )
+            q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared)
         return CriticState(q_a, q_b, opt_a, opt_b)
 
-    if stacked:
-        return one_critic(critics.q_a, critics.q_b, critics.opt_a, critics.opt_b, batches)
     return jax.vmap(one_critic)(critics.q_a, critics.q_b, critics.opt_a, critics.opt_b, batches)
+
+
+def _update_stacked_tables(cfg: BDPIConfig, critic, critics: CriticState, batch: Transitions, active) -> CriticState:
+    """``update_critics`` for the N_c tables as one (``StackedTabularCritic``), entry by entry:
+    Q^A(s, a), and in the last iteration Q^B(s', argmax Q^A(s', .)), not whole rows."""
+    q_a, q_b, opt_a, opt_b = critics
+    prepared = critic.prepare(batch.obs, batch.action)
+    b_next = None
+    for iteration in range(cfg.critic_iterations):  # unrolled at trace time: the swap is free
+        q_a, q_b, opt_a, opt_b = q_b, q_a, opt_b, opt_a
+        # Q^A(s', .) as in update_critics: the previous iteration's Q^B(s', .) when it has one
+        a_next = critic.apply(q_a, batch.next_obs) if b_next is None else b_next
+        best = equations.argmax_actions(a_next)
+        if iteration == cfg.critic_iterations - 1:  # no next iteration needs Q^B(s', .)
+            b_best = critic.entries(q_b, batch.next_obs, best)
+        else:
+            b_next = critic.apply(q_b, batch.next_obs)
+            b_best = equations.pick_actions(b_next, best)
+        next_value = equations.clipped_value(equations.pick_actions(a_next, best), b_best, batch.terminated)
+        q_sa = critic.entries(q_a, batch.obs, batch.action)
+        target = equations.critic_target(q_sa, batch.reward, next_value, cfg.critic_lr, cfg.discount)
+        q_a, opt_a = critic.fit_entries(q_a, opt_a, target, q_sa, active, prepared)
+    return CriticState(q_a, q_b, opt_a, opt_b)
 
 
 def update_actor(

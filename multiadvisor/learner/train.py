@@ -1,7 +1,8 @@
 """The fused training loop: environment, acting with advice (Eq. 4) and learning, in JAX.
 
-``make_trainer(config, env, num_episodes)`` builds a ``Trainer`` whose ``train(key,
-env_params, advice_table)`` is pure: the whole run is a ``lax.while_loop`` over chunks of
+``make_trainer(config, num_episodes, env=None, correction=True, chunk_steps=500)`` builds a
+``Trainer`` (for Five Rooms when ``env`` is None) whose ``train(key, env_params,
+advice_table)`` is pure: the whole run is a ``lax.while_loop`` over chunks of
 ``lax.scan`` steps, so ``jax.vmap(trainer.train)`` trains many agents (different keys, door
 configurations and advice tables) in one compiled call. Drivers that want progress bars
 call ``init``/``run_chunk``/``finished``/``result`` themselves; both paths run the same steps.
