@@ -47,7 +47,7 @@ def run(args: Args) -> int:
     table = entropy.entropy_table(groups)
     print(table)
     if args.out is not None:
-        section = entropy.entropy_section(args.db, args.out)
+        section = entropy.entropy_section(groups, args.out)
         (args.out / "entropy.md").write_text(section)
         print(f"wrote {args.out / 'entropy.md'} and {args.out / 'advisor_entropy.png'}")
     return 0

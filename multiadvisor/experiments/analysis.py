@@ -18,7 +18,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from multiadvisor.experiments import rho_map, stats
+from multiadvisor.experiments import entropy, rho_map, stats
 from multiadvisor.experiments.claims import (
     CLAIMS,
     NOT_RUN,
@@ -81,6 +81,7 @@ def analyse(
     with ResultsStore.open_existing(store_path) as store:  # refuses a missing or foreign file first
         loaded, unknown = _load(store, studies)
         provenance = provenance_summary(store, [s.row for s in loaded])
+    advisor_entropy = entropy.groups_data(entropy.load_groups([store_path]))
     boot = dict(n_boot=n_boot, ci=ci, seed=seed)
     summaries = [_study_summary(s, boot, optimal_return, worst_return, smoothing) for s in loaded]
     maps = [rho_map.analyse(s, boot) for s in loaded if rho_map.is_map_study(s.row.get("definition_json") or {})]
@@ -108,6 +109,7 @@ def analyse(
         "families": sorted({s.row["family"] for s in loaded}),
         "studies": summaries,
         "claims": claims,
+        "advisor_entropy": advisor_entropy,
         "maps": maps,
     }
 

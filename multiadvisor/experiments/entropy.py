@@ -239,9 +239,17 @@ def plot_entropy_cdf(groups: Sequence[_Group], path: str | pathlib.Path) -> path
     return path
 
 
-def entropy_section(stores: Sequence[str | pathlib.Path], out: str | pathlib.Path) -> str:
-    """The report's markdown section (and ``out/advisor_entropy.png``); "" when no store holds rows."""
-    groups = load_groups(stores)
+def groups_data(groups: Sequence[_Group]) -> list[dict]:
+    """The groups as plain data (the report's ``advisor_entropy``: each advisor's stored row)."""
+    return [{"label": g.label, "advisors": [a.as_row() for a in g.advisors]} for g in groups]
+
+
+def groups_from_data(data: Sequence[dict]) -> list[_Group]:
+    return [_Group(g["label"], [AdvisorEntropy.from_row(row) for row in g["advisors"]]) for g in data]
+
+
+def entropy_section(groups: Sequence[_Group], out: str | pathlib.Path) -> str:
+    """The report's markdown section (and ``out/advisor_entropy.png``); "" without advisors."""
     if not groups:
         return ""
     figure = plot_entropy_cdf(groups, pathlib.Path(out) / "advisor_entropy.png")

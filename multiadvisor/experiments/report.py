@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from multiadvisor.experiments import figures, provenance, rho_map_render
+from multiadvisor.experiments import entropy, figures, provenance, rho_map_render
 from multiadvisor.experiments.analysis import analyse
 from multiadvisor.experiments.claims import NOT_RUN
 
@@ -42,9 +42,7 @@ def write_report(
         rho_map_render.draw(rho_map, out)
     (out / "report.json").write_text(to_json(data))
     path = out / "report.md"
-    from .entropy import entropy_section
-
-    path.write_text(markdown(data, out) + entropy_section([store_path], out))
+    path.write_text(markdown(data, out))
     return path
 
 
@@ -198,6 +196,9 @@ def markdown(data: dict, out: Path) -> str:
                 lines += ["Figures: see the first claim on this study.", ""]
         lines += _over_map_lines(claim)
 
+    # the advisors' floors decide rho = 1.0: next to the claims (docs/advisors.md)
+    section = entropy.entropy_section(entropy.groups_from_data(data.get("advisor_entropy", [])), out)
+    lines += [section] if section else []
     for rho_map in data["maps"]:
         lines += rho_map_render.markdown(rho_map)
     lines += _safety_section(data)
