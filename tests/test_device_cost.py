@@ -1,0 +1,74 @@
+"""The device cost model (experiments/device_cost.py): the runner's batches of the paper
+profile, counted by hand from the figures' study files, and the pricing and sizing rules."""
+
+import dataclasses
+
+import pytest
+
+from multiadvisor.experiments import device_cost as dc
+from multiadvisor.experiments.definitions import FIGURES, PROFILES
+
+
+def test_balanced_widths_split_as_the_runner_does(tmp_path):
+    assert dc.balanced_widths(100, 64) == [50, 50]
+    assert dc.balanced_widths(64, 64) == [64]
+    assert dc.balanced_widths(65, 64) == [33, 32]
+    assert dc.balanced_widths(5, 64) == [5]
+    with pytest.raises(ValueError):
+        dc.balanced_widths(0, 64)
+    # the runner's own split of a pool of 100 (pool runs need no advisors, so no training)
+    from multiadvisor.experiments.runner import StudyRunner
+
+    profile = dataclasses.replace(PROFILES["paper"], name="widths")
+    with StudyRunner(tmp_path / "s.sqlite", profile) as runner:
+        jobs = runner._jobs(runner.plan_pool())
+    assert [len(job.specs) for job in jobs] == dc.balanced_widths(100, 64)
+
+
+def test_paper_batches_hold_every_run_of_the_paper_profile():
+    batches = dc.paper_batches("paper")
+    runs = {}
+    for b in batches:
+        runs[b.study] = runs.get(b.study, 0) + b.width
+        assert b.episodes == 60 and b.width <= 64
+    # by hand: the pool, each figure's curves at their paper run counts, the growing pool
+    # (5 from scratch, then 25 stages of one agent per rho in (1.0, 0.8))
+    assert runs["pool"] == 100
+    for study in ("fig3", "fig5", "fig7", "fig9"):
+        assert runs[study] == sum(c.paper_runs for c in FIGURES[study])
+    assert runs["fig5"] == 6 * 20
+    assert runs["growing"] == 5 + 25 * 2
+    growing = [b for b in batches if b.study == "growing"]
+    assert [b.width for b in growing] == [1] * 5 + [2] * 25  # stages run one after another
+    assert [b.width for b in batches if b.study == "pool"] == [50, 50]
+    assert dc.agent_steps(batches) == sum(runs.values()) * 60 * 500
+
+
+def test_step_seconds_take_the_next_wider_measurement_or_scale_linearly():
+    times = {1: 0.010, 8: 0.012, 64: 0.040}
+    assert dc.step_seconds(times, 1) == 0.010
+    assert dc.step_seconds(times, 2) == 0.012  # between 1 and 8: the time at 8
+    assert dc.step_seconds(times, 50) == 0.040
+    assert dc.step_seconds(times, 128) == pytest.approx(0.080)  # twice the widest
+    with pytest.raises(ValueError):
+        dc.step_seconds({}, 4)
+
+
+def test_wall_seconds_by_hand():
+    times = {1: 0.01, 64: 0.02}
+    batches = [dc.Batch("pool", 50, 60), dc.Batch("growing", 1, 60), dc.Batch("growing", 2, 60)]
+    # 60 episodes x 500 steps at 0.02 s, 0.01 s and (width 2: the time at 64) 0.02 s
+    assert dc.wall_seconds(batches, times) == pytest.approx(30_000 * (0.02 + 0.01 + 0.02))
+    assert dc.wall_seconds(batches, times, mean_length=100) == pytest.approx(6_000 * 0.05)
+
+
+def test_size_episodes_fits_the_budget():
+    times = {64: 0.01}
+    # two batches of 60: an episode of each costs 500 x 0.01 s = 5 s, 10 s for both
+    assert dc.size_episodes(100, times, [60, 60], margin=1.0) == 10
+    assert dc.size_episodes(100, times, [60, 60], compile_s=15, margin=1.0) == 8
+    assert dc.size_episodes(100, times, [60, 60], margin=1.25) == 8  # 12.5 s an episode
+    assert dc.size_episodes(10_000, times, [60, 60], max_episodes=60) == 60
+    assert dc.size_episodes(5, times, [60, 60]) == 0
+    with pytest.raises(ValueError):
+        dc.size_episodes(100, times, [60], margin=0.5)
