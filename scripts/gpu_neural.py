@@ -3,8 +3,8 @@
 Run by ``scripts/gpu_neural.sh`` (docs/gpu.md), in two steps:
 
 - ``run``: prints ``jax.devices()``, times the fused training loop of
-  ``BDPIConfig(backend="neural")`` (its defaults: the paper's configuration) at K = 64, 1, 8,
-  16 and 32 vmapped agents while a time budget for timings lasts (``timing.json``), then
+  ``BDPIConfig(backend="neural")`` (its defaults: the paper's configuration) at K = 64, 1, 32,
+  8 and 16 vmapped agents while a time budget for timings lasts (``timing.json``), then
   runs the built-in fig5 with a pool of ``--pool`` agents (advisor counts capped at the
   pool) and ``--runs`` runs a curve, every agent trained the most episodes that fit the time
   left at 500 steps an episode with a safety margin (``plan.json``), into
@@ -35,7 +35,9 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 STORE = "gpu-neural.sqlite"
-WIDTHS = (64, 1, 8, 16, 32)  # the study's width first (the sizing needs it), then K = 1
+# the study's width first (the sizing needs it), then those the paper profile's batches need
+# most (growing stages of 1-2 agents, fig9's batches of 20), while the timing budget lasts
+WIDTHS = (64, 1, 32, 8, 16)
 SMOKE_WIDTHS = (4, 1)
 # The smoke run's network: small enough for a CPU (the smoke profile's shape, fewer steps).
 SMOKE_CONFIG = {"num_critics": 2, "critic_iterations": 1, "gradient_steps": 1, "hidden_units": 16,
@@ -106,8 +108,8 @@ def describe_devices(allow_cpu: bool) -> dict:
 
 def time_width(config, width: int, steps: int, chunk: int) -> dict:
     """Seconds per vmapped step of ``width`` agents (each on its own door configuration,
-    uniform advice) while they learn, after a compiling call and enough steps to fill a
-    batch; and the compiling call's seconds beyond its steps' share."""
+    uniform advice) while they learn, after enough steps to fill a batch; and the seconds
+    the loop took to trace and compile."""
     import jax
     import jax.numpy as jnp
 
@@ -117,7 +119,6 @@ def time_width(config, width: int, steps: int, chunk: int) -> dict:
     family = get_family("five_rooms")
     trainer = make_trainer(config, 10_000, env=family.jax_env(), chunk_steps=chunk)  # never finishes here
     init = jax.jit(jax.vmap(trainer.init))
-    run_chunk = jax.jit(trainer.run_chunk_batch, donate_argnums=0)
     members = [(37 * k + 12) % family.num_members for k in range(width)]
     params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[family.params(m) for m in members])
     advice = jnp.broadcast_to(uniform_advice(family.num_observations, family.num_actions),
@@ -125,9 +126,9 @@ def time_width(config, width: int, steps: int, chunk: int) -> dict:
     carry = init(jnp.stack([jax.random.key(k) for k in range(width)]), params, advice)
     jax.block_until_ready(carry)
     start = time.perf_counter()
-    carry = jax.block_until_ready(run_chunk(carry))  # compiles
-    first = time.perf_counter() - start
-    for _ in range(-(-config.batch_size // chunk)):  # until the buffers hold a batch: learning runs
+    run_chunk = jax.jit(trainer.run_chunk_batch, donate_argnums=0).lower(carry).compile()
+    compile_s = time.perf_counter() - start
+    for _ in range(-(-config.batch_size // chunk) + 1):  # until the buffers hold a batch: learning runs
         carry = run_chunk(carry)
     jax.block_until_ready(carry)
     calls = max(1, -(-steps // chunk))
@@ -137,7 +138,7 @@ def time_width(config, width: int, steps: int, chunk: int) -> dict:
     jax.block_until_ready(carry)
     per_step = (time.perf_counter() - start) / (calls * chunk)
     return {"width": width, "seconds_per_step": per_step, "agent_steps_per_s": width / per_step,
-            "compile_s": max(0.0, first - chunk * per_step), "timed_steps": calls * chunk}
+            "compile_s": compile_s, "timed_steps": calls * chunk}
 
 
 def run_timings(config, widths, budget_s: float, smoke: bool) -> list[dict]:
@@ -148,7 +149,7 @@ def run_timings(config, widths, budget_s: float, smoke: bool) -> list[dict]:
         spent = time.perf_counter() - started
         if results:
             last = results[-1]
-            guess = last["compile_s"] + (steps + config.batch_size + 2 * chunk) * last["seconds_per_step"]
+            guess = last["compile_s"] + (steps + config.batch_size + 2 * chunk) * last["seconds_per_step"] * 1.2
             if spent + guess > budget_s:
                 say(f"timing: K = {width} skipped (timing budget {budget_s:.0f} s; {spent:.0f} s spent)")
                 continue

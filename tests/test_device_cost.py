@@ -72,3 +72,40 @@ def test_size_episodes_fits_the_budget():
     assert dc.size_episodes(5, times, [60, 60]) == 0
     with pytest.raises(ValueError):
         dc.size_episodes(100, times, [60], margin=0.5)
+
+
+@pytest.mark.slow
+def test_gpu_script_smoke_mode_writes_a_normal_store(tmp_path):
+    """scripts/gpu_neural.sh on the CPU (GPU_NEURAL_SMOKE=1): timings, a pool and fig5 in a
+    store the project reads, and the summary as the last line."""
+    import json
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    from multiadvisor.experiments.store import ResultsStore
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    out = tmp_path / "out"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(GPU_NEURAL_SMOKE="1", GPU_NEURAL_WORK=str(tmp_path / "work"), OUT=str(out), PYTHON=sys.executable,
+               JAX_PLATFORMS="cpu")
+    done = subprocess.run(["bash", str(root / "scripts" / "gpu_neural.sh")], env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert summary["smoke"] and summary["platform"] == "cpu"
+    assert set(summary["agent_steps_per_s"]) == {"1", "4"}
+    assert summary["paper_profile"]["runs"] == 610
+    assert summary["study"]["pool"]["runs_done"] == 6 and summary["study"]["fig5"]["runs_done"] == 6
+    assert json.loads((out / "summary.json").read_text()) == summary
+    with ResultsStore.open_existing(out / "gpu-neural.sqlite") as store:
+        studies = {s["name"]: s for s in store.studies()}
+        assert set(studies) == {"pool", "fig5"}
+        runs = store.runs(study_id=studies["fig5"]["id"])
+        assert len(runs) == 6 and {r["backend"] for r in runs} == {"neural"}
+        assert {r["status"] for r in runs} == {"done"}
+        # fig5's roles, advisor counts capped at the pool of 6
+        assert {r["curve_json"]["role"] for r in runs} == {
+            f"{n} advisor{'s' * (n > 1)}, rho={rho}" for n in (100, 4, 1) for rho in (1.0, 0.8)}
