@@ -200,7 +200,7 @@ def test_run_failing_for_its_own_reason_is_recorded_failed(ray_executor, tmp_pat
 
 
 def test_without_ray_the_message_says_how_to_install(monkeypatch, tmp_path, capsys):
-    from multiadvisor.experiments.executors import make_executor
+    from multiadvisor.experiments.executor_choice import make_executor
 
     monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
     with pytest.raises(ValueError, match=r"pip install 'multiadvisor\[ray\]'"):
@@ -212,7 +212,7 @@ def test_without_ray_the_message_says_how_to_install(monkeypatch, tmp_path, caps
 
 
 def test_ray_options_are_checked(monkeypatch):
-    from multiadvisor.experiments.executors import make_executor
+    from multiadvisor.experiments.executor_choice import make_executor
 
     from multiadvisor.experiments.ray_executor import RayExecutor
 

@@ -63,7 +63,7 @@ class Args:
 
 
 def run(args: Args) -> int:
-    from multiadvisor.experiments.executors import make_executor
+    from multiadvisor.experiments.executor_choice import make_executor
     from multiadvisor.experiments.runner import StudyRunner
 
     # bad names, a bad study file, a pool too small, a bad family, backend or executor fail

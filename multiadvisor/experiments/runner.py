@@ -227,7 +227,7 @@ def _slug(label: str) -> str:
 class StudyRunner:
     """Runs studies of one family, profile, seed and backend into one results store.
 
-    ``executor`` computes the batches (``executors.make_executor``: local by default, or
+    ``executor`` computes the batches (``executor_choice.make_executor``: local by default, or
     Ray); whatever computes them, only this object writes the store."""
 
     def __init__(self, db: str | os.PathLike, profile: str | Profile = "quick", seed: int = 0,
