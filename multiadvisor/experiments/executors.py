@@ -122,12 +122,13 @@ def make_executor(name: str = "local", **options) -> Any:
 
 
 @functools.lru_cache(maxsize=None)
-def _compiled(trainer) -> tuple[Callable, Callable, Callable]:
+def _compiled(trainer, group: int | None = None, devices: int | None = None) -> tuple[Callable, Callable, Callable]:
     import jax
 
     return (
         jax.jit(jax.vmap(trainer.init)),
-        jax.jit(trainer.run_chunk_batch, donate_argnums=0),  # vmapped in cache-sized groups
+        # vmapped in cache-sized groups; the neural fixed shape is part of the cache key
+        jax.jit(functools.partial(trainer.run_chunk_batch, group=group, devices=devices), donate_argnums=0),
         jax.jit(jax.vmap(trainer.finished)),
     )
 
@@ -156,14 +157,27 @@ def execute_batch(family, config, specs: Sequence, advice: Sequence[np.ndarray],
     A vmapped loop computes every agent until the slowest finishes, so when half the batch
     or more has finished, the agents still learning move to a batch half the size (never
     below ``min_batch``): agents stuck at the step limit no longer drag finished ones
-    along. Agents give the same results in any batch, so this changes no number.
+    along. On the tabular backend agents give the same results in any batch, so this
+    changes no number. On the neural backend every chunk runs at the fixed shape
+    (``Trainer.run_chunk_batch``): the batch is padded to a multiple of
+    ``Trainer.batch_unit()`` (devices x group width) and shrinks only to such multiples,
+    so a run's rows do not depend on its batch-mates, on a retry alone or on a resume.
     """
     import jax
     import jax.numpy as jnp
 
+    from multiadvisor.learner.train import default_devices, default_group
+
     (episodes,), (correction,) = {s.episodes for s in specs}, {s.correction for s in specs}
     trainer = trainer_for(family, config, episodes, correction)
-    init, run_chunk, finished = _compiled(trainer)
+    if trainer.fixed_shape:  # resolved here so the compiled chunk is keyed on the shape
+        group, devices = default_group(), default_devices()
+        unit = trainer.batch_unit(group, devices)
+        batch_size = -(-max(batch_size, len(specs)) // unit) * unit
+        init, run_chunk, finished = _compiled(trainer, group, devices)
+    else:
+        unit = 1
+        init, run_chunk, finished = _compiled(trainer)
     padded = list(specs) + [specs[-1]] * (batch_size - len(specs))
     tables = list(advice) + [advice[-1]] * (batch_size - len(specs))
     keys = jnp.stack([jax.random.key(s.seed) for s in padded])
@@ -189,6 +203,7 @@ def execute_batch(family, config, specs: Sequence, advice: Sequence[np.ndarray],
         size = len(owner)
         while size // 2 >= max(min_batch, 1) and len(alive) <= size // 2:
             size //= 2
+        size = -(-size // unit) * unit  # neural: whole multiples of the fixed shape
         if size < len(owner):
             pick = np.asarray(alive + [alive[-1]] * (size - len(alive)))
             carry = jax.tree_util.tree_map(lambda x: x[pick], carry)

@@ -196,6 +196,21 @@ class Trainer:
         return carry.agent, carry.log
 
     # -- many agents ---------------------------------------------------------------------
+    @property
+    def fixed_shape(self) -> bool:
+        """Whether a batch is computed at one fixed shape (``run_chunk_batch``): on the neural
+        backend matmul roundings change with the vmap width and the device split, so an agent's
+        numbers would depend on its batch-mates; the tables' numbers do not."""
+        return self.learner.config.backend != "tabular"
+
+    def batch_unit(self, group: int | None = None, devices: int | None = None) -> int:
+        """The multiple of agents a batch is padded to: ``devices x width`` at the fixed shape
+        (neural), 1 otherwise (``None``: the defaults)."""
+        if not self.fixed_shape:
+            return 1
+        devices = default_devices() if devices is None else devices
+        return devices * fixed_width(default_group() if group is None else group)
+
     def run_chunk_batch(self, carry: Carry, group: int | None = None, devices: int | None = None) -> Carry:
         """``run_chunk`` for a batch of agents (leading axis of every leaf).
 
@@ -205,26 +220,46 @@ class Trainer:
         CPU a group's tables and buffers stay in the caches for its whole chunk, where one
         vmapped batch of 64 sweeps 25 MB every step (1.5-2.5x the agent-steps/s), and one
         device per core runs the cores' shares side by side (1.7-2.2x; docs/performance.md).
-        Splits and groups are of equal width; a batch that does not split evenly is padded
-        with copies of its last agent, computed and dropped. Agents never interact: on the
-        tabular backend the numbers are those of one vmap, bit for bit; on the neural one the
-        split and the group width change float roundings, as any other vmap width does."""
+
+        Tabular backend: splits and groups are of equal width, a batch that does not split
+        evenly is padded with copies of its last agent (computed and dropped), and a batch
+        smaller than ``devices`` uses fewer devices; the numbers are those of one vmap, bit
+        for bit. Neural backend (``fixed_shape``): the split and the vmap width change float
+        roundings, so every batch, even of one agent, is split over all ``devices`` and
+        vmapped in groups of exactly ``fixed_width(group)`` agents, padded to a multiple of
+        ``batch_unit`` with copies of its last agent; an agent's numbers then do not depend on
+        the batch it is in (one agent alone costs ``batch_unit`` agents)."""
         if devices is not None and not 1 <= devices <= jax.local_device_count():
             raise ValueError(f"devices={devices}: JAX has {jax.local_device_count()} local devices")
         size = _batch_size(carry)
         if devices is None and size > 1:
             _hint_use_all_cores()
+        if self.fixed_shape:
+            return self._run_fixed(carry, default_group() if group is None else group,
+                                   default_devices() if devices is None else devices)
         devices = min(default_devices() if devices is None else devices, size)
         if devices <= 1:
             return self._run_groups(carry, group)
-        from jax.sharding import Mesh, PartitionSpec
-
+        run = _on_devices(lambda c: self._run_groups(c, group), devices)
         share = -(-size // devices)
-        mesh = Mesh(np.array(jax.devices()[:devices]), ("agents",))
-        spec = PartitionSpec("agents")
-        run = jax.shard_map(lambda c: self._run_groups(c, group), mesh=mesh, in_specs=spec, out_specs=spec)
         out = run(_pad(carry, share * devices))
         return out if share * devices == size else jax.tree_util.tree_map(lambda x: x[:size], out)
+
+    def _run_fixed(self, carry: Carry, group: int, devices: int) -> Carry:
+        """``run_chunk_batch`` at the fixed shape: ``devices`` devices, groups of exactly
+        ``fixed_width(group)`` agents on each."""
+        size, width = _batch_size(carry), fixed_width(group)
+        total = -(-size // (devices * width)) * devices * width
+
+        def on_device(c: Carry) -> Carry:  # always lax.map over vmaps of ``width``, even for one group
+            n = _batch_size(c)
+            split = jax.tree_util.tree_map(lambda x: x.reshape(n // width, width, *x.shape[1:]), c)
+            out = jax.lax.map(jax.vmap(self.run_chunk), split)
+            return jax.tree_util.tree_map(lambda x: x.reshape(n, *x.shape[2:]), out)
+
+        run = on_device if devices == 1 else _on_devices(on_device, devices)
+        out = run(_pad(carry, total))
+        return out if total == size else jax.tree_util.tree_map(lambda x: x[:size], out)
 
     def _run_groups(self, carry: Carry, group: int | None) -> Carry:
         """``run_chunk`` for a batch on one device, vmapped in groups (``run_chunk_batch``)."""
@@ -241,13 +276,18 @@ class Trainer:
     def train_batch(self, keys: jax.Array, env_params, advice_tables: jax.Array, group: int | None = None,
                     devices: int | None = None):
         """``train`` for a batch of agents (one key, parameter set and advice table each),
-        split and grouped as in ``run_chunk_batch``; the same results as ``jax.vmap(train)``."""
+        split and grouped as in ``run_chunk_batch``: on the tabular backend the same results
+        as ``jax.vmap(train)``; on the neural one those of the fixed shape, whatever the
+        batch (padded once to a multiple of ``batch_unit``)."""
+        carry = jax.vmap(self.init)(keys, env_params, advice_tables)
+        size = _batch_size(carry)
+        unit = self.batch_unit(group, devices)
         carry = jax.lax.while_loop(
             lambda c: ~jnp.all(self.finished(c)),
             lambda c: self.run_chunk_batch(c, group, devices),
-            jax.vmap(self.init)(keys, env_params, advice_tables),
+            _pad(carry, -(-size // unit) * unit),
         )
-        return self.result(carry)
+        return jax.tree_util.tree_map(lambda x: x[:size], self.result(carry))
 
     # -- the pure whole run -------------------------------------------------------------
     def train(self, key: jax.Array, env_params, advice_table: jax.Array) -> tuple[AgentState, EpisodeLog]:
@@ -259,6 +299,15 @@ class Trainer:
 
 def _batch_size(carry: Carry) -> int:
     return jax.tree_util.tree_leaves(carry.counters)[0].shape[0]
+
+
+def _on_devices(fn: Callable, devices: int) -> Callable:
+    """``fn`` on shares of the batch split over the first ``devices`` devices (``shard_map``)."""
+    from jax.sharding import Mesh, PartitionSpec
+
+    mesh = Mesh(np.array(jax.devices()[:devices]), ("agents",))
+    spec = PartitionSpec("agents")
+    return jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec)
 
 
 def _pad(carry: Carry, size: int) -> Carry:
@@ -333,6 +382,15 @@ def default_group() -> int:
     if group is not None:
         return group
     return DEFAULT_CPU_GROUP if jax.default_backend() == "cpu" else 0
+
+
+FIXED_VMAP_WIDTH = 64  # the neural fixed shape's width where the group is 0 (one vmap: accelerators)
+
+
+def fixed_width(group: int) -> int:
+    """Agents per vmap at the neural backend's fixed shape: ``group``, or ``FIXED_VMAP_WIDTH``
+    where it is 0 (the width must not follow the batch)."""
+    return group if group > 0 else FIXED_VMAP_WIDTH
 
 
 def _group_shape(size: int, group: int) -> tuple[int, int]:
