@@ -6,8 +6,9 @@ interruption.
 Every run is planned deterministically from (study seed, study, run index), so a study that
 is run again skips the runs already recorded and runs only what is missing; a run's rows
 are committed in one transaction when its batch finishes (a SIGKILL loses at most the batch
-in flight). Agents vmapped together give the same results as each agent alone (the fused
-loop's contract), so how runs are grouped into batches never changes a result.
+in flight). How runs are grouped into batches never changes a result: tabular agents
+vmapped together give the same results as each agent alone, and neural agents are always
+computed at one fixed shape (``Trainer.run_chunk_batch``; docs/experiments.md).
 
 Design choices (docs/experiments.md):
 - the pool is drawn without replacement from the family's members (Five Rooms: the 676

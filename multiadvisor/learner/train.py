@@ -8,7 +8,8 @@ configurations and advice tables) in one compiled call. Drivers that want progre
 call ``init``/``run_chunk``/``finished``/``result`` themselves; both paths run the same steps.
 
 An agent that has finished its episodes stops changing (all its writes are dropped), so a
-batch of agents gives the same results as each agent alone.
+batch of tabular agents gives the same results as each agent alone; neural agents give the
+same results in any batch computed at the fixed shape (``Trainer.run_chunk_batch``).
 """
 
 from __future__ import annotations
