@@ -5,13 +5,16 @@ gives the same rows bit for bit (the fixed shape: ``Trainer.run_chunk_batch``)."
 
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from multiadvisor.envs import paths
+from multiadvisor.envs import five_rooms, paths
 from multiadvisor.experiments.executors import execute_batch
 from multiadvisor.experiments.runner import RunSpec
 from multiadvisor.families import get_family
 from multiadvisor.learner.config import BDPIConfig
+from multiadvisor.learner.train import make_trainer, uniform_advice
 
 # Reduced (2 critics, 1 iteration, 2 Adam steps, 16 hidden units, batch 32) with fast learning
 # rates, so that the roundings of another vmap width reach the trajectories within a few
@@ -35,9 +38,9 @@ def test_a_neural_run_alone_equals_the_run_in_a_shrinking_batch(monkeypatch):
     oracle = [0.9996 * paths.optimal_policy(d) + 0.0001 for d in doors]
 
     started = time.perf_counter()
-    _, (alone,) = execute_batch(family, CHAOTIC, [target], [target_advice], 1)  # a retry, a resume
+    (agent,), (alone,) = execute_batch(family, CHAOTIC, [target], [target_advice], 1)  # a retry, a resume
     # min_batch=1: without the fixed shape the batch would shrink 8 -> 4 -> 2 -> 1
-    _, batch = execute_batch(family, CHAOTIC, [*mates[:3], target, *mates[3:]],
+    agents, batch = execute_batch(family, CHAOTIC, [*mates[:3], target, *mates[3:]],
                              [*oracle[:3], target_advice, *oracle[3:]], 8, min_batch=1)
     print(f"alone and in a batch of 8: {time.perf_counter() - started:.1f} s")
     inside = batch[3]
@@ -45,3 +48,22 @@ def test_a_neural_run_alone_equals_the_run_in_a_shrinking_batch(monkeypatch):
     assert inside["return"].max() > -500  # the target reaches the goal: its trajectory is not all step limits
     for key in alone:
         np.testing.assert_array_equal(alone[key], inside[key], err_msg=key)
+    for a, b in zip(jax.tree_util.tree_leaves(agent), jax.tree_util.tree_leaves(agents[3])):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_train_batch_gives_a_neural_agent_the_numbers_it_has_alone(monkeypatch):
+    """``Trainer.train_batch``: an agent alone and first of three gives the same weights, bit
+    for bit (without the fixed shape its actor differs by about 1e-7 after 400 steps)."""
+    monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "2")
+    trainer = make_trainer(CHAOTIC, num_episodes=1, chunk_steps=200)
+    doors = [(12, 12), (3, 20), (20, 3)]
+    keys = jnp.stack([jax.random.key(k) for k in (5, 6, 7)])
+    params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[five_rooms.make_params(d) for d in doors])
+    advice = jnp.broadcast_to(uniform_advice(812, 4), (3, 812, 4))
+    run = jax.jit(trainer.train_batch)
+    together = run(keys, params, advice)
+    alone = run(keys[:1], jax.tree_util.tree_map(lambda x: x[:1], params), advice[:1])
+    for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(together)):
+        assert a.shape[0] == 1 and b.shape[0] == 3
+        np.testing.assert_array_equal(np.asarray(a)[0], np.asarray(b)[0])
