@@ -40,6 +40,8 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: what configure_xla_flags set and the user's flags before it, for child processes
+_INHERITED_OURS, _INHERITED_USER = "MULTIADVISOR_XLA_FLAGS_SET", "MULTIADVISOR_XLA_FLAGS_USER"
 _APPLIED: dict[str, str | None] = {}  # once configure_xla_flags ran: "user" -> XLA_FLAGS before it, "ours" -> after
 
 
@@ -81,8 +83,13 @@ def configure_xla_flags() -> bool:
     user = os.environ.get("XLA_FLAGS")
     if _APPLIED and user == _APPLIED["ours"]:
         return True
+    if user is not None and user == os.environ.get(_INHERITED_OURS):
+        # set by a parent multiadvisor process (a test worker, a subprocess): the user's
+        # flags are the parent's user's, not the parent's whole setting
+        user = os.environ.get(_INHERITED_USER) or None
     ours = with_package_flags(user or "", usable_cores())
     os.environ["XLA_FLAGS"] = ours
+    os.environ[_INHERITED_OURS], os.environ[_INHERITED_USER] = ours, user or ""
     _APPLIED.update(user=user, ours=ours)
     return True
 
