@@ -28,13 +28,12 @@ from multiadvisor.experiments.claims import (
     comparison_outcome,
     curve_label,
 )
-from multiadvisor.experiments.comparisons import compare, interval as _interval, iqm_interval as _iqm_interval, pair_runs
+from multiadvisor.experiments.comparisons import MIN_RUNS, compare, interval as _interval, iqm_interval as _iqm_interval
+from multiadvisor.experiments.comparisons import pair_runs, too_few_runs
 from multiadvisor.experiments.provenance import summary as provenance_summary
 from multiadvisor.experiments.stats import METRIC_DESCRIPTIONS, METRICS
 from multiadvisor.experiments.store import ResultsStore
 
-#: fewer runs than this in a curve and its interval says nothing: the comparison is 'not shown'
-MIN_RUNS = 2
 REPORT_FORMAT = 2
 #: thresholds of the performance profiles (normalised scores lie in [0, 1])
 PROFILE_TAUS = tuple(np.round(np.linspace(0.0, 1.0, 101), 10).tolist())
@@ -210,7 +209,7 @@ def _check_claim(claim: Claim, loaded: list[_Study], boot: dict) -> dict:
                          **compare(values_a, values_b, rows_a, rows_b, boot),
                          unpaired_because=why_unpaired)
             low, high = entry["diff"]["low"], entry["diff"]["high"]
-            if min(values_a.size, values_b.size) < MIN_RUNS or (entry["paired"] and entry["pairs"] < MIN_RUNS):
+            if too_few_runs(entry, values_a.size, values_b.size):
                 entry.update(outcome=NOT_SHOWN, note=f"fewer than {MIN_RUNS} runs in a curve")
             else:
                 entry["outcome"] = comparison_outcome(low, high)

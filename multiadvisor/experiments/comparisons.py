@@ -11,6 +11,8 @@ import numpy as np
 from multiadvisor.experiments import stats
 
 _RUN_INDEX = re.compile(r"-(\d+)$")  # the planner's run keys end in the run index r: "...-007"
+#: fewer runs than this in a curve (or pairs) and its interval says nothing: 'not shown'
+MIN_RUNS = 2
 
 
 def interval(values: np.ndarray, boot: dict) -> dict:
@@ -86,3 +88,8 @@ def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_
         "probability_of_improvement": {"value": float(probability_of_improvement(a[:, None], b[:, None])),
                                        "low": float(poi_low), "high": float(poi_high)},
     }
+
+
+def too_few_runs(compared: dict, runs_a: int, runs_b: int) -> bool:
+    """Whether a comparison (``compare``'s result) rests on fewer than MIN_RUNS runs or pairs."""
+    return min(runs_a, runs_b) < MIN_RUNS or (compared["paired"] and compared["pairs"] < MIN_RUNS)

@@ -16,13 +16,12 @@ from typing import Any, Callable
 import numpy as np
 
 from .claims import CONTRADICTED, HOLDS, NOT_RUN, NOT_SHOWN, claim_verdict, comparison_outcome, curve_label
-from .comparisons import compare, interval, pair_runs
+from .comparisons import compare, interval, pair_runs, too_few_runs
 from .stats import METRICS
 
 #: cell metrics: the report's learning-curve metrics and the share of runs that never reach the goal
 CELL_METRICS = ("jumpstart", "auc", "long_run", "never_reached")
 NO_ADVICE = curve_label(0, None)
-MIN_RUNS = 2
 
 
 @dataclass(frozen=True)
@@ -120,8 +119,7 @@ def _map_claim(claim: MapClaim, rhos: list[float], curves: dict, boot: dict) -> 
                 rows_a, rows_b, why = pair_runs(curves[a], curves[b])
                 entry.update(compare(va, vb, rows_a, rows_b, boot), unpaired_because=why)
                 low, high = entry["diff"]["low"], entry["diff"]["high"]
-                few = min(va.size, vb.size) < MIN_RUNS or (entry["paired"] and entry["pairs"] < MIN_RUNS)
-                entry["outcome"] = NOT_SHOWN if few else comparison_outcome(low, high)
+                entry["outcome"] = NOT_SHOWN if too_few_runs(entry, va.size, vb.size) else comparison_outcome(low, high)
             comparisons.append(entry)
         per_rho.append({"rho": rho, "outcome": claim_verdict(c["outcome"] for c in comparisons),
                         "comparisons": comparisons})
