@@ -4,6 +4,8 @@
 #   locks/dev-ray.txt  the package, its build requirements and the dev and ray extras (scripts/test.sh)
 #   locks/dev.txt      the same without ray, at the same versions (scripts/main.sh)
 #   locks/pip.txt      pip itself, which scripts/setup.sh installs first
+# The bench extra (PyTorch, benchmarks/against_original.py) is in no lock and not in the hash
+# (scripts/lock_inputs.py, UNLOCKED_EXTRAS): its CPU build is not on PyPI (docs/dependencies.md).
 # Run it after changing a dependency, an extra or the build requirements in pyproject.toml
 # (tests/test_lock.py fails until then); it needs the network. The resolver is uv, installed
 # at a pinned version into a throwaway venv unless $UV names one. Installing needs only pip:

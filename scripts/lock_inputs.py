@@ -3,8 +3,9 @@
     python scripts/lock_inputs.py hash     # the sha256 the locks record (their first line)
     python scripts/lock_inputs.py build    # the build requirements, one a line
 
-The hash covers requires-python, the dependencies, every extra and the build requirements,
-so editing any of them without refreshing the locks (scripts/lock.sh) fails tests/test_lock.py.
+The hash covers requires-python, the dependencies, every locked extra and the build
+requirements, so editing any of them without refreshing the locks (scripts/lock.sh) fails
+tests/test_lock.py. The extras of ``UNLOCKED_EXTRAS`` are left out of the hash and of the locks.
 """
 
 from __future__ import annotations
@@ -17,6 +18,10 @@ import tomllib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 HASH_PREFIX = "# pyproject-dependencies-sha256: "
+#: extras no lock covers: ``bench`` (PyTorch for benchmarks/against_original.py), whose CPU
+#: build comes from PyTorch's own index; PyPI's Linux wheel is the CUDA build with several GB
+#: of NVIDIA libraries (docs/dependencies.md)
+UNLOCKED_EXTRAS = ("bench",)
 
 
 def dependency_tables(pyproject: pathlib.Path = ROOT / "pyproject.toml") -> dict:
@@ -25,7 +30,8 @@ def dependency_tables(pyproject: pathlib.Path = ROOT / "pyproject.toml") -> dict
     return {
         "requires-python": project.get("requires-python"),
         "dependencies": project.get("dependencies", []),
-        "optional-dependencies": project.get("optional-dependencies", {}),
+        "optional-dependencies": {name: requirements for name, requirements in
+                                  project.get("optional-dependencies", {}).items() if name not in UNLOCKED_EXTRAS},
         "build-system.requires": data.get("build-system", {}).get("requires", []),
     }
 

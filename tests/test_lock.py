@@ -87,12 +87,13 @@ def test_each_lock_agrees_with_pyproject(lock):
 
 def test_the_locks_cover_every_extra_and_share_their_versions():
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
-    assert set(extras) == {extra for held in LOCKS.values() for extra in held}
+    assert set(extras) - set(INPUTS.UNLOCKED_EXTRAS) == {extra for held in LOCKS.values() for extra in held}
+    assert INPUTS.UNLOCKED_EXTRAS == ("bench",) and [Requirement(r).name for r in extras["bench"]] == ["torch"]
     _, dev = parse_lock((ROOT / "locks" / "dev.txt").read_text())
     _, full = parse_lock((ROOT / "locks" / "dev-ray.txt").read_text())
     assert "ray" in full and "ray" not in dev
     assert {name: full.get(name, (None,))[0] for name in dev} == {name: pin[0] for name, pin in dev.items()}
-    assert "torch" not in full  # no extra asks for it: the locks stay free of its several-GB builds
+    assert "torch" not in full  # only the unlocked bench extra asks for it: the locks stay free of its CUDA builds
     _, pip = parse_lock((ROOT / "locks" / "pip.txt").read_text())  # what setup.sh installs first
     assert list(pip) == ["pip"] and pip["pip"][1] >= 1
 
@@ -104,6 +105,10 @@ def test_the_check_sees_a_changed_pyproject(tmp_path):
     same = tmp_path / "same.toml"
     same.write_text(text.replace('version = "0.1.0"', 'version = "9.9.9"'))
     assert disagreements(same, lock, ("dev",)) == []
+    # nor does the unlocked bench extra, which the hash leaves out
+    bench = tmp_path / "bench.toml"
+    bench.write_text(text.replace('bench = ["torch==2.13.0"]', 'bench = ["torch==9.9", "leftpad-nowhere>=1"]'))
+    assert bench.read_text() != text and disagreements(bench, lock, ("dev",)) == []
     # a new lower bound no pin satisfies, and a new dependency: both named, with the stale hash
     changed = tmp_path / "pyproject.toml"
     changed.write_text(text.replace('"numpy>=1.26",', '"numpy>=99", "leftpad-nowhere>=1",'))
