@@ -21,6 +21,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from _machine import machine  # noqa: E402
 from multiadvisor.envs import N_ACTIONS, N_CONFIGURATIONS, FiveRooms, all_params, five_rooms  # noqa: E402
 
 
@@ -120,6 +121,7 @@ def main() -> None:
                 "gym_steps": args.gym_steps,
                 "configurations": N_CONFIGURATIONS,
                 "device": str(jax.devices()[0]),
+                "machine": machine(),
             }
         )
     )

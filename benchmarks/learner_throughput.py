@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 
 import multiadvisor
+from _machine import machine
 from multiadvisor.envs import five_rooms
 from multiadvisor.learner import bdpi, train
 from multiadvisor.learner.buffer import Transitions, buffer_add, buffer_init
@@ -213,6 +214,7 @@ def main(args) -> None:
     result["tabular_k64_groups_ratio"] = result["tabular_agent_steps_per_s_k64_one_device"] / result[
         "tabular_agent_steps_per_s_k64_one_vmap"]
     print(f"load average after: {os.getloadavg()[0]:.2f}")
+    result["machine"] = machine()
     print(json.dumps(result))
 
 

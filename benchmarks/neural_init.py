@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from _machine import machine
 from multiadvisor.experiments.entropy import advisor_entropy, free_cells
 from multiadvisor.families import get_family
 from multiadvisor.learner import bdpi
@@ -80,6 +81,7 @@ def main() -> None:
         if args.seeds and args.episodes:
             out[init]["first_episodes"] = first_episodes(init, args.seeds, args.episodes, member)
             print(init, "first episodes:", out[init]["first_episodes"], flush=True)
+    out["machine"] = machine()
     print(json.dumps(out))
 
 

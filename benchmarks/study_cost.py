@@ -28,6 +28,7 @@ import multiadvisor  # noqa: E402
 
 multiadvisor.use_all_cores()  # the command line's XLA settings, before JAX starts
 
+from _machine import machine  # noqa: E402
 from multiadvisor.experiments import runner as study_runner  # noqa: E402
 from multiadvisor.experiments.definitions import FIGURES, PROFILES  # noqa: E402
 
@@ -67,7 +68,7 @@ def main() -> int:
         print(f"{name:8s} ran {p['ran']:4d} of {p['paper']:4d}: {p['measured_s']:7.1f} s -> {p['extrapolated_s'] / 60:6.1f} min")
     print(f"paper profile, extrapolated: {total_s / 3600:.2f} h on this machine")
     print(json.dumps({"paper_profile_hours": round(total_s / 3600, 3), "fraction": args.fraction,
-                      "parts": parts}))
+                      "parts": parts, "machine": machine()}))
     return 0
 
 
