@@ -11,9 +11,10 @@ user gets without it.
 Measured, each after a warm-up call that compiles:
 
 - neural backend: ``bdpi.learn_step`` alone (jitted, one agent, a filled replay buffer), and
-  the fused training loop (``train.make_trainer(...).run_chunk``, environment and acting
-  included) for one agent and for K = 4 agents vmapped: seconds per environment step, per
-  agent for K = 4;
+  the fused training loop (``Trainer.run_chunk_batch``, environment and acting included)
+  for one agent alone (vmap width 1, one device) and for the smallest batch the defaults
+  compute, ``batch_unit`` agents (the neural fixed shape: every batch, even of one agent, is
+  padded to devices x group width): seconds per environment step, per agent for the batch;
 - tabular backend: the fused loop (``Trainer.run_chunk_batch``, the study runner's path: the
   agents split over the XLA devices, one per core, and vmapped in cache-sized groups on each)
   for K = 1, 16 and 64 agents, each on its own door configuration
@@ -174,19 +175,24 @@ def main(args) -> None:
         print(f"neural learn_step, one agent: {s:.4f} s/step (median; {_fmt(all_s, digits=4)})")
         result["neural_learn_step_s"] = s
 
+        # one agent alone (vmap width 1, one device); the defaults would compute batch_unit agents
         chunk1 = 2 if args.quick else 5
-        med, times = fused_loop(neural, 1, chunk1, repeats)
+        med, times = fused_loop(neural, 1, chunk1, repeats, group=1, devices=1)
         result["neural_s_per_step"] = med / chunk1
         print(
-            f"neural fused loop, K=1, chunk {chunk1}: {med / chunk1:.4f} s/step "
+            f"neural fused loop, one agent (group 1, one device), chunk {chunk1}: {med / chunk1:.4f} s/step "
             f"(median; {_fmt([t / chunk1 for t in times], digits=4)})"
         )
+        # the defaults' smallest batch: every neural batch is padded to batch_unit agents (the fixed shape)
+        unit = train.make_trainer(neural, NUM_EPISODES).batch_unit()
         chunk4 = 1 if args.quick else 3
-        med, times = fused_loop(neural, 4, chunk4, repeats)
-        result["neural_s_per_agent_step_k4"] = med / (4 * chunk4)
+        med, times = fused_loop(neural, unit, chunk4, repeats)
+        result["neural_batch_unit"] = unit
+        result["neural_s_per_agent_step_unit"] = med / (unit * chunk4)
         print(
-            f"neural fused loop, K=4 vmapped, chunk {chunk4}: {med / (4 * chunk4):.4f} s/agent-step "
-            f"(median; {_fmt([t / (4 * chunk4) for t in times], digits=4)})"
+            f"neural fused loop, K={unit} (batch_unit: {train.default_devices()} device(s) x width "
+            f"{train.fixed_width(train.default_group())}), chunk {chunk4}: {med / (unit * chunk4):.4f} s/agent-step "
+            f"(median; {_fmt([t / (unit * chunk4) for t in times], digits=4)})"
         )
 
     tabular = BDPIConfig(backend="tabular")
