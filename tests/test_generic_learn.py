@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from multiadvisor.envs import FiveRooms
 from multiadvisor.learner import BDPIConfig, advice_table, best_advisor, combine_advisors, learn
-from multiadvisor.learner.generic import EPISODE_KEYS
+from multiadvisor.learner.episodes import EPISODE_FIELDS
 
 SMALL_NEURAL = BDPIConfig(backend="neural", num_critics=2, hidden_units=16, batch_size=32, buffer_size=256, gradient_steps=2)
 
@@ -37,7 +37,7 @@ def oracle_table(env) -> np.ndarray:
 
 def test_tabular_learns_frozen_lake_4x4():
     agent, log = learn(frozen_lake(), episodes=100, seed=0)
-    assert set(log) == set(EPISODE_KEYS) and all(v.shape == (100,) for v in log.values())
+    assert set(log) == set(EPISODE_FIELDS) and all(v.shape == (100,) for v in log.values())
     np.testing.assert_array_equal(log["env_steps"], np.cumsum(log["length"]))
     assert np.all(log["bumps"] <= log["length"])
     assert log["return"][-10:].sum() >= 8, log["return"]

@@ -7,7 +7,7 @@ import os
 import subprocess
 import sys
 
-import multiadvisor.learner  # noqa: F401  (applies the lowering)
+import multiadvisor.learner.bdpi  # noqa: F401  (applies the lowering)
 
 DRAWS = """
 import jax, jax.numpy as jnp, numpy as np
@@ -29,7 +29,7 @@ def test_unrolled_threefry_gives_the_bits_of_jax_own_lowering():
     exec(DRAWS, namespace)
     assert not namespace["rolled"]()  # the package's lowering: no loop over the rounds
     env = {**os.environ, "MULTIADVISOR_KEEP_XLA_FLAGS": "1", "JAX_PLATFORMS": "cpu"}
-    script = "import multiadvisor.learner\n" + DRAWS + "\nprint(rolled(), draws())"
+    script = "import multiadvisor.learner.bdpi\n" + DRAWS + "\nprint(rolled(), draws())"
     theirs = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
     was_rolled, bits = theirs.stdout.split(" ", 1)
     assert was_rolled == "True"  # the opt-out keeps JAX's rolled loop

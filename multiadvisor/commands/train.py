@@ -20,8 +20,6 @@ import pathlib
 import sys
 import time
 
-CSV_COLUMNS = ("episode", "return", "length", "env_steps", "bumps", "fallbacks", "correction_fallbacks")
-
 
 @dataclasses.dataclass(frozen=True)
 class Args:
@@ -163,9 +161,8 @@ def run(args: Args) -> int:
     agent = Agent.from_training(trainer.learner, agent_state, doors=doors, seed=args.seed, episodes=args.episodes,
                                 family=family.name, member=member)
     out = agent.save(args.out, include_critics=args.save_critics)
-    columns = (np.arange(1, args.episodes + 1), log.returns, log.lengths, log.env_steps, log.bumps, log.fallbacks, log.correction_fallbacks)
     if args.log is not None:
-        _write_csv(args.log, columns)
+        _write_csv(args.log, log)
     last = log.returns[-min(10, args.episodes):]
     written = f"{out}" + (f" and {args.log}" if args.log is not None else "")
     plural = "s" if args.episodes != 1 else ""
@@ -185,12 +182,14 @@ def checkpoint_path(args: Args) -> pathlib.Path | None:
     return args.out.with_name(f"{name}.resume.npz")
 
 
-def _write_csv(path: pathlib.Path, columns) -> None:
+def _write_csv(path: pathlib.Path, log) -> None:
     """The per-episode CSV, written atomically like the checkpoint."""
     from multiadvisor.learner.checkpoint import atomic_write
+    from multiadvisor.learner.episodes import CSV_COLUMNS, as_rows, csv_row
 
+    rows = as_rows(log)
     with atomic_write(path, "x", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(CSV_COLUMNS)
-        for row in zip(*columns):
-            writer.writerow([f"{float(v):g}" if name == "return" else int(v) for name, v in zip(CSV_COLUMNS, row)])
+        for k in range(len(rows["return"])):
+            writer.writerow(csv_row(k + 1, rows, k))

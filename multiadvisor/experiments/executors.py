@@ -198,15 +198,13 @@ def execute_batch(family, config, specs: Sequence, advice: Sequence[np.ndarray],
 
 
 def _take(carry, slot: int):
-    """One agent's final state and episode log out of a batch."""
+    """One agent's final state and episode rows out of a batch."""
     import jax
 
+    from multiadvisor.learner.episodes import as_rows
+
     state = jax.tree_util.tree_map(lambda x: x[slot], carry.agent)
-    log = jax.device_get(jax.tree_util.tree_map(lambda x: x[slot], carry.log))
-    return state, {
-        "return": log.returns, "length": log.lengths, "env_steps": log.env_steps, "bumps": log.bumps,
-        "fallbacks": log.fallbacks, "correction_fallbacks": log.correction_fallbacks,
-    }
+    return state, as_rows(jax.device_get(jax.tree_util.tree_map(lambda x: x[slot], carry.log)))
 
 
 def _execute_generic(job: BatchJob, on_progress: ProgressFn | None):

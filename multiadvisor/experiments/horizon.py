@@ -23,7 +23,6 @@ STUDY = "neural-horizon"
 RUNS: tuple[tuple[tuple[int, int], int], ...] = (
     ((12, 12), 0), ((12, 12), 1), ((12, 12), 2), ((3, 20), 0), ((20, 3), 0),
 )
-CSV_COLUMNS = ("episode", "return", "length", "env_steps", "bumps", "fallbacks", "correction_fallbacks")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,26 +51,18 @@ def _paths(db: pathlib.Path, run: HorizonRun, profile: str) -> tuple[pathlib.Pat
     return agents / f"{run.run_key}.npz", agents / f"{run.run_key}.resume.npz", partial / f"{run.run_key}.csv"
 
 
-def _log_dict(log, episodes: int | None = None) -> dict:
-    import numpy as np
-
-    fields = {"return": log.returns, "length": log.lengths, "env_steps": log.env_steps, "bumps": log.bumps,
-              "fallbacks": log.fallbacks, "correction_fallbacks": log.correction_fallbacks}
-    return {k: np.asarray(v)[:episodes] for k, v in fields.items()}
-
-
 def _write_partial(path: pathlib.Path, log, episodes: int) -> None:
     import csv
 
     from multiadvisor.learner.checkpoint import atomic_write
+    from multiadvisor.learner.episodes import CSV_COLUMNS, as_rows, csv_row
 
-    columns = _log_dict(log, episodes)
+    rows = as_rows(log, episodes)
     with atomic_write(path, "x", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(CSV_COLUMNS)
         for k in range(episodes):
-            writer.writerow([k + 1, f"{float(columns['return'][k]):g}",
-                             *(int(columns[c][k]) for c in CSV_COLUMNS[2:])])
+            writer.writerow(csv_row(k + 1, rows, k))
 
 
 def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot", every_s: float = 300.0,
@@ -87,6 +78,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
 
     from multiadvisor.families import get_family
     from multiadvisor.learner.agent import Agent
+    from multiadvisor.learner.episodes import as_rows
     from multiadvisor.learner.resume import digest, run_resumable
     from multiadvisor.learner.train import make_trainer, uniform_advice
 
@@ -141,7 +133,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
                 return recorded
             state, log = trainer.result(carry)
             state = jax.device_get(state)
-            log = _log_dict(jax.device_get(log))
+            log = as_rows(jax.device_get(log))
             agent = Agent.from_training(trainer.learner, state, doors=run.doors, seed=run.seed, episodes=episodes,
                                         family=family.name, member=member)
             agent.save(agent_path)

@@ -557,9 +557,9 @@ class StudyRunner:
 
 
 def _no_episodes() -> dict[str, np.ndarray]:
-    from .store import EPISODE_FIELDS
+    from multiadvisor.learner.episodes import empty_rows
 
-    return {name: np.zeros(0, np.float32 if name == "return" else np.int32) for name in EPISODE_FIELDS}
+    return empty_rows()
 
 
 def _progress_bar(enabled: bool, total: int, desc: str):

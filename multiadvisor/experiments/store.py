@@ -28,11 +28,12 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from multiadvisor.learner.episodes import EPISODE_FIELDS
+
 SCHEMA_VERSION = 2
 APPLICATION = "multiadvisor"
 RUN_KINDS = ("pool", "advised", "growing")
 RUN_STATUSES = ("done", "failed")
-EPISODE_FIELDS = ("return", "length", "env_steps", "bumps", "fallbacks", "correction_fallbacks")
 #: fields a caller may leave out of ``record_run``'s episodes (stored as zeros)
 OPTIONAL_EPISODE_FIELDS = ("correction_fallbacks",)
 _EPISODE_COLUMNS = ", ".join(f'"{f}"' for f in EPISODE_FIELDS)

@@ -1,30 +1,39 @@
 """The learner: BDPI with advice (paper sections 3 and 4), its equations, both training
 loops (the fused JAX loop for Five Rooms, ``learn`` for any Gymnasium environment), trained
-agents and their checkpoints. See docs/learner.md."""
+agents and their checkpoints. See docs/learner.md.
 
-from multiadvisor._xla import unroll_threefry_on_cpu
+The names below are imported on first use, so that a JAX-free module of the package (the
+episode schema ``episodes``, the configuration ``config``) is read without starting JAX."""
 
-unroll_threefry_on_cpu()  # same random bits, faster on the CPU
+from __future__ import annotations
 
-from multiadvisor.learner import equations  # noqa: E402
-from multiadvisor.learner.advice import advice_table, best_advisor  # noqa: E402
-from multiadvisor.learner.agent import Agent, load_agent  # noqa: E402
-from multiadvisor.learner.config import BDPIConfig  # noqa: E402
-from multiadvisor.learner.equations import combine_advisors, corrected_actor_target, shape_policy  # noqa: E402
-from multiadvisor.learner.generic import learn  # noqa: E402
-from multiadvisor.learner.train import make_train, make_trainer  # noqa: E402
+import importlib
 
-__all__ = [
-    "Agent",
-    "BDPIConfig",
-    "advice_table",
-    "best_advisor",
-    "combine_advisors",
-    "corrected_actor_target",
-    "equations",
-    "learn",
-    "load_agent",
-    "make_train",
-    "make_trainer",
-    "shape_policy",
-]
+# public name -> module that defines it
+_EXPORTS = {
+    "Agent": "agent",
+    "BDPIConfig": "config",
+    "advice_table": "advice",
+    "best_advisor": "advice",
+    "combine_advisors": "equations",
+    "corrected_actor_target": "equations",
+    "learn": "generic",
+    "load_agent": "agent",
+    "make_train": "train",
+    "make_trainer": "train",
+    "shape_policy": "equations",
+}
+
+__all__ = sorted([*_EXPORTS, "equations"])
+
+
+def __getattr__(name: str):
+    if name == "equations":
+        return importlib.import_module(f"{__name__}.equations")
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -13,10 +13,14 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from multiadvisor._xla import unroll_threefry_on_cpu
+
 from . import equations
 from .backends import make_approximators
 from .buffer import ReplayBuffer, Transitions, buffer_sample
 from .config import BDPIConfig
+
+unroll_threefry_on_cpu()  # same random bits, faster on the CPU (before any learner code compiles)
 
 
 class CriticState(NamedTuple):

@@ -19,6 +19,7 @@ from typing import Any, Sequence
 
 import gymnasium
 import jax
+import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
@@ -28,9 +29,9 @@ from .agent import Agent
 from .bdpi import Learner, init_agent, learn_step, make_learner
 from .buffer import Transitions, buffer_add, buffer_init
 from .config import BDPIConfig
+from .episodes import DTYPES, EPISODE_FIELDS, step_counts
 from .train import sample_action
 
-EPISODE_KEYS = ("return", "length", "env_steps", "bumps", "fallbacks", "correction_fallbacks")
 _KEY_BLOCK = 4096  # per-step keys are drawn in blocks: one dispatch per block, not per step
 
 
@@ -48,10 +49,11 @@ def _act_function(learner: Learner):
 
 @functools.lru_cache(maxsize=32)
 def _learn_function(learner: Learner, correction: bool):
-    def observe_and_learn(agent, buffer, transition, key, can_learn):
+    def observe_and_learn(agent, buffer, transition, fell_back, key, can_learn):
         buffer = buffer_add(buffer, transition)
         agent, correction_fallbacks = learn_step(learner, agent, buffer, key, can_learn, correction)
-        return agent, buffer, correction_fallbacks
+        counts = step_counts(transition.obs, transition.next_obs, transition.terminated, fell_back)
+        return agent, buffer, jnp.stack([counts.bumps, counts.fallbacks, correction_fallbacks.astype(jnp.int32)])
 
     return jax.jit(observe_and_learn, donate_argnums=(0, 1))  # buffer and agent updated in place
 
@@ -159,7 +161,7 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
         stacked = check_advice(stacked, "advisors' advice", (len(per_step), num_actions))
         return np.asarray(_combine_advisors(stacked, rho=rho))
 
-    log = {name: np.zeros(episodes, np.float32 if name == "return" else np.int32) for name in EPISODE_KEYS}
+    log = {name: np.zeros(episodes, DTYPES[name]) for name in EPISODE_FIELDS}
     stored, env_steps, step_in_block, keys = 0, 0, _KEY_BLOCK, None
     bar = tqdm(total=episodes, disable=not progress, unit="episode", desc="learn")
     started = time.perf_counter()
@@ -167,7 +169,7 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
         for episode in range(episodes):
             raw, _ = env.reset(seed=seed if episode == 0 else None)
             obs = to_obs(raw)
-            ep_return, length, bumps, fallbacks, correction_counts = 0.0, 0, 0, 0, []
+            ep_return, length, counts = 0.0, 0, []
             done = False
             while not done:
                 if step_in_block == _KEY_BLOCK:
@@ -183,19 +185,16 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
                 transition = Transitions(obs, np.int32(action), np.float32(reward), next_obs, np.bool_(terminated), advice)
                 stored = min(stored + 1, config.buffer_size)
                 # terminated is stored (V(s') = 0); truncation is not termination: bootstrap.
-                agent, buffer, corrections = observe_and_learn(
-                    agent, buffer, transition, step_keys[1], np.bool_(stored >= config.batch_size)
+                agent, buffer, step = observe_and_learn(
+                    agent, buffer, transition, fell_back, step_keys[1], np.bool_(stored >= config.batch_size)
                 )
-                correction_counts.append(corrections)
+                counts.append(step)  # bumps, fallbacks, correction fallbacks: summed at the episode's end
                 ep_return += float(reward)
                 length += 1
-                bumps += int(np.array_equal(next_obs, obs) and not terminated)
-                fallbacks += int(fell_back)
                 obs, done = next_obs, bool(terminated or truncated)
             env_steps += length
-            row = dict(
-                zip(EPISODE_KEYS, (ep_return, length, env_steps, bumps, fallbacks, int(np.sum(jax.device_get(correction_counts)))))
-            )
+            bumps, fallbacks, corrections = np.sum(jax.device_get(counts), axis=0)
+            row = dict(zip(EPISODE_FIELDS, (ep_return, length, env_steps, bumps, fallbacks, corrections)))
             for name, value in row.items():
                 log[name][episode] = value
             bar.update(1)

@@ -27,6 +27,7 @@ from . import equations
 from .bdpi import AgentState, Learner, init_agent, learn_step, make_learner
 from .buffer import ReplayBuffer, Transitions, buffer_add, buffer_init, buffer_init_indexed, packable
 from .config import BDPIConfig
+from .episodes import EpisodeLog, empty_log, step_counts
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,17 +53,6 @@ def five_rooms_env() -> JaxEnv:
     return JaxEnv(five_rooms.reset, five_rooms.step, five_rooms.N_CELLS, five_rooms.N_ACTIONS, five_rooms.MAX_STEPS)
 
 
-class EpisodeLog(NamedTuple):
-    """Per-episode records, one entry per episode (arrays of length num_episodes)."""
-
-    returns: jax.Array  # float32: undiscounted return
-    lengths: jax.Array  # int32: steps in the episode
-    env_steps: jax.Array  # int32: environment steps of the run at the episode's end
-    bumps: jax.Array  # int32: moves that hit a wall or the grid's edge
-    fallbacks: jax.Array  # int32: steps acted on the advice alone (Eq. 4 product was 0)
-    correction_fallbacks: jax.Array  # int32: actor rows where Eq. 6 fell back to Gamma(Q)
-
-
 class Counters(NamedTuple):
     env_steps: jax.Array
     episode: jax.Array
@@ -83,11 +73,6 @@ class Carry(NamedTuple):
     log: EpisodeLog
     env_params: Any
     advice_table: jax.Array
-
-
-def _log_init(n: int) -> EpisodeLog:
-    zeros = jnp.zeros(n, jnp.int32)
-    return EpisodeLog(jnp.zeros(n, jnp.float32), zeros, zeros, zeros, zeros, zeros)
 
 
 def sample_action(key: jax.Array, policy: jax.Array) -> jax.Array:
@@ -127,7 +112,7 @@ class Trainer:
             obs=obs,
             key=key,
             counters=Counters(zero, zero, jnp.float32(0.0), zero, zero, zero, zero),
-            log=_log_init(self.num_episodes),
+            log=empty_log(self.num_episodes, jnp),
             env_params=env_params,
             advice_table=advice_table,
         )
@@ -155,8 +140,9 @@ class Trainer:
         live = active.astype(jnp.int32)
         ep_return = c.ep_return + jnp.where(active, reward, 0.0)
         ep_length = c.ep_length + live
-        ep_bumps = c.ep_bumps + live * ((next_obs == carry.obs) & ~terminated)
-        ep_fallbacks = c.ep_fallbacks + live * fell_back
+        counts = step_counts(carry.obs, next_obs, terminated, fell_back)
+        ep_bumps = c.ep_bumps + live * counts.bumps
+        ep_fallbacks = c.ep_fallbacks + live * counts.fallbacks
         ep_corr = c.ep_correction_fallbacks + correction_fallbacks
         env_steps = c.env_steps + live
         done = terminated | truncated
