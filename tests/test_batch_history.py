@@ -61,7 +61,7 @@ def test_train_batch_gives_a_neural_agent_the_numbers_it_has_alone(monkeypatch):
     keys = jnp.stack([jax.random.key(k) for k in (5, 6, 7)])
     params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[five_rooms.make_params(d) for d in doors])
     advice = jnp.broadcast_to(uniform_advice(812, 4), (3, 812, 4))
-    run = jax.jit(trainer.train_batch)
+    run = trainer.train_batch
     together = run(keys, params, advice)
     alone = run(keys[:1], jax.tree_util.tree_map(lambda x: x[:1], params), advice[:1])
     for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(together)):

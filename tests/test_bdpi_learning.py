@@ -138,8 +138,7 @@ def test_grouped_batches_equal_one_vmap(short_trainer, devices):
                        + [jnp.asarray(_softened_oracle((0, 25), 0.5))] * 3)
     want = jax.jit(jax.vmap(short_trainer.train))(keys, params, advice)
     for group in (1, 2):  # 5 agents in groups of 2: three groups, one padding agent
-        got = jax.jit(lambda k, p, a: short_trainer.train_batch(k, p, a, group=group, devices=devices))(
-            keys, params, advice)
+        got = short_trainer.train_batch(keys, params, advice, group=group, devices=devices)
         for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
             assert g.shape == w.shape
             np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
@@ -194,6 +193,6 @@ def test_a_batch_of_one_equals_the_agent_alone(short_trainer):
     key, params = jax.random.key(7), five_rooms.make_params((12, 12))
     advice = uniform_advice(five_rooms.N_CELLS, five_rooms.N_ACTIONS)
     want = jax.jit(short_trainer.train)(key, params, advice)
-    got = jax.jit(short_trainer.train_batch)(key[None], jax.tree_util.tree_map(lambda x: x[None], params), advice[None])
+    got = short_trainer.train_batch(key[None], jax.tree_util.tree_map(lambda x: x[None], params), advice[None])
     for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
         np.testing.assert_array_equal(np.asarray(g)[0], np.asarray(w))

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import functools
 import pathlib
 import sys
 import time
@@ -67,15 +66,6 @@ def _advisor_paths(text: str | None) -> list[pathlib.Path]:
     return paths
 
 
-@functools.lru_cache(maxsize=8)
-def _compiled(trainer):
-    """jitted init and chunk per trainer (equal trainers share them, so a second run in the
-    same process compiles nothing); the chunk donates its carry so the buffer is not copied."""
-    import jax
-
-    return jax.jit(trainer.init), jax.jit(trainer.run_chunk, donate_argnums=0)
-
-
 def _target(args: Args):
     """(family, member, label) of the target task, checked."""
     from multiadvisor.envs import parse_doors
@@ -113,11 +103,13 @@ def run(args: Args) -> int:
             raise ValueError(f"advisor file not found: {path}")
 
     import jax
+    import jax.numpy as jnp
     import numpy as np
     from tqdm.auto import tqdm
 
     from multiadvisor.learner import Agent, BDPIConfig, advice_table, load_agent, make_trainer
-    from multiadvisor.learner.resume import digest, run_resumable
+    from multiadvisor.learner.drive import Checkpoints, drive
+    from multiadvisor.learner.resume import digest
     from multiadvisor.learner.train import uniform_advice
 
     config = BDPIConfig(backend=args.backend)
@@ -132,30 +124,32 @@ def run(args: Args) -> int:
     table = advice_table(advisors, args.rho) if advisors else uniform_advice(*shape)
 
     trainer = make_trainer(config, args.episodes, env=family.jax_env(), correction=args.correction)
-    init, run_chunk = _compiled(trainer)
     state_path = checkpoint_path(args)
     fingerprint = {"command": "train", "config": config.to_json(), "family": family.name, "member": member,
                    "episodes": args.episodes, "seed": args.seed, "rho": args.rho if paths else None,
                    "correction": args.correction, "chunk_steps": trainer.chunk_steps, "advice": digest(table),
-                   "jax": jax.__version__}
+                   "agents": 1, "jax": jax.__version__}
     if state_path is not None and state_path.exists():
         print(f"multiadvisor train: resuming from {state_path}", file=sys.stderr)
     started, first = time.perf_counter(), [None]
     with tqdm(total=args.episodes, disable=not args.progress, unit="episode", desc=f"train {doors or label}") as bar:
 
         def show(carry):
-            done = min(int(carry.counters.episode), args.episodes)
-            steps = int(carry.counters.env_steps)
+            done = min(int(carry.counters.episode[0]), args.episodes)
+            steps = int(carry.counters.env_steps[0])
             first[0] = steps if first[0] is None else first[0]
             if done > bar.n:
                 rate = (steps - first[0]) / (time.perf_counter() - started)
-                bar.set_postfix({"return": f"{float(carry.log.returns[done - 1]):.0f}", "steps/s": f"{rate:.0f}"})
+                bar.set_postfix({"return": f"{float(carry.log.returns[0, done - 1]):.0f}", "steps/s": f"{rate:.0f}"})
                 bar.update(done - bar.n)
 
-        carry, _ = run_resumable(lambda: init(jax.random.PRNGKey(args.seed), family.params(member), table),
-                                 run_chunk, lambda c: bool(trainer.finished(c)), state_path, fingerprint,
-                                 args.checkpoint_every, on_chunk=show)
-    agent_state, log = trainer.result(carry)
+        # one agent on one device, vmapped alone: on the neural backend the fixed shape of
+        # MULTIADVISOR_DEVICES=1 MULTIADVISOR_AGENT_GROUP=1, at the cost of one agent
+        checkpoints = None if state_path is None else Checkpoints(state_path, fingerprint, args.checkpoint_every)
+        ((agent_state, log),) = drive(trainer, jax.random.PRNGKey(args.seed)[None],
+                                      jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], family.params(member)),
+                                      jnp.asarray(table)[None], group=1, devices=1, on_chunk=show,
+                                      checkpoints=checkpoints)
     log = jax.device_get(log)
 
     agent = Agent.from_training(trainer.learner, agent_state, doors=doors, seed=args.seed, episodes=args.episodes,

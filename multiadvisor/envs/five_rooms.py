@@ -205,3 +205,10 @@ def step(
     """
     del key
     return grid.move(state, action, params.transitions, GOAL_CELL, MAX_STEPS, GOAL_REWARD, STEP_REWARD)
+
+
+def jax_env():
+    """This module's functional core as the fused loop's ``JaxEnv``."""
+    from multiadvisor.envs.jax_env import JaxEnv
+
+    return JaxEnv(reset, step, N_CELLS, N_ACTIONS, MAX_STEPS)

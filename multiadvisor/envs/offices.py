@@ -231,3 +231,10 @@ __all__ = [
     "optimal_policy", "optimal_return", "reset", "shortest_path", "shortest_path_length", "step",
     "transition_table", "validate_action", "validate_member",
 ]
+
+
+def jax_env():
+    """This module's functional core as the fused loop's ``JaxEnv``."""
+    from multiadvisor.envs.jax_env import JaxEnv
+
+    return JaxEnv(reset, step, N_CELLS, N_ACTIONS, MAX_STEPS)

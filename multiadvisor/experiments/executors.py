@@ -108,18 +108,6 @@ class LocalExecutor:
 
 
 @functools.lru_cache(maxsize=None)
-def _compiled(trainer, group: int | None = None, devices: int | None = None) -> tuple[Callable, Callable, Callable]:
-    import jax
-
-    return (
-        jax.jit(jax.vmap(trainer.init)),
-        # vmapped in cache-sized groups; the neural fixed shape is part of the cache key
-        jax.jit(functools.partial(trainer.run_chunk_batch, group=group, devices=devices), donate_argnums=0),
-        jax.jit(jax.vmap(trainer.finished)),
-    )
-
-
-@functools.lru_cache(maxsize=None)
 def trainer_for(family, config, episodes: int, correction: bool):
     """The fused-loop trainer of a family's JAX core (cached: one compilation per shape)."""
     from multiadvisor.learner.train import make_trainer
@@ -136,75 +124,25 @@ def learner_for(family, config):
 
 def execute_batch(family, config, specs: Sequence, advice: Sequence[np.ndarray], batch_size: int,
                   on_progress: ProgressFn | None = None, min_batch: int = 8):
-    """Trains ``specs`` (same episodes and correction) as one vmapped batch, padded to
-    ``batch_size`` with copies of the last run. Returns (per-run agent states, per-run logs
-    as NumPy dicts).
-
-    A vmapped loop computes every agent until the slowest finishes, so when half the batch
-    or more has finished, the agents still learning move to a batch half the size (never
-    below ``min_batch``): agents stuck at the step limit no longer drag finished ones
-    along. On the tabular backend agents give the same results in any batch, so this
-    changes no number. On the neural backend every chunk runs at the fixed shape
-    (``Trainer.run_chunk_batch``): the batch is padded to a multiple of
-    ``Trainer.batch_unit()`` (devices x group width) and shrinks only to such multiples,
-    so a run's rows do not depend on its batch-mates, on a retry alone or on a resume.
-    """
+    """Trains ``specs`` (same episodes and correction) as one vmapped batch of at least
+    ``batch_size`` agents (``learner.drive.drive``: padded with copies of the last run, and
+    moved to batches half the size, never below ``min_batch``, as agents finish). Returns
+    (per-run agent states, per-run episode rows as NumPy dicts). On the tabular backend no
+    number depends on the batch; on the neural one every chunk runs at the fixed shape, so a
+    run's rows do not depend on its batch-mates, on a retry alone or on a resume."""
     import jax
     import jax.numpy as jnp
 
-    from multiadvisor.learner.train import default_devices, default_group
+    from multiadvisor.learner.drive import drive
+    from multiadvisor.learner.episodes import as_rows
 
     (episodes,), (correction,) = {s.episodes for s in specs}, {s.correction for s in specs}
     trainer = trainer_for(family, config, episodes, correction)
-    if trainer.fixed_shape:  # resolved here so the compiled chunk is keyed on the shape
-        group, devices = default_group(), default_devices()
-        unit = trainer.batch_unit(group, devices)
-        batch_size = -(-max(batch_size, len(specs)) // unit) * unit
-        init, run_chunk, finished = _compiled(trainer, group, devices)
-    else:
-        unit = 1
-        init, run_chunk, finished = _compiled(trainer)
-    padded = list(specs) + [specs[-1]] * (batch_size - len(specs))
-    tables = list(advice) + [advice[-1]] * (batch_size - len(specs))
-    keys = jnp.stack([jax.random.key(s.seed) for s in padded])
-    params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[family.params(s.member) for s in padded])
-    carry = init(keys, params, jnp.asarray(np.stack(tables), jnp.float32))
-    owner = [k if k < len(specs) else -1 for k in range(batch_size)]  # spec of each slot, -1: padding
-    results: dict[int, tuple] = {}
-    reported = 0
-    while True:
-        carry = run_chunk(carry)
-        done = np.asarray(finished(carry))
-        counts = np.minimum(np.asarray(carry.counters.episode), episodes)
-        for slot, k in enumerate(owner):
-            if k >= 0 and done[slot] and k not in results:
-                results[k] = _take(carry, slot)
-        alive = [slot for slot, k in enumerate(owner) if k >= 0 and not done[slot]]
-        total = episodes * len(results) + int(sum(counts[slot] for slot in alive))
-        if on_progress is not None:
-            on_progress(total - reported)
-        reported = total
-        if not alive:
-            break
-        size = len(owner)
-        while size // 2 >= max(min_batch, 1) and len(alive) <= size // 2:
-            size //= 2
-        size = -(-size // unit) * unit  # neural: whole multiples of the fixed shape
-        if size < len(owner):
-            pick = np.asarray(alive + [alive[-1]] * (size - len(alive)))
-            carry = jax.tree_util.tree_map(lambda x: x[pick], carry)
-            owner = [owner[slot] for slot in alive] + [-1] * (size - len(alive))
-    return [results[k][0] for k in range(len(specs))], [results[k][1] for k in range(len(specs))]
-
-
-def _take(carry, slot: int):
-    """One agent's final state and episode rows out of a batch."""
-    import jax
-
-    from multiadvisor.learner.episodes import as_rows
-
-    state = jax.tree_util.tree_map(lambda x: x[slot], carry.agent)
-    return state, as_rows(jax.device_get(jax.tree_util.tree_map(lambda x: x[slot], carry.log)))
+    keys = jnp.stack([jax.random.key(s.seed) for s in specs])
+    params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[family.params(s.member) for s in specs])
+    results = drive(trainer, keys, params, np.stack(list(advice)), width=batch_size, min_width=min_batch,
+                    on_progress=on_progress)
+    return [state for state, _ in results], [as_rows(jax.device_get(log)) for _, log in results]
 
 
 def _execute_generic(job: BatchJob, on_progress: ProgressFn | None):

@@ -51,9 +51,9 @@ class FiveRoomsFamily(TaskFamily):
         return FiveRooms(self.doors(member), render_mode=render_mode)
 
     def jax_env(self):
-        from multiadvisor.learner.train import five_rooms_env
+        from multiadvisor.envs import five_rooms
 
-        return five_rooms_env()
+        return five_rooms.jax_env()
 
     def params(self, member: int):
         from multiadvisor.envs.five_rooms import make_params

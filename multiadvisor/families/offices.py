@@ -33,9 +33,8 @@ class OfficesFamily(TaskFamily):
 
     def jax_env(self):
         from multiadvisor.envs import offices
-        from multiadvisor.learner.train import JaxEnv
 
-        return JaxEnv(offices.reset, offices.step, offices.N_CELLS, offices.N_ACTIONS, offices.MAX_STEPS)
+        return offices.jax_env()
 
     def params(self, member: int):
         from multiadvisor.envs.offices import make_params

@@ -1,11 +1,13 @@
 """The fused training loop: environment, acting with advice (Eq. 4) and learning, in JAX.
 
 ``make_trainer(config, num_episodes, env=None, correction=True, chunk_steps=500)`` builds a
-``Trainer`` (for Five Rooms when ``env`` is None) whose ``train(key, env_params,
-advice_table)`` is pure: the whole run is a ``lax.while_loop`` over chunks of
-``lax.scan`` steps, so ``jax.vmap(trainer.train)`` trains many agents (different keys, door
-configurations and advice tables) in one compiled call. Drivers that want progress bars
-call ``init``/``run_chunk``/``finished``/``result`` themselves; both paths run the same steps.
+``Trainer`` for the environment ``env`` (a ``multiadvisor.envs.jax_env.JaxEnv``; Five Rooms
+when None) whose ``train(key, env_params, advice_table)`` is pure: the whole run is a
+``lax.while_loop`` over chunks of ``lax.scan`` steps, so ``jax.vmap(trainer.train)`` trains
+many agents (different keys, door configurations and advice tables) in one compiled call.
+``run_chunk_batch`` is one chunk of a batch of agents, split over devices and groups;
+``learner.drive`` runs it chunk by chunk (``Trainer.train_batch``, the study runner,
+``multiadvisor train``), with progress, shrinking batches and checkpoints.
 
 An agent that has finished its episodes stops changing (all its writes are dropped), so a
 batch of tabular agents gives the same results as each agent alone; neural agents give the
@@ -23,6 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from multiadvisor.envs.jax_env import JaxEnv  # noqa: F401 (also re-exported here)
+
 from . import equations
 from .bdpi import AgentState, Learner, init_agent, learn_step, make_learner
 from .buffer import ReplayBuffer, Transitions, buffer_add, buffer_init, buffer_init_indexed, packable
@@ -30,27 +34,11 @@ from .config import BDPIConfig
 from .episodes import EpisodeLog, empty_log, step_counts
 
 
-@dataclasses.dataclass(frozen=True)
-class JaxEnv:
-    """A functional environment the fused loop can run (gymnax style).
-
-    ``reset(key, params) -> (obs, state)`` and ``step(key, state, action, params) -> (obs,
-    state, reward, terminated, truncated)``; observations are indices in
-    ``range(num_observations)``. A move that leaves the observation unchanged (and does not
-    terminate) counts as a bump into a wall.
-    """
-
-    reset: Callable
-    step: Callable
-    num_observations: int
-    num_actions: int
-    max_episode_steps: int
-
-
 def five_rooms_env() -> JaxEnv:
-    from ..envs import five_rooms
+    """Five Rooms' functional core (the default environment of ``make_trainer``)."""
+    from multiadvisor.envs import five_rooms
 
-    return JaxEnv(five_rooms.reset, five_rooms.step, five_rooms.N_CELLS, five_rooms.N_ACTIONS, five_rooms.MAX_STEPS)
+    return five_rooms.jax_env()
 
 
 class Counters(NamedTuple):
@@ -190,6 +178,14 @@ class Trainer:
         numbers would depend on its batch-mates; the tables' numbers do not."""
         return self.learner.config.backend != "tabular"
 
+    def resolve_shape(self, group: int | None, devices: int | None) -> tuple[int | None, int | None]:
+        """(group, devices) of ``run_chunk_batch`` for a driver's compile cache: at the fixed
+        shape (neural) the defaults are read now, so a compiled chunk is keyed on its shape;
+        otherwise as given (None: read when the chunk is traced)."""
+        if not self.fixed_shape:
+            return group, devices
+        return (default_group() if group is None else group), (default_devices() if devices is None else devices)
+
     def batch_unit(self, group: int | None = None, devices: int | None = None) -> int:
         """The multiple of agents a batch is padded to: ``devices x width`` at the fixed shape
         (neural), 1 otherwise (``None``: the defaults)."""
@@ -261,20 +257,15 @@ class Trainer:
         return jax.tree_util.tree_map(lambda x: x.reshape(groups * width, *x.shape[2:])[:size], out)
 
     def train_batch(self, keys: jax.Array, env_params, advice_tables: jax.Array, group: int | None = None,
-                    devices: int | None = None):
+                    devices: int | None = None) -> tuple[AgentState, EpisodeLog]:
         """``train`` for a batch of agents (one key, parameter set and advice table each),
-        split and grouped as in ``run_chunk_batch``: on the tabular backend the same results
-        as ``jax.vmap(train)``; on the neural one those of the fixed shape, whatever the
-        batch (padded once to a multiple of ``batch_unit``)."""
-        carry = jax.vmap(self.init)(keys, env_params, advice_tables)
-        size = _batch_size(carry)
-        unit = self.batch_unit(group, devices)
-        carry = jax.lax.while_loop(
-            lambda c: ~jnp.all(self.finished(c)),
-            lambda c: self.run_chunk_batch(c, group, devices),
-            _pad(carry, -(-size // unit) * unit),
-        )
-        return jax.tree_util.tree_map(lambda x: x[:size], self.result(carry))
+        split and grouped as in ``run_chunk_batch`` and driven chunk by chunk by
+        ``drive.drive`` (not traceable: call it, do not jit it): on the tabular backend the
+        same results as ``jax.vmap(train)``; on the neural one those of the fixed shape,
+        whatever the batch (padded once to a multiple of ``batch_unit``)."""
+        from .drive import drive, stack
+
+        return stack(drive(self, keys, env_params, advice_tables, group=group, devices=devices))
 
     # -- the pure whole run -------------------------------------------------------------
     def train(self, key: jax.Array, env_params, advice_table: jax.Array) -> tuple[AgentState, EpisodeLog]:

@@ -1,0 +1,142 @@
+"""The one driver of the fused loop: a batch of agents trained chunk by chunk until each has
+finished its episodes, with the compiled pieces cached once per trainer and shape.
+
+``drive`` is what ``Trainer.train_batch``, the study runner's executors and ``multiadvisor
+train`` run. Between chunks it hands each finished agent's state and episode log out,
+reports progress, optionally moves the agents still learning to a narrower batch (the study
+runner: agents stuck at the step limit then no longer drag finished ones along), and
+optionally saves the whole carry to resume from (``learner.resume``; ``multiadvisor train``).
+
+Numbers: on the tabular backend an agent gives the same results in any batch, so the width
+and the shrinking change nothing. On the neural backend every chunk runs at the fixed shape
+(``Trainer.run_chunk_batch``): the batch is padded to a multiple of ``Trainer.batch_unit``
+(devices x group width) and shrinks only to such multiples, so a run's rows do not depend on
+its batch-mates, on a retry alone or on a resume.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from typing import Any, Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .episodes import EpisodeLog
+
+# The trainer (``train.Trainer``) is passed in: this module does not import the loop it
+# drives, so ``Trainer.train_batch`` can use it. Its carry (``train.Carry``) and agent
+# state (``bdpi.AgentState``) are pytrees with a leading agent axis here.
+Trainer = Carry = AgentState = Any
+
+
+class Compiled(NamedTuple):
+    """A trainer's jitted pieces for a batch of agents (leading axis of every leaf)."""
+
+    init: Callable  # (keys, env_params, advice_tables) -> Carry
+    run_chunk: Callable  # Carry -> Carry (donated: the buffers are updated in place)
+    finished: Callable  # Carry -> bool per agent
+
+
+@functools.lru_cache(maxsize=None)
+def compiled(trainer: Trainer, group: int | None = None, devices: int | None = None) -> Compiled:
+    """The jitted pieces of ``trainer`` for a batch split over ``devices`` in groups of
+    ``group`` (``run_chunk_batch``; None: the defaults, read when a chunk is traced). One
+    cache for every driver: equal trainers and shapes compile once per process."""
+    return Compiled(
+        jax.jit(jax.vmap(trainer.init)),
+        jax.jit(functools.partial(trainer.run_chunk_batch, group=group, devices=devices), donate_argnums=0),
+        jax.jit(jax.vmap(trainer.finished)),
+    )
+
+
+class Checkpoints(NamedTuple):
+    """Where and how often ``drive`` saves the carry to resume from (``learner.resume``)."""
+
+    path: str | os.PathLike
+    fingerprint: dict  # what the run was started with: a checkpoint of another run is refused
+    every_s: float  # seconds between saves, at chunk boundaries (0: every chunk)
+
+
+def drive(
+    trainer: Trainer,
+    keys: jax.Array,
+    env_params: Any,
+    advice_tables: jax.Array,
+    width: int | None = None,
+    group: int | None = None,
+    devices: int | None = None,
+    min_width: int | None = None,
+    on_progress: Callable[[int], None] | None = None,
+    on_chunk: Callable[[Carry], None] | None = None,
+    checkpoints: Checkpoints | None = None,
+) -> list[tuple[AgentState, EpisodeLog]]:
+    """Trains a batch of agents (one key, parameter set and advice table each, stacked on a
+    leading axis) and returns each agent's (state, episode log), in the batch's order.
+
+    ``width``: the batch is padded to at least this many agents with copies of the last
+    (None: the batch's size); on the neural backend always up to a multiple of
+    ``trainer.batch_unit``. ``group``, ``devices``: ``run_chunk_batch``'s split (None: the
+    defaults; for the neural fixed shape they are resolved here, so the compiled chunk is
+    keyed on the shape). ``min_width``: when half the batch or more has finished, the
+    agents still learning move to a batch half the size, never below ``min_width`` (None:
+    the batch keeps its width). ``on_progress(episodes)``: after each chunk, the episodes
+    completed since the last call. ``on_chunk(carry)``: after each chunk, the whole carry.
+    ``checkpoints``: save the carry there and resume from it (not with ``min_width``; the
+    caller removes the file once it has stored the results)."""
+    from .resume import run_resumable
+
+    if checkpoints is not None and min_width is not None:
+        raise ValueError("a shrinking batch cannot be checkpointed: give min_width or checkpoints, not both")
+    size = int(jax.tree_util.tree_leaves(keys)[0].shape[0])
+    group, devices = trainer.resolve_shape(group, devices)
+    unit = trainer.batch_unit(group, devices)
+    pieces = compiled(trainer, group, devices)
+    total = -(-max(width or size, size) // unit) * unit
+    pick = np.minimum(np.arange(total), size - 1)  # padding: copies of the last agent
+    inputs = jax.tree_util.tree_map(lambda x: x[pick], (keys, env_params, jnp.asarray(advice_tables, jnp.float32)))
+
+    owner = [k if k < size else -1 for k in range(total)]  # agent of each slot, -1: padding
+    results: dict[int, tuple[AgentState, EpisodeLog]] = {}
+    reported = [0]
+
+    def after_chunk(carry: Carry) -> Carry:
+        nonlocal owner
+        done = np.asarray(pieces.finished(carry))
+        counts = np.minimum(np.asarray(carry.counters.episode), trainer.num_episodes)
+        for slot, k in enumerate(owner):
+            if k >= 0 and done[slot] and k not in results:
+                results[k] = jax.tree_util.tree_map(lambda x: x[slot], trainer.result(carry))
+        alive = [slot for slot, k in enumerate(owner) if k >= 0 and not done[slot]]
+        if on_progress is not None:
+            episodes = trainer.num_episodes * len(results) + int(sum(counts[slot] for slot in alive))
+            on_progress(episodes - reported[0])
+            reported[0] = episodes
+        if min_width is None or not alive:
+            return carry
+        width = len(owner)
+        while width // 2 >= max(min_width, 1) and len(alive) <= width // 2:
+            width //= 2
+        width = -(-width // unit) * unit  # neural: whole multiples of the fixed shape
+        if width < len(owner):
+            keep = np.asarray(alive + [alive[-1]] * (width - len(alive)))
+            carry = jax.tree_util.tree_map(lambda x: x[keep], carry)
+            owner = [owner[slot] for slot in alive] + [-1] * (width - len(alive))
+        return carry
+
+    def run_chunk(carry: Carry) -> Carry:
+        return after_chunk(pieces.run_chunk(carry))
+
+    path, fingerprint, every_s = checkpoints if checkpoints is not None else (None, {}, 0.0)
+    carry, _ = run_resumable(lambda: pieces.init(*inputs), run_chunk, lambda c: len(results) == size,
+                             path, fingerprint, every_s, on_chunk=on_chunk)
+    if len(results) < size:  # resumed from a checkpoint of a finished run: nothing ran
+        after_chunk(carry)
+    return [results[k] for k in range(size)]
+
+
+def stack(results: Sequence[tuple[AgentState, EpisodeLog]]) -> tuple[AgentState, EpisodeLog]:
+    """Per-agent (state, log) pairs as one pytree with a leading agent axis."""
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *results)

@@ -1,0 +1,45 @@
+"""The one driver of the fused loop (``learner.drive``): progress, shrinking, checkpoints and
+the one compile cache that ``train_batch``, the study runner and ``multiadvisor train`` share."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from multiadvisor.envs import five_rooms
+from multiadvisor.learner.config import BDPIConfig
+from multiadvisor.learner.drive import Checkpoints, compiled, drive, stack
+from multiadvisor.learner.train import make_trainer, uniform_advice
+
+
+def _batch(doors):
+    keys = jnp.stack([jax.random.key(k) for k in range(len(doors))])
+    params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[five_rooms.make_params(d) for d in doors])
+    return keys, params, jnp.broadcast_to(uniform_advice(812, 4), (len(doors), 812, 4))
+
+
+def test_progress_adds_up_to_every_episode_and_a_shrinking_batch_changes_no_number():
+    trainer = make_trainer(BDPIConfig(), num_episodes=2, chunk_steps=250)
+    batch = _batch([(12, 12), (0, 25), (20, 3)])
+    steps = []
+    shrunk = drive(trainer, *batch, width=8, min_width=1, on_progress=steps.append)
+    assert sum(steps) == 3 * 2 and all(s >= 0 for s in steps) and len(steps) >= 4  # 1000 steps at most: 4 chunks
+    whole = drive(trainer, *batch)
+    for a, b in zip(jax.tree_util.tree_leaves(stack(shrunk)), jax.tree_util.tree_leaves(stack(whole))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_equal_trainers_and_shapes_compile_once():
+    make = lambda: make_trainer(BDPIConfig(), num_episodes=1, chunk_steps=500)  # noqa: E731
+    compiled.cache_clear()
+    drive(make(), *_batch([(12, 12)]), group=1, devices=1)
+    drive(make(), *_batch([(3, 20)]), group=1, devices=1)  # another trainer object, equal: the same pieces
+    assert compiled.cache_info().misses == 1 and compiled.cache_info().hits == 1
+
+
+def test_a_shrinking_batch_cannot_be_checkpointed(tmp_path):
+    trainer = make_trainer(BDPIConfig(), num_episodes=1)
+    with pytest.raises(ValueError, match="min_width or checkpoints"):
+        drive(trainer, *_batch([(12, 12)]), min_width=1, checkpoints=Checkpoints(tmp_path / "c.npz", {}, 0.0))
