@@ -15,7 +15,7 @@ from multiadvisor.experiments.study_lock import StoreLock
 
 def _rows(db):
     with sqlite3.connect(db) as conn:
-        runs = conn.execute("SELECT s.name, r.run_key, r.status, r.doors_i, r.doors_j, r.seed FROM runs r "
+        runs = conn.execute("SELECT s.name, r.run_key, r.status, r.member_i, r.member_j, r.seed FROM runs r "
                             "JOIN studies s ON s.id = r.study_id ORDER BY 1, 2").fetchall()
         episodes = conn.execute(
             "SELECT s.name, r.run_key, e.idx, e.return, e.length, e.env_steps, e.bumps, e.fallbacks, "

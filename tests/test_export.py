@@ -22,7 +22,7 @@ def _episodes(returns):
 
 def _run(key, kind, curve, doors, advisors=(), rho=None, correction=True, n=3, **extra):
     return {"run_key": key, "kind": kind, "curve": curve, "backend": "tabular", "config_json": {}, "seed": 11,
-            "doors_i": doors[0], "doors_j": doors[1], "advisor_ids_json": list(advisors), "rho": rho,
+            "member_i": doors[0], "member_j": doors[1], "advisor_ids_json": list(advisors), "rho": rho,
             "correction": correction, "episodes": n, "code_version": "v1", **extra}
 
 
@@ -60,7 +60,7 @@ def test_one_row_per_episode_with_its_runs_fields(db, tmp_path):
     pool, advised = rows[:3], rows[3:]
     assert [r["episode"] for r in pool] == ["0", "1", "2"]
     assert pool[1] == {**pool[1], "study": "pool", "family": "five_rooms", "run_key": "pool-000", "rho": "",
-                       "n_advisors": "0", "member": str(26 * 3 + 24), "doors_i": "3", "doors_j": "24",
+                       "n_advisors": "0", "member": str(26 * 3 + 24), "member_i": "3", "member_j": "24",
                        "return": "-20.5", "length": "11", "env_steps": "21", "bumps": "2", "jax": ""}
     assert advised[1] == {**advised[1], "study": "fig5", "curve": "1 advisors, rho=0.8", "role": "4 advisors, rho=0.8",
                           "rho": "0.8", "correction": "0", "n_advisors": "1", "member": "28", "seed": "11",
@@ -103,4 +103,4 @@ def test_a_committed_store_of_the_first_schema_exports_every_episode(tmp_path):
         assert len(rows) == conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
         runs = conn.execute("SELECT COUNT(*) FROM runs WHERE episodes > 0 AND status = 'done'").fetchone()[0]
     assert len({r["run_id"] for r in rows}) == runs
-    assert {r["family"] for r in rows} == {"offices"} and all(r["member"] == r["doors_i"] for r in rows)
+    assert {r["family"] for r in rows} == {"offices"} and all(r["member"] == r["member_i"] for r in rows)

@@ -81,7 +81,7 @@ class GoalRooms(TaskFamily):
         return GoalRoom(GOALS[self.check_member(member)])
 
     def jax_env(self):
-        from multiadvisor.learner.train import JaxEnv
+        from multiadvisor.envs.jax_env import JaxEnv
 
         return JaxEnv(_reset, _step, SIZE * SIZE, 4, MAX_STEPS)
 
@@ -131,7 +131,7 @@ def test_a_family_of_ones_own_trains_pools_and_advises(tmp_path, family):
         assert families == {family.name}
         statuses = conn.execute("SELECT status, COUNT(*) FROM runs GROUP BY status").fetchall()
         assert statuses == [("done", PROFILES["smoke"].pool_size + 2 * 6)]
-        members = conn.execute("SELECT kind, doors_i, doors_j FROM runs").fetchall()
+        members = conn.execute("SELECT kind, member_i, member_j FROM runs").fetchall()
         assert all(0 <= i < family.num_members and j == 0 for _, i, j in members)
         pool = {i for kind, i, _ in members if kind == "pool"}
         assert not pool & {i for kind, i, _ in members if kind == "advised"}
@@ -211,7 +211,7 @@ def test_offices_fig5_runs_end_to_end_and_reports(tmp_path):
     for name in ("fig5_return.png", "fig5_normalised.png", "fig5_advice_map_many.png"):
         assert (out / name).exists(), name
     with sqlite3.connect(db) as conn:
-        rows = conn.execute("SELECT doors_i, doors_j, status FROM runs").fetchall()
+        rows = conn.execute("SELECT member_i, member_j, status FROM runs").fetchall()
     assert len(rows) == PROFILES["smoke"].pool_size + 12 and all(j == 0 and s == "done" for _, j, s in rows)
 
 
@@ -235,7 +235,7 @@ def test_a_failing_run_is_recorded_failed_the_rest_go_on_and_retry_failed_reruns
     with StudyRunner(db, "smoke", seed=0, progress=False, family=family) as runner:
         runner.run_pool()
     with sqlite3.connect(db) as conn:
-        rows = dict(((i, (s, e)) for i, s, e in conn.execute("SELECT doors_i, status, error FROM runs")))
+        rows = dict(((i, (s, e)) for i, s, e in conn.execute("SELECT member_i, status, error FROM runs")))
     assert rows.pop(13)[0] == "failed" and {s for s, _ in rows.values()} == {"done"}
     with sqlite3.connect(db) as conn:
         assert "member 13 fails on purpose" in conn.execute("SELECT error FROM runs WHERE status = 'failed'").fetchone()[0]

@@ -31,7 +31,7 @@ def add_curve(store, study_id, label, returns, rho=1.0, correction=True, n_advis
         length = np.full(n, length)
         run = {
             "run_key": f"{slug}-{k:03d}", "kind": kind, "curve": label, "backend": backend,
-            "config_json": {"lr": 0.2}, "seed": k + seed_offset, "doors_i": k % 26, "doors_j": (3 * k) % 26,
+            "config_json": {"lr": 0.2}, "seed": k + seed_offset, "member_i": k % 26, "member_j": (3 * k) % 26,
             "advisor_ids_json": list(range(n_advisors)), "rho": rho if n_advisors else None,
             "correction": correction, "episodes": n, "code_version": "v-test", "wall_s": 2.0 + k,
         }
@@ -137,7 +137,7 @@ def test_report_numbers_match_an_independent_computation(tmp_path):
     # performance profile: the share of runs whose mean normalised score exceeds each tau
     profile = study["plots"]["fig9_profile.png"]
     family = get_family("five_rooms")
-    doors = conn.execute("SELECT doors_i, doors_j FROM runs WHERE curve = ? ORDER BY id", (WITH,)).fetchall()
+    doors = conn.execute("SELECT member_i, member_j FROM runs WHERE curve = ? ORDER BY id", (WITH,)).fetchall()
     optimal = np.array([family.optimal_return(family.member(d)) for d in doors])
     scores = ((returns + 500.0) / (optimal + 500.0)[:, None]).mean(axis=1)
     taus = np.array(profile["taus"])

@@ -24,7 +24,7 @@ def make_run(key: str, n: int = 5, **overrides) -> dict:
     run = {
         "run_key": key, "kind": "advised", "curve": "4 advisors, rho=1.0",
         "curve_json": {"n_advisors": 4, "rho": 1.0}, "backend": "tabular",
-        "config_json": {"critics": 8, "gamma": 0.999}, "seed": 3, "doors_i": 4, "doors_j": 20,
+        "config_json": {"critics": 8, "gamma": 0.999}, "seed": 3, "member_i": 4, "member_j": 20,
         "advisor_ids_json": [1, 2, 3, 4], "rho": 1.0, "correction": True, "episodes": n,
         "code_version": "abc123", "wall_s": 1.5,
     }
@@ -123,7 +123,7 @@ def test_round_trip_of_runs_episodes_and_agents(store):
     table = store.episode_table([rid, rid])
     assert table["return"].shape == (2, 5)
     assert store.agents(study_id=sid) == [
-        {"run_id": rid, "path": "agents/r0.npz", "doors_i": 4, "doors_j": 20, "family": "five_rooms"}
+        {"run_id": rid, "path": "agents/r0.npz", "member_i": 4, "member_j": 20, "family": "five_rooms"}
     ]
     assert store.completed_run_keys(sid) == {"r0"}
     # correction_fallbacks is optional on input: stored as zeros
@@ -184,7 +184,7 @@ WRITER = textwrap.dedent(
     n = 3000
     for k in range(10_000):
         run = {"run_key": f"r{k}", "kind": "pool", "curve": "no advice", "backend": "tabular",
-               "config_json": {}, "seed": k, "doors_i": 1, "doors_j": 2, "episodes": n,
+               "config_json": {}, "seed": k, "member_i": 1, "member_j": 2, "episodes": n,
                "code_version": "test"}
         ones = np.ones(n, dtype=np.int64)
         store.record_run(sid, run, {"return": -ones * 1.0, "length": ones, "env_steps": ones.cumsum(),
@@ -220,50 +220,93 @@ PROVENANCE = {"python": "3.11.7", "jax": "0.10.2", "jaxlib": "0.10.2", "numpy": 
 
 
 def _dump(path: Path) -> dict:
-    """Every row of the version-1 tables, for comparing a store before and after migration."""
+    """Every row of the version-1 tables, for comparing a store before and after migration
+    (the task columns by position: schema 3 renamed them from doors_i, doors_j)."""
     conn = sqlite3.connect(path)
     try:
+        names = {r[1] for r in conn.execute("PRAGMA table_info(runs)")}
+        i, j = ("member_i", "member_j") if "member_i" in names else ("doors_i", "doors_j")
         return {t: conn.execute(f"SELECT * FROM {t} ORDER BY 1, 2").fetchall()
                 for t in ("studies", "episodes", "agents")} | {
             "runs": conn.execute(
-                "SELECT id, study_id, run_key, kind, curve, curve_json, backend, config_json, seed, doors_i, "
-                "doors_j, advisor_ids_json, rho, correction, episodes, code_version, status, error, wall_s, "
+                f"SELECT id, study_id, run_key, kind, curve, curve_json, backend, config_json, seed, {i}, "
+                f"{j}, advisor_ids_json, rho, correction, episodes, code_version, status, error, wall_s, "
                 "env_steps, created_at FROM runs ORDER BY id").fetchall()}
     finally:
         conn.close()
 
 
+def _as_version_2(path: Path) -> None:
+    """A version-1 store brought to version 2 as multiadvisor's schema-2 release did (migration 2)."""
+    from multiadvisor.experiments.store import _MIGRATIONS
+
+    conn = sqlite3.connect(path, isolation_level=None)
+    try:
+        conn.execute("BEGIN")
+        for statement in _MIGRATIONS[2]:
+            conn.execute(statement)
+        conn.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
+        conn.execute("COMMIT")
+    finally:
+        conn.close()
+
+
+@pytest.mark.parametrize("version", [1, 2])
 @pytest.mark.parametrize("committed", ["docs/results/paper.sqlite", "docs/results/offices/offices.sqlite"])
-def test_committed_version_1_stores_open_read_only_untouched_and_migrate_on_a_copy(committed, tmp_path):
+def test_older_stores_open_read_only_untouched_and_migrate_on_a_copy(committed, version, tmp_path):
     original = REPO / committed
+    if version == 2:
+        original = tmp_path / "old" / original.name
+        original.parent.mkdir()
+        original.write_bytes((REPO / committed).read_bytes())
+        _as_version_2(original)
     before = original.read_bytes()
-    with ResultsStore.open_existing(original) as store:  # read as it is
-        assert store.schema_version == 1
+    old_rows = _dump(original)
+    with ResultsStore.open_existing(original) as store:  # read as it is, with this schema's names
+        assert store.schema_version == version
         runs = store.runs(status=None)
         assert runs and all(r["provenance_id"] is None for r in runs)
+        assert [(r["id"], r["member_i"], r["member_j"]) for r in runs] == [(r[0], r[9], r[10]) for r in old_rows["runs"]]
+        assert all("doors_i" not in r for r in runs)
+        agents = store.agents()
+        assert agents and [(a["run_id"], a["member_i"], a["member_j"]) for a in agents] == [
+            (a[0], a[2], a[3]) for a in old_rows["agents"] if a[0] in {r["id"] for r in runs if r["status"] == "done"}]
         assert store.provenances() == {}
+        read_runs = runs
     assert original.read_bytes() == before
 
     copy = tmp_path / original.name
     copy.write_bytes(before)
     rows = _dump(copy)
     with ResultsStore(copy) as store:  # opened for writing: migrated in place
-        assert store.schema_version == SCHEMA_VERSION
-        assert all(r["provenance_id"] is None for r in store.runs(status=None))
+        assert store.schema_version == SCHEMA_VERSION == 3
+        assert store.runs(status=None) == read_runs  # the same runs as read before the migration
         study = store.studies()[0]["id"]
         store.record_run(study, make_run("after-migration", advisor_ids_json=[], rho=None), make_episodes(),
-                         provenance=PROVENANCE)
+                         agent_path="agents/after.npz", provenance=PROVENANCE)
     after = _dump(copy)
-    assert after["studies"] == rows["studies"] and after["agents"] == rows["agents"]
+    assert after["studies"] == rows["studies"] and after["agents"][:-1] == rows["agents"]
+    assert after["agents"][-1][1:] == ("agents/after.npz", 4, 20, store_family(copy, study))
     assert after["runs"][:-1] == rows["runs"]
     assert set(rows["episodes"]) <= set(after["episodes"]) and len(after["episodes"]) == len(rows["episodes"]) + 5
     conn = sqlite3.connect(copy)
     meta = dict(conn.execute("SELECT key, value FROM meta"))
+    columns = {r[1] for r in conn.execute("PRAGMA table_info(runs)")} | {r[1] for r in conn.execute("PRAGMA table_info(agents)")}
     conn.close()
     assert meta["schema_version"] == str(SCHEMA_VERSION) and "migrated_at" in meta
+    assert {"member_i", "member_j"} <= columns and not {"doors_i", "doors_j"} & columns
     with ResultsStore(copy) as store:  # reopening migrates nothing twice
         assert store.runs(status=None)[-1]["provenance_id"] == 1
+        assert store.runs(status=None)[-1]["member_i"] == 4
         assert len(store.provenances()) == 1
+
+
+def store_family(path: Path, study_id: int) -> str:
+    conn = sqlite3.connect(path)
+    try:
+        return conn.execute("SELECT family FROM studies WHERE id = ?", (study_id,)).fetchone()[0]
+    finally:
+        conn.close()
 
 
 def test_provenance_is_stored_once_and_read_back(store):

@@ -61,8 +61,8 @@ def test_smoke_study_records_the_planned_runs(fig3_study):
         curves = dict(conn.execute("SELECT curve, COUNT(*) FROM runs WHERE kind = 'advised' GROUP BY curve"))
         assert set(curves) == {"no advice", "6 advisors, rho=1.0", "6 advisors, rho=0.8", "6 advisors, rho=0.7"}
         # advised targets are never a configuration of the pool
-        pool_doors = set(conn.execute("SELECT doors_i, doors_j FROM runs WHERE kind = 'pool'"))
-        targets = set(conn.execute("SELECT doors_i, doors_j FROM runs WHERE kind = 'advised'"))
+        pool_doors = set(conn.execute("SELECT member_i, member_j FROM runs WHERE kind = 'pool'"))
+        targets = set(conn.execute("SELECT member_i, member_j FROM runs WHERE kind = 'advised'"))
         assert not pool_doors & targets
         # every run left an agent checkpoint
         assert conn.execute("SELECT COUNT(*) FROM agents").fetchone()[0] == len(keys)

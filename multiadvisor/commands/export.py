@@ -6,7 +6,7 @@ fields, for pandas or R.
 
 Columns (``COLUMNS``): the study (name, profile, family, seed), the run (id, key, kind,
 curve, the paper's curve label as ``role``, rho (empty without advice), correction as 0/1,
-number of advisors, the task as ``member`` and its columns ``doors_i``, ``doors_j``: the
+number of advisors, the task as ``member`` and its columns ``member_i``, ``member_j``: the
 door configuration in Five Rooms, (member, 0) in other families; seed, backend, status,
 code version, JAX and jaxlib versions (empty where unknown)), then the episode (0-based
 ``episode``, return, length, cumulative env_steps, bumps, fallbacks, correction_fallbacks).
@@ -20,10 +20,12 @@ import dataclasses
 import json
 import pathlib
 
+from multiadvisor.learner.episodes import CSV_COLUMNS
+
 RUN_COLUMNS = ("study", "profile", "family", "study_seed", "run_id", "run_key", "kind", "curve", "role", "rho",
-               "correction", "n_advisors", "member", "doors_i", "doors_j", "seed", "backend", "status",
+               "correction", "n_advisors", "member", "member_i", "member_j", "seed", "backend", "status",
                "code_version", "jax", "jaxlib")
-EPISODE_COLUMNS = ("episode", "return", "length", "env_steps", "bumps", "fallbacks", "correction_fallbacks")
+EPISODE_COLUMNS = CSV_COLUMNS  # the episode (0-based here), then its fields
 COLUMNS = RUN_COLUMNS + EPISODE_COLUMNS
 
 
@@ -86,17 +88,17 @@ def _run_fields(study: dict, run: dict, member_of, provenance: dict) -> list:
     curve = run["curve_json"] if isinstance(run["curve_json"], dict) else json.loads(run["curve_json"])
     member = curve.get("member")
     if member is None:
-        member = member_of(run["doors_i"], run["doors_j"])
+        member = member_of(run["member_i"], run["member_j"])
     return [study["name"], study["profile"], study["family"], study["seed"], run["id"], run["run_key"],
             run["kind"], run["curve"], curve.get("role", run["curve"]),
             "" if run["rho"] is None else repr(float(run["rho"])), int(run["correction"]),
-            len(run["advisor_ids_json"]), "" if member is None else int(member), run["doors_i"], run["doors_j"],
+            len(run["advisor_ids_json"]), "" if member is None else int(member), run["member_i"], run["member_j"],
             run["seed"], run["backend"], run["status"], run["code_version"],
             provenance.get("jax", ""), provenance.get("jaxlib", "")]
 
 
 def _members(family_name: str):
-    """(doors_i, doors_j) -> member of a registered family; None where it is not registered."""
+    """(member_i, member_j) -> member of a registered family; None where it is not registered."""
     from multiadvisor.families import get_family
 
     try:

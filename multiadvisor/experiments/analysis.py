@@ -73,7 +73,7 @@ def analyse(
     """The report's data (JSON-ready up to NaN, which ``report`` writes as null).
 
     ``studies`` restricts it to study names or ids. ``optimal_return`` maps a run's task
-    columns (doors_i, doors_j) to its optimal return; the default ``"family"`` asks each
+    columns (member_i, member_j) to its optimal return; the default ``"family"`` asks each
     study's task family, and None skips the normalised scores. The normalised score's 0 is
     the family's ``worst_return`` (or ``worst_return`` for a family that is not registered).
     ``smoothing`` is the figures' moving-average window (default: 2% of the episodes)."""
@@ -289,7 +289,7 @@ def _scale(study: _Study, optimal_return, worst_return):
         optimal_return = lambda columns: family.optimal_return(family.member_from_columns(*columns))  # noqa: E731
     if optimal_return is None or worst is None:
         return None, None
-    return (lambda run: float(optimal_return((run["doors_i"], run["doors_j"])))), float(worst)
+    return (lambda run: float(optimal_return((run["member_i"], run["member_j"])))), float(worst)
 
 
 def _band(values: np.ndarray, window: int, boot: dict) -> dict:

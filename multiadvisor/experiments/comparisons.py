@@ -37,7 +37,7 @@ def run_index(run: dict) -> int | None:
 
 def task(run: dict) -> tuple:
     member = (run.get("curve_json") or {}).get("member")
-    return ("member", member) if member is not None else ("columns", run["doors_i"], run["doors_j"])
+    return ("member", member) if member is not None else ("columns", run["member_i"], run["member_j"])
 
 
 def pair_runs(curve_a, curve_b) -> tuple[list[int], list[int], str]:

@@ -134,7 +134,7 @@ def backfill(store: ResultsStore, force: bool = False) -> tuple[int, list[str]]:
         family = get_family(studies[run["study_id"]]["family"])
         member = run["curve_json"].get("member")
         if member is None:
-            member = family.member_from_columns(run["doors_i"], run["doors_j"])
+            member = family.member_from_columns(run["member_i"], run["member_j"])
         record_entropy(store, run["id"], family, int(member), load_agent(path).advice_table())
         written += 1
     return written, missing

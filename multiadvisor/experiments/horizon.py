@@ -142,7 +142,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
                 "run_key": run.run_key, "kind": "pool", "curve": "no advice (paper neural configuration)",
                 "curve_json": {"role": "no advice", "n_advisors": 0, "rho": None, "correction": True,
                                "member": member, "init": init},
-                "backend": "neural", "config_json": config.to_json(), "seed": run.seed, "doors_i": i, "doors_j": j,
+                "backend": "neural", "config_json": config.to_json(), "seed": run.seed, "member_i": i, "member_j": j,
                 "episodes": episodes, "code_version": code_version(), "wall_s": time.perf_counter() - started,
                 "env_steps": int(log["env_steps"][-1]),
             }, log, agent_path=str(agent_path.relative_to(db.parent)))

@@ -535,7 +535,7 @@ class StudyRunner:
                 "curve_json": {"role": spec.role, "n_advisors": len(spec.advisors), "rho": spec.rho,
                                "correction": spec.correction, "member": spec.member},
                 "backend": self.backend, "config_json": self.config.to_json(), "seed": spec.seed,
-                "doors_i": i, "doors_j": j,
+                "member_i": i, "member_j": j,
                 "advisor_ids_json": [advisor_ids[spec.advisor_study][key] for key in spec.advisors],
                 "rho": spec.rho, "correction": spec.correction, "episodes": spec.episodes,
                 "code_version": self.version, "wall_s": wall,

@@ -13,7 +13,8 @@ The schema is documented in ``docs/results-store.md``. Design points:
 - JSON columns (``*_json``) go in as Python objects (or already-encoded JSON text) and come
   out as Python objects.
 - Older stores are brought up to this schema when opened for writing (``_MIGRATIONS``, in
-  one transaction); opened read-only they are read as they are.
+  one transaction); opened read-only they are read as they are, their rows given this
+  schema's column names.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 
 from multiadvisor.learner.episodes import EPISODE_FIELDS
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 APPLICATION = "multiadvisor"
 RUN_KINDS = ("pool", "advised", "growing")
 RUN_STATUSES = ("done", "failed")
@@ -134,8 +135,8 @@ _RUN_INPUT: dict[str, Any] = {
     "backend": None,
     "config_json": None,
     "seed": None,
-    "doors_i": None,
-    "doors_j": None,
+    "member_i": None,
+    "member_j": None,
     "advisor_ids_json": [],
     "rho": None,
     "correction": True,
@@ -156,7 +157,8 @@ _JSON_COLUMNS = ("curve_json", "config_json", "advisor_ids_json", "definition_js
 # Each entry takes a store from version N - 1 to N. They run in order inside the write
 # transaction that opens the store (a new file is created at version 1 first), so a store
 # is always at one version, and two processes opening an old store migrate it once.
-# Migrations only add: a store of any older version keeps every row it had.
+# Migrations keep every row a store of any older version had: they add tables and columns,
+# or rename columns.
 _MIGRATIONS: dict[int, tuple[str, ...]] = {
     # 2: provenance of each run (docs/results-store.md); runs recorded before have NULL.
     2: (
@@ -176,7 +178,12 @@ _MIGRATIONS: dict[int, tuple[str, ...]] = {
         )""",
         "ALTER TABLE runs ADD COLUMN provenance_id INTEGER REFERENCES provenance(id)",
     ),
+    # 3: a run's task columns are named for the member they hold (Five Rooms: its door pair;
+    # other families: (member, 0)), not for Five Rooms' doors.
+    3: tuple(f"ALTER TABLE {table} RENAME COLUMN doors_{c} TO member_{c}" for table in ("runs", "agents") for c in "ij"),
 }
+#: the task columns' names before schema 3, by their name now (a store read as it is)
+_OLD_COLUMN_NAMES = {"member_i": "doors_i", "member_j": "doors_j"}
 assert sorted(_MIGRATIONS) == list(range(2, SCHEMA_VERSION + 1)), "one migration per schema version"
 
 
@@ -470,8 +477,8 @@ class ResultsStore:
                 )
                 if agent_path is not None:
                     self._conn.execute(
-                        "INSERT INTO agents (run_id, path, doors_i, doors_j, family) VALUES (?, ?, ?, ?, ?)",
-                        (run_id, str(agent_path), values["doors_i"], values["doors_j"], study["family"]),
+                        "INSERT INTO agents (run_id, path, member_i, member_j, family) VALUES (?, ?, ?, ?, ?)",
+                        (run_id, str(agent_path), values["member_i"], values["member_j"], study["family"]),
                     )
         except sqlite3.IntegrityError as error:
             raise ValueError(f"{self.path}: could not record run {values['run_key']!r}: {error}") from None
@@ -518,10 +525,18 @@ class ResultsStore:
                 params.append(value)
         where = f" WHERE {' AND '.join(clauses)}" if clauses else ""
         rows = self._conn.execute(f"SELECT * FROM runs{where} ORDER BY id", params).fetchall()
-        runs = [_decode_row(r) for r in rows]
+        runs = [self._current_names(_decode_row(r)) for r in rows]
         for run in runs:  # a store read as it is, older than provenance: unknown
             run.setdefault("provenance_id", None)
         return runs
+
+    def _current_names(self, row: dict[str, Any]) -> dict[str, Any]:
+        """A row of ``runs`` or ``agents`` with this schema's column names (a store older than
+        schema 3, read as it is, names the task columns ``doors_i``, ``doors_j``)."""
+        for name, old in _OLD_COLUMN_NAMES.items():
+            if old in row:
+                row[name] = row.pop(old)
+        return row
 
     # -- episodes and agents ----------------------------------------------------------------
 
@@ -589,7 +604,7 @@ class ResultsStore:
         return [dict(r) for r in self._conn.execute("SELECT * FROM advisor_entropy ORDER BY run_id")]
 
     def agents(self, study_id: int | None = None, family: str | None = None) -> list[dict[str, Any]]:
-        """Where the agent checkpoints of done runs lie (run_id, path, doors_i, doors_j, family), by run id."""
+        """Where the agent checkpoints of done runs lie (run_id, path, member_i, member_j, family), by run id."""
         clauses, params = ["r.status = 'done'"], []
         if study_id is not None:
             clauses.append("r.study_id = ?")
@@ -602,7 +617,7 @@ class ResultsStore:
             f"WHERE {' AND '.join(clauses)} ORDER BY a.run_id",
             params,
         ).fetchall()
-        return [dict(r) for r in rows]
+        return [self._current_names(dict(r)) for r in rows]
 
     # -- lifetime ---------------------------------------------------------------------------
 
@@ -647,7 +662,7 @@ def _run_values(run: Mapping[str, Any]) -> dict[str, Any]:
         raise ValueError(f"run kind must be one of {RUN_KINDS}, got {values['kind']!r}")
     if values["status"] not in RUN_STATUSES:
         raise ValueError(f"run status must be one of {RUN_STATUSES}, got {values['status']!r}")
-    for name in ("seed", "doors_i", "doors_j", "episodes"):
+    for name in ("seed", "member_i", "member_j", "episodes"):
         values[name] = _as_int(values[name], name)
     if values["env_steps"] is not None:
         values["env_steps"] = _as_int(values["env_steps"], "env_steps")

@@ -64,7 +64,7 @@ class TaskFamily(abc.ABC):
     def describe(self, member: int) -> str:
         return f"{self.name} member {self.check_member(member)}"
 
-    # The results store keeps a run's task in two integer columns (doors_i, doors_j): Five
+    # The results store keeps a run's task in two integer columns (member_i, member_j): Five
     # Rooms stores its door pair, every other family (member, 0).
     def member_columns(self, member: int) -> tuple[int, int]:
         return self.check_member(member), 0
@@ -78,7 +78,7 @@ class TaskFamily(abc.ABC):
         """A new Gymnasium environment of ``member`` (Discrete observations and actions)."""
 
     def jax_env(self):
-        """The functional core as a ``multiadvisor.learner.train.JaxEnv``, or None."""
+        """The functional core as a ``multiadvisor.envs.jax_env.JaxEnv``, or None."""
         return None
 
     def params(self, member: int):
