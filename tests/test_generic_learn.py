@@ -167,3 +167,16 @@ def test_best_advisor_is_the_nearest_door_configuration_ties_to_the_lower_index(
         best_advisor((5, 5), [])
     with pytest.raises(ValueError, match="doors"):
         best_advisor((5, 5), [(30, 0)])
+
+
+def test_the_agent_records_the_task_its_environment_names():
+    """A Five Rooms or Offices environment says which family and member it is
+    (``task_family``, ``task_member``); an environment that does not is named by its id."""
+    from multiadvisor.envs.offices_gym import Offices
+
+    agent, _ = learn(FiveRooms((3, 20)), episodes=1, seed=0)
+    assert (agent.family, agent.member, agent.doors) == ("five_rooms", 26 * 3 + 20, (3, 20))
+    agent, _ = learn(Offices(7), episodes=1, seed=0)
+    assert (agent.family, agent.member, agent.doors) == ("offices", 7, None)
+    agent, _ = learn(frozen_lake(), episodes=1, seed=0)
+    assert (agent.family, agent.member, agent.doors) == ("FrozenLake-v1", None, None)

@@ -3,10 +3,12 @@
 ``five_rooms`` is Five Rooms' pure-JAX functional core, ``paths`` its shortest paths,
 ``five_rooms_gym`` its Gymnasium class and ``render`` its pictures; ``offices``,
 ``offices_gym`` and ``offices_render`` are Offices' (its shortest paths in ``offices``);
-``grid`` and ``grid_gym`` hold the mechanics both share. The task families built on them
-are in ``multiadvisor.families``. This package exports Five Rooms' names; the Gymnasium ids
-``multiadvisor/FiveRooms-v0`` and ``multiadvisor/Offices-v0`` are registered by importing
-``multiadvisor`` (its ``__init__``), which importing this package does first.
+``grid`` and ``grid_gym`` hold the mechanics both share, and ``jax_env`` the protocol of a
+functional core that the fused training loop runs (each core's ``jax_env()`` gives one).
+The task families built on them are in ``multiadvisor.families``. This package exports
+Five Rooms' names; the Gymnasium ids ``multiadvisor/FiveRooms-v0`` and
+``multiadvisor/Offices-v0`` are registered by the package's ``__init__``, which Python runs
+before this one.
 """
 
 from multiadvisor.envs.five_rooms import (

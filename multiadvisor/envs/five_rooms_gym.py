@@ -19,6 +19,7 @@ from multiadvisor.envs.five_rooms import (
     ORIGINAL_DOORS,
     START_CELL,
     STEP_REWARD,
+    door_id,
     transition_table,
     validate_doors,
 )
@@ -34,6 +35,7 @@ class FiveRooms(GridEnv):
     stayed where it was.
     """
 
+    task_family = "five_rooms"
     _start_cell, _goal_cell = START_CELL, GOAL_CELL
     _goal_reward, _step_reward = GOAL_REWARD, STEP_REWARD
     _pictures = _render
@@ -46,3 +48,8 @@ class FiveRooms(GridEnv):
     ) -> None:
         self.doors = validate_doors(doors)  # checked first: a bad door pair is the error shown
         super().__init__("doors", self.doors, transition_table(self.doors), render_mode, max_episode_steps)
+
+    @property
+    def task_member(self) -> int:
+        """The member of the five_rooms family: 26 i + j."""
+        return door_id(self.doors)

@@ -23,7 +23,12 @@ class GridEnv(gymnasium.Env):
 
     A subclass sets the class attributes below and calls ``__init__`` with its validated
     layout; ``_pictures`` is the module whose ``rgb_array`` and ``ansi`` draw that layout.
+
+    ``task_family`` and ``task_member`` name the task an agent trained here learned (its
+    task family in ``multiadvisor.families``, and the member): ``learn`` records them.
     """
+
+    task_family: str
 
     metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 8}
     _start_cell: int
@@ -31,6 +36,10 @@ class GridEnv(gymnasium.Env):
     _goal_reward: float
     _step_reward: float
     _pictures: ModuleType
+
+    @property
+    def task_member(self) -> int:
+        raise NotImplementedError
 
     def __init__(
         self, name: str, layout: Any, table: np.ndarray, render_mode: str | None, max_episode_steps: int

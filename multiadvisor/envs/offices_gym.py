@@ -34,6 +34,7 @@ class Offices(GridEnv):
     stayed where it was.
     """
 
+    task_family = "offices"
     _start_cell, _goal_cell = START_CELL, EXIT_CELL
     _goal_reward, _step_reward = EXIT_REWARD, STEP_REWARD
     _pictures = _render
@@ -41,3 +42,7 @@ class Offices(GridEnv):
     def __init__(self, member: Any = 0, render_mode: str | None = None, max_episode_steps: int = MAX_STEPS) -> None:
         self.member = validate_member(member)  # checked first: a bad member is the error shown
         super().__init__("member", self.member, transition_table(self.member), render_mode, max_episode_steps)
+
+    @property
+    def task_member(self) -> int:
+        return self.member

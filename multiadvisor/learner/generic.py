@@ -63,16 +63,13 @@ _combine_advisors = jax.jit(equations.combine_advisors, static_argnames="rho")
 
 
 def _describe(env) -> tuple[Any, str, int | None]:
-    """(doors, family, member) of the agent's metadata."""
-    from multiadvisor.envs.five_rooms_gym import FiveRooms
-    from multiadvisor.envs.offices_gym import Offices
-    from multiadvisor.families import get_family
-
+    """(doors, family, member) of the agent's metadata, from what the environment says of its
+    task (``task_family``, ``task_member``, and ``doors`` in Five Rooms); an environment
+    that does not say is named by its Gymnasium id."""
     base = env.unwrapped
-    if isinstance(base, FiveRooms):
-        return base.doors, "five_rooms", get_family("five_rooms").member(base.doors)
-    if isinstance(base, Offices):
-        return None, "offices", base.member
+    family = getattr(base, "task_family", None)
+    if isinstance(family, str):
+        return getattr(base, "doors", None), family, int(base.task_member)
     return None, env.spec.id if env.spec is not None else type(base).__name__, None
 
 
