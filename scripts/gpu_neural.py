@@ -42,7 +42,7 @@ SMOKE_WIDTHS = (4, 1)
 # The smoke run's network: small enough for a CPU (the smoke profile's shape, fewer steps).
 SMOKE_CONFIG = {"num_critics": 2, "critic_iterations": 1, "gradient_steps": 1, "hidden_units": 16,
                 "batch_size": 32, "buffer_size": 1000}
-BATCH = 64  # the paper profile's batch size
+BATCH = 64  # the paper profile's parallel agents
 
 
 def parse_args(argv=None):
@@ -171,7 +171,7 @@ def gpu_profile(pool: int, runs: int, episodes: int, fields: dict):
 
     return Profile(f"gpu-p{pool}-e{episodes}" + ("-smoke" if fields else ""), pool_size=pool, pool_episodes=episodes,
                    episodes=episodes, runs_per_curve=runs, growing_start=3, growing_total=8, growing_rhos=(1.0, 0.8),
-                   batch_size=BATCH, cap_advisors=True, config_overrides=tuple(fields.items()))
+                   parallel_agents=BATCH, cap_advisors=True, config_overrides=tuple(fields.items()))
 
 
 def run_study(plan: dict, db: pathlib.Path) -> None:

@@ -39,9 +39,9 @@ def test_a_neural_run_alone_equals_the_run_in_a_shrinking_batch(monkeypatch):
 
     started = time.perf_counter()
     (agent,), (alone,) = execute_batch(family, CHAOTIC, [target], [target_advice], 1)  # a retry, a resume
-    # min_batch=1: without the fixed shape the batch would shrink 8 -> 4 -> 2 -> 1
+    # min_parallel=1: without the fixed shape the batch would shrink 8 -> 4 -> 2 -> 1
     agents, batch = execute_batch(family, CHAOTIC, [*mates[:3], target, *mates[3:]],
-                             [*oracle[:3], target_advice, *oracle[3:]], 8, min_batch=1)
+                             [*oracle[:3], target_advice, *oracle[3:]], 8, min_parallel=1)
     print(f"alone and in a batch of 8: {time.perf_counter() - started:.1f} s")
     inside = batch[3]
     assert max(log["env_steps"][-1] for k, log in enumerate(batch) if k != 3) < inside["env_steps"][-1]  # it shrank

@@ -43,3 +43,27 @@ def test_a_shrinking_batch_cannot_be_checkpointed(tmp_path):
     trainer = make_trainer(BDPIConfig(), num_episodes=1)
     with pytest.raises(ValueError, match="min_width or checkpoints"):
         drive(trainer, *_batch([(12, 12)]), min_width=1, checkpoints=Checkpoints(tmp_path / "c.npz", {}, 0.0))
+
+
+def test_the_train_command_shape_gives_a_neural_run_the_rows_of_a_study_at_that_shape(monkeypatch):
+    """``multiadvisor train`` drives its one agent with group=1, devices=1; a study run with
+    MULTIADVISOR_AGENT_GROUP=1 and MULTIADVISOR_DEVICES=1 computes the same rows for it."""
+    from multiadvisor.experiments.executors import execute_batch, trainer_for
+    from multiadvisor.experiments.runner import RunSpec
+    from multiadvisor.families import get_family
+    from multiadvisor.learner.episodes import as_rows
+
+    small = BDPIConfig(backend="neural", num_critics=2, critic_iterations=1, gradient_steps=1, hidden_units=8,
+                       batch_size=16, buffer_size=128, adam_lr=0.01, actor_lr=0.3)
+    family = get_family("five_rooms")
+    spec, mate = (RunSpec(k, "advised", "c", "c", family.member(d), (), None, True, 1, s)
+                  for k, d, s in (("a", (12, 12), 3), ("b", (3, 20), 4)))
+    advice = np.asarray(uniform_advice(812, 4))
+    trainer = trainer_for(family, small, 1, True)
+    ((_, log),) = drive(trainer, jax.random.key(3)[None], jax.tree_util.tree_map(lambda x: x[None], family.params(spec.member)),
+                        advice[None], group=1, devices=1)
+    monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "1")
+    monkeypatch.setenv("MULTIADVISOR_DEVICES", "1")
+    _, (rows, _) = execute_batch(family, small, [spec, mate], [advice, advice], 2)
+    for name, column in as_rows(jax.device_get(log)).items():
+        np.testing.assert_array_equal(column, rows[name], err_msg=name)

@@ -56,9 +56,9 @@ def _statuses(db):
 
 
 @needs_ray
-def test_ray_gives_the_local_rows_whatever_the_batch_size(reference, ray_executor, tmp_path):
+def test_ray_gives_the_local_rows_whatever_the_parallel_agents(reference, ray_executor, tmp_path):
     db = tmp_path / "ray.sqlite"
-    with StudyRunner(db, "smoke", seed=0, progress=False, batch_size=3, executor=ray_executor) as runner:
+    with StudyRunner(db, "smoke", seed=0, progress=False, parallel_agents=3, executor=ray_executor) as runner:
         runner.run("fig3")  # batches of 3 here, of 8 on the local side
     assert _run_keys(db) == _run_keys(reference)
     assert len(_run_keys(db)) == SMOKE.pool_size + SMOKE.runs_per_curve * len(FIGURES["fig3"])
@@ -142,7 +142,7 @@ def test_killed_worker_is_retried_and_every_run_lands_once(reference, ray_execut
 
     def study():
         try:  # one run a task: 14 tasks, so the kill surely finds one running
-            with StudyRunner(db, "smoke", seed=0, progress=False, batch_size=1, executor=ray_executor) as runner:
+            with StudyRunner(db, "smoke", seed=0, progress=False, parallel_agents=1, executor=ray_executor) as runner:
                 runner.run("fig3")
         except BaseException as error:  # noqa: BLE001 - reported by the test
             failure.append(error)

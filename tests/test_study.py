@@ -186,8 +186,8 @@ def test_shrinking_batches_change_no_result():
              for k, d in enumerate(doors)]
     oracle = lambda d: 0.9 * paths.optimal_policy(d) + 0.025  # noqa: E731
     advice = [np.asarray(uniform_advice(812, 4))] + [oracle(d) for d in doors[1:]]
-    shrunk_states, shrunk_logs = execute_batch(family, config, specs, advice, 4, min_batch=1)
-    states, logs = execute_batch(family, config, specs, advice, 4, min_batch=4)
+    shrunk_states, shrunk_logs = execute_batch(family, config, specs, advice, 4, min_parallel=1)
+    states, logs = execute_batch(family, config, specs, advice, 4, min_parallel=4)
     for a, b in zip(shrunk_logs, logs):
         for key in a:
             np.testing.assert_array_equal(a[key], b[key])

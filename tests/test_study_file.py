@@ -127,6 +127,51 @@ def test_bad_study_fields_are_refused(tmp_path, text, field):
     assert error.value.field == field and str(path) in str(error.value)
 
 
+def test_parallel_agents_and_its_old_spelling(tmp_path, capsys):
+    """``parallel_agents`` sets the agents trained side by side; the old top-level
+    ``batch_size`` still does, with a deprecation message; [config] batch_size stays the
+    learner's batch of transitions."""
+    study = load_study_file(_write(tmp_path, "parallel_agents = 5\n" + TINY))
+    assert study.profile.parallel_agents == 5 and dict(study.profile.config_overrides)["batch_size"] == 32
+    assert "Deprecation" not in capsys.readouterr().err
+    old = load_study_file(_write(tmp_path, "batch_size = 5\n" + TINY, "old.toml"))
+    assert old.profile == study.profile
+    err = capsys.readouterr().err
+    assert "DeprecationWarning" in err and "old.toml" in err and "parallel_agents" in err
+    assert load_study_file(_write(tmp_path, TINY, "default.toml")).profile.parallel_agents == 64
+    with pytest.raises(StudyFileError) as error:
+        load_study_file(_write(tmp_path, "batch_size = 5\nparallel_agents = 4\n" + TINY, "both.toml"))
+    assert error.value.field == "batch_size"
+
+
+def test_stored_definitions_keep_the_key_studies_were_recorded_with():
+    """A study's definition stores the profile's parallel agents under ``batch_size``, as the
+    committed stores hold it, so that they resume."""
+    import json
+    import pathlib
+
+    from multiadvisor.experiments.definitions import get_profile
+
+    stored = sqlite3.connect(pathlib.Path(__file__).resolve().parents[1] / "docs/results/paper.sqlite")
+    try:
+        rows = stored.execute("SELECT definition_json FROM studies WHERE name = 'fig3' AND profile = 'paper'").fetchall()
+    finally:
+        stored.close()
+    assert rows and json.loads(rows[0][0])["profile"] == json.loads(json.dumps(get_profile("paper").definition()))
+    assert "parallel_agents" not in get_profile("paper").definition()
+
+
+def test_the_old_batch_size_option_still_runs_with_a_deprecation_message(tmp_path, capsys):
+    db = tmp_path / "results.sqlite"
+    args = ["study", "fig3", "--profile", "smoke", "--db", str(db), "--no-progress", "--no-report"]
+    assert main([*args, "--batch-size", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "DeprecationWarning" in err and "--parallel-agents" in err and "at least 1" in err
+    assert main([*args, "--batch-size", "4", "--parallel-agents", "5"]) == 2
+    assert "disagree" in capsys.readouterr().err
+    assert not db.exists()
+
+
 def test_a_bad_file_runs_nothing_and_creates_no_store(tmp_path, capsys):
     path = _write(tmp_path, TINY.replace("rho = [1.0, 0.9]", "rho = [1.0, 1.2]"))
     db = tmp_path / "results.sqlite"

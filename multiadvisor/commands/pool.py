@@ -18,7 +18,7 @@ class Args:
     db: pathlib.Path = pathlib.Path("out/results.sqlite")
     """The SQLite results store."""
     profile: str = "paper"
-    """Profile whose learner settings and batch size are used (smoke changes the learner)."""
+    """Profile whose learner settings and parallel agents are used (smoke changes the learner)."""
     backend: str = "tabular"
     """Function approximator: tabular or neural."""
     progress: bool = True

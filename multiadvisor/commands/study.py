@@ -52,9 +52,12 @@ class Args:
     over as many XLA CPU devices."""
     num_gpus: float | None = None
     """With --executor ray: GPUs per task (for the neural backend on a GPU cluster)."""
+    parallel_agents: int | None = None
+    """Agents trained side by side, vmapped in one batch (one Ray task); default: the
+    profile's (64, smoke 8). Fewer spread a study over more Ray workers; results do not
+    depend on it."""
     batch_size: int | None = None
-    """Agents vmapped in one batch (one Ray task); default: the profile's (64, smoke 8). Smaller
-    batches spread a study over more Ray workers; results do not depend on it."""
+    """Deprecated: the old spelling of --parallel-agents."""
     retry_failed: bool = False
     """Run again the runs recorded as failed (they are kept, with their error, otherwise)."""
     allow_mixed: bool = False
@@ -69,15 +72,14 @@ def run(args: Args) -> int:
     # bad names, a bad study file, a pool too small, a bad family, backend or executor fail
     # before anything is created
     setup = study_setup(args)
-    if args.batch_size is not None and args.batch_size < 1:
-        raise ValueError(f"batch size must be at least 1, got {args.batch_size}")
+    parallel = parallel_agents(args)
     started = time.perf_counter()  # Ray's start-up counts
     executor = make_executor(args.executor, address=args.ray_address, max_retries=args.max_retries,
                              num_cpus=args.num_cpus, num_gpus=args.num_gpus)
     try:
         with StudyRunner(args.db, setup["profile"], setup["seed"], setup["backend"], args.progress,
                          pool_size=args.pool_size, family=setup["family"], executor=executor,
-                         batch_size=args.batch_size, studies=setup["studies"], allow_mixed=args.allow_mixed) as runner:
+                         parallel_agents=parallel, studies=setup["studies"], allow_mixed=args.allow_mixed) as runner:
             runner.check_numerics(setup["name"])  # before anything is computed
             if args.retry_failed:
                 runner.discard_failed(setup["name"])
@@ -91,6 +93,22 @@ def run(args: Args) -> int:
     if args.report:
         print(f"report: {args.out / 'report.md'}")
     return 0
+
+
+def parallel_agents(args: Args) -> int | None:
+    """--parallel-agents (or its old spelling --batch-size), checked; None: the profile's."""
+    from multiadvisor.experiments.study_file import deprecated
+
+    value = args.parallel_agents
+    if args.batch_size is not None:
+        if value is not None and value != args.batch_size:
+            raise ValueError(f"--batch-size {args.batch_size} and --parallel-agents {value} disagree: "
+                             "give --parallel-agents only")
+        deprecated("--batch-size", "--parallel-agents", "multiadvisor study")
+        value = args.batch_size
+    if value is not None and value < 1:
+        raise ValueError(f"--parallel-agents must be at least 1, got {value}")
+    return value
 
 
 def study_setup(args: Args) -> dict:

@@ -29,17 +29,17 @@ BUILTIN_STUDIES: dict[str, tuple[Curve, ...] | None] = {**FIGURES, "growing": No
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile("paper", pool_size=100, pool_episodes=60, episodes=60, runs_per_curve=None,
-                     growing_start=5, growing_total=30, growing_rhos=(1.0, 0.8), batch_size=64),
+                     growing_start=5, growing_total=30, growing_rhos=(1.0, 0.8), parallel_agents=64),
     "quick": Profile("quick", pool_size=30, pool_episodes=40, episodes=40, runs_per_curve=3,
-                     growing_start=3, growing_total=8, growing_rhos=(1.0, 0.8), batch_size=64, cap_advisors=True),
+                     growing_start=3, growing_total=8, growing_rhos=(1.0, 0.8), parallel_agents=64, cap_advisors=True),
     "smoke": Profile("smoke", pool_size=6, pool_episodes=4, episodes=4, runs_per_curve=2,
-                     growing_start=2, growing_total=4, growing_rhos=(0.8,), batch_size=8, cap_advisors=True,
+                     growing_start=2, growing_total=4, growing_rhos=(0.8,), parallel_agents=8, cap_advisors=True,
                      config_overrides=(("num_critics", 2), ("critic_iterations", 2), ("batch_size", 32),
                                        ("buffer_size", 2000))),
     # Neural advisors on 2 cores (docs/results/neural/): the reduced network that learns Five
     # Rooms in the suite (docs/learner.md), a pool of 30 trained for 100 episodes.
     "neural": Profile("neural", pool_size=30, pool_episodes=100, episodes=60, runs_per_curve=10,
-                      growing_start=3, growing_total=8, growing_rhos=(1.0, 0.8), batch_size=64, cap_advisors=True,
+                      growing_start=3, growing_total=8, growing_rhos=(1.0, 0.8), parallel_agents=64, cap_advisors=True,
                       config_overrides=(("num_critics", 2), ("critic_iterations", 1), ("gradient_steps", 2),
                                         ("hidden_units", 64), ("batch_size", 64), ("buffer_size", 5000),
                                         ("adam_lr", 1e-3), ("actor_lr", 0.02), ("discount", 0.98))),

@@ -29,7 +29,7 @@ class Batch:
 
 
 def balanced_widths(runs: int, width: int) -> list[int]:
-    """Widths of the batches the runner splits ``runs`` runs into at batch size ``width``:
+    """Widths of the batches the runner splits ``runs`` runs into at ``width`` parallel agents:
     the fewest batches, of equal size (100 runs at 64: two of 50)."""
     if runs < 1 or width < 1:
         raise ValueError(f"runs and width must be positive, got {runs} and {width}")
@@ -53,7 +53,7 @@ def paper_batches(profile_name: str = "paper", seed: int = 0, studies: Sequence[
     from .runner import plan_figure, plan_growing, plan_pool
 
     profile = get_profile(profile_name)
-    width = profile.batch_size
+    width = profile.parallel_agents
     pool = plan_pool(profile, seed)
     batches = _group_batches("pool", pool, width)
     for study in STUDIES if studies is None else studies:

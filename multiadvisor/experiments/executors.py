@@ -36,14 +36,14 @@ ProgressFn = Callable[[int], None]
 class BatchJob:
     """Runs of one family with the same episodes and correction, trained together.
 
-    ``advice`` holds one (num_observations, num_actions) table per spec; ``batch_size`` is
-    the vmapped width (specs are padded up to it)."""
+    ``advice`` holds one (num_observations, num_actions) table per spec; ``parallel_agents``
+    is the vmapped width (specs are padded up to it)."""
 
     family: Any  # a TaskFamily (pickled with the job on Ray)
     config: Any  # BDPIConfig
     specs: tuple  # RunSpec, ...
     advice: np.ndarray  # float32 (len(specs), num_observations, num_actions)
-    batch_size: int
+    parallel_agents: int
 
     @property
     def episodes(self) -> int:
@@ -69,7 +69,8 @@ def run_job(job: BatchJob, on_progress: ProgressFn | None = None) -> BatchOutcom
     started = time.perf_counter()
     try:
         if job.family.has_jax_core:
-            states, logs = execute_batch(job.family, job.config, job.specs, job.advice, job.batch_size, on_progress)
+            states, logs = execute_batch(job.family, job.config, job.specs, job.advice, job.parallel_agents,
+                                         on_progress)
         else:
             states, logs = _execute_generic(job, on_progress)
         states = [jax.device_get(s) for s in states]  # plain NumPy: cheap to ship between processes
@@ -122,11 +123,11 @@ def learner_for(family, config):
     return make_learner(config, family.num_observations, family.num_actions)
 
 
-def execute_batch(family, config, specs: Sequence, advice: Sequence[np.ndarray], batch_size: int,
-                  on_progress: ProgressFn | None = None, min_batch: int = 8):
+def execute_batch(family, config, specs: Sequence, advice: Sequence[np.ndarray], parallel_agents: int,
+                  on_progress: ProgressFn | None = None, min_parallel: int = 8):
     """Trains ``specs`` (same episodes and correction) as one vmapped batch of at least
-    ``batch_size`` agents (``learner.drive.drive``: padded with copies of the last run, and
-    moved to batches half the size, never below ``min_batch``, as agents finish). Returns
+    ``parallel_agents`` agents (``learner.drive.drive``: padded with copies of the last run,
+    and moved to batches half the size, never below ``min_parallel``, as agents finish). Returns
     (per-run agent states, per-run episode rows as NumPy dicts). On the tabular backend no
     number depends on the batch; on the neural one every chunk runs at the fixed shape, so a
     run's rows do not depend on its batch-mates, on a retry alone or on a resume."""
@@ -140,7 +141,7 @@ def execute_batch(family, config, specs: Sequence, advice: Sequence[np.ndarray],
     trainer = trainer_for(family, config, episodes, correction)
     keys = jnp.stack([jax.random.key(s.seed) for s in specs])
     params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[family.params(s.member) for s in specs])
-    results = drive(trainer, keys, params, np.stack(list(advice)), width=batch_size, min_width=min_batch,
+    results = drive(trainer, keys, params, np.stack(list(advice)), width=parallel_agents, min_width=min_parallel,
                     on_progress=on_progress)
     return [state for state, _ in results], [as_rows(jax.device_get(log)) for _, log in results]
 

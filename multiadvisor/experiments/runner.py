@@ -232,9 +232,9 @@ class StudyRunner:
     Ray); whatever computes them, only this object writes the store."""
 
     def __init__(self, db: str | os.PathLike, profile: str | Profile = "quick", seed: int = 0,
-                 backend: str = "tabular", progress: bool = True, batch_size: int | None = None,
+                 backend: str = "tabular", progress: bool = True, parallel_agents: int | None = None,
                  pool_size: int | None = None, family=DEFAULT_FAMILY, executor=None, studies: dict | None = None,
-                 allow_mixed: bool = False):
+                 allow_mixed: bool = False, batch_size: int | None = None):
         from .executors import LocalExecutor
 
         self.family = _family(family)
@@ -248,7 +248,13 @@ class StudyRunner:
         self.db = pathlib.Path(db)
         self.store = ResultsStore(self.db)
         self.progress = progress
-        self.batch_size = int(batch_size or self.profile.batch_size)
+        if batch_size is not None:  # the old name
+            from .study_file import deprecated
+
+            deprecated("StudyRunner(batch_size=...)", "parallel_agents=...", "StudyRunner")
+            parallel_agents = parallel_agents or batch_size
+        #: agents trained side by side in one batch (the profile's unless given)
+        self.parallel_agents = int(parallel_agents or self.profile.parallel_agents)
         self.executor = executor if executor is not None else LocalExecutor()
         #: the studies this runner knows: name -> a figure's curves, or None for a growing pool
         self.studies = BUILTIN_STUDIES if studies is None else dict(studies)
@@ -272,7 +278,7 @@ class StudyRunner:
         return self.store.ensure_study(name, self.profile.name, self.family.name, self.seed, definition)
 
     def _definition(self, **extra) -> dict:
-        return {"profile": dataclasses.asdict(self.profile), "config": self.config.to_json(),
+        return {"profile": self.profile.definition(), "config": self.config.to_json(),
                 "backend": self.backend, **extra}
 
     def agents_dir(self, study: str) -> pathlib.Path:
@@ -436,7 +442,7 @@ class StudyRunner:
                 for index, outcome in self.executor.run(jobs, progress):
                     job, done_for_job, spent[0] = jobs[index], spent[0], 0
                     if outcome.error is not None and len(job.specs) > 1:  # find the failing run
-                        retry.extend(dataclasses.replace(job, specs=(spec,), advice=job.advice[k:k + 1], batch_size=1)
+                        retry.extend(dataclasses.replace(job, specs=(spec,), advice=job.advice[k:k + 1], parallel_agents=1)
                                      for k, spec in enumerate(job.specs))
                         bar.total += done_for_job  # those episodes are trained again, one run at a time
                         bar.refresh()
@@ -454,7 +460,7 @@ class StudyRunner:
         64 a batch: two of 50, not one full and one padded)."""
         from .executors import BatchJob
 
-        width = self.batch_size
+        width = self.parallel_agents
         groups: dict[tuple[int, bool], list[RunSpec]] = {}
         for spec in specs:
             groups.setdefault((spec.episodes, spec.correction), []).append(spec)

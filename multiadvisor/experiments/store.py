@@ -1,6 +1,7 @@
 """The results store: one SQLite file holding studies, runs, per-episode logs, provenance,
 advisor entropy and where each trained agent's checkpoint lies (the ``.npz`` files
-themselves are beside it, written by the runner).
+themselves are written by the runner and the horizon measurement, in ``<store>-agents/``
+beside it; the ``agents`` table holds their paths, relative to the store's folder).
 
 The schema is documented in ``docs/results-store.md``. Design points:
 

@@ -18,18 +18,25 @@ import itertools
 import math
 import os
 import pathlib
+import sys
 import tomllib
 from importlib import resources
 from typing import Any
 
 from .claims import curve_label
 
-TOP_KEYS = ("name", "family", "backend", "episodes", "seed", "profile", "batch_size", "pool", "config", "curve",
-            "growing")
+TOP_KEYS = ("name", "family", "backend", "episodes", "seed", "profile", "parallel_agents", "batch_size", "pool",
+            "config", "curve", "growing")
 POOL_KEYS = ("size", "episodes")
 CURVE_KEYS = ("advisors", "rho", "correction", "runs")
 GROWING_KEYS = ("start", "total", "rho")
-DEFAULT_BATCH = 64
+DEFAULT_PARALLEL_AGENTS = 64
+
+
+def deprecated(old: str, new: str, where: str, meaning: str = "") -> None:
+    """Says on stderr that ``old`` is an old spelling of ``new``, which ``where`` still takes."""
+    print(f"multiadvisor: DeprecationWarning: {where}: {old} is deprecated, write {new}{meaning}",
+          file=sys.stderr, flush=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,12 +73,20 @@ class Profile:
     growing_total: int
     """Growing pool: agents in all, per chain."""
     growing_rhos: tuple[float, ...]
-    batch_size: int
-    """Agents vmapped in one compiled call."""
+    parallel_agents: int
+    """Agents trained side by side, vmapped in one batch (no number depends on it)."""
     cap_advisors: bool = False
     """Cap advisor counts at the pool size (quick and smoke: their pools are small)."""
     config_overrides: tuple[tuple[str, object], ...] = ()
     """BDPIConfig fields changed from their defaults (smoke, and a study file's [config])."""
+
+    def definition(self) -> dict:
+        """The profile as a study's stored definition holds it. ``parallel_agents`` is stored
+        under ``batch_size``, the key studies were first recorded with, so that a store
+        written before keeps resuming (a stored definition must equal the runner's)."""
+        fields = dataclasses.asdict(self)
+        fields["batch_size"] = fields.pop("parallel_agents")
+        return fields
 
     def runs(self, curve: Curve) -> int:
         return curve.paper_runs if self.runs_per_curve is None else self.runs_per_curve
@@ -149,7 +164,13 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
         raise StudyFileError(source, field, str(error)) from None
     seed = _integer(data.get("seed", 0), source, "seed", low=0)
     episodes = _integer(_required(data, "episodes", source, ""), source, "episodes", low=1)
-    batch = _integer(data.get("batch_size", DEFAULT_BATCH), source, "batch_size", low=1)
+    if "batch_size" in data:  # the old spelling: agents vmapped together, not the learner's [config] batch_size
+        if "parallel_agents" in data:
+            raise StudyFileError(source, "batch_size", "and parallel_agents are one setting: keep parallel_agents")
+        deprecated("batch_size", "parallel_agents", source,
+                   " (agents trained side by side; the learner's batch of transitions is [config] batch_size)")
+    key = "batch_size" if "batch_size" in data else "parallel_agents"
+    parallel = _integer(data.get(key, DEFAULT_PARALLEL_AGENTS), source, key, low=1)
     profile_name = _word(data.get("profile", name), source, "profile")
 
     if ("curve" in data) == ("growing" in data):
@@ -182,7 +203,7 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
         growing = (start, total, rhos)
     profile = Profile(profile_name, pool_size=pool_size, pool_episodes=pool_episodes, episodes=episodes,
                       runs_per_curve=None, growing_start=growing[0], growing_total=growing[1],
-                      growing_rhos=growing[2], batch_size=batch, config_overrides=tuple(config_fields.items()))
+                      growing_rhos=growing[2], parallel_agents=parallel, config_overrides=tuple(config_fields.items()))
     return StudyFile(name, family.name, backend, seed, profile, curves, source)
 
 

@@ -214,7 +214,7 @@ class Trainer:
         the batch it is in (one agent alone costs ``batch_unit`` agents)."""
         if devices is not None and not 1 <= devices <= jax.local_device_count():
             raise ValueError(f"devices={devices}: JAX has {jax.local_device_count()} local devices")
-        size = _batch_size(carry)
+        size = _num_agents(carry)
         if devices is None and size > 1:
             _hint_use_all_cores()
         if self.fixed_shape:
@@ -231,11 +231,11 @@ class Trainer:
     def _run_fixed(self, carry: Carry, group: int, devices: int) -> Carry:
         """``run_chunk_batch`` at the fixed shape: ``devices`` devices, groups of exactly
         ``fixed_width(group)`` agents on each."""
-        size, width = _batch_size(carry), fixed_width(group)
+        size, width = _num_agents(carry), fixed_width(group)
         total = -(-size // (devices * width)) * devices * width
 
         def on_device(c: Carry) -> Carry:  # always lax.map over vmaps of ``width``, even for one group
-            n = _batch_size(c)
+            n = _num_agents(c)
             split = jax.tree_util.tree_map(lambda x: x.reshape(n // width, width, *x.shape[1:]), c)
             out = jax.lax.map(jax.vmap(self.run_chunk), split)
             return jax.tree_util.tree_map(lambda x: x.reshape(n, *x.shape[2:]), out)
@@ -246,7 +246,7 @@ class Trainer:
 
     def _run_groups(self, carry: Carry, group: int | None) -> Carry:
         """``run_chunk`` for a batch on one device, vmapped in groups (``run_chunk_batch``)."""
-        size = _batch_size(carry)
+        size = _num_agents(carry)
         groups, width = _group_shape(size, default_group() if group is None else group)
         if width == 1:  # each agent alone: a vmap of one agent compiles to other roundings
             return jax.lax.map(self.run_chunk, carry)
@@ -275,7 +275,7 @@ class Trainer:
         return self.result(carry)
 
 
-def _batch_size(carry: Carry) -> int:
+def _num_agents(carry: Carry) -> int:
     return jax.tree_util.tree_leaves(carry.counters)[0].shape[0]
 
 
@@ -290,7 +290,7 @@ def _on_devices(fn: Callable, devices: int) -> Callable:
 
 def _pad(carry: Carry, size: int) -> Carry:
     """The batch padded to ``size`` agents with copies of its last one."""
-    pad = size - _batch_size(carry)
+    pad = size - _num_agents(carry)
     if not pad:
         return carry
     return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), carry)
