@@ -39,9 +39,9 @@ def test_a_neural_run_alone_equals_the_run_in_a_shrinking_batch(monkeypatch):
 
     started = time.perf_counter()
     (agent,), (alone,) = execute_batch(family, CHAOTIC, [target], [target_advice], 1)  # a retry, a resume
-    # min_batch=1: without the fixed shape the batch would shrink 8 -> 4 -> 2 -> 1
+    # min_parallel=1: without the fixed shape the batch would shrink 8 -> 4 -> 2 -> 1
     agents, batch = execute_batch(family, CHAOTIC, [*mates[:3], target, *mates[3:]],
-                             [*oracle[:3], target_advice, *oracle[3:]], 8, min_batch=1)
+                             [*oracle[:3], target_advice, *oracle[3:]], 8, min_parallel=1)
     print(f"alone and in a batch of 8: {time.perf_counter() - started:.1f} s")
     inside = batch[3]
     assert max(log["env_steps"][-1] for k, log in enumerate(batch) if k != 3) < inside["env_steps"][-1]  # it shrank
@@ -61,7 +61,7 @@ def test_train_batch_gives_a_neural_agent_the_numbers_it_has_alone(monkeypatch):
     keys = jnp.stack([jax.random.key(k) for k in (5, 6, 7)])
     params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[five_rooms.make_params(d) for d in doors])
     advice = jnp.broadcast_to(uniform_advice(812, 4), (3, 812, 4))
-    run = jax.jit(trainer.train_batch)
+    run = trainer.train_batch
     together = run(keys, params, advice)
     alone = run(keys[:1], jax.tree_util.tree_map(lambda x: x[:1], params), advice[:1])
     for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(together)):

@@ -61,8 +61,8 @@ def test_smoke_study_records_the_planned_runs(fig3_study):
         curves = dict(conn.execute("SELECT curve, COUNT(*) FROM runs WHERE kind = 'advised' GROUP BY curve"))
         assert set(curves) == {"no advice", "6 advisors, rho=1.0", "6 advisors, rho=0.8", "6 advisors, rho=0.7"}
         # advised targets are never a configuration of the pool
-        pool_doors = set(conn.execute("SELECT doors_i, doors_j FROM runs WHERE kind = 'pool'"))
-        targets = set(conn.execute("SELECT doors_i, doors_j FROM runs WHERE kind = 'advised'"))
+        pool_doors = set(conn.execute("SELECT member_i, member_j FROM runs WHERE kind = 'pool'"))
+        targets = set(conn.execute("SELECT member_i, member_j FROM runs WHERE kind = 'advised'"))
         assert not pool_doors & targets
         # every run left an agent checkpoint
         assert conn.execute("SELECT COUNT(*) FROM agents").fetchone()[0] == len(keys)
@@ -186,8 +186,8 @@ def test_shrinking_batches_change_no_result():
              for k, d in enumerate(doors)]
     oracle = lambda d: 0.9 * paths.optimal_policy(d) + 0.025  # noqa: E731
     advice = [np.asarray(uniform_advice(812, 4))] + [oracle(d) for d in doors[1:]]
-    shrunk_states, shrunk_logs = execute_batch(family, config, specs, advice, 4, min_batch=1)
-    states, logs = execute_batch(family, config, specs, advice, 4, min_batch=4)
+    shrunk_states, shrunk_logs = execute_batch(family, config, specs, advice, 4, min_parallel=1)
+    states, logs = execute_batch(family, config, specs, advice, 4, min_parallel=4)
     for a, b in zip(shrunk_logs, logs):
         for key in a:
             np.testing.assert_array_equal(a[key], b[key])

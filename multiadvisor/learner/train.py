@@ -1,11 +1,13 @@
 """The fused training loop: environment, acting with advice (Eq. 4) and learning, in JAX.
 
 ``make_trainer(config, num_episodes, env=None, correction=True, chunk_steps=500)`` builds a
-``Trainer`` (for Five Rooms when ``env`` is None) whose ``train(key, env_params,
-advice_table)`` is pure: the whole run is a ``lax.while_loop`` over chunks of
-``lax.scan`` steps, so ``jax.vmap(trainer.train)`` trains many agents (different keys, door
-configurations and advice tables) in one compiled call. Drivers that want progress bars
-call ``init``/``run_chunk``/``finished``/``result`` themselves; both paths run the same steps.
+``Trainer`` for the environment ``env`` (a ``multiadvisor.envs.jax_env.JaxEnv``; Five Rooms
+when None) whose ``train(key, env_params, advice_table)`` is pure: the whole run is a
+``lax.while_loop`` over chunks of ``lax.scan`` steps, so ``jax.vmap(trainer.train)`` trains
+many agents (different keys, door configurations and advice tables) in one compiled call.
+``run_chunk_batch`` is one chunk of a batch of agents, split over devices and groups;
+``learner.drive`` runs it chunk by chunk (``Trainer.train_batch``, the study runner,
+``multiadvisor train``), with progress, shrinking batches and checkpoints.
 
 An agent that has finished its episodes stops changing (all its writes are dropped), so a
 batch of tabular agents gives the same results as each agent alone; neural agents give the
@@ -23,44 +25,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from multiadvisor.envs.jax_env import JaxEnv  # noqa: F401 (also re-exported here)
+
 from . import equations
 from .bdpi import AgentState, Learner, init_agent, learn_step, make_learner
 from .buffer import ReplayBuffer, Transitions, buffer_add, buffer_init, buffer_init_indexed, packable
 from .config import BDPIConfig
-
-
-@dataclasses.dataclass(frozen=True)
-class JaxEnv:
-    """A functional environment the fused loop can run (gymnax style).
-
-    ``reset(key, params) -> (obs, state)`` and ``step(key, state, action, params) -> (obs,
-    state, reward, terminated, truncated)``; observations are indices in
-    ``range(num_observations)``. A move that leaves the observation unchanged (and does not
-    terminate) counts as a bump into a wall.
-    """
-
-    reset: Callable
-    step: Callable
-    num_observations: int
-    num_actions: int
-    max_episode_steps: int
+from .episodes import EpisodeLog, empty_log, step_counts
 
 
 def five_rooms_env() -> JaxEnv:
-    from ..envs import five_rooms
+    """Five Rooms' functional core (the default environment of ``make_trainer``)."""
+    from multiadvisor.envs import five_rooms
 
-    return JaxEnv(five_rooms.reset, five_rooms.step, five_rooms.N_CELLS, five_rooms.N_ACTIONS, five_rooms.MAX_STEPS)
-
-
-class EpisodeLog(NamedTuple):
-    """Per-episode records, one entry per episode (arrays of length num_episodes)."""
-
-    returns: jax.Array  # float32: undiscounted return
-    lengths: jax.Array  # int32: steps in the episode
-    env_steps: jax.Array  # int32: environment steps of the run at the episode's end
-    bumps: jax.Array  # int32: moves that hit a wall or the grid's edge
-    fallbacks: jax.Array  # int32: steps acted on the advice alone (Eq. 4 product was 0)
-    correction_fallbacks: jax.Array  # int32: actor rows where Eq. 6 fell back to Gamma(Q)
+    return five_rooms.jax_env()
 
 
 class Counters(NamedTuple):
@@ -83,11 +61,6 @@ class Carry(NamedTuple):
     log: EpisodeLog
     env_params: Any
     advice_table: jax.Array
-
-
-def _log_init(n: int) -> EpisodeLog:
-    zeros = jnp.zeros(n, jnp.int32)
-    return EpisodeLog(jnp.zeros(n, jnp.float32), zeros, zeros, zeros, zeros, zeros)
 
 
 def sample_action(key: jax.Array, policy: jax.Array) -> jax.Array:
@@ -127,7 +100,7 @@ class Trainer:
             obs=obs,
             key=key,
             counters=Counters(zero, zero, jnp.float32(0.0), zero, zero, zero, zero),
-            log=_log_init(self.num_episodes),
+            log=empty_log(self.num_episodes, jnp),
             env_params=env_params,
             advice_table=advice_table,
         )
@@ -155,8 +128,9 @@ class Trainer:
         live = active.astype(jnp.int32)
         ep_return = c.ep_return + jnp.where(active, reward, 0.0)
         ep_length = c.ep_length + live
-        ep_bumps = c.ep_bumps + live * ((next_obs == carry.obs) & ~terminated)
-        ep_fallbacks = c.ep_fallbacks + live * fell_back
+        counts = step_counts(carry.obs, next_obs, terminated, fell_back)
+        ep_bumps = c.ep_bumps + live * counts.bumps
+        ep_fallbacks = c.ep_fallbacks + live * counts.fallbacks
         ep_corr = c.ep_correction_fallbacks + correction_fallbacks
         env_steps = c.env_steps + live
         done = terminated | truncated
@@ -204,6 +178,14 @@ class Trainer:
         numbers would depend on its batch-mates; the tables' numbers do not."""
         return self.learner.config.backend != "tabular"
 
+    def resolve_shape(self, group: int | None, devices: int | None) -> tuple[int | None, int | None]:
+        """(group, devices) of ``run_chunk_batch`` for a driver's compile cache: at the fixed
+        shape (neural) the defaults are read now, so a compiled chunk is keyed on its shape;
+        otherwise as given (None: read when the chunk is traced)."""
+        if not self.fixed_shape:
+            return group, devices
+        return (default_group() if group is None else group), (default_devices() if devices is None else devices)
+
     def batch_unit(self, group: int | None = None, devices: int | None = None) -> int:
         """The multiple of agents a batch is padded to: ``devices x width`` at the fixed shape
         (neural), 1 otherwise (``None``: the defaults)."""
@@ -232,7 +214,7 @@ class Trainer:
         the batch it is in (one agent alone costs ``batch_unit`` agents)."""
         if devices is not None and not 1 <= devices <= jax.local_device_count():
             raise ValueError(f"devices={devices}: JAX has {jax.local_device_count()} local devices")
-        size = _batch_size(carry)
+        size = _num_agents(carry)
         if devices is None and size > 1:
             _hint_use_all_cores()
         if self.fixed_shape:
@@ -249,11 +231,11 @@ class Trainer:
     def _run_fixed(self, carry: Carry, group: int, devices: int) -> Carry:
         """``run_chunk_batch`` at the fixed shape: ``devices`` devices, groups of exactly
         ``fixed_width(group)`` agents on each."""
-        size, width = _batch_size(carry), fixed_width(group)
+        size, width = _num_agents(carry), fixed_width(group)
         total = -(-size // (devices * width)) * devices * width
 
         def on_device(c: Carry) -> Carry:  # always lax.map over vmaps of ``width``, even for one group
-            n = _batch_size(c)
+            n = _num_agents(c)
             split = jax.tree_util.tree_map(lambda x: x.reshape(n // width, width, *x.shape[1:]), c)
             out = jax.lax.map(jax.vmap(self.run_chunk), split)
             return jax.tree_util.tree_map(lambda x: x.reshape(n, *x.shape[2:]), out)
@@ -264,7 +246,7 @@ class Trainer:
 
     def _run_groups(self, carry: Carry, group: int | None) -> Carry:
         """``run_chunk`` for a batch on one device, vmapped in groups (``run_chunk_batch``)."""
-        size = _batch_size(carry)
+        size = _num_agents(carry)
         groups, width = _group_shape(size, default_group() if group is None else group)
         if width == 1:  # each agent alone: a vmap of one agent compiles to other roundings
             return jax.lax.map(self.run_chunk, carry)
@@ -275,20 +257,15 @@ class Trainer:
         return jax.tree_util.tree_map(lambda x: x.reshape(groups * width, *x.shape[2:])[:size], out)
 
     def train_batch(self, keys: jax.Array, env_params, advice_tables: jax.Array, group: int | None = None,
-                    devices: int | None = None):
+                    devices: int | None = None) -> tuple[AgentState, EpisodeLog]:
         """``train`` for a batch of agents (one key, parameter set and advice table each),
-        split and grouped as in ``run_chunk_batch``: on the tabular backend the same results
-        as ``jax.vmap(train)``; on the neural one those of the fixed shape, whatever the
-        batch (padded once to a multiple of ``batch_unit``)."""
-        carry = jax.vmap(self.init)(keys, env_params, advice_tables)
-        size = _batch_size(carry)
-        unit = self.batch_unit(group, devices)
-        carry = jax.lax.while_loop(
-            lambda c: ~jnp.all(self.finished(c)),
-            lambda c: self.run_chunk_batch(c, group, devices),
-            _pad(carry, -(-size // unit) * unit),
-        )
-        return jax.tree_util.tree_map(lambda x: x[:size], self.result(carry))
+        split and grouped as in ``run_chunk_batch`` and driven chunk by chunk by
+        ``drive.drive`` (not traceable: call it, do not jit it): on the tabular backend the
+        same results as ``jax.vmap(train)``; on the neural one those of the fixed shape,
+        whatever the batch (padded once to a multiple of ``batch_unit``)."""
+        from .drive import drive, stack
+
+        return stack(drive(self, keys, env_params, advice_tables, group=group, devices=devices))
 
     # -- the pure whole run -------------------------------------------------------------
     def train(self, key: jax.Array, env_params, advice_table: jax.Array) -> tuple[AgentState, EpisodeLog]:
@@ -298,7 +275,7 @@ class Trainer:
         return self.result(carry)
 
 
-def _batch_size(carry: Carry) -> int:
+def _num_agents(carry: Carry) -> int:
     return jax.tree_util.tree_leaves(carry.counters)[0].shape[0]
 
 
@@ -313,7 +290,7 @@ def _on_devices(fn: Callable, devices: int) -> Callable:
 
 def _pad(carry: Carry, size: int) -> Carry:
     """The batch padded to ``size`` agents with copies of its last one."""
-    pad = size - _batch_size(carry)
+    pad = size - _num_agents(carry)
     if not pad:
         return carry
     return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), carry)
