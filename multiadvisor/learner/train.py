@@ -184,7 +184,7 @@ class Trainer:
         otherwise as given (None: read when the chunk is traced)."""
         if not self.fixed_shape:
             return group, devices
-        return (default_group() if group is None else group), (default_devices() if devices is None else devices)
+        return (default_group(True) if group is None else group), (default_devices() if devices is None else devices)
 
     def batch_unit(self, group: int | None = None, devices: int | None = None) -> int:
         """The multiple of agents a batch is padded to: ``devices x width`` at the fixed shape
@@ -192,7 +192,7 @@ class Trainer:
         if not self.fixed_shape:
             return 1
         devices = default_devices() if devices is None else devices
-        return devices * fixed_width(default_group() if group is None else group)
+        return devices * fixed_width(default_group(True) if group is None else group)
 
     def run_chunk_batch(self, carry: Carry, group: int | None = None, devices: int | None = None) -> Carry:
         """``run_chunk`` for a batch of agents (leading axis of every leaf).
@@ -218,7 +218,7 @@ class Trainer:
         if devices is None and size > 1:
             _hint_use_all_cores()
         if self.fixed_shape:
-            return self._run_fixed(carry, default_group() if group is None else group,
+            return self._run_fixed(carry, default_group(True) if group is None else group,
                                    default_devices() if devices is None else devices)
         devices = min(default_devices() if devices is None else devices, size)
         if devices <= 1:
@@ -350,16 +350,23 @@ def _hint_use_all_cores() -> None:
         )
 
 
-DEFAULT_CPU_GROUP = 8  # K = 64, full buffers, a device per core: 4-8 fastest; on one device 8-16 (docs/performance.md)
+# Agents per vmapped group on a CPU. Tables: a group's tables and buffers stay in L2 for a
+# whole chunk; 4 agents (1.6 MB) fit a 2 MiB L2 where 8 (3.2 MB) do not (docs/performance.md,
+# "Group size"). Networks: the fixed shape's width, which sets their roundings, so it stays 8.
+DEFAULT_CPU_GROUP = 4
+NEURAL_CPU_WIDTH = 8
 
 
-def default_group() -> int:
-    """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else 8 on a CPU; on an
+def default_group(fixed_shape: bool = False) -> int:
+    """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else on a CPU 4 for
+    the tables and 8 at the neural backend's fixed shape (``fixed_shape``); on an
     accelerator one vmap over the whole batch (0 = no grouping)."""
     group = _int_setting("MULTIADVISOR_AGENT_GROUP", 0, "0 (no grouping) or a positive integer")
     if group is not None:
         return group
-    return DEFAULT_CPU_GROUP if jax.default_backend() == "cpu" else 0
+    if jax.default_backend() != "cpu":
+        return 0
+    return NEURAL_CPU_WIDTH if fixed_shape else DEFAULT_CPU_GROUP
 
 
 FIXED_VMAP_WIDTH = 64  # the neural fixed shape's width where the group is 0 (one vmap: accelerators)
