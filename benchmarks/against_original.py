@@ -89,21 +89,10 @@ def project_step(config, steps: int):
 
     from multiadvisor.envs import five_rooms
     from multiadvisor.learner import bdpi
-    from multiadvisor.learner.buffer import Transitions, buffer_init
+    from learner_throughput import filled_buffer
 
-    n_obs, n_act, size = five_rooms.N_CELLS, five_rooms.N_ACTIONS, config.buffer_size
-    learner = bdpi.make_learner(config, n_obs, n_act)
-    k = jax.random.split(jax.random.key(1), 3)
-    data = Transitions(
-        jax.random.randint(k[0], (size,), 0, n_obs),
-        jax.random.randint(k[1], (size,), 0, n_act),
-        jnp.full(size, five_rooms.STEP_REWARD, jnp.float32),
-        jax.random.randint(k[2], (size,), 0, n_obs),
-        jnp.zeros(size, bool),
-        jnp.full((size, n_act), 1.0 / n_act, jnp.float32),
-    )
-    buffer = buffer_init(size, n_act)
-    buffer = buffer._replace(data=data, insert=jnp.int32(0), size=jnp.int32(size))
+    learner = bdpi.make_learner(config, five_rooms.N_CELLS, five_rooms.N_ACTIONS)
+    buffer = filled_buffer(config, jax.random.key(1), config.buffer_size)  # full: 20 000 random transitions
 
     @jax.jit
     def run(agent, buffer, key):

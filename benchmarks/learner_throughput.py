@@ -77,7 +77,7 @@ def _timed(fn, *args, repeats: int):
     return statistics.median(times), times, out
 
 
-def _filled_buffer(config: BDPIConfig, key, size: int = 2_000):
+def filled_buffer(config: BDPIConfig, key, size: int = 2_000):
     """A replay buffer holding ``size`` random Five Rooms transitions."""
     n_obs, n_act = five_rooms.N_CELLS, five_rooms.N_ACTIONS
     k = jax.random.split(key, 3)
@@ -98,7 +98,7 @@ def neural_learn_step(steps: int, repeats: int):
     """Seconds per ``learn_step`` call: one agent, jitted, ``steps`` calls per timed run."""
     config = BDPIConfig(backend="neural")
     learner = bdpi.make_learner(config, five_rooms.N_CELLS, five_rooms.N_ACTIONS)
-    buffer = _filled_buffer(config, jax.random.key(1))
+    buffer = filled_buffer(config, jax.random.key(1))
 
     @jax.jit
     def run(agent, buffer, key, active):
