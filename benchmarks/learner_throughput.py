@@ -191,7 +191,7 @@ def main(args) -> None:
         result["neural_s_per_agent_step_unit"] = med / (unit * chunk4)
         print(
             f"neural fused loop, K={unit} (batch_unit: {train.default_devices()} device(s) x width "
-            f"{train.fixed_width(train.default_group(True))}), chunk {chunk4}: {med / (unit * chunk4):.4f} s/agent-step "
+            f"{train.fixed_width(train.default_group(fixed_shape=True))}), chunk {chunk4}: {med / (unit * chunk4):.4f} s/agent-step "
             f"(median; {_fmt([t / (unit * chunk4) for t in times], digits=4)})"
         )
 

@@ -184,15 +184,16 @@ class Trainer:
         otherwise as given (None: read when the chunk is traced)."""
         if not self.fixed_shape:
             return group, devices
-        return (default_group(True) if group is None else group), (default_devices() if devices is None else devices)
+        return (default_group(fixed_shape=True) if group is None else group,
+                default_devices() if devices is None else devices)
 
     def batch_unit(self, group: int | None = None, devices: int | None = None) -> int:
         """The multiple of agents a batch is padded to: ``devices x width`` at the fixed shape
         (neural), 1 otherwise (``None``: the defaults)."""
         if not self.fixed_shape:
             return 1
-        devices = default_devices() if devices is None else devices
-        return devices * fixed_width(default_group(True) if group is None else group)
+        group, devices = self.resolve_shape(group, devices)
+        return devices * fixed_width(group)
 
     def run_chunk_batch(self, carry: Carry, group: int | None = None, devices: int | None = None) -> Carry:
         """``run_chunk`` for a batch of agents (leading axis of every leaf).
@@ -218,8 +219,7 @@ class Trainer:
         if devices is None and size > 1:
             _hint_use_all_cores()
         if self.fixed_shape:
-            return self._run_fixed(carry, default_group(True) if group is None else group,
-                                   default_devices() if devices is None else devices)
+            return self._run_fixed(carry, *self.resolve_shape(group, devices))
         devices = min(default_devices() if devices is None else devices, size)
         if devices <= 1:
             return self._run_groups(carry, group)
@@ -352,7 +352,7 @@ def _hint_use_all_cores() -> None:
 
 # Agents per vmapped group on a CPU. Tables: a group's tables and buffers stay in L2 for a
 # whole chunk; 4 agents (1.6 MB) fit a 2 MiB L2 where 8 (3.2 MB) do not (docs/performance.md,
-# "Group size"). Networks: the fixed shape's width, which sets their roundings, so it stays 8.
+# "The Intel Xeon's tabular figure"). Networks: the fixed shape's width, which sets their roundings, so it stays 8.
 DEFAULT_CPU_GROUP = 4
 NEURAL_CPU_WIDTH = 8
 
