@@ -9,6 +9,10 @@ of the run in flight are written to ``<store>-partial/`` at each save.
     multiadvisor horizon --db docs/results/neural-horizon.sqlite
     multiadvisor horizon --estimate            # time 300 learning steps, print the expected hours
     multiadvisor horizon --init torch --db out/horizon-torch.sqlite
+    multiadvisor horizon --runs doors-12-12-seed1 doors-3-20-seed0   # only these runs
+
+Several processes may share one store, each computing its own runs (``--runs``): the store
+takes their writes one at a time.
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ class Args:
     """learning steps timed by --estimate"""
     progress: bool = True
     """show a progress bar (--no-progress to hide)"""
+    runs: tuple[str, ...] = ()
+    """run keys to compute, of doors-12-12-seed0, -seed1, -seed2, doors-3-20-seed0, doors-20-3-seed0 (default: all)"""
 
 
 def run(args: Args) -> int:
@@ -48,6 +54,8 @@ def run(args: Args) -> int:
     if args.estimate:
         horizon.main_estimate(max(1, args.estimate_steps), args.init, args.episodes)
         return 0
-    recorded = horizon.run_horizon(args.db, args.episodes, args.init, args.checkpoint_every, progress=args.progress)
+    runs = horizon.select(args.runs)
+    recorded = horizon.run_horizon(args.db, args.episodes, args.init, args.checkpoint_every, runs=runs,
+                                   progress=args.progress)
     print(f"{recorded} run{'s' if recorded != 1 else ''} recorded in {args.db} (study {horizon.STUDY})")
     return 0

@@ -39,6 +39,16 @@ def plan(runs: Sequence[tuple[tuple[int, int], int]] = RUNS) -> list[HorizonRun]
     return [HorizonRun(tuple(doors), int(seed)) for doors, seed in runs]
 
 
+def select(run_keys: Sequence[str]) -> list[HorizonRun]:
+    """The runs of the plan named by ``run_keys``, in the plan's order (all when empty)."""
+    runs = plan()
+    known = [r.run_key for r in runs]
+    unknown = [k for k in run_keys if k not in known]
+    if unknown:
+        raise ValueError(f"unknown horizon run(s) {', '.join(unknown)}: the runs are {', '.join(known)}")
+    return [r for r in runs if not run_keys or r.run_key in run_keys]
+
+
 def config_for(init: str = "glorot", **overrides):
     from multiadvisor.learner.config import BDPIConfig
 
@@ -94,8 +104,11 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
     trainer = make_trainer(config, episodes, env=family.jax_env())
     init_fn, chunk = jax.jit(trainer.init), jax.jit(trainer.run_chunk, donate_argnums=0)
     advice = uniform_advice(family.num_observations, family.num_actions)
+    # The study is the whole plan whichever of its runs this process computes (``select``), so
+    # processes that share a store agree on its definition.
+    measured = plan() if set(runs) <= set(plan()) else runs
     definition = {"config": config.to_json(), "episodes": episodes, "backend": "neural",
-                  "runs": [[list(r.doors), r.seed] for r in runs], "chunk_steps": trainer.chunk_steps}
+                  "runs": [[list(r.doors), r.seed] for r in measured], "chunk_steps": trainer.chunk_steps}
     recorded = 0
     with ResultsStore(db) as store:
         study_id = store.ensure_study(STUDY, profile, family.name, 0, definition)
