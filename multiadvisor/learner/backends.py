@@ -170,7 +170,9 @@ def _unique_rows(obs: jax.Array, num_rows: int) -> tuple[jax.Array, jax.Array]:
     obs = obs.astype(jnp.int32)
     ordered, order = jax.lax.sort((obs, jnp.arange(size, dtype=jnp.int32)), num_keys=1)
     first = jnp.concatenate([jnp.ones(1, bool), ordered[1:] != ordered[:-1]])
-    segment = jnp.cumsum(first, dtype=jnp.int32) - 1
+    # an associative scan, not jnp.cumsum: XLA's CPU backend runs cumsum as a reduce-window
+    # of the whole length, quadratic in B (the same integers)
+    segment = jax.lax.associative_scan(jnp.add, first.astype(jnp.int32)) - 1
     rows = jnp.full(size, num_rows, jnp.int32).at[jnp.where(first, segment, size)].set(ordered, mode="drop")
     inverse = jnp.zeros(size, jnp.int32).at[order].set(segment)
     return rows, inverse

@@ -66,19 +66,30 @@ def init_agent(learner: Learner, key: jax.Array) -> AgentState:
     return AgentState(CriticState(q_a, q_b, opt_a, opt_b), actor, actor_opt)
 
 
-def update_critics(learner: Learner, critics: CriticState, batches: Transitions, active) -> CriticState:
+def prepare_batches(learner: Learner, batches: Transitions):
+    """Networks: each batch's ``prepare`` (its distinct observations), computed once for
+    both the critic's and the actor's fits on it (the same function of the batch; leading
+    axis = critic). Tables: None (their critics and actor prepare their own)."""
+    if hasattr(learner.critic, "stacked"):
+        return None
+    return jax.vmap(learner.critic.prepare)(batches.obs, batches.action)
+
+
+def update_critics(learner: Learner, critics: CriticState, batches: Transitions, active,
+                   prepared=None) -> CriticState:
     """N_t Clipped-DQN iterations (Eq. 1) for every critic on its own batch.
 
     Tables (a critic with ``stacked``): all critics as one stacked table, and only the
     entries Eq. 1 needs are read and written (``_update_stacked_tables``). Networks: vmapped
     over the critics, each fitting full target rows (the current values for the actions not
-    taken, docs/design.md section 3)."""
+    taken, docs/design.md section 3); ``prepared``: ``prepare_batches``' (None: computed here)."""
     cfg, critic = learner.config, learner.critic
     if hasattr(critic, "stacked"):
         return _update_stacked_tables(cfg, critic.stacked(cfg.num_critics), critics, batches, active)
+    if prepared is None:
+        prepared = prepare_batches(learner, batches)
 
-    def one_critic(q_a, q_b, opt_a, opt_b, batch):
-        prepared = critic.prepare(batch.obs, batch.action)
+    def one_critic(q_a, q_b, opt_a, opt_b, batch, prepared):
         b_next = None
         for _ in range(cfg.critic_iterations):  # unrolled at trace time: the swap is free
             q_a, q_b, opt_a, opt_b = q_b, q_a, opt_b, opt_a
@@ -93,7 +104,7 @@ def update_critics(learner: Learner, critics: CriticState, batches: Transitions,
             q_a, opt_a = critic.fit(q_a, opt_a, batch.obs, batch.action, targets, active, prepared)
         return CriticState(q_a, q_b, opt_a, opt_b)
 
-    return jax.vmap(one_critic)(critics.q_a, critics.q_b, critics.opt_a, critics.opt_b, batches)
+    return jax.vmap(one_critic)(critics.q_a, critics.q_b, critics.opt_a, critics.opt_b, batches, prepared)
 
 
 def _update_stacked_tables(cfg: BDPIConfig, critic, critics: CriticState, batch: Transitions, active) -> CriticState:
@@ -120,9 +131,10 @@ def _update_stacked_tables(cfg: BDPIConfig, critic, critics: CriticState, batch:
 
 
 def update_actor(
-    learner: Learner, agent: AgentState, batches: Transitions, active, correction: bool
+    learner: Learner, agent: AgentState, batches: Transitions, active, correction: bool, prepared=None
 ) -> tuple[AgentState, jax.Array]:
     """Eq. 2 once per critic in turn, on that critic's batch; Eq. 6 when ``correction``.
+    ``prepared``: networks, ``prepare_batches``' (None: computed here).
 
     Returns the new agent and how many batch rows fell back to the plain greedy target
     because pi_L . pi_E was 0 (see ``equations.corrected_actor_target_safe``).
@@ -135,15 +147,14 @@ def update_actor(
         greedy_all = equations.greedy_policy(critic.stacked(cfg.num_critics).apply(agent.critics.q_a, batches.obs))
         prepared_all = actor.prepare_stacked(batches.obs)
     else:
-        greedy_all = prepared_all = None
+        greedy_all = None
+        prepared_all = prepare_batches(learner, batches) if prepared is None else prepared
 
     def one_update(carry, per_critic):
         params, opt = carry
         q_a, greedy, prepared, batch = per_critic
         if greedy is None:
             greedy = equations.greedy_policy(critic.apply(q_a, batch.obs))
-        if prepared is None:
-            prepared = actor.prepare(batch.obs, batch.action)
         pi = actor.apply(params, batch.obs)
         if correction:
             greedy, fell_back = equations.corrected_actor_target_safe(pi, greedy, batch.advice, cfg.correction_eps)
@@ -168,5 +179,6 @@ def learn_step(
     """One BDPI training epoch: fresh batches, critics, then actor. No-op when not ``active``."""
     cfg = learner.config
     batches = buffer_sample(buffer, key, (cfg.num_critics, cfg.batch_size))
-    critics = update_critics(learner, agent.critics, batches, active)
-    return update_actor(learner, agent._replace(critics=critics), batches, active, correction)
+    prepared = prepare_batches(learner, batches)
+    critics = update_critics(learner, agent.critics, batches, active, prepared)
+    return update_actor(learner, agent._replace(critics=critics), batches, active, correction, prepared)

@@ -160,8 +160,15 @@ class Trainer:
         return carry._replace(agent=agent, buffer=buffer, env_state=env_state, obs=obs, key=key, counters=counters, log=log)
 
     def run_chunk(self, carry: Carry) -> Carry:
-        """``chunk_steps`` environment steps in one ``lax.scan``."""
-        return jax.lax.scan(lambda c, _: (self.step(c), None), carry, None, length=self.chunk_steps)[0]
+        """``chunk_steps`` environment steps in one ``lax.scan``.
+
+        With an odd number of critic iterations every learning step leaves Q^A and Q^B
+        swapped, so a loop of single steps copies every critic array at each step to put
+        the carry back in place; two steps per loop iteration swap twice, in place (the
+        same numbers; 1.1-1.3x for the reduced neural configurations)."""
+        unroll = 2 if self.learner.config.critic_iterations % 2 else 1
+        return jax.lax.scan(lambda c, _: (self.step(c), None), carry, None, length=self.chunk_steps,
+                            unroll=unroll)[0]
 
     def finished(self, carry: Carry) -> jax.Array:
         return carry.counters.episode >= self.num_episodes
