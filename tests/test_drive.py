@@ -67,3 +67,25 @@ def test_the_train_command_shape_gives_a_neural_run_the_rows_of_a_study_at_that_
     _, (rows, _) = execute_batch(family, small, [spec, mate], [advice, advice], 2)
     for name, column in as_rows(jax.device_get(log)).items():
         np.testing.assert_array_equal(column, rows[name], err_msg=name)
+
+
+@pytest.mark.parametrize("config", [
+    BDPIConfig(critic_iterations=3, num_critics=2, batch_size=16, buffer_size=128),
+    BDPIConfig(backend="neural", num_critics=2, critic_iterations=1, gradient_steps=2, hidden_units=8,
+               batch_size=16, buffer_size=128, adam_lr=0.01),
+], ids=["tabular-3-iterations", "neural-1-iteration"])
+def test_a_chunk_of_two_steps_per_iteration_equals_a_loop_of_single_steps(config):
+    """Odd critic iterations leave Q^A and Q^B swapped after each learning step, so
+    ``run_chunk`` takes two steps per loop iteration (the swap then happens in place): the
+    numbers of a scan of single steps, bit for bit, for an odd number of steps too."""
+    trainer = make_trainer(config, num_episodes=2, chunk_steps=41)
+    carry = jax.jit(trainer.init)(jax.random.key(5), five_rooms.make_params((12, 12)), uniform_advice(812, 4))
+    single = jax.jit(lambda c: jax.lax.scan(lambda c, _: (trainer.step(c), None), c, None, length=41)[0])
+    a, b = carry, carry
+    for _ in range(2):  # the buffer holds a batch from the first chunk on: learning steps included
+        a, b = jax.jit(trainer.run_chunk)(a), single(b)
+    assert int(a.counters.env_steps) == 82
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+            x, y = jax.random.key_data(x), jax.random.key_data(y)
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

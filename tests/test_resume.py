@@ -184,3 +184,26 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
             assert len(store.advisor_entropy()) == 1 and run["backend"] == "neural"
     for field in rows[0]:
         np.testing.assert_array_equal(rows[0][field], rows[1][field])
+
+
+def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_path):
+    """``multiadvisor horizon --runs``: the named runs only, in the plan's order; an unknown
+    name is refused with the known ones; two selections record into one study (its
+    definition is the whole plan, whichever runs a process computes)."""
+    from multiadvisor.experiments.horizon import plan, run_horizon, select
+    from multiadvisor.experiments.store import ResultsStore
+
+    assert [r.run_key for r in select(["doors-3-20-seed0", "doors-12-12-seed1"])] == [
+        "doors-12-12-seed1", "doors-3-20-seed0"]
+    assert select([]) == plan()
+    with pytest.raises(ValueError, match="doors-12-12-seed9.*the runs are doors-12-12-seed0"):
+        select(["doors-12-12-seed9"])
+    small = {k: getattr(SMALL, k) for k in ("num_critics", "critic_iterations", "gradient_steps", "hidden_units",
+                                               "batch_size", "buffer_size")}
+    common = dict(episodes=1, progress=False, say=lambda _: None, overrides=small, every_s=1e9)
+    db = tmp_path / "shared.sqlite"
+    assert run_horizon(db, runs=select(["doors-20-3-seed0"]), **common) == 1
+    assert run_horizon(db, runs=select(["doors-12-12-seed2"]), **common) == 1
+    with ResultsStore.open_existing(db) as store:
+        assert sorted(r["run_key"] for r in store.runs()) == ["doors-12-12-seed2", "doors-20-3-seed0"]
+        assert len(store.studies()) == 1
