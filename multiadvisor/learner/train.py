@@ -359,14 +359,16 @@ def _hint_use_all_cores() -> None:
 
 # Agents per vmapped group on a CPU. Tables: a group's tables and buffers stay in L2 for a
 # whole chunk; 4 agents (1.6 MB) fit a 2 MiB L2 where 8 (3.2 MB) do not (docs/performance.md,
-# "The Intel Xeon's tabular figure"). Networks: the fixed shape's width, which sets their roundings, so it stays 8.
+# "The Intel Xeon's tabular figure"). Networks: the fixed shape's width, which sets their
+# roundings; 4 makes the smallest batch 8 agents on 2 cores, and each agent no slower than
+# at width 8 (docs/performance.md, "The fixed shape's width").
 DEFAULT_CPU_GROUP = 4
-NEURAL_CPU_WIDTH = 8
+NEURAL_CPU_WIDTH = 4
 
 
 def default_group(fixed_shape: bool = False) -> int:
-    """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else on a CPU 4 for
-    the tables and 8 at the neural backend's fixed shape (``fixed_shape``); on an
+    """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else on a CPU 4, for
+    the tables and at the neural backend's fixed shape (``fixed_shape``) alike; on an
     accelerator one vmap over the whole batch (0 = no grouping)."""
     group = _int_setting("MULTIADVISOR_AGENT_GROUP", 0, "0 (no grouping) or a positive integer")
     if group is not None:
