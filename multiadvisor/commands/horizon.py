@@ -12,7 +12,8 @@ of the run in flight are written to ``<store>-partial/`` at each save.
     multiadvisor horizon --runs doors-12-12-seed1 doors-3-20-seed0   # only these runs
 
 Several processes may share one store, each computing its own runs (``--runs``): the store
-takes their writes one at a time.
+takes their writes one at a time. Their selections must not overlap: two processes on one
+run would share its training state file.
 """
 
 from __future__ import annotations

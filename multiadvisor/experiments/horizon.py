@@ -106,16 +106,16 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
     advice = uniform_advice(family.num_observations, family.num_actions)
     # The study is the whole plan whichever of its runs this process computes (``select``), so
     # processes that share a store agree on its definition.
-    measured = plan() if set(runs) <= set(plan()) else runs
+    planned = plan()
+    measured = planned if {r.run_key for r in runs} <= {r.run_key for r in planned} else runs
     definition = {"config": config.to_json(), "episodes": episodes, "backend": "neural",
                   "runs": [[list(r.doors), r.seed] for r in measured], "chunk_steps": trainer.chunk_steps}
     recorded = 0
     with ResultsStore(db) as store:
         study_id = store.ensure_study(STUDY, profile, family.name, 0, definition)
-        done = store.completed_run_keys(study_id)
         for run in runs:
             agent_path, state_path, partial_path = _paths(db, run, profile)
-            if run.run_key in done:  # a state left by a stop between recording and clean-up
+            if run.run_key in store.completed_run_keys(study_id):  # read again: another process may share the store  # a state left by a stop between recording and clean-up
                 state_path.unlink(missing_ok=True)
                 partial_path.unlink(missing_ok=True)
                 continue

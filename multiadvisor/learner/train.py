@@ -165,7 +165,7 @@ class Trainer:
         With an odd number of critic iterations every learning step leaves Q^A and Q^B
         swapped, so a loop of single steps copies every critic array at each step to put
         the carry back in place; two steps per loop iteration swap twice, in place (the
-        same numbers; 1.1-1.3x for the reduced neural configurations)."""
+        same numbers; 1.1-1.3x for the suite's smallest neural configuration)."""
         unroll = 2 if self.learner.config.critic_iterations % 2 else 1
         return jax.lax.scan(lambda c, _: (self.step(c), None), carry, None, length=self.chunk_steps,
                             unroll=unroll)[0]
@@ -360,8 +360,8 @@ def _hint_use_all_cores() -> None:
 # Agents per vmapped group on a CPU. Tables: a group's tables and buffers stay in L2 for a
 # whole chunk; 4 agents (1.6 MB) fit a 2 MiB L2 where 8 (3.2 MB) do not (docs/performance.md,
 # "The Intel Xeon's tabular figure"). Networks: the fixed shape's width, which sets their
-# roundings; 4 makes the smallest batch 8 agents on 2 cores, and each agent no slower than
-# at width 8 (docs/performance.md, "The fixed shape's width").
+# roundings; 4 makes the smallest batch 8 agents on 2 cores (docs/performance.md, "The fixed
+# shape's width").
 DEFAULT_CPU_GROUP = 4
 NEURAL_CPU_WIDTH = 4
 
