@@ -158,7 +158,7 @@ def test_train_killed_with_sigkill_resumes_to_the_rows_of_an_uninterrupted_run(t
     assert failed.returncode == 2 and "a training checkpoint of another run" in failed.stderr
 
 
-def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tmp_path):
+def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tmp_path, capsys):
     """multiadvisor horizon's loop on the reduced network: stopped after its first chunk (the
     partial CSV holds the episodes so far), resumed, recorded exactly as a run never stopped."""
     from multiadvisor.experiments.horizon import HorizonRun, run_horizon
@@ -173,7 +173,9 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     assert run_horizon(cut, every_s=0, stop_after_chunks=1, **common) == 0
     partial = tmp_path / "cut-partial" / "neural-horizon-reduced" / "doors-12-12-seed4.csv"
     assert len(_rows(partial)) == 2  # header and episode 1 (500 steps: the first chunk)
-    assert (tmp_path / "cut-agents" / "neural-horizon-reduced" / "doors-12-12-seed4.resume.npz").is_file()
+    state = tmp_path / "cut-agents" / "neural-horizon-reduced" / "doors-12-12-seed4.resume.npz"
+    assert state.is_file()
+    _inspect_state(state, capsys)
     assert run_horizon(cut, every_s=0, **common) == 1
     assert not partial.exists()
     rows = []
@@ -207,3 +209,22 @@ def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_pat
     with ResultsStore.open_existing(db) as store:
         assert sorted(r["run_key"] for r in store.runs()) == ["doors-12-12-seed2", "doors-20-3-seed0"]
         assert len(store.studies()) == 1
+
+
+def _inspect_state(state, capsys):
+    """scripts/horizon_state.py on a run stopped after its first chunk (500 steps, the goal
+    not reached): what it reads off the saved state."""
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[1] / "scripts" / "horizon_state.py"
+    spec = importlib.util.spec_from_file_location("horizon_state", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    capsys.readouterr()
+    module.main([str(state)])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("doors (12, 12): environment step 500, episode 1; 742 free cells")
+    assert "(500 transitions)" in lines[0] and lines[0].endswith("the goal in the buffer: False")
+    assert [line.split(":")[0] for line in lines[1:]] == ["critics q_a", "critics q_b", "actor"]
+    assert "most probable action: up" in lines[3]
