@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/horizon_state.py out/neural-horizon-agents/neural-horizon-paper/doors-12-12-seed0.resume.npz
 
-Reads a run's training state (``<run>.resume.npz``, numpy only, no code loaded) and prints,
+Reads a run's training state (``<run>.resume.npz``, without pickles) and prints,
 over the free cells of the run's door configuration: how many cells the replay buffer
 holds and whether it holds the goal; for the critics (Q^A and Q^B of each of the N_c
 critics) the share of hidden pre-activations past |3| (saturated tanh units), the mean Q,
@@ -20,12 +20,12 @@ import numpy as np
 
 from multiadvisor.envs import five_rooms
 from multiadvisor.envs.grid import ACTION_NAMES
-from multiadvisor.learner.buffer import _bits
+from multiadvisor.learner.buffer import PackedTransitions, ReplayBuffer, buffer_contents
 
 
 def _network(arrays, prefix: str, index=None):
-    pick = (lambda a: a) if index is None else (lambda a: a[index])
-    return {k: pick(arrays[f"{prefix}/{k}"]) for k in ("w1", "b1", "w2", "b2")}
+    return {k: arrays[f"{prefix}/{k}"] if index is None else arrays[f"{prefix}/{k}"][index]
+            for k in ("w1", "b1", "w2", "b2")}
 
 
 def _forward(params, cells):
@@ -42,10 +42,10 @@ def main(argv=None) -> None:
     doors = tuple(member) if isinstance(member, list) else five_rooms.doors_from_id(member)
     cells = np.flatnonzero(~five_rooms.wall_mask(doors).reshape(-1))
     size = int(arrays["carry/buffer/size"])
-    code = arrays["carry/buffer/data/code"][:size]
-    obs_bits, action_bits = _bits(five_rooms.N_CELLS), _bits(five_rooms.N_ACTIONS)
-    next_obs = (code >> 1) & ((1 << obs_bits) - 1)
-    obs = code >> (1 + obs_bits + action_bits)
+    packed = PackedTransitions(arrays["carry/buffer/data/code"], arrays["carry/buffer/data/reward"])
+    stored = buffer_contents(ReplayBuffer(packed, arrays["carry/buffer/insert"], arrays["carry/buffer/size"],
+                                          arrays["carry/buffer/advice_table"]))
+    obs, next_obs = np.asarray(stored.obs)[:size], np.asarray(stored.next_obs)[:size]
     print(f"doors {doors}: environment step {int(arrays['carry/counters/env_steps'])}, episode "
           f"{int(arrays['carry/counters/episode'])}; {len(cells)} free cells, {len(np.unique(obs))} of them in the "
           f"buffer ({size} transitions); the goal in the buffer: {bool((next_obs == five_rooms.GOAL_CELL).any())}")

@@ -115,7 +115,9 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
         study_id = store.ensure_study(STUDY, profile, family.name, 0, definition)
         for run in runs:
             agent_path, state_path, partial_path = _paths(db, run, profile)
-            if run.run_key in store.completed_run_keys(study_id):  # read again: another process may share the store  # a state left by a stop between recording and clean-up
+            # read for each run (another process may share the store); a run found here left a
+            # state behind by a stop between recording and clean-up
+            if run.run_key in store.completed_run_keys(study_id):
                 state_path.unlink(missing_ok=True)
                 partial_path.unlink(missing_ok=True)
                 continue

@@ -75,19 +75,16 @@ def prepare_batches(learner: Learner, batches: Transitions):
     return jax.vmap(learner.critic.prepare)(batches.obs, batches.action)
 
 
-def update_critics(learner: Learner, critics: CriticState, batches: Transitions, active,
-                   prepared=None) -> CriticState:
+def update_critics(learner: Learner, critics: CriticState, batches: Transitions, active, prepared) -> CriticState:
     """N_t Clipped-DQN iterations (Eq. 1) for every critic on its own batch.
 
     Tables (a critic with ``stacked``): all critics as one stacked table, and only the
     entries Eq. 1 needs are read and written (``_update_stacked_tables``). Networks: vmapped
     over the critics, each fitting full target rows (the current values for the actions not
-    taken, docs/design.md section 3); ``prepared``: ``prepare_batches``' (None: computed here)."""
+    taken, docs/design.md section 3); ``prepared``: ``prepare_batches``'."""
     cfg, critic = learner.config, learner.critic
     if hasattr(critic, "stacked"):
         return _update_stacked_tables(cfg, critic.stacked(cfg.num_critics), critics, batches, active)
-    if prepared is None:
-        prepared = prepare_batches(learner, batches)
 
     def one_critic(q_a, q_b, opt_a, opt_b, batch, prepared):
         b_next = None
@@ -131,10 +128,10 @@ def _update_stacked_tables(cfg: BDPIConfig, critic, critics: CriticState, batch:
 
 
 def update_actor(
-    learner: Learner, agent: AgentState, batches: Transitions, active, correction: bool, prepared=None
+    learner: Learner, agent: AgentState, batches: Transitions, active, correction: bool, prepared
 ) -> tuple[AgentState, jax.Array]:
     """Eq. 2 once per critic in turn, on that critic's batch; Eq. 6 when ``correction``.
-    ``prepared``: networks, ``prepare_batches``' (None: computed here).
+    ``prepared``: ``prepare_batches``' (networks; tables prepare their own here).
 
     Returns the new agent and how many batch rows fell back to the plain greedy target
     because pi_L . pi_E was 0 (see ``equations.corrected_actor_target_safe``).
@@ -147,8 +144,7 @@ def update_actor(
         greedy_all = equations.greedy_policy(critic.stacked(cfg.num_critics).apply(agent.critics.q_a, batches.obs))
         prepared_all = actor.prepare_stacked(batches.obs)
     else:
-        greedy_all = None
-        prepared_all = prepare_batches(learner, batches) if prepared is None else prepared
+        greedy_all, prepared_all = None, prepared
 
     def one_update(carry, per_critic):
         params, opt = carry
