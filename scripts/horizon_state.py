@@ -9,6 +9,19 @@ critics) the share of hidden pre-activations past |3| (saturated tanh units), th
 the spread over cells of max_a Q and the share of cells whose greedy action is the critic's
 most common one; for the actor the same saturation, its per-cell entropy and largest and
 smallest probabilities, and how often each action is its most probable one.
+
+Where the critics' level moves (the Q level of every cell at once, docs/results/neural-horizon):
+
+- over the replay buffer, each Q^A's mean temporal-difference error of Eq. 1,
+  r + gamma V(s') - Q^A(s, a), apart for the transitions into the goal and the others, with
+  the share of the others that pull up (error > 0), and the margin of V(s') over the mean of
+  Q^A(s', .): at one level L in every cell and action a step's error is -1 - (1 - gamma) L,
+  so a mean error near zero or above it at a level far above the goal's reward is the
+  maximum in V(s') lifting the level, not the goal;
+- ``--step``: one learning step (``bdpi.learn_step``, the run's configuration, a fixed key)
+  from the saved agent, and for each Q^A how far it moved its cells inside its batch and
+  outside it, and how much of the move outside comes from the parameters every cell shares
+  (b1, w2 and b2 new, w1 old).
 """
 
 from __future__ import annotations
@@ -33,9 +46,64 @@ def _forward(params, cells):
     return pre, np.tanh(pre) @ params["w2"] + params["b2"]
 
 
+def _td_errors(arrays, c: int, stored, size: int, discount: float, goal_cell: int):
+    """Q^A's Eq. 1 errors over the buffer (critic c): (errors, into the goal, margin of V(s'))."""
+    obs, action = np.asarray(stored.obs)[:size], np.asarray(stored.action)[:size]
+    reward, next_obs = np.asarray(stored.reward)[:size], np.asarray(stored.next_obs)[:size]
+    terminated = np.asarray(stored.terminated)[:size].astype(bool)
+    _, q_a = _forward(_network(arrays, "carry/agent/critics/q_a", c), obs)
+    _, a_next = _forward(_network(arrays, "carry/agent/critics/q_a", c), next_obs)
+    _, b_next = _forward(_network(arrays, "carry/agent/critics/q_b", c), next_obs)
+    best = a_next.argmax(axis=1)
+    rows = np.arange(size)
+    value = np.minimum(a_next[rows, best], b_next[rows, best])
+    margin = value - a_next.mean(axis=1)
+    value = np.where(terminated, 0.0, value)
+    return reward + discount * value - q_a[rows, action], next_obs == goal_cell, margin[~terminated]
+
+
+def _step_probe(path: str, arrays, cells) -> None:
+    """One learning step from the saved agent: how each Q^A moves inside and outside its batch."""
+    import jax
+
+    from multiadvisor.families import get_family
+    from multiadvisor.learner.bdpi import learn_step
+    from multiadvisor.learner.buffer import buffer_sample
+    from multiadvisor.learner.config import BDPIConfig
+    from multiadvisor.learner.resume import load_carry
+    from multiadvisor.learner.train import make_trainer, uniform_advice
+
+    fingerprint = json.loads(str(arrays["fingerprint_json"]))
+    config = BDPIConfig.from_json(fingerprint["config"])
+    family = get_family("five_rooms")
+    trainer = make_trainer(config, fingerprint["episodes"], env=family.jax_env())
+    advice = uniform_advice(family.num_observations, family.num_actions)
+    template = jax.eval_shape(lambda: trainer.init(jax.random.key(0), family.params(fingerprint["member"]), advice))
+    carry = load_carry(path, template, fingerprint)
+    key = jax.random.key(12345)
+    agent, _ = jax.jit(lambda a, b, k: learn_step(trainer.learner, a, b, k, True, trainer.correction))(
+        carry.agent, carry.buffer, key)
+    batch_obs = np.asarray(buffer_sample(carry.buffer, key, (config.num_critics, config.batch_size)).obs)
+    old, new = jax.device_get(carry.agent.critics.q_a), jax.device_get(agent.critics.q_a)
+    inside, outside, shared = [], [], []
+    for c in range(config.num_critics):
+        before = {k: np.asarray(v[c]) for k, v in old.items()}
+        after = {k: np.asarray(v[c]) for k, v in new.items()}
+        delta = _forward(after, cells)[1] - _forward(before, cells)[1]
+        own = np.isin(cells, batch_obs[c])
+        inside.append(delta[own].mean())
+        outside.append(delta[~own].mean())
+        shared.append((_forward(dict(after, w1=before["w1"]), cells)[1] - _forward(before, cells)[1])[~own].mean())
+    print(f"one learning step (key 12345): mean change of Q^A over the cells of its batch {np.mean(inside):+.3f}, "
+          f"over the other cells {np.mean(outside):+.3f}, of which the shared parameters {np.mean(shared):+.3f} "
+          f"(critics from {np.min(outside):+.3f} to {np.max(outside):+.3f} outside); cells in a batch "
+          f"{np.mean([np.isin(cells, b).sum() for b in batch_obs]):.0f} of {len(cells)}")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("state", help="a run's .resume.npz")
+    parser.add_argument("--step", action="store_true", help="also take one learning step and show where it moves Q")
     args = parser.parse_args(argv)
     arrays = np.load(args.state, allow_pickle=False)
     member = json.loads(str(arrays["fingerprint_json"]))["member"]
@@ -50,6 +118,7 @@ def main(argv=None) -> None:
           f"{int(arrays['carry/counters/episode'])}; {len(cells)} free cells, {len(np.unique(obs))} of them in the "
           f"buffer ({size} transitions); the goal in the buffer: {bool((next_obs == five_rooms.GOAL_CELL).any())}")
     critics = arrays["carry/agent/critics/q_a/b1"].shape[0]
+    levels = {}
     for name in ("q_a", "q_b"):
         saturated, mean_q, spread, agreement = [], [], [], []
         for c in range(critics):
@@ -58,9 +127,22 @@ def main(argv=None) -> None:
             mean_q.append(q.mean())
             spread.append(np.std(q.max(axis=1)))
             agreement.append(np.bincount(q.argmax(axis=1), minlength=q.shape[1]).max() / len(cells))
+        levels[name] = np.mean(mean_q)
         print(f"critics {name}: units past |3| {np.mean(saturated):.3f}; mean Q {np.mean(mean_q):.1f} "
               f"({np.min(mean_q):.1f} to {np.max(mean_q):.1f}); std over cells of max_a Q {np.mean(spread):.2f}; "
               f"cells with the critic's most common greedy action {np.mean(agreement):.2f}")
+    discount = json.loads(json.loads(str(arrays["fingerprint_json"]))["config"])["discount"]
+    into_goal, other, up, margins = [], [], [], []
+    for c in range(critics):
+        errors, goal, margin = _td_errors(arrays, c, stored, size, discount, five_rooms.GOAL_CELL)
+        into_goal.append(errors[goal].mean() if goal.any() else 0.0)
+        other.append(errors[~goal].mean())
+        up.append(np.mean(errors[~goal] > 0))
+        margins.append(margin.mean())
+    goal_part = f"{np.mean(into_goal):+.2f} ({int(goal.sum())} transitions)" if goal.any() else "none"
+    print(f"Eq. 1 errors of Q^A over the buffer: into the goal {goal_part}, the others {np.mean(other):+.3f} ({np.min(other):+.3f} to "
+          f"{np.max(other):+.3f}; {np.mean(up):.2f} of them > 0); V(s') - mean_a Q^A(s', a) {np.mean(margins):+.2f}; "
+          f"at one level the others would be {-1 - (1 - discount) * levels['q_a']:+.3f}")
     pre, out = _forward(_network(arrays, "carry/agent/actor"), cells)
     pi = np.exp(out - out.max(axis=1, keepdims=True))
     pi /= pi.sum(axis=1, keepdims=True)
@@ -70,6 +152,8 @@ def main(argv=None) -> None:
           f"(min {entropy.min():.3f}); largest probability median {np.median(pi.max(axis=1)):.3f}, smallest "
           f"median {np.median(pi.min(axis=1)):.4f}; most probable action: "
           + ", ".join(f"{n} {s:.2f}" for n, s in zip(ACTION_NAMES, share)))
+    if args.step:
+        _step_probe(args.state, arrays, cells)
 
 
 if __name__ == "__main__":

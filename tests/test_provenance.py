@@ -86,7 +86,7 @@ def test_current_provenance_describes_this_process():
 
 
 def test_every_run_records_the_provenance_it_was_computed_with(fig3_store):
-    here = provenance.current()
+    here = provenance.for_runs(provenance.current(), fixed_shape=False)  # tabular: no neural shape
     with ResultsStore.open_existing(fig3_store) as store:
         runs = store.runs(status=None)
         table = store.provenances()
@@ -144,3 +144,28 @@ def test_a_batch_computed_with_other_numerics_is_not_recorded(tmp_path):
         runner.run_pool()
     with ResultsStore.open_existing(db) as store:
         assert {p["jaxlib"] for p in store.provenances().values()} == {"9.9.9"}
+
+
+def test_the_neural_fixed_shape_is_compared_for_neural_batches_only(tmp_path, monkeypatch):
+    """A batched neural run's roundings follow devices x vmap width (``neural_shape``): a
+    neural study records and compares it, a tabular one neither; a provenance recorded
+    without it is compatible with any shape."""
+    monkeypatch.setenv("MULTIADVISOR_DEVICES", "1")
+    monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "8")
+    with StudyRunner(tmp_path / "n.sqlite", "smoke", backend="neural", progress=False) as runner:
+        neural = runner.provenance()
+    with StudyRunner(tmp_path / "t.sqlite", "smoke", progress=False) as runner:
+        tabular = runner.provenance()
+    assert neural["jax_config_json"][provenance.SHAPE_SETTING] == "1x8"
+    assert provenance.SHAPE_SETTING not in tabular["jax_config_json"]
+    monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "4")  # read afresh: an environment setting
+    here = provenance.current()
+    assert here["jax_config_json"][provenance.SHAPE_SETTING] == "1x4"
+    assert provenance.differences(neural, here) == ["settings: recorded {'neural_shape': '1x8'}, here "
+                                                    "{'neural_shape': '1x4'}"]
+    error = provenance.mixing_error("study 'fig3'", [(neural, 5)], here)
+    assert "5 runs recorded with other numerics" in error and "MULTIADVISOR_AGENT_GROUP" in error
+    # recorded before the shape was kept, or by tables: compared on everything else only
+    assert provenance.mixing_error("study 'fig3'", [(tabular, 5)], here) is None
+    assert provenance.differences(here, {**tabular, "jaxlib": "0.0"}) == [
+        f"jaxlib: recorded {here['jaxlib']!r}, here '0.0'"]

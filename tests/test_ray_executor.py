@@ -68,8 +68,11 @@ def test_ray_gives_the_local_rows_whatever_the_parallel_agents(reference, ray_ex
     from multiadvisor.experiments.store import ResultsStore
 
     with ResultsStore.open_existing(db) as store:
-        recorded = {provenance.numerics(store.provenances()[r["provenance_id"]]) for r in store.runs()}
-    assert recorded == {provenance.numerics(ray_executor.provenance())} == {provenance.numerics(provenance.current())}
+        recorded = [store.provenances()[r["provenance_id"]] for r in store.runs()]
+    for here in (ray_executor.provenance(), provenance.current()):
+        assert all(provenance.differences(p, here) == [] for p in recorded)
+    # tabular runs do not record the neural fixed shape (their numbers do not depend on it)
+    assert all(provenance.SHAPE_SETTING not in p["jax_config_json"] for p in recorded)
 
 
 @needs_ray

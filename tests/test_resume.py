@@ -162,6 +162,7 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     """multiadvisor horizon's loop on the reduced network: stopped after its first chunk (the
     partial CSV holds the episodes so far), resumed, recorded exactly as a run never stopped."""
     from multiadvisor.experiments.horizon import HorizonRun, run_horizon
+    from multiadvisor.experiments.provenance import current
     from multiadvisor.experiments.store import ResultsStore
 
     small = {k: getattr(SMALL, k) for k in ("num_critics", "critic_iterations", "gradient_steps", "hidden_units",
@@ -184,6 +185,8 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
             (run,) = store.runs()
             rows.append(store.episodes(run["id"]))
             assert len(store.advisor_entropy()) == 1 and run["backend"] == "neural"
+            # where it was computed (another CPU gives other numbers)
+            assert store.provenances()[run["provenance_id"]]["device"] == current()["device"]
     for field in rows[0]:
         np.testing.assert_array_equal(rows[0][field], rows[1][field])
 
@@ -226,5 +229,12 @@ def _inspect_state(state, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("doors (12, 12): environment step 500, episode 1; 742 free cells")
     assert "(500 transitions)" in lines[0] and lines[0].endswith("the goal in the buffer: False")
-    assert [line.split(":")[0] for line in lines[1:]] == ["critics q_a", "critics q_b", "actor"]
-    assert "most probable action: up" in lines[3]
+    assert [line.split(":")[0] for line in lines[1:]] == [
+        "critics q_a", "critics q_b", "Eq. 1 errors of Q^A over the buffer", "actor"]
+    assert "into the goal none, the others" in lines[3]
+    assert "most probable action: up" in lines[4]
+    module.main([str(state), "--step"])
+    step = capsys.readouterr().out.splitlines()[-1]
+    # the step fits every critic on its batch, so the batch's cells move
+    inside = float(step.split("over the cells of its batch ")[1].split(",")[0])
+    assert step.startswith("one learning step (key 12345)") and inside != 0.0

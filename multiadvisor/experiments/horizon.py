@@ -93,6 +93,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
     from multiadvisor.learner.train import make_trainer, uniform_advice
 
     from .entropy import record_entropy
+    from .provenance import current, for_runs
     from .runner import code_version
     from .store import ResultsStore
 
@@ -160,7 +161,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
                 "backend": "neural", "config_json": config.to_json(), "seed": run.seed, "member_i": i, "member_j": j,
                 "episodes": episodes, "code_version": code_version(), "wall_s": time.perf_counter() - started,
                 "env_steps": int(log["env_steps"][-1]),
-            }, log, agent_path=str(agent_path.relative_to(db.parent)))
+            }, log, agent_path=str(agent_path.relative_to(db.parent)), provenance=for_runs(current(), fixed_shape=False))  # one agent alone
             record_entropy(store, run_id, family, member, agent.advice_table())
             state_path.unlink(missing_ok=True)
             partial_path.unlink(missing_ok=True)

@@ -13,7 +13,11 @@ whether two runs' numbers are comparable bit for bit (docs/results-store.md, "Pr
   split, tested bit for bit; neural ones change with it as with any batch width, which a
   resumed study changes anyway) and dump options (they only write files);
 - JAX settings: 64-bit mode, default matmul precision, the PRNG and its partitionable mode,
-  the dtype promotion.
+  the dtype promotion;
+- the neural backend's fixed shape (``neural_shape``, devices x vmap width, recorded with the
+  JAX settings): a batched neural run's float roundings follow it. Runs whose numbers do not
+  depend on it (tables, one agent alone) record it not (``for_runs``), and a setting one of
+  two provenances does not hold is not compared.
 
 Python's version and the device count are recorded but not compared. A run recorded before
 provenance existed has none ("unknown"): it is compatible with any other and is reported.
@@ -40,9 +44,32 @@ JAX_SETTINGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_default_p
 UNKNOWN = "unknown"
 
 
-@functools.lru_cache(maxsize=1)
+SHAPE_SETTING = "neural_shape"
+
+
 def current() -> dict[str, Any]:
-    """This process's provenance (PROVENANCE_FIELDS), computed once; starts JAX's backend."""
+    """This process's provenance (PROVENANCE_FIELDS); starts JAX's backend. The neural fixed
+    shape (``SHAPE_SETTING``) is read on each call: its settings are environment variables."""
+    from multiadvisor.learner.train import default_devices, default_group, fixed_width
+
+    here = _process()
+    shape = f"{default_devices()}x{fixed_width(default_group(fixed_shape=True))}"
+    return {**here, "jax_config_json": {**here["jax_config_json"], SHAPE_SETTING: shape}}
+
+
+def for_runs(provenance: Mapping[str, Any], fixed_shape: bool) -> dict[str, Any]:
+    """``provenance`` as recorded for runs computed at the neural backend's fixed shape
+    (``Trainer.fixed_shape`` of a batch), or without ``SHAPE_SETTING`` for runs whose numbers
+    do not depend on it (tabular batches: tested bit for bit; one agent trained alone)."""
+    settings = dict(provenance["jax_config_json"])
+    if not fixed_shape:
+        settings.pop(SHAPE_SETTING, None)
+    return {**provenance, "jax_config_json": settings}
+
+
+@functools.lru_cache(maxsize=1)
+def _process() -> dict[str, Any]:
+    """What ``current`` does not read afresh, computed once."""
     import jax
     import jaxlib
     import numpy as np
@@ -118,11 +145,6 @@ def cpu_model() -> str:
 # -- comparing -----------------------------------------------------------------------------------
 
 
-def numerics(provenance: Mapping[str, Any]) -> tuple:
-    """What decides a run's numbers: equal tuples, comparable numbers."""
-    return tuple(_hashable(provenance.get(f)) for f in NUMERICS_FIELDS)
-
-
 def _hashable(value: Any) -> Any:
     return tuple(sorted(value.items())) if isinstance(value, dict) else value
 
@@ -135,15 +157,18 @@ def differences(recorded: Mapping[str, Any], here: Mapping[str, Any]) -> list[st
         if _hashable(a) == _hashable(b):
             continue
         if isinstance(a, dict) and isinstance(b, dict):
-            changed = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-            a = {k: a.get(k) for k in changed}
-            b = {k: b.get(k) for k in changed}
+            # a setting only one side holds was not recorded there: not compared
+            changed = sorted(k for k in set(a) & set(b) if a[k] != b[k])
+            if not changed:
+                continue
+            a = {k: a[k] for k in changed}
+            b = {k: b[k] for k in changed}
         out.append(f"{_label(field)}: recorded {a!r}, here {b!r}")
     return out
 
 
 def _label(field: str) -> str:
-    return {"xla_flags": "XLA flags", "jax_config_json": "JAX settings"}.get(field, field)
+    return {"xla_flags": "XLA flags", "jax_config_json": "settings"}.get(field, field)
 
 
 def mixing_error(what: str, recorded: Iterable[tuple[Mapping[str, Any], int]], here: Mapping[str, Any]) -> str | None:
@@ -156,6 +181,9 @@ def mixing_error(what: str, recorded: Iterable[tuple[Mapping[str, Any], int]], h
             parts.append(f"{runs} run{'s' if runs != 1 else ''} recorded with other numerics ({'; '.join(diff)})")
     if not parts:
         return None
+    if any(SHAPE_SETTING in part for part in parts):
+        parts[-1] += (f" ({SHAPE_SETTING}: devices x vmap width of the neural backend's batches, set by "
+                      "MULTIADVISOR_DEVICES and MULTIADVISOR_AGENT_GROUP)")
     return (f"{what}: {', and '.join(parts)}; resuming here would mix two numerics in one study. "
             "Resume it where it was computed, use another results file, or pass --allow-mixed "
             "to record both (the report then marks the study mixed)")
@@ -180,10 +208,11 @@ def summary(store, studies: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
                 used[run["provenance_id"]] = used.get(run["provenance_id"], 0) + 1
         advisors = {a for r in runs for a in r["advisor_ids_json"]}
         ids = {r["provenance_id"] for r in runs} | {all_runs[a]["provenance_id"] for a in advisors if a in all_runs}
-        kinds = {numerics(table[p]) for p in ids if p in table}
+        known = [table[p] for p in sorted(ids, key=lambda p: (p is None, p or 0)) if p in table]
+        mixed = any(differences(a, b) for k, a in enumerate(known) for b in known[k + 1:])
         out_studies.append({
             "id": row["id"], "name": row["name"], "profile": row["profile"], "family": row["family"],
-            "seed": row["seed"], "mixed": len(kinds) > 1,
+            "seed": row["seed"], "mixed": mixed,
             "runs": {UNKNOWN if p is None else str(p): n for p, n in sorted(counts.items(), key=lambda kv: (kv[0] is None, kv[0] or 0))},
         })
     return {
@@ -211,7 +240,7 @@ def markdown(data: Mapping[str, Any]) -> list[str]:
     lines = ["## Provenance", ""]
     provs = data["provenances"]
     if provs:
-        lines += ["| provenance | Python | JAX | jaxlib | NumPy | platform | device | devices | XLA flags (numerics) | JAX settings |",
+        lines += ["| provenance | Python | JAX | jaxlib | NumPy | platform | device | devices | XLA flags (numerics) | settings (JAX's; the neural fixed shape) |",
                   "|---|---|---|---|---|---|---|---:|---|---|"]
         for key, p in provs.items():
             settings = ", ".join(f"{k.removeprefix('jax_')}={v}" for k, v in sorted(p["jax_config_json"].items()))

@@ -358,11 +358,16 @@ class StudyRunner:
     def provenance(self) -> dict:
         """Where this runner's runs are computed (the executor's workers; else this process)."""
         if self._provenance is None:
-            from .provenance import current
+            from .provenance import current, for_runs
 
             probe = getattr(self.executor, "provenance", None)
-            self._provenance = probe() if probe is not None else current()
+            self._provenance = for_runs(probe() if probe is not None else current(), self._fixed_shape())
         return self._provenance
+
+    def _fixed_shape(self) -> bool:
+        """Whether this runner's batches run at the neural fixed shape (``Trainer.fixed_shape``;
+        a family without a JAX core trains each agent alone)."""
+        return self.backend != "tabular" and self.family.has_jax_core
 
     def check_numerics(self, name: str) -> None:
         """Before anything of study ``name`` (or 'all') is computed: refuse to resume it where
@@ -525,7 +530,9 @@ class StudyRunner:
         advisor_ids = {name: self._run_ids(name) for name in {s.advisor_study for s in job.specs if s.advisors}}
         out_dir = self.agents_dir(study)
         out_dir.mkdir(parents=True, exist_ok=True)
-        provenance = outcome.provenance or self.provenance()
+        from .provenance import for_runs
+
+        provenance = for_runs(outcome.provenance, self._fixed_shape()) if outcome.provenance else self.provenance()
         if not self.allow_mixed:  # a worker unlike the one asked before the study resumed
             from .provenance import differences
 
