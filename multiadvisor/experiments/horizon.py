@@ -161,7 +161,8 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
                 "backend": "neural", "config_json": config.to_json(), "seed": run.seed, "member_i": i, "member_j": j,
                 "episodes": episodes, "code_version": code_version(), "wall_s": time.perf_counter() - started,
                 "env_steps": int(log["env_steps"][-1]),
-            }, log, agent_path=str(agent_path.relative_to(db.parent)), provenance=for_runs(current(), fixed_shape=False))  # one agent alone
+            }, log, agent_path=str(agent_path.relative_to(db.parent)),
+                provenance=for_runs(current(), fixed_shape=False))  # one agent alone: no batch shape
             record_entropy(store, run_id, family, member, agent.advice_table())
             state_path.unlink(missing_ok=True)
             partial_path.unlink(missing_ok=True)

@@ -10,14 +10,14 @@ whether two runs' numbers are comparable bit for bit (docs/results-store.md, "Pr
 - platform and device: XLA compiles for the device it runs on (a CPU's instruction set
   included), so another GPU or CPU model may round differently;
 - XLA flags, except the host device count (tabular numbers do not depend on the device
-  split, tested bit for bit; neural ones change with it as with any batch width, which a
-  resumed study changes anyway) and dump options (they only write files);
+  split, tested bit for bit; a neural batch's split is part of its fixed shape, below) and
+  dump options (they only write files);
 - JAX settings: 64-bit mode, default matmul precision, the PRNG and its partitionable mode,
   the dtype promotion;
 - the neural backend's fixed shape (``neural_shape``, devices x vmap width, recorded with the
   JAX settings): a batched neural run's float roundings follow it. Runs whose numbers do not
-  depend on it (tables, one agent alone) record it not (``for_runs``), and a setting one of
-  two provenances does not hold is not compared.
+  depend on it (tables, one agent alone) do not record it (``for_runs``), and a setting only
+  one of two provenances holds is not compared.
 
 Python's version and the device count are recorded but not compared. A run recorded before
 provenance existed has none ("unknown"): it is compatible with any other and is reported.
@@ -240,7 +240,9 @@ def markdown(data: Mapping[str, Any]) -> list[str]:
     lines = ["## Provenance", ""]
     provs = data["provenances"]
     if provs:
-        lines += ["| provenance | Python | JAX | jaxlib | NumPy | platform | device | devices | XLA flags (numerics) | settings (JAX's; the neural fixed shape) |",
+        shaped = any(SHAPE_SETTING in p["jax_config_json"] for p in provs.values())
+        settings_label = "settings (JAX's; the neural fixed shape)" if shaped else "JAX settings"
+        lines += [f"| provenance | Python | JAX | jaxlib | NumPy | platform | device | devices | XLA flags (numerics) | {settings_label} |",
                   "|---|---|---|---|---|---|---|---:|---|---|"]
         for key, p in provs.items():
             settings = ", ".join(f"{k.removeprefix('jax_')}={v}" for k, v in sorted(p["jax_config_json"].items()))
