@@ -177,6 +177,8 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     state = tmp_path / "cut-agents" / "neural-horizon-reduced" / "doors-12-12-seed4.resume.npz"
     assert state.is_file()
     _inspect_state(state, capsys)
+    kept = tmp_path / "episode-1.csv"
+    kept.write_bytes(partial.read_bytes())
     assert run_horizon(cut, every_s=0, **common) == 1
     assert not partial.exists()
     rows = []
@@ -189,6 +191,14 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
             assert store.provenances()[run["provenance_id"]]["device"] == current()["device"]
     for field in rows[0]:
         np.testing.assert_array_equal(rows[0][field], rows[1][field])
+    # scripts/horizon_plot.py draws the recorded run and the partial curve
+    plot = _script("horizon_plot")
+    np.testing.assert_array_equal(plot.running_median(np.array([-500.0, 0.0, 40.0, -500.0]), 2),
+                                  [-500.0, -250.0, 20.0, -230.0])
+    capsys.readouterr()
+    plot.main(["--db", str(cut), "--csv", f"episode 1={kept}", "--out", str(tmp_path / "curves.png")])
+    assert capsys.readouterr().out.strip().endswith("curves.png: 2 curves")
+    assert (tmp_path / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_path):
@@ -214,16 +224,22 @@ def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_pat
         assert len(store.studies()) == 1
 
 
-def _inspect_state(state, capsys):
-    """scripts/horizon_state.py on a run stopped after its first chunk (500 steps, the goal
-    not reached): what it reads off the saved state."""
+def _script(name: str):
+    """A module of scripts/ loaded from its file."""
     import importlib.util
     import pathlib
 
-    path = pathlib.Path(__file__).parents[1] / "scripts" / "horizon_state.py"
-    spec = importlib.util.spec_from_file_location("horizon_state", path)
+    path = pathlib.Path(__file__).parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    return module
+
+
+def _inspect_state(state, capsys):
+    """scripts/horizon_state.py on a run stopped after its first chunk (500 steps, the goal
+    not reached): what it reads off the saved state."""
+    module = _script("horizon_state")
     capsys.readouterr()
     module.main([str(state)])
     lines = capsys.readouterr().out.splitlines()

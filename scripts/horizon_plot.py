@@ -1,0 +1,85 @@
+"""Learning curves of `multiadvisor horizon` runs: the return of every episode and its running median.
+
+    .venv/bin/python scripts/horizon_plot.py --db docs/results/neural-horizon/neural-horizon.sqlite \
+        --csv "seed 0, Zen 2=docs/results/neural-horizon/doors-12-12-seed0.amd.partial.csv" --out curves.png
+
+Draws each recorded run of the store's ``neural-horizon`` studies (labelled by run key, and
+the profile where it is not ``paper``) and each ``LABEL=PATH`` CSV of the partial format the
+command writes (episode, return, ...), one line per run: the episodes' returns faintly, the
+running median of ``--window`` episodes over them. -500 is a random walk's return (the
+episode's 500 steps, never the goal); the optimum on (12, 12) is 46.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import pathlib
+
+import numpy as np
+
+
+def _store_curves(db: pathlib.Path) -> list[tuple[str, np.ndarray]]:
+    from multiadvisor.experiments.horizon import STUDY
+    from multiadvisor.experiments.store import ResultsStore
+
+    curves = []
+    with ResultsStore.open_existing(db) as store:
+        for study in store.studies():
+            if study["name"] != STUDY:
+                continue
+            for run in store.runs(study_id=study["id"]):
+                label = run["run_key"] + ("" if study["profile"] == "paper" else f" ({study['profile']})")
+                curves.append((label, np.asarray(store.episodes(run["id"])["return"], float)))
+    return curves
+
+
+def _csv_curve(spec: str) -> tuple[str, np.ndarray]:
+    label, sep, path = spec.partition("=")
+    if not sep:
+        raise SystemExit(f"--csv wants LABEL=PATH, got {spec!r}")
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    return label, np.asarray([float(r["return"]) for r in rows])
+
+
+def running_median(values: np.ndarray, window: int) -> np.ndarray:
+    """The median of each episode's last ``window`` returns (fewer at the start)."""
+    return np.asarray([np.median(values[max(0, k - window + 1):k + 1]) for k in range(len(values))])
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--db", type=pathlib.Path, help="a results store of multiadvisor horizon")
+    parser.add_argument("--csv", action="append", default=[], help="LABEL=PATH of a partial curve (repeatable)")
+    parser.add_argument("--window", type=int, default=10, help="episodes of the running median")
+    parser.add_argument("--out", type=pathlib.Path, required=True, help="the PNG to write")
+    args = parser.parse_args(argv)
+    curves = (_store_curves(args.db) if args.db else []) + [_csv_curve(spec) for spec in args.csv]
+    if not curves:
+        raise SystemExit("nothing to draw: give --db with recorded runs, or --csv")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for k, (label, returns) in enumerate(curves):
+        color = f"C{k % 10}"
+        episodes = np.arange(1, len(returns) + 1)
+        ax.plot(episodes, returns, color=color, alpha=0.25, linewidth=0.8)
+        ax.plot(episodes, running_median(returns, args.window), color=color, linewidth=2,
+                label=f"{label} ({len(returns)} episodes)")
+    ax.set_xlabel("episode")
+    ax.set_ylabel(f"return (thick: running median of {args.window})")
+    ax.set_ylim(-520, 60)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=120)
+    print(f"{args.out}: {len(curves)} curves")
+
+
+if __name__ == "__main__":
+    main()
