@@ -14,8 +14,8 @@ Where the critics' level moves (the Q level of every cell at once, docs/results/
 
 - over the replay buffer, each Q^A's mean temporal-difference error of Eq. 1,
   r + gamma V(s') - Q^A(s, a), apart for the transitions into the goal and the others, with
-  the share of the others that pull up (error > 0), and the margin of V(s') over the mean of
-  Q^A(s', .): at one level L in every cell and action a step's error is -1 - (1 - gamma) L,
+  the share of the others that pull up (error > 0), the margin of V(s') over the mean of
+  Q^A(s', .) and how much Clipped DQN's minimum with Q^B took off V(s'): at one level L in every cell and action a step's error is -1 - (1 - gamma) L,
   so a mean error near zero or above it at a level far above the goal's reward is the
   maximum in V(s') lifting the level, not the goal;
 - ``--step``: one learning step (``bdpi.learn_step``, the run's configuration, a fixed key)
@@ -47,7 +47,9 @@ def _forward(params, cells):
 
 
 def _td_errors(arrays, c: int, stored, size: int, discount: float, goal_cell: int):
-    """Q^A's Eq. 1 errors over the buffer (critic c): (errors, into the goal, margin of V(s'))."""
+    """Q^A's Eq. 1 errors over the buffer (critic c): (errors, into the goal, margin of V(s') over
+    the mean of Q^A(s', .), and how much the minimum with Q^B lowers V(s')), the last two where
+    not terminated."""
     obs, action = np.asarray(stored.obs)[:size], np.asarray(stored.action)[:size]
     reward, next_obs = np.asarray(stored.reward)[:size], np.asarray(stored.next_obs)[:size]
     terminated = np.asarray(stored.terminated)[:size].astype(bool)
@@ -58,8 +60,10 @@ def _td_errors(arrays, c: int, stored, size: int, discount: float, goal_cell: in
     rows = np.arange(size)
     value = np.minimum(a_next[rows, best], b_next[rows, best])
     margin = value - a_next.mean(axis=1)
+    clip = a_next[rows, best] - value
     value = np.where(terminated, 0.0, value)
-    return reward + discount * value - q_a[rows, action], next_obs == goal_cell, margin[~terminated]
+    errors = reward + discount * value - q_a[rows, action]
+    return errors, next_obs == goal_cell, margin[~terminated], clip[~terminated]
 
 
 def _step_probe(path: str, arrays, cells) -> None:
@@ -132,16 +136,18 @@ def main(argv=None) -> None:
               f"({np.min(mean_q):.1f} to {np.max(mean_q):.1f}); std over cells of max_a Q {np.mean(spread):.2f}; "
               f"cells with the critic's most common greedy action {np.mean(agreement):.2f}")
     discount = json.loads(json.loads(str(arrays["fingerprint_json"]))["config"])["discount"]
-    into_goal, other, up, margins = [], [], [], []
+    into_goal, other, up, margins, clips = [], [], [], [], []
     for c in range(critics):
-        errors, goal, margin = _td_errors(arrays, c, stored, size, discount, five_rooms.GOAL_CELL)
+        errors, goal, margin, clip = _td_errors(arrays, c, stored, size, discount, five_rooms.GOAL_CELL)
         into_goal.append(errors[goal].mean() if goal.any() else 0.0)
         other.append(errors[~goal].mean())
         up.append(np.mean(errors[~goal] > 0))
         margins.append(margin.mean())
+        clips.append(clip.mean())
     goal_part = f"{np.mean(into_goal):+.2f} ({int(goal.sum())} transitions)" if goal.any() else "none"
     print(f"Eq. 1 errors of Q^A over the buffer: into the goal {goal_part}, the others {np.mean(other):+.3f} ({np.min(other):+.3f} to "
-          f"{np.max(other):+.3f}; {np.mean(up):.2f} of them > 0); V(s') - mean_a Q^A(s', a) {np.mean(margins):+.2f}; "
+          f"{np.max(other):+.3f}; {np.mean(up):.2f} of them > 0); V(s') - mean_a Q^A(s', a) {np.mean(margins):+.2f}, "
+          f"lowered by the minimum with Q^B by {np.mean(clips):.2f}; "
           f"at one level the others would be {-1 - (1 - discount) * levels['q_a']:+.3f}")
     pre, out = _forward(_network(arrays, "carry/agent/actor"), cells)
     pi = np.exp(out - out.max(axis=1, keepdims=True))
