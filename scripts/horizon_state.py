@@ -10,14 +10,18 @@ the spread over cells of max_a Q and the share of cells whose greedy action is t
 most common one; for the actor the same saturation, its per-cell entropy and largest and
 smallest probabilities, and how often each action is its most probable one.
 
-Where the critics' level moves (the Q level of every cell at once, docs/results/neural-horizon):
+Where the critics lead and where their level moves (docs/results/neural-horizon):
 
+- max_a Q^A against the distance to the goal (their correlation, the mean near and far), and
+  how often Q^A's greedy action is on a shortest path: in the goal's neighbours, within 10
+  steps, everywhere (against a uniform choice's share);
 - over the replay buffer, each Q^A's mean temporal-difference error of Eq. 1,
   r + gamma V(s') - Q^A(s, a), apart for the transitions into the goal and the others, with
   the share of the others that pull up (error > 0), the margin of V(s') over the mean of
-  Q^A(s', .) and how much Clipped DQN's minimum with Q^B took off V(s'): at one level L in every cell and action a step's error is -1 - (1 - gamma) L,
-  so a mean error near zero or above it at a level far above the goal's reward is the
-  maximum in V(s') lifting the level, not the goal;
+  Q^A(s', .) and how much Clipped DQN's minimum with Q^B took off V(s'): at one level L in
+  every cell and action a step's error is -1 - (1 - gamma) L, so a mean error near zero or
+  above it at a level far above the goal's reward is the maximum in V(s') lifting the
+  level, not the goal;
 - ``--step``: one learning step (``bdpi.learn_step``, the run's configuration, a fixed key)
   from the saved agent, and for each Q^A how far it moved its cells inside its batch and
   outside it, and how much of the move outside comes from the parameters every cell shares
@@ -32,6 +36,7 @@ import json
 import numpy as np
 
 from multiadvisor.envs import five_rooms
+from multiadvisor.envs.paths import distances_to_goal, optimal_policy
 from multiadvisor.envs.grid import ACTION_NAMES
 from multiadvisor.learner.buffer import PackedTransitions, ReplayBuffer, buffer_contents
 
@@ -122,19 +127,33 @@ def main(argv=None) -> None:
           f"{int(arrays['carry/counters/episode'])}; {len(cells)} free cells, {len(np.unique(obs))} of them in the "
           f"buffer ({size} transitions); the goal in the buffer: {bool((next_obs == five_rooms.GOAL_CELL).any())}")
     critics = arrays["carry/agent/critics/q_a/b1"].shape[0]
-    levels = {}
+    levels, best, greedy = {}, [], []
     for name in ("q_a", "q_b"):
         saturated, mean_q, spread, agreement = [], [], [], []
         for c in range(critics):
             pre, q = _forward(_network(arrays, f"carry/agent/critics/{name}", c), cells)
             saturated.append(np.mean(np.abs(pre) > 3))
             mean_q.append(q.mean())
+            if name == "q_a":
+                best.append(q.max(axis=1))
+                greedy.append(q.argmax(axis=1))
             spread.append(np.std(q.max(axis=1)))
             agreement.append(np.bincount(q.argmax(axis=1), minlength=q.shape[1]).max() / len(cells))
         levels[name] = np.mean(mean_q)
         print(f"critics {name}: units past |3| {np.mean(saturated):.3f}; mean Q {np.mean(mean_q):.1f} "
               f"({np.min(mean_q):.1f} to {np.max(mean_q):.1f}); std over cells of max_a Q {np.mean(spread):.2f}; "
               f"cells with the critic's most common greedy action {np.mean(agreement):.2f}")
+    # A greedy policy finds the goal where max_a Q grows toward it.
+    distance = np.asarray(distances_to_goal(doors)).reshape(-1)[cells]
+    value = np.mean(best, axis=0)
+    near, far = value[distance <= 10].mean(), value[distance >= 50].mean()
+    uniform = np.mean(optimal_policy(doors)[cells] > 0)  # the share of a cell's actions on a shortest path
+    optimal = np.take_along_axis(optimal_policy(doors)[cells], np.asarray(greedy).T, axis=1) > 0  # (cells, critics)
+    print(f"max_a Q^A against the distance to the goal (mean over the critics): correlation "
+          f"{np.corrcoef(distance, value)[0, 1]:+.2f}; mean within 10 steps of the goal {near:.1f}, "
+          f"50 or more steps away {far:.1f}; greedy action of Q^A on a shortest path in "
+          f"{optimal[distance == 1].mean():.2f} of the goal's neighbours, {optimal[distance <= 10].mean():.2f} "
+          f"of the cells within 10 steps, {optimal.mean():.2f} of all (a uniform choice: {uniform:.2f})")
     discount = json.loads(json.loads(str(arrays["fingerprint_json"]))["config"])["discount"]
     into_goal, other, up, margins, clips = [], [], [], [], []
     for c in range(critics):

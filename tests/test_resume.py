@@ -246,9 +246,10 @@ def _inspect_state(state, capsys):
     assert lines[0].startswith("doors (12, 12): environment step 500, episode 1; 742 free cells")
     assert "(500 transitions)" in lines[0] and lines[0].endswith("the goal in the buffer: False")
     assert [line.split(":")[0] for line in lines[1:]] == [
-        "critics q_a", "critics q_b", "Eq. 1 errors of Q^A over the buffer", "actor"]
-    assert "into the goal none, the others" in lines[3]
-    assert "most probable action: up" in lines[4]
+        "critics q_a", "critics q_b", "max_a Q^A against the distance to the goal (mean over the critics)",
+        "Eq. 1 errors of Q^A over the buffer", "actor"]
+    assert "into the goal none, the others" in lines[4]
+    assert "most probable action: up" in lines[5]
     module.main([str(state), "--step"])
     step = capsys.readouterr().out.splitlines()[-1]
     # the step fits every critic on its batch, so the batch's cells move
