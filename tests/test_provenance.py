@@ -83,6 +83,19 @@ def test_current_provenance_describes_this_process():
         assert here["device"].endswith(f"({platform.machine()})")
     assert "device_count" not in here["xla_flags"]
     assert here["jax_config_json"]["jax_enable_x64"] is False
+    if here["platform"] == "cpu":  # the CPU's family and model: one name covers other chips
+        cpu = here["jax_config_json"][provenance.CPU_SETTING]
+        assert cpu == provenance.cpu_family_model() and cpu
+        try:
+            info = open("/proc/cpuinfo").read()
+        except OSError:
+            info = ""
+        if "cpu family" in info:
+            family = next(line.split(":")[1].strip() for line in info.splitlines() if line.startswith("cpu family"))
+            assert f"family {family} model " in cpu
+        other = {**here, "jax_config_json": {**here["jax_config_json"], provenance.CPU_SETTING: "AuthenticAMD family 25 model 17"}}
+        assert provenance.differences(other, here) == [
+            f"settings: recorded {{'cpu_family_model': 'AuthenticAMD family 25 model 17'}}, here {{'cpu_family_model': {cpu!r}}}"]
 
 
 def test_every_run_records_the_provenance_it_was_computed_with(fig3_store):

@@ -14,6 +14,8 @@ whether two runs' numbers are comparable bit for bit (docs/results-store.md, "Pr
   dump options (they only write files);
 - JAX settings: 64-bit mode, default matmul precision, the PRNG and its partitionable mode,
   the dtype promotion;
+- on a CPU its vendor, family and model (``cpu_family_model``, with the JAX settings): the
+  device's name does not tell two CPUs sold under one name apart;
 - the neural backend's fixed shape (``neural_shape``, devices x vmap width, recorded with the
   JAX settings): a batched neural run's float roundings follow it. Runs whose numbers do not
   depend on it (tables, one agent alone) do not record it (``for_runs``), and a setting only
@@ -45,6 +47,7 @@ UNKNOWN = "unknown"
 
 
 SHAPE_SETTING = "neural_shape"
+CPU_SETTING = "cpu_family_model"
 
 
 def current() -> dict[str, Any]:
@@ -85,7 +88,8 @@ def _process() -> dict[str, Any]:
         "device": cpu_model() if backend == "cpu" else str(devices[0].device_kind),
         "device_count": len(devices),
         "xla_flags": numerics_flags(os.environ.get("XLA_FLAGS", "")),
-        "jax_config_json": {name: _setting(jax, name) for name in JAX_SETTINGS},
+        "jax_config_json": {**{name: _setting(jax, name) for name in JAX_SETTINGS},
+                            **({CPU_SETTING: cpu_family_model()} if backend == "cpu" else {})},
     }
 
 
@@ -140,6 +144,25 @@ def cpu_model() -> str:
             pass
     name = name or _platform.processor() or "unknown CPU"
     return f"{name} ({_platform.machine()})" if _platform.machine() else name
+
+
+def cpu_family_model() -> str:
+    """The CPU's vendor, family and model (Linux: /proc/cpuinfo; else the platform's
+    processor string): two CPUs sold under one name ("AMD EPYC": Zen 2, AVX2; Zen 4,
+    AVX-512) get other code from XLA and round differently."""
+    fields: dict[str, str] = {}
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                if not line.strip():
+                    break  # the first processor's fields
+                key, _, value = line.partition(":")
+                fields.setdefault(key.strip(), value.strip())
+    except OSError:
+        pass
+    if "cpu family" in fields and "model" in fields:
+        return f"{fields.get('vendor_id', '?')} family {fields['cpu family']} model {fields['model']}"
+    return _platform.processor() or _platform.machine() or "unknown"
 
 
 # -- comparing -----------------------------------------------------------------------------------
@@ -240,8 +263,8 @@ def markdown(data: Mapping[str, Any]) -> list[str]:
     lines = ["## Provenance", ""]
     provs = data["provenances"]
     if provs:
-        shaped = any(SHAPE_SETTING in p["jax_config_json"] for p in provs.values())
-        settings_label = "settings (JAX's; the neural fixed shape)" if shaped else "JAX settings"
+        more = any(not k.startswith("jax_") for p in provs.values() for k in p["jax_config_json"])
+        settings_label = "settings (JAX's; the CPU; the neural fixed shape)" if more else "JAX settings"
         lines += [f"| provenance | Python | JAX | jaxlib | NumPy | platform | device | devices | XLA flags (numerics) | {settings_label} |",
                   "|---|---|---|---|---|---|---|---:|---|---|"]
         for key, p in provs.items():
