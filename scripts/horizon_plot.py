@@ -55,6 +55,8 @@ def main(argv=None) -> None:
     parser.add_argument("--window", type=int, default=10, help="episodes of the running median")
     parser.add_argument("--out", type=pathlib.Path, required=True, help="the PNG to write")
     args = parser.parse_args(argv)
+    if args.window < 1:
+        parser.error(f"--window must be at least 1, got {args.window}")
     curves = (_store_curves(args.db) if args.db else []) + [_csv_curve(spec) for spec in args.csv]
     if not curves:
         raise SystemExit("nothing to draw: give --db with recorded runs, or --csv")

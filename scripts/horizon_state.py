@@ -93,7 +93,10 @@ def _step_probe(path: str, arrays, cells) -> None:
     agent, _ = jax.jit(lambda a, b, k: learn_step(trainer.learner, a, b, k, True, trainer.correction))(
         carry.agent, carry.buffer, key)
     batch_obs = np.asarray(buffer_sample(carry.buffer, key, (config.num_critics, config.batch_size)).obs)
-    old, new = jax.device_get(carry.agent.critics.q_a), jax.device_get(agent.critics.q_a)
+    # Each iteration swaps Q^A and Q^B: after an odd number the new Q^A is the old Q^B, fitted.
+    critics = jax.device_get(carry.agent.critics)
+    old = critics.q_a if config.critic_iterations % 2 == 0 else critics.q_b
+    new = jax.device_get(agent.critics.q_a)
     inside, outside, shared = [], [], []
     for c in range(config.num_critics):
         before = {k: np.asarray(v[c]) for k, v in old.items()}
@@ -127,7 +130,8 @@ def main(argv=None) -> None:
           f"{int(arrays['carry/counters/episode'])}; {len(cells)} free cells, {len(np.unique(obs))} of them in the "
           f"buffer ({size} transitions); the goal in the buffer: {bool((next_obs == five_rooms.GOAL_CELL).any())}")
     critics = arrays["carry/agent/critics/q_a/b1"].shape[0]
-    levels, best, greedy = {}, [], []
+    levels, best, greedy, q_neighbours = {}, [], [], []
+    distance = np.asarray(distances_to_goal(doors)).reshape(-1)[cells]
     for name in ("q_a", "q_b"):
         saturated, mean_q, spread, agreement = [], [], [], []
         for c in range(critics):
@@ -137,6 +141,7 @@ def main(argv=None) -> None:
             if name == "q_a":
                 best.append(q.max(axis=1))
                 greedy.append(q.argmax(axis=1))
+                q_neighbours.append(q[distance == 1])
             spread.append(np.std(q.max(axis=1)))
             agreement.append(np.bincount(q.argmax(axis=1), minlength=q.shape[1]).max() / len(cells))
         levels[name] = np.mean(mean_q)
@@ -144,16 +149,22 @@ def main(argv=None) -> None:
               f"({np.min(mean_q):.1f} to {np.max(mean_q):.1f}); std over cells of max_a Q {np.mean(spread):.2f}; "
               f"cells with the critic's most common greedy action {np.mean(agreement):.2f}")
     # A greedy policy finds the goal where max_a Q grows toward it.
-    distance = np.asarray(distances_to_goal(doors)).reshape(-1)[cells]
     value = np.mean(best, axis=0)
     near, far = value[distance <= 10].mean(), value[distance >= 50].mean()
-    uniform = np.mean(optimal_policy(doors)[cells] > 0)  # the share of a cell's actions on a shortest path
-    optimal = np.take_along_axis(optimal_policy(doors)[cells], np.asarray(greedy).T, axis=1) > 0  # (cells, critics)
+    away = distance > 0  # the goal itself ends the episode: every action there is "optimal"
+    on_path = optimal_policy(doors)[cells] > 0  # (cells, actions)
+    uniform = np.mean(on_path[away])  # the share of a cell's actions on a shortest path
+    optimal = np.take_along_axis(on_path, np.asarray(greedy).T, axis=1)  # (cells, critics)
+    neighbours = distance == 1
+    q_near = np.asarray(q_neighbours)  # (critics, neighbours, actions)
+    into = np.where(on_path[neighbours], q_near, -np.inf).max(axis=2).mean()
+    other = np.where(on_path[neighbours], -np.inf, q_near).max(axis=2).mean()
     print(f"max_a Q^A against the distance to the goal (mean over the critics): correlation "
           f"{np.corrcoef(distance, value)[0, 1]:+.2f}; mean within 10 steps of the goal {near:.1f}, "
           f"50 or more steps away {far:.1f}; greedy action of Q^A on a shortest path in "
-          f"{optimal[distance == 1].mean():.2f} of the goal's neighbours, {optimal[distance <= 10].mean():.2f} "
-          f"of the cells within 10 steps, {optimal.mean():.2f} of all (a uniform choice: {uniform:.2f})")
+          f"{optimal[neighbours].mean():.2f} of the goal's neighbours, {optimal[away & (distance <= 10)].mean():.2f} "
+          f"of the cells within 10 steps, {optimal[away].mean():.2f} of all (a uniform choice: {uniform:.2f}); "
+          f"in the goal's neighbours Q^A into the goal {into:.1f}, the best other action {other:.1f}")
     discount = json.loads(json.loads(str(arrays["fingerprint_json"]))["config"])["discount"]
     into_goal, other, up, margins, clips = [], [], [], [], []
     for c in range(critics):

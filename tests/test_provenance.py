@@ -93,9 +93,10 @@ def test_current_provenance_describes_this_process():
         if "cpu family" in info:
             family = next(line.split(":")[1].strip() for line in info.splitlines() if line.startswith("cpu family"))
             assert f"family {family} model " in cpu
-        other = {**here, "jax_config_json": {**here["jax_config_json"], provenance.CPU_SETTING: "AuthenticAMD family 25 model 17"}}
+        chip = f"{cpu} (another chip)"
+        other = {**here, "jax_config_json": {**here["jax_config_json"], provenance.CPU_SETTING: chip}}
         assert provenance.differences(other, here) == [
-            f"settings: recorded {{'cpu_family_model': 'AuthenticAMD family 25 model 17'}}, here {{'cpu_family_model': {cpu!r}}}"]
+            f"settings: recorded {{'cpu_family_model': {chip!r}}}, here {{'cpu_family_model': {cpu!r}}}"]
 
 
 def test_every_run_records_the_provenance_it_was_computed_with(fig3_store):
@@ -182,3 +183,6 @@ def test_the_neural_fixed_shape_is_compared_for_neural_batches_only(tmp_path, mo
     assert provenance.mixing_error("study 'fig3'", [(tabular, 5)], here) is None
     assert provenance.differences(here, {**tabular, "jaxlib": "0.0"}) == [
         f"jaxlib: recorded {here['jaxlib']!r}, here '0.0'"]
+    # settings that make no batch (a bad MULTIADVISOR_AGENT_GROUP) leave the shape unrecorded
+    monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "-3")
+    assert provenance.SHAPE_SETTING not in provenance.current()["jax_config_json"]

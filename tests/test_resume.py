@@ -188,7 +188,9 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
             rows.append(store.episodes(run["id"]))
             assert len(store.advisor_entropy()) == 1 and run["backend"] == "neural"
             # where it was computed (another CPU gives other numbers)
-            assert store.provenances()[run["provenance_id"]]["device"] == current()["device"]
+            recorded = store.provenances()[run["provenance_id"]]
+            assert recorded["device"] == current()["device"]
+            assert "neural_shape" not in recorded["jax_config_json"]  # one agent alone: no batch shape
     for field in rows[0]:
         np.testing.assert_array_equal(rows[0][field], rows[1][field])
     # scripts/horizon_plot.py draws the recorded run and the partial curve

@@ -2,7 +2,8 @@
 
 ``current()`` describes this process: the versions of Python, JAX, jaxlib and NumPy, JAX's
 platform, the device (the GPU's name, or the CPU's model), the device count, the XLA flags
-that can change numbers and the JAX settings that do. Its ``NUMERICS_FIELDS`` decide
+that can change numbers and the settings that do (JAX's, the CPU's family and model, the
+neural backend's fixed shape). Its ``NUMERICS_FIELDS`` decide
 whether two runs' numbers are comparable bit for bit (docs/results-store.md, "Provenance"):
 
 - jax, jaxlib: the compiler and its lowerings; numpy: it draws the study plans (pool,
@@ -21,7 +22,8 @@ whether two runs' numbers are comparable bit for bit (docs/results-store.md, "Pr
   depend on it (tables, one agent alone) do not record it (``for_runs``), and a setting only
   one of two provenances holds is not compared.
 
-Python's version and the device count are recorded but not compared. A run recorded before
+Python's version and the device count are recorded but not compared (a neural batch's
+device count is compared as part of its fixed shape). A run recorded before
 provenance existed has none ("unknown"): it is compatible with any other and is reported.
 """
 
@@ -56,8 +58,11 @@ def current() -> dict[str, Any]:
     from multiadvisor.learner.train import default_devices, default_group, fixed_width
 
     here = _process()
-    shape = f"{default_devices()}x{fixed_width(default_group(fixed_shape=True))}"
-    return {**here, "jax_config_json": {**here["jax_config_json"], SHAPE_SETTING: shape}}
+    try:
+        shape = {SHAPE_SETTING: f"{default_devices()}x{fixed_width(default_group(fixed_shape=True))}"}
+    except ValueError:  # settings no batch could run with: no batched run records them
+        shape = {}
+    return {**here, "jax_config_json": {**here["jax_config_json"], **shape}}
 
 
 def for_runs(provenance: Mapping[str, Any], fixed_shape: bool) -> dict[str, Any]:
@@ -186,12 +191,12 @@ def differences(recorded: Mapping[str, Any], here: Mapping[str, Any]) -> list[st
                 continue
             a = {k: a[k] for k in changed}
             b = {k: b[k] for k in changed}
-        out.append(f"{_label(field)}: recorded {a!r}, here {b!r}")
+        out.append(f"{'settings' if field == 'jax_config_json' else _label(field)}: recorded {a!r}, here {b!r}")
     return out
 
 
 def _label(field: str) -> str:
-    return {"xla_flags": "XLA flags", "jax_config_json": "settings"}.get(field, field)
+    return {"xla_flags": "XLA flags", "jax_config_json": "JAX settings"}.get(field, field)
 
 
 def mixing_error(what: str, recorded: Iterable[tuple[Mapping[str, Any], int]], here: Mapping[str, Any]) -> str | None:
@@ -206,7 +211,7 @@ def mixing_error(what: str, recorded: Iterable[tuple[Mapping[str, Any], int]], h
         return None
     if any(SHAPE_SETTING in part for part in parts):
         parts[-1] += (f" ({SHAPE_SETTING}: devices x vmap width of the neural backend's batches, set by "
-                      "MULTIADVISOR_DEVICES and MULTIADVISOR_AGENT_GROUP)")
+                      "MULTIADVISOR_DEVICES and MULTIADVISOR_AGENT_GROUP, and on Ray by --num-cpus)")
     return (f"{what}: {', and '.join(parts)}; resuming here would mix two numerics in one study. "
             "Resume it where it was computed, use another results file, or pass --allow-mixed "
             "to record both (the report then marks the study mixed)")
@@ -262,6 +267,7 @@ def markdown(data: Mapping[str, Any]) -> list[str]:
     """The report's "Provenance" section."""
     lines = ["## Provenance", ""]
     provs = data["provenances"]
+    more = False
     if provs:
         more = any(not k.startswith("jax_") for p in provs.values() for k in p["jax_config_json"])
         settings_label = "settings (JAX's; the CPU; the neural fixed shape)" if more else "JAX settings"
@@ -283,6 +289,8 @@ def markdown(data: Mapping[str, Any]) -> list[str]:
     if any(UNKNOWN in s["runs"] for s in data["studies"]):
         lines += ["", "Unknown provenance: runs recorded before the store kept provenance; they count as "
                   "compatible with any other."]
-    lines += ["", "Numbers are comparable bit for bit between runs of equal "
-              + ", ".join(_label(f) for f in data["numerics_fields"]) + ".", ""]
+    labels = [_label(f) for f in data["numerics_fields"]]
+    if provs and more:
+        labels = [label.replace("JAX settings", "settings (each one both runs hold)") for label in labels]
+    lines += ["", "Numbers are comparable bit for bit between runs of equal " + ", ".join(labels) + ".", ""]
     return lines
