@@ -128,18 +128,24 @@ def numerics_flags(xla_flags: str) -> str:
     return " ".join(f"--{n}" if v is None else f"--{n}={v}" for n, v in sorted(flags.items()))
 
 
-def cpu_model() -> str:
-    """The CPU's model name (Linux: /proc/cpuinfo, else lscpu) and the machine architecture."""
-    name = ""
+def _cpuinfo() -> dict[str, str]:
+    """Each field of /proc/cpuinfo at its first appearance (the first processor's), in file
+    order; {} where there is none."""
+    fields: dict[str, str] = {}
     try:
         with open("/proc/cpuinfo") as handle:
             for line in handle:
-                key, _, value = line.partition(":")
-                if key.strip() in ("model name", "Model", "Hardware", "cpu model"):
-                    name = value.strip()
-                    break
+                key, sep, value = line.partition(":")
+                if sep:
+                    fields.setdefault(key.strip(), value.strip())
     except OSError:
         pass
+    return fields
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux: /proc/cpuinfo, else lscpu) and the machine architecture."""
+    name = next((v for k, v in _cpuinfo().items() if k in ("model name", "Model", "Hardware", "cpu model")), "")
     if not name:
         try:
             out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=5).stdout
@@ -155,16 +161,7 @@ def cpu_family_model() -> str:
     """The CPU's vendor, family and model (Linux: /proc/cpuinfo; else the platform's
     processor string): two CPUs sold under one name ("AMD EPYC": Zen 2, AVX2; Zen 4,
     AVX-512) get other code from XLA and round differently."""
-    fields: dict[str, str] = {}
-    try:
-        with open("/proc/cpuinfo") as handle:
-            for line in handle:
-                if not line.strip():
-                    break  # the first processor's fields
-                key, _, value = line.partition(":")
-                fields.setdefault(key.strip(), value.strip())
-    except OSError:
-        pass
+    fields = _cpuinfo()
     if "cpu family" in fields and "model" in fields:
         return f"{fields.get('vendor_id', '?')} family {fields['cpu family']} model {fields['model']}"
     return _platform.processor() or _platform.machine() or "unknown"
@@ -290,7 +287,7 @@ def markdown(data: Mapping[str, Any]) -> list[str]:
         lines += ["", "Unknown provenance: runs recorded before the store kept provenance; they count as "
                   "compatible with any other."]
     labels = [_label(f) for f in data["numerics_fields"]]
-    if provs and more:
+    if more:
         labels = [label.replace("JAX settings", "settings (each one both runs hold)") for label in labels]
     lines += ["", "Numbers are comparable bit for bit between runs of equal " + ", ".join(labels) + ".", ""]
     return lines

@@ -530,12 +530,10 @@ class StudyRunner:
         advisor_ids = {name: self._run_ids(name) for name in {s.advisor_study for s in job.specs if s.advisors}}
         out_dir = self.agents_dir(study)
         out_dir.mkdir(parents=True, exist_ok=True)
-        from .provenance import for_runs
+        from .provenance import differences, for_runs
 
         provenance = for_runs(outcome.provenance, self._fixed_shape()) if outcome.provenance else self.provenance()
         if not self.allow_mixed:  # a worker unlike the one asked before the study resumed
-            from .provenance import differences
-
             different = differences(self.provenance(), provenance)
             if different:
                 raise ValueError(f"{self.db}: study {study!r}: a batch was computed with other numerics than the "
