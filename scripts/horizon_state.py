@@ -21,7 +21,8 @@ Where the critics lead and where their level moves (docs/results/neural-horizon)
   Q^A(s', .) and how much Clipped DQN's minimum with Q^B took off V(s'): at one level L in
   every cell and action a step's error is -1 - (1 - gamma) L, so a mean error near zero or
   above it at a level far above the goal's reward is the maximum in V(s') lifting the
-  level, not the goal;
+  level, not the goal; and the others' mean error were the run's cut-off steps (an episode's
+  500th step without the goal) ends with V(s') = 0, as the original BDPI code stores them;
 - ``--step``: one learning step (``bdpi.learn_step``, the run's configuration, a fixed key)
   from the saved agent, and for each Q^A how far it moved its cells inside its batch and
   outside it, and how much of the move outside comes from the parameters every cell shares
@@ -51,13 +52,26 @@ def _forward(params, cells):
     return pre, np.tanh(pre) @ params["w2"] + params["b2"]
 
 
-def _td_errors(arrays, c: int, stored, size: int, discount: float, goal_cell: int):
+def _cut_off(arrays, size: int):
+    """Which of the buffer's transitions ended an episode by truncation (its 500th step, the
+    goal not reached), from the episode log: the buffer holds the last ``size`` steps."""
+    steps, capacity = int(arrays["carry/counters/env_steps"]), arrays["carry/buffer/data/code"].shape[0]
+    done = int(arrays["carry/counters/episode"])
+    ends, lengths = arrays["carry/log/env_steps"][:done], arrays["carry/log/lengths"][:done]
+    returns = arrays["carry/log/returns"][:done]
+    last = ends[(lengths == five_rooms.MAX_STEPS) & (returns == -five_rooms.MAX_STEPS)] - 1  # 0-based step
+    mask = np.zeros(capacity, bool)
+    mask[last[last >= steps - size] % capacity] = True
+    return mask[:size]
+
+
+def _td_errors(arrays, c: int, stored, size: int, discount: float, goal_cell: int, cut=None):
     """Q^A's Eq. 1 errors over the buffer (critic c): (errors, into the goal, margin of V(s') over
     the mean of Q^A(s', .), and how much the minimum with Q^B lowers V(s')), the last two where
-    not terminated."""
+    not terminated. ``cut``: transitions also counted as ends (V(s') = 0)."""
     obs, action = np.asarray(stored.obs)[:size], np.asarray(stored.action)[:size]
     reward, next_obs = np.asarray(stored.reward)[:size], np.asarray(stored.next_obs)[:size]
-    terminated = np.asarray(stored.terminated)[:size].astype(bool)
+    terminated = np.asarray(stored.terminated)[:size].astype(bool) | (False if cut is None else cut)
     _, q_a = _forward(_network(arrays, "carry/agent/critics/q_a", c), obs)
     _, a_next = _forward(_network(arrays, "carry/agent/critics/q_a", c), next_obs)
     _, b_next = _forward(_network(arrays, "carry/agent/critics/q_b", c), next_obs)
@@ -166,9 +180,11 @@ def main(argv=None) -> None:
           f"of the cells within 10 steps, {optimal[away].mean():.2f} of all (a uniform choice: {uniform:.2f}); "
           f"in the goal's neighbours Q^A into the goal {into:.1f}, the best other action {other:.1f}")
     discount = json.loads(json.loads(str(arrays["fingerprint_json"]))["config"])["discount"]
-    into_goal, other, up, margins, clips = [], [], [], [], []
+    into_goal, other, up, margins, clips, ended = [], [], [], [], [], []
+    cut = _cut_off(arrays, size) & ~np.asarray(stored.terminated)[:size].astype(bool)
     for c in range(critics):
         errors, goal, margin, clip = _td_errors(arrays, c, stored, size, discount, five_rooms.GOAL_CELL)
+        ended.append(_td_errors(arrays, c, stored, size, discount, five_rooms.GOAL_CELL, cut)[0][~goal].mean())
         into_goal.append(errors[goal].mean() if goal.any() else 0.0)
         other.append(errors[~goal].mean())
         up.append(np.mean(errors[~goal] > 0))
@@ -178,7 +194,9 @@ def main(argv=None) -> None:
     print(f"Eq. 1 errors of Q^A over the buffer: into the goal {goal_part}, the others {np.mean(other):+.3f} ({np.min(other):+.3f} to "
           f"{np.max(other):+.3f}; {np.mean(up):.2f} of them > 0); V(s') - mean_a Q^A(s', a) {np.mean(margins):+.2f}, "
           f"lowered by the minimum with Q^B by {np.mean(clips):.2f}; "
-          f"at one level the others would be {-1 - (1 - discount) * levels['q_a']:+.3f}")
+          f"at one level the others would be {-1 - (1 - discount) * levels['q_a']:+.3f}; with the cut-off steps "
+          f"(500th, no goal; {int(cut.sum())} in the buffer) as ends, V(s') = 0, as the original BDPI stores them: "
+          f"the others {np.mean(ended):+.3f}")
     pre, out = _forward(_network(arrays, "carry/agent/actor"), cells)
     pi = np.exp(out - out.max(axis=1, keepdims=True))
     pi /= pi.sum(axis=1, keepdims=True)

@@ -198,3 +198,28 @@ def test_a_batch_of_one_equals_the_agent_alone(short_trainer):
     got = short_trainer.train_batch(key[None], jax.tree_util.tree_map(lambda x: x[None], params), advice[None])
     for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
         np.testing.assert_array_equal(np.asarray(g)[0], np.asarray(w))
+
+
+def test_truncation_terminal_stores_the_cut_off_step_as_an_end():
+    """``truncation``: the fused loop stores an episode's 500th step (a truncation) with
+    terminated False by default (the critics bootstrap through it) and True with
+    "terminal", as the original BDPI code; nothing else it stores changes."""
+    from multiadvisor.learner.buffer import buffer_contents
+
+    key, params = jax.random.key(3), five_rooms.make_params((12, 12))
+    advice = uniform_advice(five_rooms.N_CELLS, five_rooms.N_ACTIONS)
+    stored = {}
+    for truncation in ("bootstrap", "terminal"):
+        trainer = make_trainer(BDPIConfig(truncation=truncation, batch_size=600, buffer_size=1000), num_episodes=1,
+                               chunk_steps=500)
+        carry = jax.jit(trainer.run_chunk)(jax.jit(trainer.init)(key, params, advice))  # no learning: buffer < batch
+        assert int(carry.counters.episode) == 1 and int(carry.log.lengths[0]) == five_rooms.MAX_STEPS
+        assert float(carry.log.returns[0]) == -five_rooms.MAX_STEPS  # cut off: the goal was not reached
+        stored[truncation] = jax.tree_util.tree_map(np.asarray, buffer_contents(carry.buffer))
+    ends = {name: s.terminated[: five_rooms.MAX_STEPS].astype(bool) for name, s in stored.items()}
+    assert not ends["bootstrap"].any()
+    assert ends["terminal"][-1] and not ends["terminal"][:-1].any()
+    for field in ("obs", "action", "reward", "next_obs"):
+        np.testing.assert_array_equal(getattr(stored["bootstrap"], field), getattr(stored["terminal"], field))
+    with pytest.raises(ValueError, match="truncation must be one of"):
+        BDPIConfig(truncation="end")

@@ -3,6 +3,8 @@ advice inputs it accepts, and the errors for spaces it does not support."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium
 import numpy as np
 import pytest
@@ -110,6 +112,12 @@ def test_truncation_bootstraps_and_termination_does_not():
     np.testing.assert_allclose(np.asarray(terminated.state.critics.q_a), 1.0, atol=1e-3)  # r, and V(s') = 0
     assert np.asarray(truncated.state.critics.q_a).min() > 2.0  # r + gamma V(s'): values keep growing
     assert log["bumps"].sum() == 0 and log["length"].sum() == 100  # a terminating step is no bump
+    # truncation="terminal" (the original BDPI's): the cut-off step ends the episode for the
+    # critics too, and stays a bump (the observation did not change; the task did not end)
+    ended, ended_log = learn(OneStep(terminate=False), config=dataclasses.replace(config, truncation="terminal"),
+                             episodes=100, seed=0)
+    np.testing.assert_allclose(np.asarray(ended.state.critics.q_a), 1.0, atol=1e-3)
+    assert ended_log["bumps"].sum() == 100
 
 
 def test_box_observations_with_the_neural_backend():

@@ -231,9 +231,10 @@ def test_torch_init_draws_weights_and_biases_uniformly_within_one_over_sqrt_fan_
     assert np.abs(np.asarray(default["w1"])).max() > 0.9 * np.sqrt(6.0 / (812 + 256))
 
 
-def test_init_is_in_the_config_json_only_when_it_is_not_the_default():
-    assert "init" not in json.loads(BDPIConfig(backend="neural").to_json())  # stored definitions unchanged
-    torch = BDPIConfig(backend="neural", init="torch")
-    assert BDPIConfig.from_json(torch.to_json()) == torch
+def test_init_and_truncation_are_in_the_config_json_only_when_not_the_default():
+    default = json.loads(BDPIConfig(backend="neural").to_json())
+    assert "init" not in default and "truncation" not in default  # stored definitions unchanged
+    for variant in (BDPIConfig(backend="neural", init="torch"), BDPIConfig(backend="neural", truncation="terminal")):
+        assert BDPIConfig.from_json(variant.to_json()) == variant
     with pytest.raises(ValueError, match="init must be one of"):
         BDPIConfig(init="he")

@@ -97,6 +97,15 @@ def test_current_provenance_describes_this_process():
         other = {**here, "jax_config_json": {**here["jax_config_json"], provenance.CPU_SETTING: chip}}
         assert provenance.differences(other, here) == [
             f"settings: recorded {{'cpu_family_model': {chip!r}}}, here {{'cpu_family_model': {cpu!r}}}"]
+    # what a resume state records of the process: the numerics fields, flat, without NumPy
+    # (it draws plans, not a run's numbers) and without the batch shape for one agent alone
+    carried = provenance.carry_numerics(fixed_shape=False)
+    assert carried["device"] == here["device"] and carried["jaxlib"] == here["jaxlib"]
+    assert "numpy" not in carried and provenance.SHAPE_SETTING not in carried
+    assert {k: carried[k] for k in provenance.JAX_SETTINGS} == {k: here["jax_config_json"][k] for k in provenance.JAX_SETTINGS}
+    if provenance.SHAPE_SETTING in here["jax_config_json"]:
+        assert provenance.carry_numerics(fixed_shape=True)[provenance.SHAPE_SETTING] == \
+            here["jax_config_json"][provenance.SHAPE_SETTING]
 
 
 def test_every_run_records_the_provenance_it_was_computed_with(fig3_store):

@@ -6,6 +6,7 @@ runs and damaged files are refused."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -20,7 +21,7 @@ import pytest
 from multiadvisor.envs import five_rooms
 from multiadvisor.learner import load_agent
 from multiadvisor.learner.config import BDPIConfig
-from multiadvisor.learner.resume import digest, load_carry, run_resumable, save_carry
+from multiadvisor.learner.resume import NUMERICS_KEY, digest, load_carry, run_resumable, save_carry
 from multiadvisor.learner.train import make_trainer, uniform_advice
 
 SMALL = BDPIConfig(backend="neural", num_critics=2, critic_iterations=1, gradient_steps=2, hidden_units=16,
@@ -102,6 +103,17 @@ def test_refuses_another_runs_checkpoint_and_damaged_files(tmp_path):
         load_carry(path, template, {"seed": 1, "episodes": 1})
     with pytest.raises(ValueError, match="another run"):
         run_resumable(start, chunk, finished, path, {"seed": 1, "episodes": 1})
+    # what computed the carry: refused elsewhere with its own message; a checkpoint saved
+    # without the entry resumes anywhere
+    machine = {"seed": 0, "episodes": 1, NUMERICS_KEY: {"device": "CPU A", "jax": "0.10.2"}}
+    save_carry(path, carry, machine)
+    _assert_same(load_carry(path, template, machine), carry)
+    with pytest.raises(ValueError, match=r"another kind of machine \(device: checkpoint 'CPU A', now 'CPU B'\)"):
+        load_carry(path, template, {**machine, NUMERICS_KEY: {"device": "CPU B", "jax": "0.10.2"}})
+    with pytest.raises(ValueError, match=r"another run \(seed: checkpoint 0, now 1\)"):
+        load_carry(path, template, {**machine, "seed": 1})
+    save_carry(path, carry, {"seed": 0, "episodes": 1})
+    _assert_same(load_carry(path, template, machine), carry)
     _, other, _, _ = _single(SMALL, episodes=1, seed=0)
     with pytest.raises(ValueError, match="has shape|missing the array|unexpected arrays"):
         load_carry(path, jax.eval_shape(other), {"seed": 0, "episodes": 1})
@@ -162,7 +174,7 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     """multiadvisor horizon's loop on the reduced network: stopped after its first chunk (the
     partial CSV holds the episodes so far), resumed, recorded exactly as a run never stopped."""
     from multiadvisor.experiments.horizon import HorizonRun, run_horizon
-    from multiadvisor.experiments.provenance import current
+    from multiadvisor.experiments.provenance import carry_numerics, current
     from multiadvisor.experiments.store import ResultsStore
 
     small = {k: getattr(SMALL, k) for k in ("num_critics", "critic_iterations", "gradient_steps", "hidden_units",
@@ -176,6 +188,9 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     assert len(_rows(partial)) == 2  # header and episode 1 (500 steps: the first chunk)
     state = tmp_path / "cut-agents" / "neural-horizon-reduced" / "doors-12-12-seed4.resume.npz"
     assert state.is_file()
+    with np.load(state, allow_pickle=False) as saved:  # it says what computed it
+        computed = json.loads(str(saved["fingerprint_json"]))[NUMERICS_KEY]
+    assert computed == carry_numerics(fixed_shape=False) and computed["device"] == current()["device"]
     _inspect_state(state, capsys)
     kept = tmp_path / "episode-1.csv"
     kept.write_bytes(partial.read_bytes())
@@ -215,6 +230,11 @@ def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_pat
     assert select([]) == plan()
     with pytest.raises(ValueError, match="doors-12-12-seed9.*the runs are doors-12-12-seed0"):
         select(["doors-12-12-seed9"])
+    from multiadvisor.cli import main
+
+    assert main(["horizon", "--truncation", "end", "--db", str(tmp_path / "x.sqlite")]) == 2  # refused, nothing written
+    assert main(["horizon", "--init", "he", "--db", str(tmp_path / "x.sqlite")]) == 2
+    assert not (tmp_path / "x.sqlite").exists()
     small = {k: getattr(SMALL, k) for k in ("num_critics", "critic_iterations", "gradient_steps", "hidden_units",
                                                "batch_size", "buffer_size")}
     common = dict(episodes=1, progress=False, say=lambda _: None, overrides=small, every_s=1e9)
@@ -251,6 +271,7 @@ def _inspect_state(state, capsys):
         "critics q_a", "critics q_b", "max_a Q^A against the distance to the goal (mean over the critics)",
         "Eq. 1 errors of Q^A over the buffer", "actor"]
     assert "into the goal none, the others" in lines[4]
+    assert "(500th, no goal; 1 in the buffer) as ends" in lines[4]  # episode 1 was cut off at step 500
     assert "most probable action: up" in lines[5]
     module.main([str(state), "--step"])
     step = capsys.readouterr().out.splitlines()[-1]

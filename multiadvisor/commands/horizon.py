@@ -9,6 +9,7 @@ of the run in flight are written to ``<store>-partial/`` at each save.
     multiadvisor horizon --db docs/results/neural-horizon.sqlite
     multiadvisor horizon --estimate            # time 300 learning steps, print the expected hours
     multiadvisor horizon --init torch --db out/horizon-torch.sqlite
+    multiadvisor horizon --truncation terminal     # the 500th step an end, as the original BDPI
     multiadvisor horizon --runs doors-12-12-seed1 doors-3-20-seed0   # only these runs
 
 Several processes may share one store, each computing its own runs (``--runs``): the store
@@ -30,6 +31,8 @@ class Args:
     """episodes per run"""
     init: str = "glorot"
     """initial weights: glorot (the project's default) or torch (PyTorch nn.Linear's, as the original BDPI)"""
+    truncation: str = "bootstrap"
+    """after an episode's 500th step: bootstrap (the project's default) or terminal (V(s') = 0, as the original BDPI)"""
     checkpoint_every: float = 300.0
     """seconds between saves of the run in flight"""
     estimate: bool = False
@@ -44,10 +47,12 @@ class Args:
 
 def run(args: Args) -> int:
     from multiadvisor.experiments import horizon
-    from multiadvisor.learner.config import INITS
+    from multiadvisor.learner.config import INITS, TRUNCATIONS
 
     if args.init not in INITS:
         raise ValueError(f"--init must be one of {INITS}, got {args.init!r}")
+    if args.truncation not in TRUNCATIONS:
+        raise ValueError(f"--truncation must be one of {TRUNCATIONS}, got {args.truncation!r}")
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
     if not args.checkpoint_every >= 0:
@@ -57,6 +62,6 @@ def run(args: Args) -> int:
         return 0
     runs = horizon.select(args.runs)
     recorded = horizon.run_horizon(args.db, args.episodes, args.init, args.checkpoint_every, runs=runs,
-                                   progress=args.progress)
+                                   progress=args.progress, truncation=args.truncation)
     print(f"{recorded} run{'s' if recorded != 1 else ''} recorded in {args.db} (study {horizon.STUDY})")
     return 0

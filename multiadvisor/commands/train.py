@@ -109,7 +109,8 @@ def run(args: Args) -> int:
 
     from multiadvisor.learner import Agent, BDPIConfig, advice_table, load_agent, make_trainer
     from multiadvisor.learner.drive import Checkpoints, drive
-    from multiadvisor.learner.resume import digest
+    from multiadvisor.experiments.provenance import carry_numerics
+    from multiadvisor.learner.resume import NUMERICS_KEY, digest
     from multiadvisor.learner.train import uniform_advice
 
     config = BDPIConfig(backend=args.backend)
@@ -128,7 +129,8 @@ def run(args: Args) -> int:
     fingerprint = {"command": "train", "config": config.to_json(), "family": family.name, "member": member,
                    "episodes": args.episodes, "seed": args.seed, "rho": args.rho if paths else None,
                    "correction": args.correction, "chunk_steps": trainer.chunk_steps, "advice": digest(table),
-                   "agents": 1, "jax": jax.__version__}
+                   "agents": 1, "jax": jax.__version__,
+                   NUMERICS_KEY: carry_numerics(fixed_shape=False)}  # one agent alone: no batch shape
     if state_path is not None and state_path.exists():
         print(f"multiadvisor train: resuming from {state_path}", file=sys.stderr)
     started, first = time.perf_counter(), [None]

@@ -49,10 +49,17 @@ def select(run_keys: Sequence[str]) -> list[HorizonRun]:
     return [r for r in runs if not run_keys or r.run_key in run_keys]
 
 
-def config_for(init: str = "glorot", **overrides):
+def config_for(init: str = "glorot", truncation: str = "bootstrap", **overrides):
     from multiadvisor.learner.config import BDPIConfig
 
-    return BDPIConfig(backend="neural", init=init, **overrides)
+    return BDPIConfig(backend="neural", init=init, truncation=truncation, **overrides)
+
+
+def profile_name(init: str = "glorot", truncation: str = "bootstrap", reduced: bool = False) -> str:
+    """The study profile of a variant: 'paper' for the defaults, with a suffix per field
+    changed from them ('paper-init-torch', 'paper-truncation-terminal')."""
+    return (("reduced" if reduced else "paper") + ("" if init == "glorot" else f"-init-{init}")
+            + ("" if truncation == "bootstrap" else f"-truncation-{truncation}"))
 
 
 def _paths(db: pathlib.Path, run: HorizonRun, profile: str) -> tuple[pathlib.Path, pathlib.Path, pathlib.Path]:
@@ -78,10 +85,11 @@ def _write_partial(path: pathlib.Path, log, episodes: int) -> None:
 def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot", every_s: float = 300.0,
                 runs: Sequence[HorizonRun] | None = None, progress: bool = True,
                 say: Callable[[str], None] = print, stop_after_chunks: int | None = None,
-                overrides: dict | None = None) -> int:
+                overrides: dict | None = None, truncation: str = "bootstrap") -> int:
     """Runs what the store lacks of the measurement; returns the number of runs recorded now.
     ``stop_after_chunks``: stop the run in flight after that many chunks; ``overrides``:
-    BDPIConfig fields changed from the defaults (tests run a reduced network)."""
+    BDPIConfig fields changed from the defaults (tests run a reduced network); ``init`` and
+    ``truncation``: the variants of the paper configuration, each its own study profile."""
     import jax
     import numpy as np
     from tqdm.auto import tqdm
@@ -89,18 +97,18 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
     from multiadvisor.families import get_family
     from multiadvisor.learner.agent import Agent
     from multiadvisor.learner.episodes import as_rows
-    from multiadvisor.learner.resume import digest, run_resumable
+    from multiadvisor.learner.resume import NUMERICS_KEY, digest, run_resumable
     from multiadvisor.learner.train import make_trainer, uniform_advice
 
     from .entropy import record_entropy
-    from .provenance import current, for_runs
+    from .provenance import carry_numerics, current, for_runs
     from .runner import code_version
     from .store import ResultsStore
 
     db = pathlib.Path(db)
     runs = plan() if runs is None else list(runs)
-    config = config_for(init, **(overrides or {}))
-    profile = ("paper" if not overrides else "reduced") + ("" if init == "glorot" else f"-init-{init}")
+    config = config_for(init, truncation, **(overrides or {}))
+    profile = profile_name(init, truncation, reduced=bool(overrides))
     family = get_family("five_rooms")
     trainer = make_trainer(config, episodes, env=family.jax_env())
     init_fn, chunk = jax.jit(trainer.init), jax.jit(trainer.run_chunk, donate_argnums=0)
@@ -125,7 +133,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
             member = family.member(run.doors)
             fingerprint = {"study": STUDY, "config": config.to_json(), "member": member, "seed": run.seed,
                            "episodes": episodes, "chunk_steps": trainer.chunk_steps, "advice": digest(advice),
-                           "jax": jax.__version__}
+                           "jax": jax.__version__, NUMERICS_KEY: carry_numerics(fixed_shape=False)}
             say(f"{run.run_key}: {'resuming from ' + str(state_path) if state_path.exists() else 'starting'}")
             started = time.perf_counter()
             with tqdm(total=episodes, disable=not progress, unit="episode", desc=run.run_key) as bar:
@@ -157,7 +165,8 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
             run_id = store.record_run(study_id, {
                 "run_key": run.run_key, "kind": "pool", "curve": "no advice (paper neural configuration)",
                 "curve_json": {"role": "no advice", "n_advisors": 0, "rho": None, "correction": True,
-                               "member": member, "init": init},
+                               "member": member, "init": init,
+                               **({} if truncation == "bootstrap" else {"truncation": truncation})},
                 "backend": "neural", "config_json": config.to_json(), "seed": run.seed, "member_i": i, "member_j": j,
                 "episodes": episodes, "code_version": code_version(), "wall_s": time.perf_counter() - started,
                 "env_steps": int(log["env_steps"][-1]),

@@ -75,6 +75,16 @@ def for_runs(provenance: Mapping[str, Any], fixed_shape: bool) -> dict[str, Any]
     return {**provenance, "jax_config_json": settings}
 
 
+def carry_numerics(fixed_shape: bool) -> dict[str, Any]:
+    """What in this process changes a fused run's float roundings, flat (the settings beside
+    the versions), for a resume state's fingerprint (``learner.resume.NUMERICS_KEY``): a
+    state is continued only by a process that computes as the one that saved it. NumPy is
+    left out: it draws study plans, not a run's numbers."""
+    here = for_runs(current(), fixed_shape)
+    return {**{k: here[k] for k in NUMERICS_FIELDS if k not in ("numpy", "jax_config_json")},
+            **here["jax_config_json"]}
+
+
 @functools.lru_cache(maxsize=1)
 def _process() -> dict[str, Any]:
     """What ``current`` does not read afresh, computed once."""

@@ -8,9 +8,10 @@ from typing import Literal
 
 BACKENDS = ("tabular", "neural")
 INITS = ("glorot", "torch")
+TRUNCATIONS = ("bootstrap", "terminal")
 #: fields written by ``to_json`` only when they differ from their default, so that stores and
 #: checkpoints written before the field existed keep their definitions
-_OMITTED_AT_DEFAULT = ("init",)
+_OMITTED_AT_DEFAULT = ("init", "truncation")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +47,11 @@ class BDPIConfig:
     """Neural backend: initial weights. 'glorot': Glorot-uniform weights, zero biases;
     'torch': PyTorch's ``nn.Linear`` default, which the original BDPI code uses: weights and
     biases uniform in +-1/sqrt(fan_in)."""
+    truncation: Literal["bootstrap", "terminal"] = "bootstrap"
+    """What the critics make of an episode cut off after its last step (Five Rooms: 500):
+    'bootstrap': not an end, V(s') is bootstrapped as after any other step; 'terminal': an
+    end like the goal, V(s') = 0, as the original BDPI code stores it (the last transition
+    of every episode has no next state there)."""
     correction_eps: float = 1e-6
     """epsilon of the learning correction (Eq. 6)."""
     tabular_init_scale: float = 1e-4
@@ -58,6 +64,8 @@ class BDPIConfig:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.init not in INITS:
             raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
+        if self.truncation not in TRUNCATIONS:
+            raise ValueError(f"truncation must be one of {TRUNCATIONS}, got {self.truncation!r}")
         for name in ("num_critics", "critic_iterations", "buffer_size", "batch_size", "hidden_units", "gradient_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:

@@ -49,10 +49,11 @@ def _act_function(learner: Learner):
 
 @functools.lru_cache(maxsize=32)
 def _learn_function(learner: Learner, correction: bool):
-    def observe_and_learn(agent, buffer, transition, fell_back, key, can_learn):
+    def observe_and_learn(agent, buffer, transition, terminated, fell_back, key, can_learn):
         buffer = buffer_add(buffer, transition)
         agent, correction_fallbacks = learn_step(learner, agent, buffer, key, can_learn, correction)
-        counts = step_counts(transition.obs, transition.next_obs, transition.terminated, fell_back)
+        # the environment's termination (the stored flag may mark a truncation as an end)
+        counts = step_counts(transition.obs, transition.next_obs, terminated, fell_back)
         return agent, buffer, jnp.stack([counts.bumps, counts.fallbacks, correction_fallbacks.astype(jnp.int32)])
 
     return jax.jit(observe_and_learn, donate_argnums=(0, 1))  # buffer and agent updated in place
@@ -179,11 +180,13 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
                 action, fell_back = jax.device_get(act(agent, obs, advice, step_keys[0]))
                 raw, reward, terminated, truncated, _ = env.step(int(action) + action_start)
                 next_obs = to_obs(raw)
-                transition = Transitions(obs, np.int32(action), np.float32(reward), next_obs, np.bool_(terminated), advice)
+                # V(s') = 0 after termination; after truncation too where the config says so
+                ends = terminated or (truncated and config.truncation == "terminal")
+                transition = Transitions(obs, np.int32(action), np.float32(reward), next_obs, np.bool_(ends), advice)
                 stored = min(stored + 1, config.buffer_size)
-                # terminated is stored (V(s') = 0); truncation is not termination: bootstrap.
                 agent, buffer, step = observe_and_learn(
-                    agent, buffer, transition, fell_back, step_keys[1], np.bool_(stored >= config.batch_size)
+                    agent, buffer, transition, np.bool_(terminated), fell_back, step_keys[1],
+                    np.bool_(stored >= config.batch_size)
                 )
                 counts.append(step)  # bumps, fallbacks, correction fallbacks: summed at the episode's end
                 ep_return += float(reward)

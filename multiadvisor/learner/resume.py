@@ -12,7 +12,11 @@ atomically (a temporary file in the same folder, fsynced, then ``os.replace``), 
 
 - ``format``: ``"multiadvisor-carry"``; ``format_version``: 1
 - ``fingerprint_json``: what the run was started with (config, task, seed, episodes, advice
-  digest, ...); a checkpoint of another run is refused, never resumed
+  digest, ...); a checkpoint of another run is refused, never resumed. Its ``numerics``
+  entry (``NUMERICS_KEY``), where the caller gives one, says what computed the carry (the
+  versions, device and settings that change float roundings): a carry resumed elsewhere
+  would not end as the uninterrupted run, so it is refused with its own message. A
+  checkpoint written without that entry is resumed anywhere, as before it was recorded.
 - one array per carry leaf, named ``carry/agent/critics/q_a/w1`` and so on; typed PRNG keys
   are stored as their key data.
 """
@@ -36,6 +40,9 @@ FORMAT = "multiadvisor-carry"
 FORMAT_VERSION = 1
 _HEADER = ("format", "format_version", "fingerprint_json")
 DEFAULT_EVERY_S = 300.0
+#: the fingerprint entry that says what computed the carry (compared on its own, and only
+#: when the checkpoint has it)
+NUMERICS_KEY = "numerics"
 
 
 def digest(array: Any) -> str:
@@ -107,6 +114,17 @@ def load_carry(path: str | os.PathLike, template: Any, fingerprint: Mapping[str,
     except ValueError as error:
         raise ValueError(f"{path}: training checkpoint fingerprint does not parse: {error}") from None
     given = json.loads(_canonical(fingerprint))
+    if NUMERICS_KEY not in stored:  # written before the entry was recorded
+        given.pop(NUMERICS_KEY, None)
+    elif NUMERICS_KEY in given and stored[NUMERICS_KEY] != given[NUMERICS_KEY]:
+        computed, here = stored[NUMERICS_KEY], given[NUMERICS_KEY]
+        if isinstance(computed, dict) and isinstance(here, dict):
+            computed, here = dict(computed), dict(here)
+        else:
+            computed, here = {NUMERICS_KEY: computed}, {NUMERICS_KEY: here}
+        raise ValueError(f"{path}: a training checkpoint computed by other software or another kind of machine "
+                         f"({_differences(computed, here)}); it would not continue as the run it stopped: resume "
+                         "it where it was computed, or delete it to start afresh")
     if stored != given:
         raise ValueError(f"{path}: a training checkpoint of another run ({_differences(stored, given)}); "
                          "delete it to start afresh, or give the arguments it was made with")

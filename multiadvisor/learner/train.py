@@ -118,9 +118,8 @@ class Trainer:
         next_obs, env_state, reward, terminated, truncated = env.step(
             k_env, carry.env_state, action, carry.env_params
         )
-        buffer = buffer_add(
-            carry.buffer, Transitions(carry.obs, action, reward, next_obs, terminated, advice), active
-        )
+        ends = terminated | truncated if learner.config.truncation == "terminal" else terminated  # V(s') = 0
+        buffer = buffer_add(carry.buffer, Transitions(carry.obs, action, reward, next_obs, ends, advice), active)
         can_learn = active & (buffer.size >= learner.config.batch_size)
         agent, correction_fallbacks = learn_step(learner, carry.agent, buffer, k_learn, can_learn, self.correction)
 
