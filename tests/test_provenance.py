@@ -195,3 +195,26 @@ def test_the_neural_fixed_shape_is_compared_for_neural_batches_only(tmp_path, mo
     # settings that make no batch (a bad MULTIADVISOR_AGENT_GROUP) leave the shape unrecorded
     monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "-3")
     assert provenance.SHAPE_SETTING not in provenance.current()["jax_config_json"]
+
+
+def test_the_report_marks_a_study_mixed_only_where_two_of_its_provenances_differ():
+    """``summary`` compares a study's provenances pairwise: one recorded before the neural
+    shape was kept (no ``neural_shape``) is compatible with each shape, two shapes are not."""
+    here = provenance.current()
+    settings = {k: v for k, v in here["jax_config_json"].items() if k != provenance.SHAPE_SETTING}
+    old = {**here, "jax_config_json": settings}
+    wide = {**here, "jax_config_json": {**settings, provenance.SHAPE_SETTING: "2x4"}}
+    narrow = {**here, "jax_config_json": {**settings, provenance.SHAPE_SETTING: "1x8"}}
+
+    class Store:  # the two reads summary makes of a results store
+        def provenances(self):
+            return {1: old, 2: wide, 3: narrow}
+
+        def runs(self, status):
+            placed = [(1, 1), (1, 2), (2, 1), (2, 2), (2, 3)]  # (study, provenance)
+            return [{"id": k, "study_id": s, "provenance_id": p, "advisor_ids_json": []} for k, (s, p) in enumerate(placed)]
+
+    studies = [{"id": i, "name": f"s{i}", "profile": "neural", "family": "five_rooms", "seed": 0} for i in (1, 2)]
+    data = provenance.summary(Store(), studies)
+    assert [s["mixed"] for s in data["studies"]] == [False, True] and data["mixed"]
+    assert data["studies"][1]["runs"] == {"1": 1, "2": 1, "3": 1}
