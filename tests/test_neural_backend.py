@@ -7,6 +7,7 @@ numbers must stay those of dense Adam on the one-hot network, to float rounding.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import jax
@@ -231,10 +232,31 @@ def test_torch_init_draws_weights_and_biases_uniformly_within_one_over_sqrt_fan_
     assert np.abs(np.asarray(default["w1"])).max() > 0.9 * np.sqrt(6.0 / (812 + 256))
 
 
-def test_init_and_truncation_are_in_the_config_json_only_when_not_the_default():
+def test_init_truncation_and_actor_scale_are_in_the_config_json_only_when_not_the_default():
     default = json.loads(BDPIConfig(backend="neural").to_json())
-    assert "init" not in default and "truncation" not in default  # stored definitions unchanged
-    for variant in (BDPIConfig(backend="neural", init="torch"), BDPIConfig(backend="neural", truncation="terminal")):
+    assert not {"init", "truncation", "actor_adam_scale"} & set(default)  # stored definitions unchanged
+    for variant in (BDPIConfig(backend="neural", init="torch"), BDPIConfig(backend="neural", truncation="terminal"),
+                    BDPIConfig(backend="neural", actor_adam_scale=0.1)):
         assert BDPIConfig.from_json(variant.to_json()) == variant
+    with pytest.raises(ValueError, match="actor_adam_scale must be positive"):
+        BDPIConfig(actor_adam_scale=0.0)
+
+
+def test_the_actor_adam_scale_scales_the_actors_steps_only():
+    """``actor_adam_scale`` = 0.1 (the original BDPI's actor): the actor's first Adam step,
+    lr g / (|g| + eps), is a tenth of the default's, on the same gradients; the critic's is unchanged."""
+    config = BDPIConfig(backend="neural", hidden_units=8, gradient_steps=1)
+    (critic, actor), (critic_s, actor_s) = (make_approximators(c, N_INPUTS, N_ACTIONS) for c in
+                                            (config, dataclasses.replace(config, actor_adam_scale=0.1)))
+    assert critic_s == critic and actor_s.learning_rate == pytest.approx(0.1 * actor.learning_rate)
+    params, opt = actor.init(jax.random.key(2))
+    obs, act = jnp.arange(4, dtype=jnp.int32), jnp.zeros(4, jnp.int32)
+    targets = jnp.full((4, N_ACTIONS), 1.0 / N_ACTIONS).at[:, 0].set(0.7).at[:, 1:].set(0.1)
+    moves = []
+    for net in (actor, actor_s):
+        new, _ = net.fit(params, opt, obs, act, targets, True, net.prepare(obs, act))
+        moves.append(np.asarray(new["b2"]) - np.asarray(params["b2"]))
+    assert np.abs(moves[0]).min() > 0
+    np.testing.assert_allclose(moves[1], 0.1 * moves[0], rtol=1e-3)
     with pytest.raises(ValueError, match="init must be one of"):
         BDPIConfig(init="he")

@@ -234,6 +234,15 @@ def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_pat
 
     assert main(["horizon", "--truncation", "end", "--db", str(tmp_path / "x.sqlite")]) == 2  # refused, nothing written
     assert main(["horizon", "--init", "he", "--db", str(tmp_path / "x.sqlite")]) == 2
+    assert main(["horizon", "--actor-adam-scale", "0", "--db", str(tmp_path / "x.sqlite")]) == 2
+    # each variant of the paper configuration is its own study profile, named by what it changes
+    from multiadvisor.experiments.horizon import profile_name
+
+    assert profile_name({"init": "glorot", "truncation": "bootstrap", "actor_adam_scale": 1.0}) == "paper"
+    assert profile_name({"init": "torch", "truncation": "terminal"}) == "paper-init-torch-truncation-terminal"
+    assert profile_name({"actor_adam_scale": 0.1}) == "paper-actor-adam-scale-0.1"
+    with pytest.raises(ValueError, match="unknown horizon variant field"):
+        profile_name({"adam_lr": 1e-3})
     assert not (tmp_path / "x.sqlite").exists()
     small = {k: getattr(SMALL, k) for k in ("num_critics", "critic_iterations", "gradient_steps", "hidden_units",
                                                "batch_size", "buffer_size")}

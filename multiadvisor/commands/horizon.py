@@ -10,6 +10,7 @@ of the run in flight are written to ``<store>-partial/`` at each save.
     multiadvisor horizon --estimate            # time 300 learning steps, print the expected hours
     multiadvisor horizon --init torch --db out/horizon-torch.sqlite
     multiadvisor horizon --truncation terminal     # the 500th step an end, as the original BDPI
+    multiadvisor horizon --actor-adam-scale 0.1    # the actor's Adam rate a tenth, as the original BDPI
     multiadvisor horizon --runs doors-12-12-seed1 doors-3-20-seed0   # only these runs
 
 Several processes may share one store, each computing its own runs (``--runs``): the store
@@ -33,6 +34,8 @@ class Args:
     """initial weights: glorot (the project's default) or torch (PyTorch nn.Linear's, as the original BDPI)"""
     truncation: str = "bootstrap"
     """after an episode's 500th step: bootstrap (the project's default) or terminal (V(s') = 0, as the original BDPI)"""
+    actor_adam_scale: float = 1.0
+    """the actor's Adam rate is the critics' (1e-4) times this: 1 (the paper's) or 0.1 (the original BDPI code's)"""
     checkpoint_every: float = 300.0
     """seconds between saves of the run in flight"""
     estimate: bool = False
@@ -53,15 +56,18 @@ def run(args: Args) -> int:
         raise ValueError(f"--init must be one of {INITS}, got {args.init!r}")
     if args.truncation not in TRUNCATIONS:
         raise ValueError(f"--truncation must be one of {TRUNCATIONS}, got {args.truncation!r}")
+    if not args.actor_adam_scale > 0:
+        raise ValueError(f"--actor-adam-scale must be positive, got {args.actor_adam_scale}")
+    variant = {"init": args.init, "truncation": args.truncation, "actor_adam_scale": args.actor_adam_scale}
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
     if not args.checkpoint_every >= 0:
         raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
     if args.estimate:
-        horizon.main_estimate(max(1, args.estimate_steps), args.init, args.episodes)
+        horizon.main_estimate(max(1, args.estimate_steps), variant, args.episodes)
         return 0
     runs = horizon.select(args.runs)
-    recorded = horizon.run_horizon(args.db, args.episodes, args.init, args.checkpoint_every, runs=runs,
-                                   progress=args.progress, truncation=args.truncation)
+    recorded = horizon.run_horizon(args.db, args.episodes, variant, args.checkpoint_every, runs=runs,
+                                   progress=args.progress)
     print(f"{recorded} run{'s' if recorded != 1 else ''} recorded in {args.db} (study {horizon.STUDY})")
     return 0

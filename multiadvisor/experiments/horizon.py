@@ -49,17 +49,31 @@ def select(run_keys: Sequence[str]) -> list[HorizonRun]:
     return [r for r in runs if not run_keys or r.run_key in run_keys]
 
 
-def config_for(init: str = "glorot", truncation: str = "bootstrap", **overrides):
+#: the paper configuration's variants: BDPIConfig fields and their defaults
+VARIANTS = {"init": "glorot", "truncation": "bootstrap", "actor_adam_scale": 1.0}
+
+
+def config_for(variant: dict | None = None, **overrides):
+    """``BDPIConfig(backend="neural")`` with a variant's fields (``VARIANTS``) and overrides."""
     from multiadvisor.learner.config import BDPIConfig
 
-    return BDPIConfig(backend="neural", init=init, truncation=truncation, **overrides)
+    return BDPIConfig(backend="neural", **(variant or {}), **overrides)
 
 
-def profile_name(init: str = "glorot", truncation: str = "bootstrap", reduced: bool = False) -> str:
+def changed(variant: dict | None) -> dict:
+    """The fields of a variant that differ from the defaults, in ``VARIANTS``' order."""
+    variant = variant or {}
+    unknown = set(variant) - set(VARIANTS)
+    if unknown:
+        raise ValueError(f"unknown horizon variant field(s) {sorted(unknown)}: the variants are {list(VARIANTS)}")
+    return {k: variant[k] for k in VARIANTS if k in variant and variant[k] != VARIANTS[k]}
+
+
+def profile_name(variant: dict | None = None, reduced: bool = False) -> str:
     """The study profile of a variant: 'paper' for the defaults, with a suffix per field
-    changed from them ('paper-init-torch', 'paper-truncation-terminal')."""
-    return (("reduced" if reduced else "paper") + ("" if init == "glorot" else f"-init-{init}")
-            + ("" if truncation == "bootstrap" else f"-truncation-{truncation}"))
+    changed from them ('paper-init-torch', 'paper-truncation-terminal', 'paper-actor-adam-scale-0.1')."""
+    suffix = "".join(f"-{k.replace('_', '-')}-{v}" for k, v in changed(variant).items())
+    return ("reduced" if reduced else "paper") + suffix
 
 
 def _paths(db: pathlib.Path, run: HorizonRun, profile: str) -> tuple[pathlib.Path, pathlib.Path, pathlib.Path]:
@@ -82,14 +96,14 @@ def _write_partial(path: pathlib.Path, log, episodes: int) -> None:
             writer.writerow(csv_row(k + 1, rows, k))
 
 
-def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot", every_s: float = 300.0,
+def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | None = None, every_s: float = 300.0,
                 runs: Sequence[HorizonRun] | None = None, progress: bool = True,
                 say: Callable[[str], None] = print, stop_after_chunks: int | None = None,
-                overrides: dict | None = None, truncation: str = "bootstrap") -> int:
+                overrides: dict | None = None) -> int:
     """Runs what the store lacks of the measurement; returns the number of runs recorded now.
     ``stop_after_chunks``: stop the run in flight after that many chunks; ``overrides``:
-    BDPIConfig fields changed from the defaults (tests run a reduced network); ``init`` and
-    ``truncation``: the variants of the paper configuration, each its own study profile."""
+    BDPIConfig fields changed from the defaults (tests run a reduced network); ``variant``:
+    fields of ``VARIANTS`` (the paper configuration's variants), each its own study profile."""
     import jax
     import numpy as np
     from tqdm.auto import tqdm
@@ -107,8 +121,9 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
 
     db = pathlib.Path(db)
     runs = plan() if runs is None else list(runs)
-    config = config_for(init, truncation, **(overrides or {}))
-    profile = profile_name(init, truncation, reduced=bool(overrides))
+    variant = changed(variant)
+    config = config_for(variant, **(overrides or {}))
+    profile = profile_name(variant, reduced=bool(overrides))
     family = get_family("five_rooms")
     trainer = make_trainer(config, episodes, env=family.jax_env())
     init_fn, chunk = jax.jit(trainer.init), jax.jit(trainer.run_chunk, donate_argnums=0)
@@ -165,8 +180,8 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
             run_id = store.record_run(study_id, {
                 "run_key": run.run_key, "kind": "pool", "curve": "no advice (paper neural configuration)",
                 "curve_json": {"role": "no advice", "n_advisors": 0, "rho": None, "correction": True,
-                               "member": member, "init": init,
-                               **({} if truncation == "bootstrap" else {"truncation": truncation})},
+                               "member": member, "init": variant.get("init", VARIANTS["init"]),
+                               **{k: v for k, v in variant.items() if k != "init"}},
                 "backend": "neural", "config_json": config.to_json(), "seed": run.seed, "member_i": i, "member_j": j,
                 "episodes": episodes, "code_version": code_version(), "wall_s": time.perf_counter() - started,
                 "env_steps": int(log["env_steps"][-1]),
@@ -182,7 +197,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, init: str = "glorot
     return recorded
 
 
-def time_steps(steps: int = 300, init: str = "glorot", doors=(12, 12), seed: int = 0) -> float:
+def time_steps(steps: int = 300, variant: dict | None = None, doors=(12, 12), seed: int = 0) -> float:
     """Seconds per environment step of one run while it learns (after the buffer holds a
     batch), measured over ``steps`` steps after a compiled warm-up chunk."""
     import jax
@@ -191,7 +206,7 @@ def time_steps(steps: int = 300, init: str = "glorot", doors=(12, 12), seed: int
     from multiadvisor.learner.train import make_trainer, uniform_advice
 
     family = get_family("five_rooms")
-    config = config_for(init)
+    config = config_for(changed(variant))
     warm = -(-config.batch_size // 100) + 1  # chunks until learning runs, plus one
     trainer = make_trainer(config, 100, env=family.jax_env(), chunk_steps=100)
     chunk = jax.jit(trainer.run_chunk, donate_argnums=0)
@@ -207,8 +222,8 @@ def time_steps(steps: int = 300, init: str = "glorot", doors=(12, 12), seed: int
     return (time.perf_counter() - start) / (100 * -(-steps // 100))
 
 
-def main_estimate(steps: int, init: str, episodes: int, say=print) -> float:
-    per_step = time_steps(steps, init)
+def main_estimate(steps: int, variant: dict | None, episodes: int, say=print) -> float:
+    per_step = time_steps(steps, variant)
     worst = len(RUNS) * episodes * 500 * per_step / 3600
     say(f"{per_step:.3f} s per learning step; {len(RUNS)} runs x {episodes} episodes x at most 500 steps: "
         f"at most {worst:.1f} h (less for every episode that reaches the goal)")

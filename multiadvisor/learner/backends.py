@@ -374,4 +374,5 @@ def make_approximators(config, num_observations: int, num_actions: int, index_in
         index_inputs=index_inputs,
         init_scheme=config.init,
     )
-    return NeuralNetwork(softmax=False, **common), NeuralNetwork(softmax=True, **common)
+    actor = {**common, "learning_rate": config.adam_lr * config.actor_adam_scale}
+    return NeuralNetwork(softmax=False, **common), NeuralNetwork(softmax=True, **actor)

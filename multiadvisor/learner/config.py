@@ -11,7 +11,7 @@ INITS = ("glorot", "torch")
 TRUNCATIONS = ("bootstrap", "terminal")
 #: fields written by ``to_json`` only when they differ from their default, so that stores and
 #: checkpoints written before the field existed keep their definitions
-_OMITTED_AT_DEFAULT = ("init", "truncation")
+_OMITTED_AT_DEFAULT = ("init", "truncation", "actor_adam_scale")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +39,9 @@ class BDPIConfig:
     """Neural backend: one hidden layer of tanh units."""
     adam_lr: float = 1e-4
     """Neural backend: Adam learning rate for actor and critics."""
+    actor_adam_scale: float = 1.0
+    """Neural backend: the actor's Adam rate is ``adam_lr`` times this (the paper gives 1e-4
+    for actor and critics alike; the original BDPI code scales the actor's by 0.1)."""
     adam_eps: float = 1e-8
     """Neural backend: Adam epsilon (optax default)."""
     gradient_steps: int = 10
@@ -76,7 +79,7 @@ class BDPIConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
-        for name in ("adam_lr", "adam_eps", "correction_eps"):
+        for name in ("adam_lr", "actor_adam_scale", "adam_eps", "correction_eps"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
         if not self.tabular_init_scale >= 0.0:
