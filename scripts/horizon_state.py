@@ -181,6 +181,7 @@ def main(argv=None) -> None:
           f"in the goal's neighbours Q^A into the goal {into:.1f}, the best other action {other:.1f}")
     discount = json.loads(json.loads(str(arrays["fingerprint_json"]))["config"])["discount"]
     into_goal, other, up, margins, clips, ended = [], [], [], [], [], []
+    # a run with truncation="terminal" stored its cut-off steps as ends already (0 here)
     cut = _cut_off(arrays, size) & ~np.asarray(stored.terminated)[:size].astype(bool)
     for c in range(critics):
         errors, goal, margin, clip = _td_errors(arrays, c, stored, size, discount, five_rooms.GOAL_CELL)

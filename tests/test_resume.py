@@ -112,6 +112,7 @@ def test_refuses_another_runs_checkpoint_and_damaged_files(tmp_path):
         load_carry(path, template, {**machine, NUMERICS_KEY: {"device": "CPU B", "jax": "0.10.2"}})
     with pytest.raises(ValueError, match=r"another run \(seed: checkpoint 0, now 1\)"):
         load_carry(path, template, {**machine, "seed": 1})
+    _assert_same(load_carry(path, template, {"seed": 0, "episodes": 1}), carry)  # a caller that does not say
     save_carry(path, carry, {"seed": 0, "episodes": 1})
     _assert_same(load_carry(path, template, machine), carry)
     _, other, _, _ = _single(SMALL, episodes=1, seed=0)
@@ -241,6 +242,7 @@ def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_pat
     assert profile_name({"init": "glorot", "truncation": "bootstrap", "actor_adam_scale": 1.0}) == "paper"
     assert profile_name({"init": "torch", "truncation": "terminal"}) == "paper-init-torch-truncation-terminal"
     assert profile_name({"actor_adam_scale": 0.1}) == "paper-actor-adam-scale-0.1"
+    assert profile_name({"actor_adam_scale": 2}) == profile_name({"actor_adam_scale": 2.0}) == "paper-actor-adam-scale-2.0"
     with pytest.raises(ValueError, match="unknown horizon variant field"):
         profile_name({"adam_lr": 1e-3})
     assert not (tmp_path / "x.sqlite").exists()
@@ -287,3 +289,18 @@ def _inspect_state(state, capsys):
     # the step fits every critic on its batch, so the batch's cells move
     inside = float(step.split("over the cells of its batch ")[1].split(",")[0])
     assert step.startswith("one learning step (key 12345)") and inside != 0.0
+
+
+def test_horizon_state_finds_the_cut_off_steps_in_a_wrapped_buffer():
+    """``_cut_off``: the buffer (capacity C) holds the last ``size`` steps, step g in slot g % C;
+    an episode's 500th step without the goal is a cut-off step, the goal's is not."""
+    module = _script("horizon_state")
+    lengths = np.array([500, 500, 300, 500, 500, 0])  # episode 3 reaches the goal on its 300th step
+    returns = np.array([-500.0, -500.0, -199.0, -500.0, -500.0, 0.0])
+    arrays = {"carry/counters/env_steps": np.int32(2300), "carry/counters/episode": np.int32(5),
+              "carry/buffer/data/code": np.zeros(1000, np.int32), "carry/log/lengths": lengths,
+              "carry/log/returns": returns, "carry/log/env_steps": np.cumsum(lengths)}
+    # steps 1300-2299 are in the buffer: the cut-off steps 1799 and 2299 (499 and 999 were overwritten)
+    assert np.flatnonzero(module._cut_off(arrays, 1000)).tolist() == [299, 799]
+    arrays.update({"carry/counters/env_steps": np.int32(1000), "carry/counters/episode": np.int32(2)})
+    assert np.flatnonzero(module._cut_off(arrays, 1000)).tolist() == [499, 999]  # full, not wrapped

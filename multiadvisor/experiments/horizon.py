@@ -66,7 +66,9 @@ def changed(variant: dict | None) -> dict:
     unknown = set(variant) - set(VARIANTS)
     if unknown:
         raise ValueError(f"unknown horizon variant field(s) {sorted(unknown)}: the variants are {list(VARIANTS)}")
-    return {k: variant[k] for k in VARIANTS if k in variant and variant[k] != VARIANTS[k]}
+    # a float field as a float: 2 and 2.0 name one profile and give one config JSON
+    typed = {k: float(v) if isinstance(VARIANTS[k], float) else v for k, v in variant.items()}
+    return {k: typed[k] for k in VARIANTS if k in typed and typed[k] != VARIANTS[k]}
 
 
 def profile_name(variant: dict | None = None, reduced: bool = False) -> str:

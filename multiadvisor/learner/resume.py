@@ -15,8 +15,9 @@ atomically (a temporary file in the same folder, fsynced, then ``os.replace``), 
   digest, ...); a checkpoint of another run is refused, never resumed. Its ``numerics``
   entry (``NUMERICS_KEY``), where the caller gives one, says what computed the carry (the
   versions, device and settings that change float roundings): a carry resumed elsewhere
-  would not end as the uninterrupted run, so it is refused with its own message. A
-  checkpoint written without that entry is resumed anywhere, as before it was recorded.
+  would not end as the uninterrupted run, so it is refused with its own message. The entry
+  is compared only where both the checkpoint and the caller hold it: a checkpoint written
+  without it is resumed anywhere (and saved with the caller's from then on).
 - one array per carry leaf, named ``carry/agent/critics/q_a/w1`` and so on; typed PRNG keys
   are stored as their key data.
 """
@@ -114,9 +115,10 @@ def load_carry(path: str | os.PathLike, template: Any, fingerprint: Mapping[str,
     except ValueError as error:
         raise ValueError(f"{path}: training checkpoint fingerprint does not parse: {error}") from None
     given = json.loads(_canonical(fingerprint))
-    if NUMERICS_KEY not in stored:  # written before the entry was recorded
+    if NUMERICS_KEY not in stored or NUMERICS_KEY not in given:  # compared only where both hold it
+        stored.pop(NUMERICS_KEY, None)
         given.pop(NUMERICS_KEY, None)
-    elif NUMERICS_KEY in given and stored[NUMERICS_KEY] != given[NUMERICS_KEY]:
+    elif stored[NUMERICS_KEY] != given[NUMERICS_KEY]:
         computed, here = stored[NUMERICS_KEY], given[NUMERICS_KEY]
         if isinstance(computed, dict) and isinstance(here, dict):
             computed, here = dict(computed), dict(here)
