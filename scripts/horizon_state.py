@@ -65,13 +65,13 @@ def _cut_off(arrays, size: int):
     return mask[:size]
 
 
-def _td_errors(arrays, c: int, stored, size: int, discount: float, goal_cell: int, cut=None):
+def _td_errors(arrays, c: int, stored, size: int, discount: float, goal_cell: int):
     """Q^A's Eq. 1 errors over the buffer (critic c): (errors, into the goal, margin of V(s') over
-    the mean of Q^A(s', .), and how much the minimum with Q^B lowers V(s')), the last two where
-    not terminated. ``cut``: transitions also counted as ends (V(s') = 0)."""
+    the mean of Q^A(s', .), how much the minimum with Q^B lowers V(s'), the last two where not
+    terminated, and gamma V(s'), 0 where terminated: what an end there would take off)."""
     obs, action = np.asarray(stored.obs)[:size], np.asarray(stored.action)[:size]
     reward, next_obs = np.asarray(stored.reward)[:size], np.asarray(stored.next_obs)[:size]
-    terminated = np.asarray(stored.terminated)[:size].astype(bool) | (False if cut is None else cut)
+    terminated = np.asarray(stored.terminated)[:size].astype(bool)
     _, q_a = _forward(_network(arrays, "carry/agent/critics/q_a", c), obs)
     _, a_next = _forward(_network(arrays, "carry/agent/critics/q_a", c), next_obs)
     _, b_next = _forward(_network(arrays, "carry/agent/critics/q_b", c), next_obs)
@@ -81,8 +81,9 @@ def _td_errors(arrays, c: int, stored, size: int, discount: float, goal_cell: in
     margin = value - a_next.mean(axis=1)
     clip = a_next[rows, best] - value
     value = np.where(terminated, 0.0, value)
-    errors = reward + discount * value - q_a[rows, action]
-    return errors, next_obs == goal_cell, margin[~terminated], clip[~terminated]
+    bootstrapped = discount * value
+    errors = reward + bootstrapped - q_a[rows, action]
+    return errors, next_obs == goal_cell, margin[~terminated], clip[~terminated], bootstrapped
 
 
 def _step_probe(path: str, arrays, cells) -> None:
@@ -184,8 +185,8 @@ def main(argv=None) -> None:
     # a run with truncation="terminal" stored its cut-off steps as ends already (0 here)
     cut = _cut_off(arrays, size) & ~np.asarray(stored.terminated)[:size].astype(bool)
     for c in range(critics):
-        errors, goal, margin, clip = _td_errors(arrays, c, stored, size, discount, five_rooms.GOAL_CELL)
-        ended.append(_td_errors(arrays, c, stored, size, discount, five_rooms.GOAL_CELL, cut)[0][~goal].mean())
+        errors, goal, margin, clip, bootstrapped = _td_errors(arrays, c, stored, size, discount, five_rooms.GOAL_CELL)
+        ended.append((errors - np.where(cut, bootstrapped, 0.0))[~goal].mean())
         into_goal.append(errors[goal].mean() if goal.any() else 0.0)
         other.append(errors[~goal].mean())
         up.append(np.mean(errors[~goal] > 0))

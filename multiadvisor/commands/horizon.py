@@ -50,15 +50,9 @@ class Args:
 
 def run(args: Args) -> int:
     from multiadvisor.experiments import horizon
-    from multiadvisor.learner.config import INITS, TRUNCATIONS
 
-    if args.init not in INITS:
-        raise ValueError(f"--init must be one of {INITS}, got {args.init!r}")
-    if args.truncation not in TRUNCATIONS:
-        raise ValueError(f"--truncation must be one of {TRUNCATIONS}, got {args.truncation!r}")
-    if not args.actor_adam_scale > 0:
-        raise ValueError(f"--actor-adam-scale must be positive, got {args.actor_adam_scale}")
     variant = {"init": args.init, "truncation": args.truncation, "actor_adam_scale": args.actor_adam_scale}
+    horizon.config_for(horizon.changed(variant))  # BDPIConfig's checks: a ValueError naming the field
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
     if not args.checkpoint_every >= 0:

@@ -182,8 +182,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
             run_id = store.record_run(study_id, {
                 "run_key": run.run_key, "kind": "pool", "curve": "no advice (paper neural configuration)",
                 "curve_json": {"role": "no advice", "n_advisors": 0, "rho": None, "correction": True,
-                               "member": member, "init": variant.get("init", VARIANTS["init"]),
-                               **{k: v for k, v in variant.items() if k != "init"}},
+                               "member": member, "init": VARIANTS["init"], **variant},
                 "backend": "neural", "config_json": config.to_json(), "seed": run.seed, "member_i": i, "member_j": j,
                 "episodes": episodes, "code_version": code_version(), "wall_s": time.perf_counter() - started,
                 "env_steps": int(log["env_steps"][-1]),
