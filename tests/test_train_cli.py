@@ -70,12 +70,21 @@ def test_an_advised_run_reads_the_first_agent(first_run, tmp_path, capsys):
     assert "warning: advisor" in capsys.readouterr().err
 
 
+def test_the_original_bdpis_choices_reach_the_agents_configuration(tmp_path):
+    out = tmp_path / "terminal.npz"
+    assert main(["train", "--doors", "3,20", "--episodes", "1", "--truncation", "terminal",
+                 "--actor-adam-scale", "0.5", "--out", str(out), "--no-progress"]) == 0
+    config = load_agent(out).config
+    assert (config.truncation, config.actor_adam_scale, config.init) == ("terminal", 0.5, "glorot")
+
+
 def test_help_lists_the_flags(capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["train", "--help"])
     assert exit_info.value.code == 0
     text = capsys.readouterr().out
-    for flag in ("--doors", "--advisors", "--rho", "--no-correction", "--out", "--log", "--backend"):
+    for flag in ("--doors", "--advisors", "--rho", "--no-correction", "--out", "--log", "--backend",
+                 "--init", "--truncation", "--actor-adam-scale"):
         assert flag in text
 
 
@@ -87,6 +96,9 @@ def test_help_lists_the_flags(capsys):
         (["--rho", "1.5"], r"--rho must lie in \[0, 1\]"),
         (["--episodes", "0"], "--episodes must be at least 1"),
         (["--backend", "forest"], "backend must be one of"),
+        (["--truncation", "end"], "truncation must be one of"),
+        (["--init", "zeros"], "init must be one of"),
+        (["--actor-adam-scale", "0"], "actor_adam_scale must be positive"),
         (["--advisors", "MISSING"], "advisor file not found: .*missing.npz"),
         (["--advisors", "GARBAGE"], "garbage.npz: not a multiadvisor checkpoint"),
     ],

@@ -5,6 +5,7 @@ per-episode log.
     multiadvisor train --doors 3,20 --episodes 200 --out agent.npz --log episodes.csv
     multiadvisor train --doors 5,5 --advisors a.npz,b.npz --rho 0.8 --out advised.npz
     multiadvisor train --family offices --member 24 --episodes 40 --out office24.npz
+    multiadvisor train --backend neural --doors 12,12 --truncation terminal --actor-adam-scale 0.1 --out n.npz
 
 A run saves its whole training state (agent, replay buffer, key, environment, episode log)
 beside --out every --checkpoint-every seconds; started again with the same arguments after
@@ -36,6 +37,12 @@ class Args:
     """episodes to train for (Five Rooms: each at most 500 steps)"""
     backend: str = "tabular"
     """function approximator: 'tabular' or 'neural' (the paper's networks)"""
+    init: str = "glorot"
+    """neural backend: initial weights, glorot (the project's default) or torch (PyTorch nn.Linear's, as the original BDPI)"""
+    truncation: str = "bootstrap"
+    """after an episode's last step: bootstrap through it (the project's default) or terminal (V(s') = 0, as the original BDPI)"""
+    actor_adam_scale: float = 1.0
+    """the actor's Adam rate is the critics' times this: 1 (the paper's) or 0.1 (the original BDPI code's)"""
     seed: int = 0
     """seed of the agent's initialisation, acting and batches"""
     advisors: str | None = None
@@ -97,6 +104,10 @@ def run(args: Args) -> int:
         raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
     if not 0.0 <= args.rho <= 1.0:
         raise ValueError(f"--rho must lie in [0, 1] (Eq. 7), got {args.rho}")
+    from multiadvisor.learner import BDPIConfig
+
+    config = BDPIConfig(backend=args.backend, init=args.init, truncation=args.truncation,
+                        actor_adam_scale=args.actor_adam_scale)  # a ValueError naming the field
     paths = _advisor_paths(args.advisors)
     for path in paths:
         if not path.is_file():
@@ -107,13 +118,12 @@ def run(args: Args) -> int:
     import numpy as np
     from tqdm.auto import tqdm
 
-    from multiadvisor.learner import Agent, BDPIConfig, advice_table, load_agent, make_trainer
+    from multiadvisor.learner import Agent, advice_table, load_agent, make_trainer
     from multiadvisor.learner.drive import Checkpoints, drive
     from multiadvisor.experiments.provenance import carry_numerics
     from multiadvisor.learner.resume import NUMERICS_KEY, digest
     from multiadvisor.learner.train import uniform_advice
 
-    config = BDPIConfig(backend=args.backend)
     advisors = [load_agent(path) for path in paths]  # ValueError names the file
     shape = (family.num_observations, family.num_actions)
     for path, advisor in zip(paths, advisors):
