@@ -4,8 +4,8 @@
 # store; the store, the study file, summary.json and the log go to $OUT (default
 # out/gpu-neural/collected), and the last line printed is the JSON summary.
 #
-#   bash scripts/gpu_neural.sh --prepare      # here, once: the wheels the GPU machine lacks
-#   bash scripts/gpu_neural.sh                # on the GPU machine (device tool, carry .gpu-wheels)
+#   bash scripts/gpu_neural.sh --prepare      # with network, once: the wheels the GPU machine lacks
+#   bash scripts/gpu_neural.sh                # on the GPU machine, with .gpu-wheels/ copied there
 #   GPU_NEURAL_SMOKE=1 bash scripts/gpu_neural.sh   # the same path on the CPU, tiny (< 2 min)
 #
 # The GPU machine has no network: it runs on that machine's own Python and its CUDA build of
