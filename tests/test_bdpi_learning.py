@@ -113,10 +113,18 @@ def test_vmapped_agents_equal_each_agent_alone(short_trainer):
 
 
 def test_rho_one_with_a_deterministic_distant_advisor_fires_no_fallback_but_stalls(short_trainer):
-    """The 'stuck' mechanism of docs/design.md section 14: advice that forbids actions keeps the agent at -500."""
+    """The 'stuck' mechanism of docs/design.md section 14: advice that forbids actions keeps the
+    agent at -500, pressed against the wall where the advisor's door was, with no fallback (the
+    uniform initial actor never zeroes Eq. 4's product); the same agent without advice walks."""
     stuck = equations.combine_advisors(jnp.asarray(paths.optimal_policy((0, 25)))[None], 1.0)
-    _, log = jax.jit(short_trainer.train)(jax.random.key(0), five_rooms.make_params(TARGET), stuck)
+    train = jax.jit(short_trainer.train)
+    _, log = train(jax.random.key(0), five_rooms.make_params(TARGET), stuck)
     np.testing.assert_array_equal(np.asarray(log.returns), -500.0)
+    assert np.asarray(log.fallbacks).sum() == 0
+    assert np.all(np.asarray(log.bumps) >= 0.9 * five_rooms.MAX_STEPS), np.asarray(log.bumps)
+    _, free = train(jax.random.key(0), five_rooms.make_params(TARGET),
+                    uniform_advice(five_rooms.N_CELLS, five_rooms.N_ACTIONS))
+    assert np.all(np.asarray(free.bumps) < 0.5 * five_rooms.MAX_STEPS), np.asarray(free.bumps)
 
 
 def test_make_trainer_rejects_bad_episode_counts():

@@ -14,7 +14,7 @@ def test_balanced_widths_split_as_the_runner_does(tmp_path):
     assert dc.balanced_widths(64, 64) == [64]
     assert dc.balanced_widths(65, 64) == [33, 32]
     assert dc.balanced_widths(5, 64) == [5]
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="runs and width must be positive, got 0 and 64"):
         dc.balanced_widths(0, 64)
     # the runner's own split of a pool of 100 (pool runs need no advisors, so no training)
     from multiadvisor.experiments.runner import StudyRunner
@@ -36,7 +36,9 @@ def test_paper_batches_hold_every_run_of_the_paper_profile():
     assert runs["pool"] == 100
     for study in ("fig3", "fig5", "fig7", "fig9"):
         assert runs[study] == sum(c.paper_runs for c in FIGURES[study])
-    assert runs["fig5"] == 6 * 20
+    # fig3: the no-advice curve's 100 runs and three curves of 25; fig5 and fig7: six curves
+    # of 20; fig9: four curves of 10
+    assert (runs["fig3"], runs["fig5"], runs["fig7"], runs["fig9"]) == (100 + 3 * 25, 6 * 20, 6 * 20, 4 * 10)
     assert runs["growing"] == 5 + 25 * 2
     growing = [b for b in batches if b.study == "growing"]
     assert [b.width for b in growing] == [1] * 5 + [2] * 25  # stages run one after another
@@ -50,7 +52,7 @@ def test_step_seconds_take_the_next_wider_measurement_or_scale_linearly():
     assert dc.step_seconds(times, 2) == 0.012  # between 1 and 8: the time at 8
     assert dc.step_seconds(times, 50) == 0.040
     assert dc.step_seconds(times, 128) == pytest.approx(0.080)  # twice the widest
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="no measured step times"):
         dc.step_seconds({}, 4)
 
 
@@ -70,7 +72,7 @@ def test_size_episodes_fits_the_budget():
     assert dc.size_episodes(100, times, [60, 60], margin=1.25) == 8  # 12.5 s an episode
     assert dc.size_episodes(10_000, times, [60, 60], max_episodes=60) == 60
     assert dc.size_episodes(5, times, [60, 60]) == 0
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="margin must be at least 1, got 0.5"):
         dc.size_episodes(100, times, [60], margin=0.5)
 
 

@@ -2,6 +2,7 @@
 JAX core (fused loop) and without one (stepping through Gymnasium); the registry refuses
 bad names; Five Rooms as a family plans exactly what it planned before families existed."""
 
+import pathlib
 import sqlite3
 from typing import NamedTuple
 
@@ -146,10 +147,13 @@ def test_five_rooms_as_a_family_plans_what_it_planned_before():
     """The plans are those of the paper-profile results in docs/results (members = door ids)."""
     pool = plan_pool(PROFILES["paper"], seed=0)
     five_rooms = get_family("five_rooms")
-    assert [five_rooms.doors(p.member) for p in pool[:3]] == [
-        tuple(divmod(int(c), 26)) for c in np.random.default_rng(
-            __import__("multiadvisor.experiments.runner", fromlist=["seed_for"]).seed_for(0, "pool", 100)
-        ).choice(676, 100, replace=False)[:3]]
+    store = pathlib.Path(__file__).resolve().parents[1] / "docs" / "results" / "paper.sqlite"
+    with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as conn:
+        recorded = dict(((key, (i, j)) for key, i, j in conn.execute(
+            "SELECT r.run_key, r.doors_i, r.doors_j FROM runs r JOIN studies s ON s.id = r.study_id "
+            "WHERE s.name = 'pool' AND s.profile = 'paper'")))
+    assert len(recorded) == len(pool) == 100
+    assert {p.run_key: five_rooms.doors(p.member) for p in pool} == recorded
     specs = plan_figure("fig7", PROFILES["paper"], 0, pool)
     best = [s for s in specs if s.role.startswith("best")]
     for spec in best:

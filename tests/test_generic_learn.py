@@ -130,9 +130,14 @@ def test_box_observations_with_the_neural_backend():
     assert agent.action_probabilities(np.zeros((5, 4), np.float32)).shape == (5, 2)
     with pytest.raises(ValueError, match="Discrete observation space"):
         agent.advice_table()
-    # Vector observations: advisors (an agent and a callable) are evaluated at every step.
-    _, advised = learn("CartPole-v1", config=SMALL_NEURAL, episodes=2, seed=1, advisors=[agent, lambda obs: [0.5, 0.5]], rho=0.8)
-    assert advised["length"].shape == (2,)
+    # Vector observations: advisors (an agent and a callable) are evaluated at every step, on
+    # the step's observation.
+    seen = []
+    _, advised = learn("CartPole-v1", config=SMALL_NEURAL, episodes=2, seed=1,
+                       advisors=[agent, lambda obs: seen.append(np.array(obs)) or [0.5, 0.5]], rho=0.8)
+    assert len(seen) == advised["env_steps"][-1] == advised["length"].sum()
+    assert all(obs.shape == (4,) and obs.dtype == np.float32 for obs in seen)
+    assert len({obs.tobytes() for obs in seen}) > 1  # the observations move: one call a step
 
 
 def test_unsupported_spaces_raise():

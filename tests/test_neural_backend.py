@@ -103,6 +103,7 @@ def test_fit_matches_dense_one_hot_adam_over_consecutive_fits(pair):
     params, opt_state = net.init(jax.random.key(2))
     ref_params, ref_state = params, optax.adam(LR, eps=EPS).init(params)
     obs_list, targets_list = _batches(3)
+    seen, checked = set(), 0
     for i, (obs, targets) in enumerate(zip(obs_list, targets_list)):
         before = np.asarray(params["w1"])
         params, opt_state = fit(params, opt_state, obs, targets, True)
@@ -111,10 +112,12 @@ def test_fit_matches_dense_one_hot_adam_over_consecutive_fits(pair):
         _assert_trees_close(opt_state[0].mu, ref_state[0].mu, 1e-4, 1e-9)
         _assert_trees_close(opt_state[0].nu, ref_state[0].nu, 1e-4, 1e-12)
         assert int(opt_state[0].count) == int(ref_state[0].count) == STEPS * (i + 1)
-        if i > 0:  # rows outside this batch still move: their first moment is not zero
-            outside = np.setdiff1d(np.arange(8), np.asarray(obs))
-            moved = np.any(np.asarray(params["w1"])[outside] != before[outside], axis=-1)
-            assert outside.size == 0 or moved.all()
+        # rows of earlier batches outside this one still move: their first moment is not zero
+        outside = np.asarray(sorted(seen - set(np.asarray(obs).tolist())), np.int64)
+        assert np.all(np.any(np.asarray(params["w1"])[outside] != before[outside], axis=-1)), outside
+        checked += outside.size
+        seen |= set(np.asarray(obs).tolist())
+    assert checked > 0  # the batches leave out some earlier rows at least once
     # Rows never in any batch keep their initial values exactly (m = v = 0 throughout).
     np.testing.assert_array_equal(np.asarray(params["w1"])[16:], np.asarray(net.init(jax.random.key(2))[0]["w1"])[16:])
 

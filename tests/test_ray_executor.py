@@ -227,9 +227,11 @@ def test_ray_options_are_checked(monkeypatch):
     monkeypatch.setenv("MULTIADVISOR_DEVICES", "4")
     with pytest.raises(ValueError, match=r"MULTIADVISOR_DEVICES=4 .* more devices than the 2 CPU\(s\)"):
         RayExecutor(num_cpus=2)
-    monkeypatch.delenv("MULTIADVISOR_DEVICES")
-    if importlib.util.find_spec("ray") is None:
-        return
+
+
+@needs_ray
+def test_ray_retry_and_gpu_options_are_checked():
+    from multiadvisor.experiments.ray_executor import RayExecutor
 
     with pytest.raises(ValueError, match="--max-retries"):
         RayExecutor(max_retries=-1)

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from multiadvisor.commands.report import Args, run
-from multiadvisor.experiments import stats
 from multiadvisor.experiments.claims import CLAIMS, curve_label
 from multiadvisor.experiments.report import write_report
 from multiadvisor.experiments.store import ResultsStore
@@ -94,7 +93,8 @@ def test_report_numbers_match_an_independent_computation(tmp_path):
     assert comp["diff"]["value"] == pytest.approx(a.mean() - b.mean(), rel=1e-12)
     for entry in (comp["A"], comp["B"], comp["diff"]):
         assert entry["low"] <= entry["value"] <= entry["high"]
-    assert (comp["A"]["low"], comp["A"]["high"]) == pytest.approx(stats.bootstrap_ci(a, n_boot=800, seed=7)[1:])
+    resampled_a = a[np.random.default_rng(7).integers(0, a.size, size=(800, a.size))].mean(axis=1)
+    assert (comp["A"]["low"], comp["A"]["high"]) == pytest.approx(np.percentile(resampled_a, [2.5, 97.5]))
     # run k of both curves shares its doors and seed: the planner's pairs, resampled together
     assert comp["paired"] and comp["pairs"] == 8 and comp["unpaired_because"] == ""
     index = np.random.default_rng(7).integers(0, 8, size=(800, 8))
@@ -158,8 +158,10 @@ def test_unpaired_runs_fall_back_to_the_independent_bootstrap_and_say_so(tmp_pat
                          for (i,) in conn.execute("SELECT id FROM runs WHERE curve = ? ORDER BY id", (label,))])
     a, b = per_run_auc(WITH), per_run_auc(WITHOUT)
     conn.close()
-    assert (comp["diff"]["low"], comp["diff"]["high"]) == pytest.approx(
-        stats.bootstrap_difference(a, b, n_boot=400, seed=3)[1:])
+    rng = np.random.default_rng(3)  # the runs of a, then those of b, drawn independently
+    index_a, index_b = rng.integers(0, a.size, size=(400, a.size)), rng.integers(0, b.size, size=(400, b.size))
+    low, high = np.percentile(a[index_a].mean(axis=1) - b[index_b].mean(axis=1), [2.5, 97.5])
+    assert (comp["diff"]["low"], comp["diff"]["high"]) == pytest.approx((low, high), rel=1e-12)
     assert "(unpaired: run 0 of the two curves differs in target or seed)" in md
 
 
@@ -275,8 +277,10 @@ def test_claims_are_data_with_labels_from_one_function():
     assert curve_label(50, 1) == "50 advisors, rho=1.0"
     assert curve_label("best", 1.0) == "best advisor, rho=1.0"
     assert curve_label(100, 1.0, correction=False) == "100 advisors, rho=1.0, no correction"
-    for bad in ((0, 1.0), (4, None), (4, 1.5), (-1, 1.0), ("some", 1.0)):
-        with pytest.raises(ValueError):
+    for bad, message in (((0, 1.0), "no advice has no rho"), ((4, None), "advice needs a rho"),
+                         ((4, 1.5), r"rho must lie in \[0, 1\]"), ((-1, 1.0), "n_advisors must be 0"),
+                         (("some", 1.0), "n_advisors must be 0")):
+        with pytest.raises(ValueError, match=message):
             curve_label(*bad)
 
 

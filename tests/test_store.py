@@ -74,7 +74,7 @@ def test_foreign_sqlite_and_non_sqlite_files_are_refused_untouched(tmp_path):
         before = path.read_bytes()
         with pytest.raises(ValueError, match=str(path.name)):
             ResultsStore(path)
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match=f"{path.name}: .*(not a multiadvisor results store|not an SQLite database)"):
             ResultsStore.open_existing(path)
         assert path.read_bytes() == before
     with pytest.raises(ValueError, match="not a multiadvisor results store"):

@@ -126,7 +126,9 @@ def test_sigkill_then_resume_gives_the_uninterrupted_rows(fig3_study, tmp_path):
     process.send_signal(signal.SIGKILL)
     process.wait()
     partial = _run_keys(db)
-    assert len(partial) == len(set(partial))
+    if process.returncode == 0 or len(partial) == len(_run_keys(reference)):
+        pytest.skip("the study recorded all its runs before it could be killed")
+    assert process.returncode == -signal.SIGKILL and len(partial) > 0  # killed between two batches
     # resume: only what is missing runs
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
