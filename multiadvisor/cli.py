@@ -11,6 +11,7 @@ CPU device per core) before a command imports JAX, for the console script and
 from __future__ import annotations
 
 import importlib
+import sqlite3
 import sys
 
 # name -> (module, one-line summary)
@@ -54,7 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(module.Args, args=rest, prog=f"multiadvisor {name}")
     try:
         return int(module.run(args) or 0)
-    except ValueError as error:  # bad input: a clear message, no traceback
+    except (ValueError, OSError, sqlite3.DatabaseError) as error:
+        # bad input, or a file that cannot be read or written: a clear message, no traceback
         print(f"multiadvisor {name}: error: {error}", file=sys.stderr)
         return 2
 

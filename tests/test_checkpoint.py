@@ -4,6 +4,7 @@ atomic writes, and a clear ValueError for every kind of bad file."""
 from __future__ import annotations
 
 import functools
+import json
 import os
 import re
 
@@ -175,3 +176,12 @@ def test_missing_misshapen_and_extra_arrays_raise(saved, tmp_path):
     np.savez(extra, **arrays, **{"critics/q_a": np.zeros(3)})
     _expect_error(extra, "unexpected arrays")
     assert str(arrays["format"]) == FORMAT
+
+
+@pytest.mark.parametrize("doors", [[None, None], [3], [3, 17, 1], ["3", 17], [True, 17]])
+def test_malformed_doors_in_the_meta_raise(saved, tmp_path, doors):
+    arrays = _arrays(saved)
+    meta = json.loads(str(arrays["meta_json"]))
+    path = tmp_path / "doors.npz"
+    np.savez(path, **{**arrays, "meta_json": np.asarray(json.dumps({**meta, "doors": doors}))})
+    _expect_error(path, "field 'doors' is malformed")

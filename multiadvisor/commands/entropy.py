@@ -27,10 +27,19 @@ class Args:
 
 
 def run(args: Args) -> int:
+    from multiadvisor._paths import check_output_folder
     from multiadvisor.experiments import entropy
     from multiadvisor.experiments.store import ResultsStore
 
-    for path in args.db:
+    if not args.db:
+        raise ValueError("--db names no results store")
+    if args.out is not None:
+        check_output_folder(args.out, "--out")
+    unique: dict[pathlib.Path, pathlib.Path] = {}
+    for path in args.db:  # a store named twice counts once
+        unique.setdefault(path.resolve(), path)
+    stores = tuple(unique.values())
+    for path in stores:
         if not path.is_file():
             raise ValueError(f"{path}: no such results database")
         if args.backfill:
@@ -40,7 +49,7 @@ def run(args: Args) -> int:
             if missing:
                 print(f"{path}: {len(missing)} advisor checkpoint{'s' if len(missing) != 1 else ''} not found "
                       f"(first: {missing[0]}); their rows stay missing")
-    groups = entropy.load_groups(args.db)
+    groups = entropy.load_groups(stores)
     if not groups:
         print("no advisor-entropy rows in these stores (no pool or growing-pool agents?)")
         return 0

@@ -42,8 +42,10 @@ class Args:
 
 
 def run(args: Args) -> int:
+    from multiadvisor._paths import check_output_file
     from multiadvisor.experiments.store import ResultsStore
 
+    check_output_file(args.out, "--out")
     if args.out.exists() and args.out.resolve() == args.db.resolve():
         raise ValueError(f"--out {args.out} is the results store itself")
     with ResultsStore.open_existing(args.db) as store:  # a missing or foreign file is refused here

@@ -57,8 +57,10 @@ def run(args: Args) -> int:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
     if not args.checkpoint_every >= 0:
         raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
+    if args.estimate_steps < 1:
+        raise ValueError(f"--estimate-steps must be at least 1, got {args.estimate_steps}")
     if args.estimate:
-        horizon.main_estimate(max(1, args.estimate_steps), variant, args.episodes)
+        horizon.main_estimate(args.estimate_steps, variant, args.episodes)
         return 0
     runs = horizon.select(args.runs)
     recorded = horizon.run_horizon(args.db, args.episodes, variant, args.checkpoint_every, runs=runs,

@@ -17,7 +17,7 @@ class Args:
     out: pathlib.Path = pathlib.Path("out")
     """Folder for everything the job writes."""
     profile: str = "quick"
-    """Study profile: smoke, quick or paper."""
+    """Study profile: smoke, quick, paper or neural."""
     seed: int = 0
     """Study seed."""
     progress: bool = True
@@ -29,6 +29,11 @@ def run(args: Args) -> int:
     from multiadvisor.envs.five_rooms import ORIGINAL_DOORS
     from multiadvisor.envs.render import plot_configuration, plot_sheet
 
+    from multiadvisor._paths import check_output_folder
+    from multiadvisor.experiments.definitions import get_profile
+
+    get_profile(args.profile)  # an unknown profile fails before anything is drawn
+    check_output_folder(args.out, "--out")
     args.out.mkdir(parents=True, exist_ok=True)
     plot_configuration(ORIGINAL_DOORS, args.out / "original.png", show_path=True)
     plot_sheet(9, args.out / "sheet.png")

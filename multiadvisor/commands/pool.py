@@ -36,6 +36,8 @@ def run(args: Args) -> int:
     get_profile(args.profile)
     if args.episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {args.episodes}")
+    if args.size < 1:
+        raise ValueError(f"--size must be at least 1, got {args.size}")  # before the store is made
     from multiadvisor.experiments.runner import StudyRunner
 
     with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, family=args.family,

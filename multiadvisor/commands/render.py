@@ -32,6 +32,11 @@ def run(args: Args) -> int:
 
     if sum(a is not None for a in (args.doors, args.sheet, args.office)) > 1:
         raise ValueError("give one of --doors, --sheet and --office")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    from multiadvisor._paths import check_output_file
+
+    check_output_file(args.out, "--out")
     if args.office is not None:
         from multiadvisor.envs.offices_render import plot_office
 

@@ -19,6 +19,9 @@ def run(args: Args) -> int:
     from multiadvisor.experiments.report import write_report
     from multiadvisor.experiments.store import ResultsStore
 
+    from multiadvisor._paths import check_output_folder
+
+    check_output_folder(args.out, "--out")  # before the analysis, not after it
     ResultsStore.open_existing(args.db).close()  # a missing or foreign db fails before the heavy imports
     path = write_report(args.db, args.out)  # optimal returns from each study's task family
     print(f"wrote {path} and {path.with_name('report.json')}")

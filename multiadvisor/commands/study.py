@@ -72,6 +72,10 @@ def run(args: Args) -> int:
     # bad names, a bad study file, a pool too small, a bad family, backend or executor fail
     # before anything is created
     setup = study_setup(args)
+    if args.report:
+        from multiadvisor._paths import check_output_folder
+
+        check_output_folder(args.out, "--out")  # before the study, not after it
     parallel = parallel_agents(args)
     started = time.perf_counter()  # Ray's start-up counts
     executor = make_executor(args.executor, address=args.ray_address, max_retries=args.max_retries,

@@ -104,12 +104,23 @@ def run(args: Args) -> int:
         raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
     if not 0.0 <= args.rho <= 1.0:
         raise ValueError(f"--rho must lie in [0, 1] (Eq. 7), got {args.rho}")
+    if not 0 <= args.seed < 2**32:
+        raise ValueError(f"--seed must lie in 0 .. 2**32 - 1, got {args.seed}")
+    from multiadvisor._paths import check_distinct, check_output_file
     from multiadvisor.learner import BDPIConfig
+
+    state_path = checkpoint_path(args)
+    for flag, path in (("--out", args.out), ("--log", args.log), ("--checkpoint", state_path)):
+        if path is not None:
+            check_output_file(path, flag)  # before training, not after it
+    check_distinct(out=args.out, log=args.log, checkpoint=state_path)
 
     config = BDPIConfig(backend=args.backend, init=args.init, truncation=args.truncation,
                         actor_adam_scale=args.actor_adam_scale)  # a ValueError naming the field
     paths = _advisor_paths(args.advisors)
     for path in paths:
+        if path.is_dir():
+            raise ValueError(f"advisor {path} is a directory, not an agent checkpoint")
         if not path.is_file():
             raise ValueError(f"advisor file not found: {path}")
 
@@ -135,7 +146,6 @@ def run(args: Args) -> int:
     table = advice_table(advisors, args.rho) if advisors else uniform_advice(*shape)
 
     trainer = make_trainer(config, args.episodes, env=family.jax_env(), correction=args.correction)
-    state_path = checkpoint_path(args)
     fingerprint = {"command": "train", "config": config.to_json(), "family": family.name, "member": member,
                    "episodes": args.episodes, "seed": args.seed, "rho": args.rho if paths else None,
                    "correction": args.correction, "chunk_steps": trainer.chunk_steps, "advice": digest(table),

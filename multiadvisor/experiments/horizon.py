@@ -45,7 +45,7 @@ def select(run_keys: Sequence[str]) -> list[HorizonRun]:
     known = [r.run_key for r in runs]
     unknown = [k for k in run_keys if k not in known]
     if unknown:
-        raise ValueError(f"unknown horizon run(s) {', '.join(unknown)}: the runs are {', '.join(known)}")
+        raise ValueError(f"unknown horizon run(s) {', '.join(map(repr, unknown))}: the runs are {', '.join(known)}")
     return [r for r in runs if not run_keys or r.run_key in run_keys]
 
 

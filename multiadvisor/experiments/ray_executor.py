@@ -79,8 +79,8 @@ class RayExecutor:
     def __init__(self, address: str | None = None, num_cpus: int = 1, num_gpus: float = 0.0,
                  max_retries: int = 3, init_options: dict | None = None):
         cpus = task_cpus(num_cpus)
-        if not float(num_gpus) >= 0:
-            raise ValueError(f"--num-gpus must be 0 or more, got {num_gpus}")
+        if not 0 <= float(num_gpus) < float("inf"):
+            raise ValueError(f"--num-gpus must be 0 or more (and finite), got {num_gpus}")
         if int(max_retries) != max_retries or max_retries < 0:
             raise ValueError(f"--max-retries must be a whole number, 0 or more; got {max_retries}")
         env = worker_env(gpus=float(num_gpus) > 0, cpus=cpus)  # checked before Ray starts

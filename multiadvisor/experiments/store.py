@@ -302,6 +302,9 @@ class ResultsStore:
             if read_only and state == "empty":
                 raise ValueError(f"{self.path}: an empty SQLite database, no results in it")
         else:
+            from multiadvisor._paths import check_output_file
+
+            check_output_file(self.path)
             self.path.parent.mkdir(parents=True, exist_ok=True)
         self._conn = self._connect(read_only=read_only)
         if not read_only:

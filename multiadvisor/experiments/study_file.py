@@ -130,6 +130,8 @@ def load_study_file(path: str | os.PathLike) -> StudyFile:
         text = pathlib.Path(path).read_text(encoding="utf-8")
     except OSError as error:
         raise StudyFileError(source, "file", f"cannot be read ({error.strerror or error})") from None
+    except UnicodeDecodeError as error:
+        raise StudyFileError(source, "file", f"is not UTF-8 text (byte {error.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:

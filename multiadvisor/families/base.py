@@ -199,11 +199,16 @@ def _import_family(spec: str) -> TaskFamily:
     import importlib
 
     module_name, _, attribute = spec.partition(":")
+    if not module_name or not attribute:
+        raise ValueError(f"a task family outside the registry is written package.module:ClassName, got {spec!r}")
     try:
         value = getattr(importlib.import_module(module_name), attribute)
     except (ImportError, AttributeError) as error:
         raise ValueError(f"cannot load task family {spec!r}: {error}") from None
-    made = value() if isinstance(value, type) and issubclass(value, TaskFamily) else value
+    try:
+        made = value() if isinstance(value, type) and issubclass(value, TaskFamily) else value
+    except TypeError as error:  # abstract, or a constructor that needs arguments
+        raise ValueError(f"cannot make task family {spec!r}: {error}") from None
     if not isinstance(made, TaskFamily):
         raise ValueError(f"{spec!r} is {type(made).__name__}, not a TaskFamily (subclass)")
     if made.name not in _INSTANCES:  # a second import of the same name keeps the first instance

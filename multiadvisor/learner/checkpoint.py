@@ -86,7 +86,10 @@ def atomic_write(path: str | os.PathLike, mode: str = "xb", **open_args):
     """Open a temporary file beside ``path`` for writing, then ``os.replace`` it onto
     ``path``, so a reader never sees half a file and a crash leaves none at ``path``; on an
     error the temporary file is removed. Mode "x" creates it with the usual permissions."""
+    from multiadvisor._paths import check_output_file
+
     path = pathlib.Path(path)
+    check_output_file(path)  # a directory, or a file where a folder must be: ValueError, nothing written
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from typing import Literal
 
 BACKENDS = ("tabular", "neural")
@@ -80,10 +81,10 @@ class BDPIConfig:
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
         for name in ("adam_lr", "actor_adam_scale", "adam_eps", "correction_eps"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
-        if not self.tabular_init_scale >= 0.0:
-            raise ValueError(f"tabular_init_scale must be >= 0, got {self.tabular_init_scale!r}")
+            if not 0.0 < getattr(self, name) < math.inf:
+                raise ValueError(f"{name} must be positive and finite, got {getattr(self, name)!r}")
+        if not 0.0 <= self.tabular_init_scale < math.inf:
+            raise ValueError(f"tabular_init_scale must be >= 0 and finite, got {self.tabular_init_scale!r}")
 
     def to_json(self) -> str:
         data = dataclasses.asdict(self)

@@ -1,0 +1,95 @@
+"""Commands refuse output paths they cannot write, and other bad input, before they compute
+or write anything: exit code 2, a message naming the problem, nothing written."""
+
+from __future__ import annotations
+
+import pathlib
+import re
+
+import pytest
+
+from multiadvisor import _paths
+from multiadvisor.cli import main
+
+HORIZON_STORE = pathlib.Path(__file__).resolve().parents[1] / "docs" / "results" / "neural-horizon" / "neural-horizon.sqlite"
+
+
+@pytest.fixture
+def place(tmp_path, monkeypatch):
+    """A working folder holding a plain file ``afile`` and an empty folder ``dir``."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("not a folder\n")
+    (tmp_path / "dir").mkdir()
+    return tmp_path
+
+
+def _listing(folder: pathlib.Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["train", "--doors", "12,12", "--out", "afile/x.npz"], r"--out afile/x.npz: .*afile is a file, not a folder"),
+        (["train", "--doors", "12,12", "--out", "dir"], "--out dir is a directory"),
+        (["train", "--doors", "12,12", "--out", "a.npz", "--log", "afile/e.csv"], "--log afile/e.csv: .*is a file"),
+        (["train", "--doors", "12,12", "--out", "s.npz", "--log", "s.npz"], "--out and --log name the same file"),
+        (["train", "--doors", "12,12", "--out", "s.npz", "--checkpoint", "./s.npz"], "--out and --checkpoint name the same file"),
+        (["train", "--doors", "12,12", "--out", "a.npz", "--seed", str(2**64)], r"--seed must lie in 0 \.\. 2\*\*32 - 1"),
+        (["train", "--doors", "12,12", "--out", "a.npz", "--advisors", "dir"], "advisor dir is a directory"),
+        (["train", "--doors", "12,12", "--out", "a.npz", "--actor-adam-scale", "inf"], "actor_adam_scale must be positive and finite"),
+        (["train", "--family", "multiadvisor.families.base:TaskFamily", "--member", "1", "--out", "a.npz"],
+         "cannot make task family .*abstract"),
+        (["train", "--family", ":", "--member", "1", "--out", "a.npz"], "written package.module:ClassName"),
+        (["pool", "--db", "afile/r.sqlite", "--size", "2"], "afile/r.sqlite: .*afile is a file, not a folder"),
+        (["pool", "--db", "p.sqlite", "--size", "0"], "--size must be at least 1"),
+        (["study", "fig3", "--profile", "smoke", "--db", "s.sqlite", "--out", "afile"], "--out afile is a file; give a folder"),
+        (["report", "--db", str(HORIZON_STORE), "--out", "afile"], "--out afile is a file; give a folder"),
+        (["report", "--db", str(HORIZON_STORE), "--out", "afile/r"], "--out afile/r: .*afile is a file"),
+        (["export", "--db", str(HORIZON_STORE), "--out", "dir", "--overwrite"], "--out dir is a directory"),
+        (["entropy", "--db"], "--db names no results store"),
+        (["entropy", "--db", str(HORIZON_STORE), "--no-backfill", "--out", "afile"], "--out afile is a file"),
+        (["render", "--out", "dir"], "--out dir is a directory"),
+        (["render", "--out", ""], "--out names no file"),
+        (["render", "--sheet", "3", "--seed", "-1", "--out", "s.png"], "--seed must be >= 0"),
+        (["main", "--profile", "bogus", "--out", "m"], "unknown profile 'bogus'"),
+        (["main", "--out", "afile"], "--out afile is a file"),
+        (["horizon", "--runs", "", "--db", "h.sqlite"], "unknown horizon run\\(s\\) ''"),
+        (["horizon", "--estimate", "--estimate-steps", "-5"], "--estimate-steps must be at least 1"),
+    ],
+)
+def test_refused_before_anything_is_written(place, capsys, argv, message):
+    before = _listing(place)
+    assert main([*argv, *(["--no-progress"] if argv[0] in ("train", "pool", "study", "main", "horizon") else [])]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"multiadvisor {argv[0]}: error: "), err
+    assert re.search(message, err), err
+    assert _listing(place) == before  # nothing created, nothing replaced
+    assert (place / "afile").read_text() == "not a folder\n"
+
+
+def test_a_study_file_that_is_not_utf8_is_named(place, capsys):
+    (place / "bad.toml").write_bytes(b"name = \"x\"\n\xff\xfe\n")
+    assert main(["study", "--file", "bad.toml", "--db", "s.sqlite", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and "is not UTF-8 text" in err
+    assert not (place / "s.sqlite").exists()
+
+
+def test_render_writes_where_it_says(place, capsys):
+    assert main(["render", "--out", "picture"]) == 0
+    assert "wrote picture.png" in capsys.readouterr().out
+    assert (place / "picture.png").stat().st_size > 1000 and not (place / "picture").exists()
+
+
+def test_the_checks_by_hand(tmp_path):
+    (tmp_path / "f").write_text("x")
+    _paths.check_output_file(tmp_path / "new" / "deeper" / "a.npz", "--out")  # folders to be made: fine
+    _paths.check_output_folder(tmp_path / "new", "--out")
+    with pytest.raises(ValueError, match=r"^--out .*f/g/a\.npz: .*f is a file, not a folder$"):
+        _paths.check_output_file(tmp_path / "f" / "g" / "a.npz", "--out")
+    with pytest.raises(ValueError, match="is a file; give a folder"):
+        _paths.check_output_folder(tmp_path / "f")
+    _paths.check_distinct(out=tmp_path / "a", log=None, checkpoint=tmp_path / "b")
+    with pytest.raises(ValueError, match="--out and --log name the same file"):
+        _paths.check_distinct(out=tmp_path / "a", log=tmp_path / "x" / ".." / "a")
