@@ -56,7 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(module.run(args) or 0)
     except (ValueError, OSError, sqlite3.DatabaseError) as error:
-        # bad input, or a file that cannot be read or written: a clear message, no traceback
+        # bad input, or a file that cannot be read or written: a clear message, no traceback;
+        # an OSError naming no file or a misused database is a defect: its traceback stays
+        if isinstance(error, OSError) and error.filename is None:
+            raise
+        if isinstance(error, (sqlite3.IntegrityError, sqlite3.ProgrammingError, sqlite3.InterfaceError)):
+            raise
         print(f"multiadvisor {name}: error: {error}", file=sys.stderr)
         return 2
 

@@ -178,7 +178,7 @@ def test_missing_misshapen_and_extra_arrays_raise(saved, tmp_path):
     assert str(arrays["format"]) == FORMAT
 
 
-@pytest.mark.parametrize("doors", [[None, None], [3], [3, 17, 1], ["3", 17], [True, 17]])
+@pytest.mark.parametrize("doors", [[None, None], ["3", 17], [True, 17], [3.5, 17]])
 def test_malformed_doors_in_the_meta_raise(saved, tmp_path, doors):
     arrays = _arrays(saved)
     meta = json.loads(str(arrays["meta_json"]))

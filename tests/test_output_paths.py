@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pathlib
 import re
+import sqlite3
 
 import pytest
 
@@ -16,10 +17,11 @@ HORIZON_STORE = pathlib.Path(__file__).resolve().parents[1] / "docs" / "results"
 
 @pytest.fixture
 def place(tmp_path, monkeypatch):
-    """A working folder holding a plain file ``afile`` and an empty folder ``dir``."""
+    """A working folder holding a plain file ``afile`` and empty folders ``dir`` and ``dir.png``."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "afile").write_text("not a folder\n")
     (tmp_path / "dir").mkdir()
+    (tmp_path / "dir.png").mkdir()
     return tmp_path
 
 
@@ -49,7 +51,7 @@ def _listing(folder: pathlib.Path) -> list[str]:
         (["export", "--db", str(HORIZON_STORE), "--out", "dir", "--overwrite"], "--out dir is a directory"),
         (["entropy", "--db"], "--db names no results store"),
         (["entropy", "--db", str(HORIZON_STORE), "--no-backfill", "--out", "afile"], "--out afile is a file"),
-        (["render", "--out", "dir"], "--out dir is a directory"),
+        (["render", "--out", "dir.png"], "--out dir.png is a directory"),
         (["render", "--out", ""], "--out names no file"),
         (["render", "--sheet", "3", "--seed", "-1", "--out", "s.png"], "--seed must be >= 0"),
         (["main", "--profile", "bogus", "--out", "m"], "unknown profile 'bogus'"),
@@ -77,9 +79,11 @@ def test_a_study_file_that_is_not_utf8_is_named(place, capsys):
 
 
 def test_render_writes_where_it_says(place, capsys):
+    """A name without a suffix gets ".png", as matplotlib saves it, and the message says so."""
     assert main(["render", "--out", "picture"]) == 0
     assert "wrote picture.png" in capsys.readouterr().out
     assert (place / "picture.png").stat().st_size > 1000 and not (place / "picture").exists()
+    assert main(["render", "--out", "shot."]) == 0 and (place / "shot.png").is_file()
 
 
 def test_the_checks_by_hand(tmp_path):
@@ -93,3 +97,25 @@ def test_the_checks_by_hand(tmp_path):
     _paths.check_distinct(out=tmp_path / "a", log=None, checkpoint=tmp_path / "b")
     with pytest.raises(ValueError, match="--out and --log name the same file"):
         _paths.check_distinct(out=tmp_path / "a", log=tmp_path / "x" / ".." / "a")
+
+
+@pytest.mark.parametrize("error, shown", [
+    (OSError(28, "No space left on device", "out/x.csv"), True),  # names its file: the user's to fix
+    (sqlite3.DatabaseError("file is not a database"), True),
+    (OSError("a failure naming no file"), False),  # a defect: its traceback stays
+    (sqlite3.IntegrityError("UNIQUE constraint failed"), False),
+])
+def test_the_cli_shows_file_errors_and_keeps_defects_tracebacks(monkeypatch, capsys, error, shown):
+    import multiadvisor.commands.export as export
+
+    def fail(args):
+        raise error
+
+    monkeypatch.setattr(export, "run", fail)
+    argv = ["export", "--db", "x.sqlite", "--out", "y.csv"]
+    if shown:
+        assert main(argv) == 2
+        assert capsys.readouterr().err == f"multiadvisor export: error: {error}\n"
+    else:
+        with pytest.raises(type(error)):
+            main(argv)

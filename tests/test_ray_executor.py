@@ -229,14 +229,14 @@ def test_ray_options_are_checked(monkeypatch):
         RayExecutor(num_cpus=2)
 
 
-@needs_ray
 def test_ray_retry_and_gpu_options_are_checked():
     from multiadvisor.experiments.ray_executor import RayExecutor
 
-    with pytest.raises(ValueError, match="--max-retries"):
+    with pytest.raises(ValueError, match="--max-retries"):  # checked before Ray is needed
         RayExecutor(max_retries=-1)
-    with pytest.raises(ValueError, match="--num-gpus"):
-        RayExecutor(num_gpus=-1)
+    for bad in (-1, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match=r"--num-gpus must be 0 or more \(and finite\)"):
+            RayExecutor(num_gpus=bad)
 
 
 def test_worker_env_forwards_jax_settings(monkeypatch):

@@ -109,8 +109,9 @@ def test_sigkill_then_resume_gives_the_uninterrupted_rows(fig3_study, tmp_path):
     command = [sys.executable, "-m", "multiadvisor.cli", "study", "fig3", "--profile", "smoke",
                "--db", str(db), "--out", str(tmp_path / "out"), "--no-progress", "--no-report"]
     env = dict(os.environ)
-    delay = random.Random().uniform(0.0, 1.5)
-    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    delay = random.Random().uniform(0.0, 1.5)  # a new moment each time the suite runs
+    stderr = open(tmp_path / "stderr.txt", "w")  # a file, not a pipe nobody reads: it cannot fill and block
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=stderr)
     # wait until the first batch is recorded, then kill at a random moment after it
     deadline = time.time() + 240
     while time.time() < deadline and process.poll() is None:
@@ -125,10 +126,12 @@ def test_sigkill_then_resume_gives_the_uninterrupted_rows(fig3_study, tmp_path):
     time.sleep(delay)
     process.send_signal(signal.SIGKILL)
     process.wait()
+    stderr.close()
     partial = _run_keys(db)
     if process.returncode == 0 or len(partial) == len(_run_keys(reference)):
         pytest.skip("the study recorded all its runs before it could be killed")
-    assert process.returncode == -signal.SIGKILL and len(partial) > 0  # killed between two batches
+    said = f"killed {delay:.2f} s after its first run; stderr: {(tmp_path / 'stderr.txt').read_text()[-2000:]}"
+    assert process.returncode == -signal.SIGKILL and len(partial) > 0, said  # killed after its first batch
     # resume: only what is missing runs
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr

@@ -36,7 +36,7 @@ def run(args: Args) -> int:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     from multiadvisor._paths import check_output_file
 
-    check_output_file(args.out, "--out")
+    check_output_file(render.png_path(args.out), "--out")
     if args.office is not None:
         from multiadvisor.envs.offices_render import plot_office
 

@@ -72,9 +72,10 @@ def run(args: Args) -> int:
     # bad names, a bad study file, a pool too small, a bad family, backend or executor fail
     # before anything is created
     setup = study_setup(args)
-    if args.report:
-        from multiadvisor._paths import check_output_folder
+    from multiadvisor._paths import check_output_file, check_output_folder
 
+    check_output_file(args.db, "--db")  # before the executor (Ray) starts
+    if args.report:
         check_output_folder(args.out, "--out")  # before the study, not after it
     parallel = parallel_agents(args)
     started = time.perf_counter()  # Ray's start-up counts

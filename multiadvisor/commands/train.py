@@ -40,9 +40,9 @@ class Args:
     init: str = "glorot"
     """neural backend: initial weights, glorot (the project's default) or torch (PyTorch nn.Linear's, as the original BDPI)"""
     truncation: str = "bootstrap"
-    """after an episode's last step: bootstrap through it (the project's default) or terminal (V(s') = 0, as the original BDPI)"""
+    """an episode cut off at the step limit (500): bootstrap through its last step (the project's default) or terminal (V(s') = 0, as the original BDPI)"""
     actor_adam_scale: float = 1.0
-    """the actor's Adam rate is the critics' times this: 1 (the paper's) or 0.1 (the original BDPI code's)"""
+    """neural backend: the actor's Adam rate is the critics' times this, 1 (the paper's) or 0.1 (the original BDPI code's)"""
     seed: int = 0
     """seed of the agent's initialisation, acting and batches"""
     advisors: str | None = None
@@ -113,6 +113,9 @@ def run(args: Args) -> int:
     for flag, path in (("--out", args.out), ("--log", args.log), ("--checkpoint", state_path)):
         if path is not None:
             check_output_file(path, flag)  # before training, not after it
+    if args.checkpoint is None and state_path is not None and args.log is not None and state_path.resolve() == args.log.resolve():
+        raise ValueError(f"--log {args.log} is the resume checkpoint written beside --out; choose another --log, "
+                         "or set --checkpoint or --no-resume")
     check_distinct(out=args.out, log=args.log, checkpoint=state_path)
 
     config = BDPIConfig(backend=args.backend, init=args.init, truncation=args.truncation,

@@ -126,15 +126,21 @@ def _new_figure(width: float, height: float) -> Any:
     return figure
 
 
+def png_path(out: str | pathlib.Path) -> pathlib.Path:
+    """Where a figure asked for at ``out`` is written: a name without a suffix gets ".png"."""
+    out = pathlib.Path(out)
+    if out.name and not out.suffix:
+        out = out.with_name(out.name.rstrip(".") + ".png")
+    return out
+
+
 def _save(figure: Any, out: str | pathlib.Path) -> pathlib.Path:
     """Writes the figure to ``out`` (a name without a suffix gets ".png", as matplotlib
     saves it) and returns the path written."""
     from multiadvisor._paths import check_output_file
 
-    out = pathlib.Path(out)
+    out = png_path(out)
     check_output_file(out)
-    if not out.suffix:
-        out = out.with_name(out.name + ".png")
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, dpi=110, bbox_inches="tight", pad_inches=0.08)
     return out

@@ -171,7 +171,7 @@ def load_agent(path: str | os.PathLike) -> Agent:
     index_inputs = _meta_field(meta, "index_inputs", (bool,), path)
     includes_critics = _meta_field(meta, "includes_critics", (bool,), path)
     doors = _meta_field(meta, "doors", (list,), path, optional=True)
-    if doors is not None and (len(doors) != 2 or not all(isinstance(d, int) and not isinstance(d, bool) for d in doors)):
+    if doors is not None and not all(isinstance(d, int) and not isinstance(d, bool) for d in doors):
         raise ValueError(f"{path}: checkpoint meta_json field 'doors' is malformed: {doors!r}")
     if num_observations < 1 or num_actions < 1:
         raise ValueError(f"{path}: checkpoint declares {num_observations} observations and {num_actions} actions")
