@@ -4,6 +4,7 @@ only to be lost because it cannot be written where it was asked to go."""
 from __future__ import annotations
 
 import pathlib
+from collections.abc import Mapping
 
 
 def _name(path: pathlib.Path, flag: str) -> str:
@@ -40,15 +41,15 @@ def check_output_folder(path: pathlib.Path, flag: str = "") -> None:
         raise ValueError(f"{_name(path, flag)}: {blocking} is a file, not a folder")
 
 
-def check_distinct(**paths: pathlib.Path | None) -> None:
-    """Refuses two options (keyword = option name) that name one file: the second write
-    would replace the first."""
+def check_output_files(paths: Mapping[str, pathlib.Path | None]) -> None:
+    """Files to write, keyed by what names them (an option; None: not written): each as
+    ``check_output_file``, and no two the same file, as the second write would replace the first."""
     seen: dict[pathlib.Path, str] = {}
-    for option, path in paths.items():
+    for label, path in paths.items():
         if path is None:
             continue
-        flag = "--" + option.replace("_", "-")
+        check_output_file(path, label)
         resolved = pathlib.Path(path).resolve()
         if resolved in seen:
-            raise ValueError(f"{seen[resolved]} and {flag} name the same file, {path}")
-        seen[resolved] = flag
+            raise ValueError(f"{seen[resolved]} and {label} name the same file, {path}")
+        seen[resolved] = label

@@ -94,9 +94,9 @@ def test_the_checks_by_hand(tmp_path):
         _paths.check_output_file(tmp_path / "f" / "g" / "a.npz", "--out")
     with pytest.raises(ValueError, match="is a file; give a folder"):
         _paths.check_output_folder(tmp_path / "f")
-    _paths.check_distinct(out=tmp_path / "a", log=None, checkpoint=tmp_path / "b")
+    _paths.check_output_files({"--out": tmp_path / "a", "--log": None, "--checkpoint": tmp_path / "b"})
     with pytest.raises(ValueError, match="--out and --log name the same file"):
-        _paths.check_distinct(out=tmp_path / "a", log=tmp_path / "x" / ".." / "a")
+        _paths.check_output_files({"--out": tmp_path / "a", "--log": tmp_path / "x" / ".." / "a"})
 
 
 @pytest.mark.parametrize("error, shown", [

@@ -25,11 +25,10 @@ class Args:
 
 
 def run(args: Args) -> int:
+    from multiadvisor._paths import check_output_folder
     from multiadvisor.commands import study
     from multiadvisor.envs.five_rooms import ORIGINAL_DOORS
     from multiadvisor.envs.render import plot_configuration, plot_sheet
-
-    from multiadvisor._paths import check_output_folder
     from multiadvisor.experiments.definitions import get_profile
 
     get_profile(args.profile)  # an unknown profile fails before anything is drawn

@@ -16,10 +16,9 @@ class Args:
 
 
 def run(args: Args) -> int:
+    from multiadvisor._paths import check_output_folder
     from multiadvisor.experiments.report import write_report
     from multiadvisor.experiments.store import ResultsStore
-
-    from multiadvisor._paths import check_output_folder
 
     check_output_folder(args.out, "--out")  # before the analysis, not after it
     ResultsStore.open_existing(args.db).close()  # a missing or foreign db fails before the heavy imports

@@ -106,17 +106,13 @@ def run(args: Args) -> int:
         raise ValueError(f"--rho must lie in [0, 1] (Eq. 7), got {args.rho}")
     if not 0 <= args.seed < 2**32:
         raise ValueError(f"--seed must lie in 0 .. 2**32 - 1, got {args.seed}")
-    from multiadvisor._paths import check_distinct, check_output_file
+    from multiadvisor._paths import check_output_files
     from multiadvisor.learner import BDPIConfig
 
     state_path = checkpoint_path(args)
-    for flag, path in (("--out", args.out), ("--log", args.log), ("--checkpoint", state_path)):
-        if path is not None:
-            check_output_file(path, flag)  # before training, not after it
-    if args.checkpoint is None and state_path is not None and args.log is not None and state_path.resolve() == args.log.resolve():
-        raise ValueError(f"--log {args.log} is the resume checkpoint written beside --out; choose another --log, "
-                         "or set --checkpoint or --no-resume")
-    check_distinct(out=args.out, log=args.log, checkpoint=state_path)
+    resume_label = ("--checkpoint" if args.checkpoint is not None
+                    else "the resume checkpoint beside --out (set --checkpoint or --no-resume)")
+    check_output_files({"--out": args.out, "--log": args.log, resume_label: state_path})  # before training
 
     config = BDPIConfig(backend=args.backend, init=args.init, truncation=args.truncation,
                         actor_adam_scale=args.actor_adam_scale)  # a ValueError naming the field
