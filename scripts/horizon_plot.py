@@ -19,7 +19,7 @@ import pathlib
 import numpy as np
 
 
-def _store_curves(db: pathlib.Path) -> list[tuple[str, np.ndarray]]:
+def _store_curves(db: pathlib.Path) -> list[tuple[str, dict[str, np.ndarray]]]:
     from multiadvisor.experiments.horizon import STUDY
     from multiadvisor.experiments.store import ResultsStore
 
@@ -30,17 +30,27 @@ def _store_curves(db: pathlib.Path) -> list[tuple[str, np.ndarray]]:
                 continue
             for run in store.runs(study_id=study["id"]):
                 label = run["run_key"] + ("" if study["profile"] == "paper" else f" ({study['profile']})")
-                curves.append((label, np.asarray(store.episodes(run["id"])["return"], float)))
+                log = store.episodes(run["id"])
+                curves.append((label, {k: np.asarray(log[k], float) for k in ("return", "length", "env_steps")}))
     return curves
 
 
-def _csv_curve(spec: str) -> tuple[str, np.ndarray]:
+def _csv_curve(spec: str) -> tuple[str, dict[str, np.ndarray]]:
     label, sep, path = spec.partition("=")
     if not sep:
         raise SystemExit(f"--csv wants LABEL=PATH, got {spec!r}")
     with open(path, newline="") as handle:
         rows = list(csv.DictReader(handle))
-    return label, np.asarray([float(r["return"]) for r in rows])
+    return label, {k: np.asarray([float(r[k]) for r in rows]) for k in ("return", "length", "env_steps")}
+
+
+def load_curves(db: pathlib.Path | None, specs: list[str]) -> list[tuple[str, dict[str, np.ndarray]]]:
+    """(label, episode log: return, length and env_steps arrays) of each recorded run of
+    ``db``'s horizon studies, then of each ``LABEL=PATH`` partial CSV."""
+    curves = (_store_curves(db) if db else []) + [_csv_curve(spec) for spec in specs]
+    if not curves:
+        raise SystemExit("nothing to read: give --db with recorded runs, or --csv")
+    return curves
 
 
 def running_median(values: np.ndarray, window: int) -> np.ndarray:
@@ -57,16 +67,15 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     if args.window < 1:
         parser.error(f"--window must be at least 1, got {args.window}")
-    curves = (_store_curves(args.db) if args.db else []) + [_csv_curve(spec) for spec in args.csv]
-    if not curves:
-        raise SystemExit("nothing to draw: give --db with recorded runs, or --csv")
+    curves = load_curves(args.db, args.csv)
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    for k, (label, returns) in enumerate(curves):
+    for k, (label, log) in enumerate(curves):
+        returns = log["return"]
         color = f"C{k % 10}"
         episodes = np.arange(1, len(returns) + 1)
         ax.plot(episodes, returns, color=color, alpha=0.25, linewidth=0.8)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -171,7 +172,7 @@ def test_train_killed_with_sigkill_resumes_to_the_rows_of_an_uninterrupted_run(t
     assert failed.returncode == 2 and "a training checkpoint of another run" in failed.stderr
 
 
-def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tmp_path, capsys):
+def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tmp_path, capsys, monkeypatch):
     """multiadvisor horizon's loop on the reduced network: stopped after its first chunk (the
     partial CSV holds the episodes so far), resumed, recorded exactly as a run never stopped."""
     from multiadvisor.experiments.horizon import HorizonRun, run_horizon
@@ -217,6 +218,23 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     plot.main(["--db", str(cut), "--csv", f"episode 1={kept}", "--out", str(tmp_path / "curves.png")])
     assert capsys.readouterr().out.strip().endswith("curves.png: 2 curves")
     assert (tmp_path / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # scripts/horizon_table.py: the README's tables, rows without the goal merged
+    monkeypatch.syspath_prepend(str(pathlib.Path(__file__).parents[1] / "scripts"))
+    table = _script("horizon_table")
+    reached = np.array([False] * 25 + [True] + [False] * 4 + [False] * 10 + [False] * 3)
+    assert table.blocks(reached, 10) == [(0, 19), (20, 29), (30, 42)]
+    assert table.blocks(np.array([True, False, False]), 1) == [(0, 0), (1, 2)]
+    log = {"return": np.array([-500.0, 40.0, -500.0]), "length": np.array([500.0, 61.0, 500.0]),
+           "env_steps": np.array([500.0, 561.0, 1061.0])}
+    assert table.describe("x", log, 2).splitlines() == [
+        "x: 3 episodes, 1061 environment steps; the goal in 1 episode, the first 2 (40), the best 2 (40: 61 steps)",
+        "", "| episodes | reach the goal | mean return | best |", "|---|---:|---:|---:|",
+        "| 1-2 | 1 of 2 | -230 | 40 |", "| 3-3 | 0 of 1 | -500 | -500 |"]
+    capsys.readouterr()
+    table.main(["--db", str(cut), "--csv", f"episode 1={kept}"])
+    printed = capsys.readouterr().out
+    assert printed.startswith("doors-12-12-seed4 (reduced): 2 episodes, 1000 environment steps; the goal never reached")
+    assert "\nepisode 1: 1 episode, 500 environment steps" in printed
 
 
 def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_path):
@@ -260,7 +278,6 @@ def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_pat
 def _script(name: str):
     """A module of scripts/ loaded from its file."""
     import importlib.util
-    import pathlib
 
     path = pathlib.Path(__file__).parents[1] / "scripts" / f"{name}.py"
     spec = importlib.util.spec_from_file_location(name, path)
