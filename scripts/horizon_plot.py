@@ -1,7 +1,7 @@
 """Learning curves of `multiadvisor horizon` runs: the return of every episode and its running median.
 
     .venv/bin/python scripts/horizon_plot.py --db docs/results/neural-horizon/neural-horizon.sqlite \
-        --csv "seed 0, Zen 2=docs/results/neural-horizon/doors-12-12-seed0.amd.partial.csv" --out curves.png
+        --csv "seed 0, Intel Xeon=docs/results/neural-horizon/doors-12-12-seed0.intel.partial.csv" --out curves.png
 
 Draws each recorded run of the store's ``neural-horizon`` studies (labelled by run key, and
 the profile where it is not ``paper``) and each ``LABEL=PATH`` CSV of the partial format the

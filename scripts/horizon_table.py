@@ -1,7 +1,7 @@
 """The tables of docs/results/neural-horizon: each `multiadvisor horizon` run's episodes in blocks.
 
     .venv/bin/python scripts/horizon_table.py --db docs/results/neural-horizon/neural-horizon.sqlite \
-        --csv "seed 0, Zen 2=docs/results/neural-horizon/doors-12-12-seed0.amd.partial.csv"
+        --csv "seed 0, Intel Xeon=docs/results/neural-horizon/doors-12-12-seed0.intel.partial.csv"
 
 Reads the same runs as ``horizon_plot.py`` (the store's recorded runs, then each ``LABEL=PATH``
 partial CSV) and prints, for each, a summary line (episodes, environment steps, the episodes
