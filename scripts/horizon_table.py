@@ -7,7 +7,9 @@ Reads the same runs as ``horizon_plot.py`` (the store's recorded runs, then each
 partial CSV) and prints, for each, a summary line (episodes, environment steps, the episodes
 that reach the goal, the first and the best) and a Markdown table of ``--block`` episodes a row
 (how many reach the goal, the mean and best return), consecutive rows without the goal merged
-into one. An episode reaches the goal when it ends before Five Rooms' 500-step limit.
+into one. An episode reaches the goal when its return is above the step cost of all 500 steps
+(Five Rooms' worst return, -500; a goal reached on the 500th step ends the episode at 500 steps
+as the limit does).
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ import numpy as np
 
 from horizon_plot import load_curves
 
-STEP_LIMIT = 500
+from multiadvisor.envs.five_rooms import MAX_STEPS, STEP_REWARD
+
+WORST_RETURN = STEP_REWARD * MAX_STEPS  # every step taken, the goal never reached
 
 
 def blocks(reached: np.ndarray, size: int) -> list[tuple[int, int]]:
@@ -41,7 +45,7 @@ def _episodes(count: int) -> str:
 
 def describe(label: str, log: dict[str, np.ndarray], size: int) -> str:
     returns, lengths = log["return"], log["length"].astype(int)
-    reached = lengths < STEP_LIMIT
+    reached = returns > WORST_RETURN
     goal = np.flatnonzero(reached)
     lines = [f"{label}: {_episodes(len(returns))}, {int(log['env_steps'][-1])} environment steps"]
     if goal.size:

@@ -230,6 +230,10 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
         "x: 3 episodes, 1061 environment steps; the goal in 1 episode, the first 2 (40), the best 2 (40: 61 steps)",
         "", "| episodes | reach the goal | mean return | best |", "|---|---:|---:|---:|",
         "| 1-2 | 1 of 2 | -230 | 40 |", "| 3-3 | 0 of 1 | -500 | -500 |"]
+    # the goal reached on the 500th step: as long as a cut-off episode, but it reached the goal
+    last_step = {"return": np.array([-399.0]), "length": np.array([500.0]), "env_steps": np.array([500.0])}
+    assert table.describe("y", last_step, 1).splitlines()[0] == (
+        "y: 1 episode, 500 environment steps; the goal in 1 episode, the first 1 (-399), the best 1 (-399: 500 steps)")
     capsys.readouterr()
     table.main(["--db", str(cut), "--csv", f"episode 1={kept}"])
     printed = capsys.readouterr().out
