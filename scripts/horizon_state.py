@@ -132,7 +132,13 @@ def main(argv=None) -> None:
     parser.add_argument("state", help="a run's .resume.npz")
     parser.add_argument("--step", action="store_true", help="also take one learning step and show where it moves Q")
     args = parser.parse_args(argv)
-    arrays = np.load(args.state, allow_pickle=False)
+    try:
+        arrays = np.load(args.state, allow_pickle=False)
+    except (OSError, ValueError) as error:
+        parser.error(f"{args.state}: cannot be read as an .npz: {error}")
+    if "fingerprint_json" not in arrays.files or "carry/buffer/size" not in arrays.files:
+        parser.error(f"{args.state}: not a training state of `multiadvisor horizon` (a <run>.resume.npz; "
+                     "a recorded run's agent <run>.npz holds no buffer)")
     member = json.loads(str(arrays["fingerprint_json"]))["member"]
     doors = tuple(member) if isinstance(member, list) else five_rooms.doors_from_id(member)
     cells = np.flatnonzero(~five_rooms.wall_mask(doors).reshape(-1))
@@ -165,8 +171,8 @@ def main(argv=None) -> None:
               f"cells with the critic's most common greedy action {np.mean(agreement):.2f}")
     # A greedy policy finds the goal where max_a Q grows toward it.
     value = np.mean(best, axis=0)
-    near, far = value[distance <= 10].mean(), value[distance >= 50].mean()
-    away = distance > 0  # the goal itself ends the episode: every action there is "optimal"
+    away = distance > 0  # the goal itself ends the episode: every action there is "optimal", its Q untrained
+    near, far = value[away & (distance <= 10)].mean(), value[distance >= 50].mean()
     on_path = optimal_policy(doors)[cells] > 0  # (cells, actions)
     uniform = np.mean(on_path[away])  # the share of a cell's actions on a shortest path
     optimal = np.take_along_axis(on_path, np.asarray(greedy).T, axis=1)  # (cells, critics)

@@ -105,6 +105,16 @@ def test_a_pool_run_records_its_entropy_and_a_backfill_recomputes_it(tmp_path):
     with ResultsStore(db) as store:
         with pytest.raises(ValueError, match="needs exactly"):
             store.record_advisor_entropy(rows[0]["run_id"], {"cells": 3})
+        # a run and its row are one write: a bad row records neither
+        run = {k: runs[0][k] for k in ("kind", "curve", "backend", "config_json", "seed", "episodes",
+                                       "code_version", "member_i", "member_j")}
+        log = {f: np.zeros(2) for f in ("return", "length", "env_steps", "bumps", "fallbacks")}
+        with pytest.raises(ValueError, match="needs exactly"):
+            store.record_run(runs[0]["study_id"], {**run, "run_key": "extra"}, log, advisor_entropy={"cells": 3})
+        assert "extra" not in store.completed_run_keys(runs[0]["study_id"])
+        good = {k: rows[0][k] for k in ADVISOR_ENTROPY_COLUMNS}
+        run_id = store.record_run(runs[0]["study_id"], {**run, "run_key": "extra"}, log, advisor_entropy=good)
+        assert [r for r in store.advisor_entropy() if r["run_id"] == run_id] == [{**good, "run_id": run_id}]
 
 
 def test_the_table_sets_backends_side_by_side():

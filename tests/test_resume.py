@@ -93,6 +93,34 @@ def test_saves_come_every_interval_at_chunk_boundaries(tmp_path):
     assert saved == [300, 600, 900]  # 10 chunks of 100 steps; a finished run is not saved
 
 
+def test_a_resumed_run_keeps_the_history_of_the_processes_that_computed_it(tmp_path):
+    """``history``: each process's code version and time, carried in the checkpoints; a
+    checkpoint written without it stands for one earlier process of unknown code and time."""
+    from multiadvisor.learner.resume import load_history
+
+    _, start, run_chunk, finished = _single(BDPIConfig(), episodes=2, seed=0)
+    now = [0.0]
+
+    def chunk(carry):  # each chunk takes 20 "seconds"
+        now[0] += 20.0
+        return run_chunk(carry)
+
+    clock = lambda: now[0]  # noqa: E731
+    path, history = tmp_path / "c.npz", []
+    run_resumable(start, chunk, finished, path, {}, every_s=0, stop_after_chunks=2, clock=clock,
+                  history=history, code_version="v1")
+    assert history == load_history(path) == [{"code_version": "v1", "seconds": 40.0}]
+    _, done = run_resumable(start, chunk, finished, path, {}, every_s=0, stop_after_chunks=1, clock=clock,
+                            history=history, code_version="v2")
+    assert not done and load_history(path) == [{"code_version": "v1", "seconds": 40.0},
+                                               {"code_version": "v2", "seconds": 20.0}]
+    carry, _ = run_resumable(start, chunk, finished, path, {}, every_s=1e9, clock=clock)  # no history kept
+    save_carry(path, carry, {})  # as a checkpoint of an older version, without one
+    assert load_history(path) == [{"code_version": None, "seconds": None}]
+    run_resumable(start, chunk, finished, path, {}, every_s=1e9, clock=clock, history=history, code_version="v3")
+    assert history[0] == {"code_version": None, "seconds": None} and history[1]["code_version"] == "v3"
+
+
 def test_refuses_another_runs_checkpoint_and_damaged_files(tmp_path):
     trainer, start, chunk, finished = _single(BDPIConfig(), episodes=1, seed=0)
     carry = start()
@@ -177,6 +205,7 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     partial CSV holds the episodes so far), resumed, recorded exactly as a run never stopped."""
     from multiadvisor.experiments.horizon import HorizonRun, run_horizon
     from multiadvisor.experiments.provenance import carry_numerics, current
+    from multiadvisor.experiments.runner import code_version
     from multiadvisor.experiments.store import ResultsStore
 
     small = {k: getattr(SMALL, k) for k in ("num_critics", "critic_iterations", "gradient_steps", "hidden_units",
@@ -196,8 +225,24 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     _inspect_state(state, capsys)
     kept = tmp_path / "episode-1.csv"
     kept.write_bytes(partial.read_bytes())
+    # as if an earlier process of other code had computed the first chunk in 1 000 s
+    with np.load(state, allow_pickle=False) as saved:
+        entries = {k: saved[k] for k in saved.files}
+    (first,) = json.loads(str(entries["history_json"]))
+    assert first["code_version"] == code_version() and first["seconds"] > 0
+    entries["history_json"] = np.asarray(json.dumps([{"code_version": "0.0.0+earlier", "seconds": 1000.0}]))
+    with open(state, "wb") as handle:
+        np.savez(handle, **entries)
     assert run_horizon(cut, every_s=0, **common) == 1
     assert not partial.exists()
+    with ResultsStore.open_existing(cut) as store:
+        (run,) = store.runs()
+    assert run["code_version"] == f"0.0.0+earlier, {code_version()}"  # every code that computed it
+    assert 1000.0 < run["wall_s"] < 1000.0 + 600.0  # the times of both processes
+    agent = tmp_path / "cut-agents" / "neural-horizon-reduced" / "doors-12-12-seed4.npz"
+    with pytest.raises(SystemExit) as refused:  # an agent, not a training state: a message, not a KeyError
+        _script("horizon_state").main([str(agent)])
+    assert refused.value.code == 2 and "not a training state" in capsys.readouterr().err
     rows = []
     for db in (tmp_path / "whole.sqlite", cut):
         with ResultsStore.open_existing(db) as store:
@@ -277,6 +322,20 @@ def test_horizon_processes_that_share_a_store_each_record_their_own_runs(tmp_pat
     with ResultsStore.open_existing(db) as store:
         assert sorted(r["run_key"] for r in store.runs()) == ["doors-12-12-seed2", "doors-20-3-seed0"]
         assert len(store.studies()) == 1
+    with pytest.raises(ValueError, match="different definition.*here: give another --db"):
+        run_horizon(db, runs=select(["doors-12-12-seed0"]), **{**common, "episodes": 2})
+    # a run started again from its first step (its state deleted) keeps the earlier partial curve
+    said = []
+    stop = dict(common, episodes=2, every_s=0, stop_after_chunks=1, say=said.append)  # stops after episode 1
+    run, again = select(["doors-3-20-seed0"]), tmp_path / "again.sqlite"
+    assert run_horizon(again, runs=run, **stop) == 0
+    folder = tmp_path / "again-partial" / "neural-horizon-reduced"
+    earlier = (folder / "doors-3-20-seed0.csv").read_bytes()
+    (tmp_path / "again-agents" / "neural-horizon-reduced" / "doors-3-20-seed0.resume.npz").unlink()
+    assert run_horizon(again, runs=run, **stop) == 0
+    assert (folder / "doors-3-20-seed0.previous.csv").read_bytes() == earlier
+    assert any("is kept as" in line and "doors-3-20-seed0.previous.csv" in line for line in said)
+    assert (folder / "doors-3-20-seed0.csv").is_file()
 
 
 def _script(name: str):

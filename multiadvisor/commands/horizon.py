@@ -59,10 +59,10 @@ def run(args: Args) -> int:
         raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
     if args.estimate_steps < 1:
         raise ValueError(f"--estimate-steps must be at least 1, got {args.estimate_steps}")
-    if args.estimate:
-        horizon.main_estimate(args.estimate_steps, variant, args.episodes)
-        return 0
     runs = horizon.select(args.runs)
+    if args.estimate:
+        horizon.main_estimate(args.estimate_steps, variant, args.episodes, runs=len(runs))
+        return 0
     recorded = horizon.run_horizon(args.db, args.episodes, variant, args.checkpoint_every, runs=runs,
                                    progress=args.progress)
     print(f"{recorded} run{'s' if recorded != 1 else ''} recorded in {args.db} (study {horizon.STUDY})")

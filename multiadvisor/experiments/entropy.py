@@ -10,8 +10,9 @@ probabilities reach Eq. 4 as they are. This module measures them for any pool:
   probability and of the entropy (bits), and the shares of cells whose smallest probability is
   below each of ``THRESHOLDS``; plain data (``AdvisorEntropy``, a dict row of the store's
   ``advisor_entropy`` table with ``as_row``).
-- ``record_entropy``: computes and stores one run's row (the runner calls it for every pool
-  and growing-pool agent it records); ``backfill``: every agent of a store that has none yet,
+- ``measure``: one run's row, which the runner (for every pool and growing-pool agent) and
+  ``multiadvisor horizon`` record with the run itself; ``record_entropy``: computes and stores
+  the row of a run already recorded; ``backfill``: every agent of a store that has none yet,
   from its checkpoint.
 - ``entropy_table`` (markdown) and ``plot_entropy_cdf`` (figure): advisors grouped by backend
   (and family), side by side, from one store or several; ``entropy_section`` for the report.
@@ -104,9 +105,15 @@ def advisor_entropy(table: np.ndarray, cells: Sequence[int] | None = None) -> Ad
     )
 
 
+def measure(family, member: int, table: np.ndarray) -> AdvisorEntropy:
+    """One agent's advice table over the free cells of its task (``record_run``'s
+    ``advisor_entropy`` takes its ``as_row()``, so a run and its row are written together)."""
+    return advisor_entropy(table, free_cells(family, member))
+
+
 def record_entropy(store: ResultsStore, run_id: int, family, member: int, table: np.ndarray) -> AdvisorEntropy:
     """Measure one agent's advice table on the free cells of its task and store the row."""
-    stats = advisor_entropy(table, free_cells(family, member))
+    stats = measure(family, member, table)
     store.record_advisor_entropy(run_id, stats.as_row())
     return stats
 

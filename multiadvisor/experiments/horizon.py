@@ -8,7 +8,11 @@ every run is resumable (``learner.resume``): its whole training state is saved e
 minutes beside the store, and a restart with the same arguments continues each run where
 it stopped. Runs go one after another; a finished run is recorded in the results store
 (study ``neural-horizon``) with its agent and advisor-entropy row, and while a run is in
-flight its episodes so far are written, at every save, to ``<store>-partial/<run>.csv``.
+flight its episodes so far are written, at every save, to
+``<store>-partial/neural-horizon-<profile>/<run>.csv``. A recorded run's ``wall_s`` is the sum
+of the times of the processes that computed it, and its ``code_version`` names each of their
+codes in turn (``learner.resume``'s history; "unknown" for a process whose checkpoint did not
+record it).
 """
 
 from __future__ import annotations
@@ -84,6 +88,30 @@ def _paths(db: pathlib.Path, run: HorizonRun, profile: str) -> tuple[pathlib.Pat
     return agents / f"{run.run_key}.npz", agents / f"{run.run_key}.resume.npz", partial / f"{run.run_key}.csv"
 
 
+def _set_aside(path: pathlib.Path) -> pathlib.Path:
+    """Rename a partial CSV that a run starting from its first step would overwrite (its
+    training state was deleted) to ``<run>.previous.csv`` (``.previous-2.csv``, ...): a
+    curve already written is never lost."""
+    for n in range(1, 10_000):
+        target = path.with_name(f"{path.stem}.previous{'' if n == 1 else f'-{n}'}{path.suffix}")
+        if not target.exists():
+            path.rename(target)
+            return target
+    raise ValueError(f"{path}: too many earlier partial curves beside it; move them away")
+
+
+def _provenance_of(history: list[dict]) -> tuple[str, float]:
+    """(code_version, wall_s) of a run from its processes' history: every code in the order
+    it computed the run, "unknown" where a checkpoint did not say, and the seconds that were
+    recorded (a process before histories were kept adds none)."""
+    versions: list[str] = []
+    for entry in history:
+        version = entry.get("code_version") or "unknown"
+        if not versions or versions[-1] != version:
+            versions.append(version)
+    return ", ".join(versions), float(sum(e["seconds"] for e in history if e.get("seconds") is not None))
+
+
 def _write_partial(path: pathlib.Path, log, episodes: int) -> None:
     import csv
 
@@ -116,7 +144,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
     from multiadvisor.learner.resume import NUMERICS_KEY, digest, run_resumable
     from multiadvisor.learner.train import make_trainer, uniform_advice
 
-    from .entropy import record_entropy
+    from .entropy import measure
     from .provenance import carry_numerics, current, for_runs
     from .runner import code_version
     from .store import ResultsStore
@@ -138,7 +166,11 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
                   "runs": [[list(r.doors), r.seed] for r in measured], "chunk_steps": trainer.chunk_steps}
     recorded = 0
     with ResultsStore(db) as store:
-        study_id = store.ensure_study(STUDY, profile, family.name, 0, definition)
+        try:
+            study_id = store.ensure_study(STUDY, profile, family.name, 0, definition)
+        except ValueError as error:  # the profile follows from the variant flags, the seed is fixed
+            raise ValueError(f"{error} (here: give another --db, or the --episodes and variant flags "
+                             "the store was made with)") from None
         for run in runs:
             agent_path, state_path, partial_path = _paths(db, run, profile)
             # read for each run (another process may share the store); a run found here left a
@@ -152,7 +184,10 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
                            "episodes": episodes, "chunk_steps": trainer.chunk_steps, "advice": digest(advice),
                            "jax": jax.__version__, NUMERICS_KEY: carry_numerics(fixed_shape=False)}
             say(f"{run.run_key}: {'resuming from ' + str(state_path) if state_path.exists() else 'starting'}")
-            started = time.perf_counter()
+            if not state_path.exists() and partial_path.exists():  # a restart from the first step
+                say(f"{run.run_key}: the partial curve {partial_path} of an earlier start is kept as "
+                    f"{_set_aside(partial_path)}")
+            history: list[dict] = []
             with tqdm(total=episodes, disable=not progress, unit="episode", desc=run.run_key) as bar:
 
                 def show(carry):
@@ -168,7 +203,8 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
                 carry, finished = run_resumable(
                     lambda: init_fn(jax.random.key(run.seed), family.params(member), advice), chunk,
                     lambda c: bool(trainer.finished(c)), state_path, fingerprint, every_s, on_chunk=show,
-                    on_save=save_partial, stop_after_chunks=stop_after_chunks)
+                    on_save=save_partial, stop_after_chunks=stop_after_chunks, history=history,
+                    code_version=code_version())
             if not finished:
                 say(f"{run.run_key}: stopped at step {int(carry.counters.env_steps)}; state saved in {state_path}")
                 return recorded
@@ -178,17 +214,18 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
             agent = Agent.from_training(trainer.learner, state, doors=run.doors, seed=run.seed, episodes=episodes,
                                         family=family.name, member=member)
             agent.save(agent_path)
+            version, wall_s = _provenance_of(history)
             i, j = run.doors
-            run_id = store.record_run(study_id, {
+            store.record_run(study_id, {
                 "run_key": run.run_key, "kind": "pool", "curve": "no advice (paper neural configuration)",
                 "curve_json": {"role": "no advice", "n_advisors": 0, "rho": None, "correction": True,
                                "member": member, "init": VARIANTS["init"], **variant},
                 "backend": "neural", "config_json": config.to_json(), "seed": run.seed, "member_i": i, "member_j": j,
-                "episodes": episodes, "code_version": code_version(), "wall_s": time.perf_counter() - started,
+                "episodes": episodes, "code_version": version, "wall_s": wall_s,
                 "env_steps": int(log["env_steps"][-1]),
             }, log, agent_path=str(agent_path.relative_to(db.parent)),
-                provenance=for_runs(current(), fixed_shape=False))  # one agent alone: no batch shape
-            record_entropy(store, run_id, family, member, agent.advice_table())
+                provenance=for_runs(current(), fixed_shape=False),  # one agent alone: no batch shape
+                advisor_entropy=measure(family, member, agent.advice_table()).as_row())
             state_path.unlink(missing_ok=True)
             partial_path.unlink(missing_ok=True)
             recorded += 1
@@ -223,11 +260,12 @@ def time_steps(steps: int = 300, variant: dict | None = None, doors=(12, 12), se
     return (time.perf_counter() - start) / (100 * -(-steps // 100))
 
 
-def main_estimate(steps: int, variant: dict | None, episodes: int, say=print) -> float:
+def main_estimate(steps: int, variant: dict | None, episodes: int, say=print, runs: int = len(RUNS)) -> float:
+    """Times ``steps`` learning steps and says the hours ``runs`` runs of ``episodes`` would take at most."""
     per_step = time_steps(steps, variant)
-    worst = len(RUNS) * episodes * 500 * per_step / 3600
-    say(f"{per_step:.3f} s per learning step; {len(RUNS)} runs x {episodes} episodes x at most 500 steps: "
-        f"at most {worst:.1f} h (less for every episode that reaches the goal)")
+    worst = runs * episodes * 500 * per_step / 3600
+    say(f"{per_step:.3f} s per learning step; {runs} run{'s' if runs != 1 else ''} x {episodes} episodes x at most "
+        f"500 steps: at most {worst:.1f} h (less for every episode that reaches the goal)")
     return per_step
 
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from .claims import curve_label
 from .definitions import BUILTIN_STUDIES, Profile, expand_studies, get_profile, required_pool_size
-from .entropy import ADVISOR_KINDS, record_entropy
+from .entropy import ADVISOR_KINDS, measure
 from .store import ResultsStore
 
 DEFAULT_FAMILY = "five_rooms"
@@ -560,11 +560,12 @@ class StudyRunner:
             agent = Agent.from_training(learner, state, doors=self.family.door_pair(spec.member), seed=spec.seed,
                                         episodes=spec.episodes, family=self.family.name, member=spec.member)
             agent.save(path)
-            run_id = self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])},
-                                           log, agent_path=os.path.relpath(path, self.db.parent),
-                                           provenance=provenance)
-            if spec.kind in ADVISOR_KINDS:  # an advisor: its entropy lives in the store (experiments/entropy.py)
-                record_entropy(self.store, run_id, self.family, spec.member, agent.advice_table())
+            # an advisor: its entropy lives in the store (experiments/entropy.py), written with the run
+            entropy = (measure(self.family, spec.member, agent.advice_table()).as_row()
+                       if spec.kind in ADVISOR_KINDS else None)
+            self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])},
+                                  log, agent_path=os.path.relpath(path, self.db.parent), provenance=provenance,
+                                  advisor_entropy=entropy)
 
 
 def _no_episodes() -> dict[str, np.ndarray]:

@@ -125,6 +125,17 @@ _ADVISOR_ENTROPY_SCHEMA = (
     + "".join(f"    {c} REAL NOT NULL,\n" for c in ADVISOR_ENTROPY_COLUMNS[1:-1])
     + f"    {ADVISOR_ENTROPY_COLUMNS[-1]} REAL NOT NULL\n)"
 )
+_INSERT_ENTROPY = (f"INSERT OR REPLACE INTO advisor_entropy ({', '.join(('run_id',) + ADVISOR_ENTROPY_COLUMNS)}) "
+                   f"VALUES ({', '.join('?' * (len(ADVISOR_ENTROPY_COLUMNS) + 1))})")
+
+
+def _entropy_values(row: Mapping[str, Any]) -> list:
+    """An advisor-entropy row's values in column order; ValueError unless it has exactly the columns."""
+    if set(row) != set(ADVISOR_ENTROPY_COLUMNS):
+        raise ValueError(f"an advisor_entropy row needs exactly {ADVISOR_ENTROPY_COLUMNS}; "
+                         f"missing {sorted(set(ADVISOR_ENTROPY_COLUMNS) - set(row))}, "
+                         f"unknown {sorted(set(row) - set(ADVISOR_ENTROPY_COLUMNS))}")
+    return [int(row["cells"])] + [float(row[c]) for c in ADVISOR_ENTROPY_COLUMNS[1:]]
 # -- end of advisor entropy ------------------------------------------------------------------
 
 # Columns of `runs` a caller provides, with defaults where one makes sense (None: required).
@@ -434,14 +445,17 @@ class ResultsStore:
         episodes: Mapping[str, Any],
         agent_path: str | Path | None = None,
         provenance: Mapping[str, Any] | None = None,
+        advisor_entropy: Mapping[str, Any] | None = None,
     ) -> int:
-        """Write one run, its episode rows and (optionally) the path of its agent checkpoint in one
-        transaction, returning the run id. ``run`` holds the columns of ``runs`` (see the docs);
+        """Write one run, its episode rows and (optionally) the path of its agent checkpoint and
+        its advisor-entropy row (``record_advisor_entropy``'s) in one transaction, returning the
+        run id. ``run`` holds the columns of ``runs`` (see the docs);
         ``episodes`` maps each of EPISODE_FIELDS to a 1-D array, one entry per episode
         (``correction_fallbacks`` may be left out: zeros). ``provenance`` holds the
         PROVENANCE_FIELDS of where it was computed (``provenance.current()``); None: unknown."""
         values = _run_values(run)
         rows = _episode_rows(episodes, values)
+        entropy = None if advisor_entropy is None else _entropy_values(advisor_entropy)
         prov = _provenance_values(provenance) if provenance is not None else None
         if values["status"] == "done" and len(rows) != values["episodes"]:
             raise ValueError(
@@ -484,6 +498,8 @@ class ResultsStore:
                         "INSERT INTO agents (run_id, path, member_i, member_j, family) VALUES (?, ?, ?, ?, ?)",
                         (run_id, str(agent_path), values["member_i"], values["member_j"], study["family"]),
                     )
+                if entropy is not None:
+                    self._conn.execute(_INSERT_ENTROPY, [run_id, *entropy])
         except sqlite3.IntegrityError as error:
             raise ValueError(f"{self.path}: could not record run {values['run_key']!r}: {error}") from None
         return run_id
@@ -589,15 +605,10 @@ class ResultsStore:
 
     def record_advisor_entropy(self, run_id: int, row: Mapping[str, Any]) -> None:
         """Store (or replace) a run's advisor-entropy row: ADVISOR_ENTROPY_COLUMNS, all given."""
-        if set(row) != set(ADVISOR_ENTROPY_COLUMNS):
-            raise ValueError(f"an advisor_entropy row needs exactly {ADVISOR_ENTROPY_COLUMNS}; "
-                             f"missing {sorted(set(ADVISOR_ENTROPY_COLUMNS) - set(row))}, unknown {sorted(set(row) - set(ADVISOR_ENTROPY_COLUMNS))}")
-        values = [int(row["cells"])] + [float(row[c]) for c in ADVISOR_ENTROPY_COLUMNS[1:]]
-        columns = ", ".join(("run_id",) + ADVISOR_ENTROPY_COLUMNS)
+        values = _entropy_values(row)
         try:
             with self._write():
-                self._conn.execute(f"INSERT OR REPLACE INTO advisor_entropy ({columns}) "
-                                   f"VALUES ({', '.join('?' * (len(values) + 1))})", [int(run_id), *values])
+                self._conn.execute(_INSERT_ENTROPY, [int(run_id), *values])
         except sqlite3.IntegrityError as error:
             raise ValueError(f"{self.path}: could not record the advisor entropy of run {run_id}: {error}") from None
 

@@ -85,7 +85,9 @@ def unflatten(template: Any, prefix: str, arrays: Mapping[str, np.ndarray], sour
 def atomic_write(path: str | os.PathLike, mode: str = "xb", **open_args):
     """Open a temporary file beside ``path`` for writing, then ``os.replace`` it onto
     ``path``, so a reader never sees half a file and a crash leaves none at ``path``; on an
-    error the temporary file is removed. Mode "x" creates it with the usual permissions."""
+    error the temporary file is removed. The file and then its folder are fsynced, so the
+    new file is on disk before anything that refers to it is written. Mode "x" creates it
+    with the usual permissions."""
     from multiadvisor._paths import check_output_file
 
     path = pathlib.Path(path)
@@ -101,6 +103,21 @@ def atomic_write(path: str | os.PathLike, mode: str = "xb", **open_args):
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
+    _fsync_folder(path.parent)
+
+
+def _fsync_folder(folder: pathlib.Path) -> None:
+    """Make a rename in ``folder`` durable (POSIX; a no-op where folders cannot be opened)."""
+    try:
+        descriptor = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)
 
 
 def write_checkpoint(path: str | os.PathLike, config: BDPIConfig, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> pathlib.Path:

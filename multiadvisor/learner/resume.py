@@ -18,6 +18,10 @@ atomically (a temporary file in the same folder, fsynced, then ``os.replace``), 
   would not end as the uninterrupted run, so it is refused with its own message. The entry
   is compared only where both the checkpoint and the caller hold it: a checkpoint written
   without it is resumed anywhere (and saved with the caller's from then on).
+- ``history_json`` (where the caller keeps one, ``run_resumable``'s ``history``): the
+  processes that computed the carry so far, in order, each ``{"code_version": ...,
+  "seconds": ...}``; a checkpoint written without it stands for one earlier process whose
+  code and time are unknown (``None``).
 - one array per carry leaf, named ``carry/agent/critics/q_a/w1`` and so on; typed PRNG keys
   are stored as their key data.
 """
@@ -29,6 +33,7 @@ import json
 import os
 import pathlib
 import time
+import zipfile
 from typing import Any, Callable, Mapping
 
 import jax
@@ -40,6 +45,7 @@ from . import checkpoint
 FORMAT = "multiadvisor-carry"
 FORMAT_VERSION = 1
 _HEADER = ("format", "format_version", "fingerprint_json")
+_HISTORY = "history_json"  # optional: the processes that computed the carry
 DEFAULT_EVERY_S = 300.0
 #: the fingerprint entry that says what computed the carry (compared on its own, and only
 #: when the checkpoint has it)
@@ -67,14 +73,17 @@ def _canonical(fingerprint: Mapping[str, Any]) -> str:
     return json.dumps(dict(fingerprint), sort_keys=True, default=str)
 
 
-def save_carry(path: str | os.PathLike, carry: Any, fingerprint: Mapping[str, Any]) -> pathlib.Path:
-    """Write ``carry`` (a pytree of arrays, e.g. ``train.Carry``) with its ``fingerprint``, atomically."""
+def save_carry(path: str | os.PathLike, carry: Any, fingerprint: Mapping[str, Any],
+               history: list[dict] | None = None) -> pathlib.Path:
+    """Write ``carry`` (a pytree of arrays, e.g. ``train.Carry``) with its ``fingerprint``
+    (and the ``history`` of the processes that computed it, when given), atomically."""
     path = pathlib.Path(path)
     arrays = checkpoint.flatten(jax.device_get(_plain(carry)), "carry")
     entries = {
         "format": np.asarray(FORMAT),
         "format_version": np.asarray(FORMAT_VERSION, np.int64),
         "fingerprint_json": np.asarray(_canonical(fingerprint)),
+        **({} if history is None else {_HISTORY: np.asarray(json.dumps(list(history)))}),
         **arrays,
     }
     with checkpoint.atomic_write(path) as handle:
@@ -130,7 +139,7 @@ def load_carry(path: str | os.PathLike, template: Any, fingerprint: Mapping[str,
     if stored != given:
         raise ValueError(f"{path}: a training checkpoint of another run ({_differences(stored, given)}); "
                          "delete it to start afresh, or give the arguments it was made with")
-    body = {k: v for k, v in arrays.items() if k not in _HEADER}
+    body = {k: v for k, v in arrays.items() if k not in _HEADER and k != _HISTORY}
     keys = [_is_key(leaf) for leaf in jax.tree_util.tree_leaves(template)]
     plain = jax.eval_shape(_plain, template)
     expected = {name for name, _ in checkpoint.leaf_paths(plain, "carry")}
@@ -141,6 +150,26 @@ def load_carry(path: str | os.PathLike, template: Any, fingerprint: Mapping[str,
     leaves, tree = jax.tree_util.tree_flatten(loaded)
     leaves = [jax.random.wrap_key_data(x) if is_key else x for x, is_key in zip(leaves, keys)]
     return jax.tree_util.tree_unflatten(tree, leaves)
+
+
+def load_history(path: str | os.PathLike) -> list[dict]:
+    """The processes that computed the carry saved at ``path``, in order (``history_json``):
+    one ``{"code_version": None, "seconds": None}`` for a checkpoint written without it."""
+    path = pathlib.Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as arrays:
+            if _HISTORY not in arrays.files:
+                return [{"code_version": None, "seconds": None}]
+            text = arrays[_HISTORY]
+    except (OSError, ValueError, zipfile.BadZipFile) as error:
+        raise ValueError(f"{path}: cannot read the training checkpoint's history: {error}") from None
+    try:
+        history = json.loads(str(text))
+        if not isinstance(history, list) or not all(isinstance(h, dict) for h in history):
+            raise ValueError("not a list of objects")
+    except ValueError as error:
+        raise ValueError(f"{path}: the training checkpoint's history does not parse: {error}") from None
+    return history
 
 
 def run_resumable(
@@ -154,21 +183,33 @@ def run_resumable(
     on_save: Callable[[Any], None] | None = None,
     stop_after_chunks: int | None = None,
     clock: Callable[[], float] = time.monotonic,
+    history: list[dict] | None = None,
+    code_version: str | None = None,
 ) -> tuple[Any, bool]:
     """Runs chunks until ``finished(carry)``, from the checkpoint at ``path`` when there is
     one (else from ``init()``), saving the carry there at the first chunk boundary after
     every ``every_s`` seconds (0: after every chunk). ``path`` None: no checkpoints.
     ``stop_after_chunks``: return after that many chunks of this call, saving first (a
     programmatic interruption). Returns (carry, finished). The caller removes the
-    checkpoint once it has stored the run's results."""
+    checkpoint once it has stored the run's results.
+
+    ``history``: a list that this call fills with the processes that computed the carry (the
+    checkpoint's ``load_history``, then this one's ``{"code_version": code_version,
+    "seconds": ...}``, its time by ``clock``), kept in each checkpoint it saves: a run
+    resumed across processes adds up their times and names every code that computed it."""
     if every_s < 0:
         raise ValueError(f"the checkpoint interval must be >= 0 seconds, got {every_s}")
     path = None if path is None else pathlib.Path(path)
+    start = clock()
     if path is not None and path.exists():
         template = jax.eval_shape(init)
         carry = load_carry(path, template, fingerprint)
+        earlier = load_history(path) if history is not None else []
     else:
-        carry = init()
+        carry, earlier = init(), []
+    this = {"code_version": code_version, "seconds": 0.0}
+    if history is not None:
+        history[:] = [*earlier, this]
     last, chunks = clock(), 0
     while not finished(carry):
         carry = run_chunk(carry)
@@ -176,8 +217,9 @@ def run_resumable(
         if on_chunk is not None:
             on_chunk(carry)
         stopping = stop_after_chunks is not None and chunks >= stop_after_chunks
+        this["seconds"] = clock() - start
         if path is not None and (stopping or clock() - last >= every_s) and not finished(carry):
-            save_carry(path, carry, fingerprint)
+            save_carry(path, carry, fingerprint, history)
             last = clock()
             if on_save is not None:
                 on_save(carry)
