@@ -240,3 +240,40 @@ def test_progress_bar_ends_at_its_total_when_a_batch_fails(tmp_path, monkeypatch
     assert bar.closed and bar.n == bar.total == planned + planned // 2
     with sqlite3.connect(tmp_path / "bar.sqlite") as conn:
         assert {s for (s,) in conn.execute("SELECT status FROM runs")} == {"done"}
+
+
+def test_runs_advised_by_a_failed_advisor_are_recorded_failed_and_the_study_goes_on(tmp_path):
+    """A pool run that fails: every run it would advise is recorded as failed, naming it (its
+    advice would not be the study's), the other runs are computed; --retry-failed's discard
+    then computes the advisor and those runs."""
+    from multiadvisor.experiments.executors import BatchOutcome, LocalExecutor
+
+    class FailingAdvisor(LocalExecutor):
+        def run(self, jobs, on_progress=None):
+            for index, job in enumerate(jobs):
+                if any(s.run_key == "pool-001" for s in job.specs):
+                    yield index, BatchOutcome(None, None, "Traceback ...\nRuntimeError: lost", 0.0)
+                else:
+                    yield from ((index, o) for _, o in super().run([job], on_progress))
+
+    db = tmp_path / "r.sqlite"
+    with StudyRunner(db, "smoke", seed=5, progress=False, executor=FailingAdvisor()) as runner:
+        runner.run("fig3")
+        specs = runner.plan_figure("fig3", runner.plan_pool())
+        runs = {r["run_key"]: r for r in runner.store.runs(status=None)}
+    blocked = [s.run_key for s in specs if "pool-001" in s.advisors]
+    assert blocked and len(blocked) < len(specs)  # the smoke fig3 has curves with and without it
+    assert runs["pool-001"]["status"] == "failed"
+    for spec in specs:
+        run = runs[spec.run_key]
+        if spec.run_key in blocked:
+            assert run["status"] == "failed" and run["env_steps"] == 0
+            assert run["error"].startswith("not computed: its advisor run 'pool-001' of study 'pool' failed "
+                                           "(RuntimeError: lost)") and "--retry-failed" in run["error"]
+            assert runs["pool-001"]["id"] in run["advisor_ids_json"]
+        else:
+            assert run["status"] == "done"
+    with StudyRunner(db, "smoke", seed=5, progress=False) as runner:
+        assert runner.discard_failed("fig3") == len(blocked) + 1
+        runner.run("fig3")
+        assert {r["status"] for r in runner.store.runs(status=None)} == {"done"}

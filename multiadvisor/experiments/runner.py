@@ -433,6 +433,15 @@ class StudyRunner:
             bar = _progress_bar(self.progress, total=sum(s.episodes for s in missing),
                                 desc=f"{study} ({len(missing)} of {len(specs)} runs)")
         try:
+            blocked = self._advised_by_failed_runs(missing)
+            if blocked:  # recorded as failed, naming the advisor; the rest of the study goes on
+                advisor_ids = {name: self._run_ids(name) for name in {s.advisor_study for s in missing if s.advisors}}
+                for spec in (s for s in missing if s.run_key in blocked):
+                    self.store.record_run(study_id, {**self._run_row(spec, advisor_ids, 0.0), "status": "failed",
+                                                     "error": blocked[spec.run_key], "env_steps": 0},
+                                          _no_episodes(), provenance=self.provenance())
+                    bar.update(spec.episodes)
+                missing = [s for s in missing if s.run_key not in blocked]
             jobs = self._jobs(missing)
             # Both executors report a job's episodes after the previous outcome and before its
             # own, so what arrives between two outcomes belongs to the second.
@@ -515,9 +524,42 @@ class StudyRunner:
         return self._tables[(advisor_study, run_key)]
 
     def _run_ids(self, advisor_study: str) -> dict[str, int]:
-        """Run key -> run id of the advisor study's recorded runs."""
+        """Run key -> run id of the advisor study's recorded runs, done or failed."""
         study_id = self._advisor_study_id(advisor_study)
-        return {r["run_key"]: r["id"] for r in self.store.runs(study_id=study_id)}
+        return {r["run_key"]: r["id"] for r in self.store.runs(study_id=study_id, status=None)}
+
+    def _run_row(self, spec: RunSpec, advisor_ids: dict[str, dict[str, int]], wall: float) -> dict:
+        """The ``runs`` columns of a run (status, error and steps aside)."""
+        i, j = self.family.member_columns(spec.member)
+        return {
+            "run_key": spec.run_key, "kind": spec.kind, "curve": spec.curve,
+            "curve_json": {"role": spec.role, "n_advisors": len(spec.advisors), "rho": spec.rho,
+                           "correction": spec.correction, "member": spec.member},
+            "backend": self.backend, "config_json": self.config.to_json(), "seed": spec.seed,
+            "member_i": i, "member_j": j,
+            "advisor_ids_json": [advisor_ids[spec.advisor_study][key] for key in spec.advisors],
+            "rho": spec.rho, "correction": spec.correction, "episodes": spec.episodes,
+            "code_version": self.version, "wall_s": wall,
+        }
+
+    def _advised_by_failed_runs(self, specs: Sequence[RunSpec]) -> dict[str, str]:
+        """Run key -> why it cannot be computed, for each run that an advisor recorded as failed
+        would advise (its advice would not be the one the study defines)."""
+        failed: dict[str, dict[str, str]] = {}
+        for name in {s.advisor_study for s in specs if s.advisors}:
+            rows = self._own_studies({name})
+            runs = self.store.runs(study_id=int(rows[0]["id"]), status="failed") if rows else []
+            failed[name] = {r["run_key"]: r["error"] or "no error recorded" for r in runs}
+        blocked = {}
+        for spec in specs:
+            bad = [key for key in spec.advisors if key in failed.get(spec.advisor_study, {})]
+            if bad:
+                first = failed[spec.advisor_study][bad[0]].strip().splitlines()[-1]
+                blocked[spec.run_key] = (
+                    f"not computed: its advisor run {bad[0]!r} of study {spec.advisor_study!r} failed ({first})"
+                    + (f", and {len(bad) - 1} more of its advisors" if len(bad) > 1 else "")
+                    + "; --retry-failed computes the advisor again, then this run")
+        return blocked
 
     def _record(self, study: str, study_id: int, job, outcome) -> None:
         """Write a finished job's runs (done, or failed with the error), each in one transaction."""
@@ -540,17 +582,7 @@ class StudyRunner:
                                  f"study's ({'; '.join(different)}); nothing of it is recorded. Give every worker "
                                  "the same software and devices, or pass --allow-mixed")
         for k, spec in enumerate(job.specs):
-            i, j = self.family.member_columns(spec.member)
-            run = {
-                "run_key": spec.run_key, "kind": spec.kind, "curve": spec.curve,
-                "curve_json": {"role": spec.role, "n_advisors": len(spec.advisors), "rho": spec.rho,
-                               "correction": spec.correction, "member": spec.member},
-                "backend": self.backend, "config_json": self.config.to_json(), "seed": spec.seed,
-                "member_i": i, "member_j": j,
-                "advisor_ids_json": [advisor_ids[spec.advisor_study][key] for key in spec.advisors],
-                "rho": spec.rho, "correction": spec.correction, "episodes": spec.episodes,
-                "code_version": self.version, "wall_s": wall,
-            }
+            run = self._run_row(spec, advisor_ids, wall)
             if outcome.error is not None:
                 self.store.record_run(study_id, {**run, "status": "failed", "error": outcome.error, "env_steps": 0},
                                       _no_episodes(), provenance=provenance)

@@ -31,6 +31,7 @@ POOL_KEYS = ("size", "episodes")
 CURVE_KEYS = ("advisors", "rho", "correction", "runs")
 GROWING_KEYS = ("start", "total", "rho")
 DEFAULT_PARALLEL_AGENTS = 64
+POOL_STUDY = "pool"  # the study of the advisors' pool (StudyRunner.run_pool), not a file's name
 
 
 def deprecated(old: str, new: str, where: str, meaning: str = "") -> None:
@@ -146,6 +147,9 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
 
     _only(data, TOP_KEYS, source, "")
     name = _word(_required(data, "name", source, ""), source, "name")
+    if name == POOL_STUDY:
+        raise StudyFileError(source, "name", f"{POOL_STUDY!r} is the name of the advisors' pool that every figure "
+                             "study shares; choose another")
     family_name = data.get("family", "five_rooms")
     if not isinstance(family_name, str):
         raise StudyFileError(source, "family", f"must be a family name, got {family_name!r}")
@@ -161,8 +165,9 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
             raise StudyFileError(source, f"config.{key}", f"is not a BDPIConfig field (known: {', '.join(sorted(known))})")
     try:
         BDPIConfig(backend=backend, **config_fields)
-    except (ValueError, TypeError) as error:
-        field = "backend" if "backend" in str(error) else "config"
+    except (ValueError, TypeError) as error:  # BDPIConfig's messages begin with the field's name
+        named = [k for k in config_fields if str(error).startswith(f"{k} ")]
+        field = "backend" if str(error).startswith("backend") else f"config.{named[0]}" if named else "config"
         raise StudyFileError(source, field, str(error)) from None
     seed = _integer(data.get("seed", 0), source, "seed", low=0)
     episodes = _integer(_required(data, "episodes", source, ""), source, "episodes", low=1)
@@ -202,6 +207,9 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
         rhos = tuple(_rho(r, source, "growing.rho") for r in _as_list(_required(table, "rho", source, "growing.")))
         if not rhos:
             raise StudyFileError(source, "growing.rho", "needs at least one value")
+        repeated = sorted({r for r in rhos if rhos.count(r) > 1})
+        if repeated:  # one chain per rho: a repeat would plan the same runs twice
+            raise StudyFileError(source, "growing.rho", f"repeats {', '.join(map(repr, repeated))}: each rho once")
         growing = (start, total, rhos)
     profile = Profile(profile_name, pool_size=pool_size, pool_episodes=pool_episodes, episodes=episodes,
                       runs_per_curve=None, growing_start=growing[0], growing_total=growing[1],

@@ -5,11 +5,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import numbers
 from typing import Literal
 
 BACKENDS = ("tabular", "neural")
 INITS = ("glorot", "torch")
 TRUNCATIONS = ("bootstrap", "terminal")
+_REAL_FIELDS = ("critic_lr", "actor_lr", "discount", "adam_lr", "actor_adam_scale", "adam_eps", "correction_eps",
+                "tabular_init_scale")
 #: fields written by ``to_json`` only when they differ from their default, so that stores and
 #: checkpoints written before the field existed keep their definitions
 _OMITTED_AT_DEFAULT = ("init", "truncation", "actor_adam_scale")
@@ -74,6 +77,10 @@ class BDPIConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        for name in _REAL_FIELDS:  # a string or a bool is no rate (True would pass as 1.0)
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(f"{name} must be a number, got {value!r}")
         if self.batch_size > self.buffer_size:
             raise ValueError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
         for name in ("critic_lr", "actor_lr", "discount"):
