@@ -117,6 +117,7 @@ def test_bad_curves_are_refused_naming_the_field_and_the_file(tmp_path, extra, f
      "config.critic_lr"),
     ('name = "pool"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "name"),
     ('name = "s"\nepisodes = 3\n[growing]\nstart = 2\ntotal = 4\nrho = [0.5, 0.9, 0.50]\n', "growing.rho"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[growing]\nstart = 2\ntotal = 4\nrho = 0.9\n', "pool"),
     ('name = "s"\nepisodes = 0\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "episodes"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 676\n[[curve]]\nadvisors = 0\nruns = 1\n', "pool.size"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\ncolour = 2\n[[curve]]\nadvisors = 0\nruns = 1\n', "pool.colour"),
@@ -184,6 +185,13 @@ def test_a_bad_file_runs_nothing_and_creates_no_store(tmp_path, capsys):
     assert main(["study", "--file", str(path), "--db", str(db), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
     assert "rho" in capsys.readouterr().err
     assert not db.exists() and not (tmp_path / "out").exists()
+    # options that a study file sets itself are refused beside it, even at their defaults
+    good = _write(tmp_path, TINY.replace("seed = 2", 'seed = 2\nfamily = "offices"'), "offices.toml")
+    for option, problem in ((["--profile", "quick"], "--profile applies to built-in studies"),
+                            (["--family", "five_rooms"], "--family five_rooms disagrees with the study file")):
+        assert main(["study", "--file", str(good), "--db", str(db), "--no-progress", *option]) == 2
+        assert problem in capsys.readouterr().err
+    assert not db.exists()
 
 
 def test_a_file_study_runs_every_expanded_curve(tmp_path):

@@ -18,9 +18,10 @@ class Args:
     file: pathlib.Path | None = None
     """A study file (TOML, docs/study-files.md) to run instead of a built-in study; it sets
     its own scale, family, backend and seed (--seed overrides the file's)."""
-    profile: str = "quick"
-    """Scale of a built-in study: smoke (tests), quick (the README's main job), paper (the
-    paper's run counts) or neural (neural advisors on 2 cores, docs/results/neural/)."""
+    profile: str | None = None
+    """Scale of a built-in study: smoke (tests), quick (the README's main job; the default),
+    paper (the paper's run counts) or neural (neural advisors on 2 cores, docs/results/neural/).
+    A study file sets its own."""
     db: pathlib.Path = pathlib.Path("out/results.sqlite")
     """The SQLite results store (created if missing; a study already in it resumes)."""
     out: pathlib.Path = pathlib.Path("out/study")
@@ -37,9 +38,9 @@ class Args:
     """Write report.md and the figures when the study is done (--no-report to skip)."""
     pool_size: int | None = None
     """Advisors in the pool (default: the profile's: 100 for paper, 30 for quick, 6 for smoke)."""
-    family: str = "five_rooms"
-    """Task family: five_rooms (the paper's), offices, frozen_lake, or your own as
-    package.module:ClassName (a multiadvisor.families.TaskFamily subclass)."""
+    family: str | None = None
+    """Task family: five_rooms (the paper's; the default), offices, frozen_lake, or your own as
+    package.module:ClassName (a multiadvisor.families.TaskFamily subclass). A study file sets its own."""
     executor: str = "local"
     """Where batches run: local (in this process) or ray (pip install multiadvisor[ray])."""
     ray_address: str | None = None
@@ -128,20 +129,24 @@ def study_setup(args: Args) -> dict:
     if args.file is None:
         from multiadvisor.experiments.definitions import PROFILE_BACKENDS
 
-        profile = resolve_profile(args.profile, args.pool_size, args.family)
-        check_study(args.name, profile, args.family)
+        family = args.family or "five_rooms"
+        profile = resolve_profile(args.profile or "quick", args.pool_size, family)
+        check_study(args.name, profile, family)
         made_for = PROFILE_BACKENDS.get(profile.name)
         backend = args.backend or made_for or "tabular"
         if made_for is not None and backend != made_for:
             raise ValueError(f"the {profile.name} profile is made for the {made_for} backend, not {backend}")
         BDPIConfig(backend=backend)
         return {"name": args.name, "profile": profile, "seed": 0 if args.seed is None else args.seed,
-                "backend": backend, "family": args.family, "studies": None}
+                "backend": backend, "family": family, "studies": None}
     if args.pool_size is not None:
         raise ValueError("--pool-size applies to built-in studies; a study file sets [pool] size")
+    if args.profile is not None:
+        raise ValueError("--profile applies to built-in studies; a study file sets its scale itself "
+                         "(and `profile`, the key its pool is stored under)")
     study = load_study_file(args.file)
-    for option, given, default in (("--family", args.family, "five_rooms"), ("--backend", args.backend, None)):
-        if given != default and given != getattr(study, option[2:]):
+    for option, given in (("--family", args.family), ("--backend", args.backend)):
+        if given is not None and given != getattr(study, option[2:]):
             raise ValueError(f"{option} {given} disagrees with the study file {args.file}, which sets "
                              f"{option[2:]} = {getattr(study, option[2:])!r}: set it in the file")
     check_study(study.name, study.profile, study.family, study.studies)

@@ -199,6 +199,8 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
                 raise StudyFileError(source, "curve.advisors", f"'best' needs a distance between members, and the "
                                      f"{family.name} family defines none") from None
     else:
+        if "pool" in data:
+            raise StudyFileError(source, "pool", "applies to [[curve]] studies: a [growing] study trains its own chain")
         table = _table(data, "growing", source, required=True)
         _only(table, GROWING_KEYS, source, "growing.")
         start = _integer(_required(table, "start", source, "growing."), source, "growing.start", low=1)
