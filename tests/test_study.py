@@ -277,3 +277,19 @@ def test_runs_advised_by_a_failed_advisor_are_recorded_failed_and_the_study_goes
         assert runner.discard_failed("fig3") == len(blocked) + 1
         runner.run("fig3")
         assert {r["status"] for r in runner.store.runs(status=None)} == {"done"}
+
+
+def test_an_agents_folder_of_another_store_or_study_is_refused(tmp_path):
+    """Agents folders carry an owner file: a second store whose folder name coincides
+    (results.sqlite and results.db share results-agents/) is refused before it writes."""
+    with StudyRunner(tmp_path / "results.sqlite", "smoke", seed=6, progress=False) as runner:
+        runner.run_pool(size=1, episodes=1)
+        folder = runner.agents_dir("pool")
+    owner = (folder / ".owner.json").read_text()
+    checkpoints = sorted(p.name for p in folder.glob("*.npz"))
+    assert checkpoints == ["pool-000.npz"] and '"store": "results.sqlite"' in owner
+    with StudyRunner(tmp_path / "results.db", "smoke", seed=6, progress=False) as runner:
+        assert runner.agents_dir("pool") == folder
+        with pytest.raises(ValueError, match="holds the agents of .*results.sqlite.*would be overwritten"):
+            runner.run_pool(size=1, episodes=1)
+    assert sorted(p.name for p in folder.glob("*.npz")) == checkpoints and (folder / ".owner.json").read_text() == owner

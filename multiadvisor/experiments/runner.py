@@ -36,6 +36,7 @@ from .entropy import ADVISOR_KINDS, measure
 from .store import ResultsStore
 
 DEFAULT_FAMILY = "five_rooms"
+OWNER_FILE = ".owner.json"  # in each agents folder: whose agents it holds
 
 
 def seed_for(*parts: object) -> int:
@@ -286,6 +287,31 @@ class StudyRunner:
         return self.db.parent / f"{self.db.stem}-agents" / (
             f"{prefix}{study}-{self.profile.name}-{self.backend}-seed{self.seed}")
 
+    def _claim(self, folder: pathlib.Path, study: str) -> pathlib.Path:
+        """The agents folder of a study, created with an owner file (store, study, profile,
+        family, backend, seed); a folder that another store or study owns is refused, since its
+        agents would be overwritten (names joined by '-' can coincide: 'a-b' + 'c', 'a' + 'b-c')."""
+        import json
+
+        owner = {"store": self.db.name, "study": study, "profile": self.profile.name, "family": self.family.name,
+                 "backend": self.backend, "seed": self.seed}
+        marker = folder / OWNER_FILE
+        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            found = json.loads(marker.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            from multiadvisor.learner.checkpoint import atomic_write
+
+            with atomic_write(marker, "x", encoding="utf-8") as handle:
+                json.dump(owner, handle, sort_keys=True)
+            return folder
+        except (OSError, ValueError) as error:
+            raise ValueError(f"{marker}: unreadable owner file of an agents folder ({error})") from None
+        if found != owner:
+            raise ValueError(f"{folder} holds the agents of {found}, not of {owner}: their checkpoints would be "
+                             "overwritten; use another --db (its folder) or another study name or profile")
+        return folder
+
     def plan_pool(self) -> list[RunSpec]:
         return plan_pool(self.profile, self.seed, family=self.family)
 
@@ -428,6 +454,7 @@ class StudyRunner:
             self._run_missing(study, study_id, specs, missing, bar)
 
     def _run_missing(self, study: str, study_id: int, specs, missing, bar) -> None:
+        self._claim(self.agents_dir(study), study)  # before anything is computed
         own_bar = bar is None
         if own_bar:
             bar = _progress_bar(self.progress, total=sum(s.episodes for s in missing),
@@ -570,8 +597,7 @@ class StudyRunner:
         learner = learner_for(self.family, self.config)
         wall = outcome.wall_s / len(job.specs)
         advisor_ids = {name: self._run_ids(name) for name in {s.advisor_study for s in job.specs if s.advisors}}
-        out_dir = self.agents_dir(study)
-        out_dir.mkdir(parents=True, exist_ok=True)
+        out_dir = self._claim(self.agents_dir(study), study)
         from .provenance import differences, for_runs
 
         provenance = for_runs(outcome.provenance, self._fixed_shape()) if outcome.provenance else self.provenance()
