@@ -269,7 +269,7 @@ def test_runs_advised_by_a_failed_advisor_are_recorded_failed_and_the_study_goes
         if spec.run_key in blocked:
             assert run["status"] == "failed" and run["env_steps"] == 0
             assert run["error"].startswith("not computed: its advisor run 'pool-001' of study 'pool' failed "
-                                           "(RuntimeError: lost)") and "--retry-failed" in run["error"]
+                                           "(RuntimeError: lost)") and "--retry-failed on this run's study" in run["error"]
             assert runs["pool-001"]["id"] in run["advisor_ids_json"]
         else:
             assert run["status"] == "done"
@@ -293,3 +293,13 @@ def test_an_agents_folder_of_another_store_or_study_is_refused(tmp_path):
         with pytest.raises(ValueError, match="holds the agents of .*results.sqlite.*would be overwritten"):
             runner.run_pool(size=1, episodes=1)
     assert sorted(p.name for p in folder.glob("*.npz")) == checkpoints and (folder / ".owner.json").read_text() == owner
+    # a folder written before owner files: claimed by the store whose checkpoints it holds only
+    (folder / ".owner.json").unlink()
+    with StudyRunner(tmp_path / "results.db", "smoke", seed=6, progress=False) as runner:
+        with pytest.raises(ValueError, match="holds checkpoints of another store or study"):
+            runner.run_pool(size=1, episodes=1)
+    assert not (folder / ".owner.json").exists()
+    with StudyRunner(tmp_path / "results.sqlite", "smoke", seed=6, progress=False) as runner:
+        assert runner._claim(folder, "pool") == folder  # its own checkpoints: claimed again
+    assert (folder / ".owner.json").read_text() == owner
+    assert [p.name for p in folder.iterdir() if p.name.endswith(".tmp")] == []

@@ -19,9 +19,9 @@ class Args:
     """A study file (TOML, docs/study-files.md) to run instead of a built-in study; it sets
     its own scale, family, backend and seed (--seed overrides the file's)."""
     profile: str | None = None
-    """Scale of a built-in study: smoke (tests), quick (the README's main job; the default),
-    paper (the paper's run counts) or neural (neural advisors on 2 cores, docs/results/neural/).
-    A study file sets its own."""
+    """Scale of a built-in study: smoke (tests), quick (the README's main job; taken when none
+    is given), paper (the paper's run counts) or neural (neural advisors on 2 cores,
+    docs/results/neural/). Refused with --file: a study file sets its own."""
     db: pathlib.Path = pathlib.Path("out/results.sqlite")
     """The SQLite results store (created if missing; a study already in it resumes)."""
     out: pathlib.Path = pathlib.Path("out/study")
@@ -39,8 +39,9 @@ class Args:
     pool_size: int | None = None
     """Advisors in the pool (default: the profile's: 100 for paper, 30 for quick, 6 for smoke)."""
     family: str | None = None
-    """Task family: five_rooms (the paper's; the default), offices, frozen_lake, or your own as
-    package.module:ClassName (a multiadvisor.families.TaskFamily subclass). A study file sets its own."""
+    """Task family: five_rooms (the paper's; taken when none is given), offices, frozen_lake, or
+    your own as package.module:ClassName (a multiadvisor.families.TaskFamily subclass). With
+    --file it must be the file's."""
     executor: str = "local"
     """Where batches run: local (in this process) or ray (pip install multiadvisor[ray])."""
     ray_address: str | None = None

@@ -290,21 +290,33 @@ class StudyRunner:
     def _claim(self, folder: pathlib.Path, study: str) -> pathlib.Path:
         """The agents folder of a study, created with an owner file (store, study, profile,
         family, backend, seed); a folder that another store or study owns is refused, since its
-        agents would be overwritten (names joined by '-' can coincide: 'a-b' + 'c', 'a' + 'b-c')."""
+        agents would be overwritten (names joined by '-' can coincide: 'a-b' + 'c', 'a' + 'b-c').
+        A folder without an owner file (written before there was one) is claimed unless it holds
+        checkpoints and none of them is this store's."""
         import json
+        import os
 
         owner = {"store": self.db.name, "study": study, "profile": self.profile.name, "family": self.family.name,
                  "backend": self.backend, "seed": self.seed}
         marker = folder / OWNER_FILE
         folder.mkdir(parents=True, exist_ok=True)
+        if not marker.exists():
+            held = {p.name for p in folder.glob("*.npz")}
+            ours = {pathlib.Path(a["path"]).name for a in self.store.agents()
+                    if (self.db.parent / a["path"]).resolve().parent == folder.resolve()}
+            if held and not held & ours:
+                raise ValueError(f"{folder} holds checkpoints of another store or study ({len(held)}, none of "
+                                 f"them {self.db.name}'s): use another --db (its folder) or study name or profile")
+            temporary = folder / f".{OWNER_FILE}.{os.getpid()}.tmp"
+            temporary.write_text(json.dumps(owner, sort_keys=True), encoding="utf-8")
+            try:
+                os.link(temporary, marker)  # atomic and exclusive: of two processes, one owns the folder
+            except FileExistsError:
+                pass
+            finally:
+                temporary.unlink(missing_ok=True)
         try:
             found = json.loads(marker.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            from multiadvisor.learner.checkpoint import atomic_write
-
-            with atomic_write(marker, "x", encoding="utf-8") as handle:
-                json.dump(owner, handle, sort_keys=True)
-            return folder
         except (OSError, ValueError) as error:
             raise ValueError(f"{marker}: unreadable owner file of an agents folder ({error})") from None
         if found != owner:
@@ -581,11 +593,11 @@ class StudyRunner:
         for spec in specs:
             bad = [key for key in spec.advisors if key in failed.get(spec.advisor_study, {})]
             if bad:
-                first = failed[spec.advisor_study][bad[0]].strip().splitlines()[-1]
+                first = (failed[spec.advisor_study][bad[0]].strip().splitlines() or ["no error recorded"])[-1]
                 blocked[spec.run_key] = (
                     f"not computed: its advisor run {bad[0]!r} of study {spec.advisor_study!r} failed ({first})"
                     + (f", and {len(bad) - 1} more of its advisors" if len(bad) > 1 else "")
-                    + "; --retry-failed computes the advisor again, then this run")
+                    + "; --retry-failed on this run's study computes the advisor, if it is still failed, then this run")
         return blocked
 
     def _record(self, study: str, study_id: int, job, outcome) -> None:

@@ -200,7 +200,6 @@ def run_resumable(
     if every_s < 0:
         raise ValueError(f"the checkpoint interval must be >= 0 seconds, got {every_s}")
     path = None if path is None else pathlib.Path(path)
-    start = clock()
     if path is not None and path.exists():
         template = jax.eval_shape(init)
         carry = load_carry(path, template, fingerprint)
@@ -210,15 +209,17 @@ def run_resumable(
     this = {"code_version": code_version, "seconds": 0.0}
     if history is not None:
         history[:] = [*earlier, this]
-    last, chunks = clock(), 0
+    start = last = clock()
+    chunks = 0
     while not finished(carry):
         carry = run_chunk(carry)
         chunks += 1
         if on_chunk is not None:
             on_chunk(carry)
         stopping = stop_after_chunks is not None and chunks >= stop_after_chunks
-        this["seconds"] = clock() - start
-        if path is not None and (stopping or clock() - last >= every_s) and not finished(carry):
+        now = clock()
+        this["seconds"] = now - start
+        if path is not None and (stopping or now - last >= every_s) and not finished(carry):
             save_carry(path, carry, fingerprint, history)
             last = clock()
             if on_save is not None:
