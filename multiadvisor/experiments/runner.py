@@ -313,6 +313,12 @@ class StudyRunner:
                 os.link(temporary, marker)  # atomic and exclusive: of two processes, one owns the folder
             except FileExistsError:
                 pass
+            except OSError:  # a file system without hard links: exclusive, if not atomic
+                try:
+                    with open(marker, "x", encoding="utf-8") as handle:
+                        handle.write(json.dumps(owner, sort_keys=True))
+                except FileExistsError:
+                    pass
             finally:
                 temporary.unlink(missing_ok=True)
         try:
