@@ -298,6 +298,7 @@ class StudyRunner:
 
         owner = {"store": self.db.name, "study": study, "profile": self.profile.name, "family": self.family.name,
                  "backend": self.backend, "seed": self.seed}
+        text = json.dumps(owner, sort_keys=True)
         marker = folder / OWNER_FILE
         folder.mkdir(parents=True, exist_ok=True)
         if not marker.exists():
@@ -308,7 +309,7 @@ class StudyRunner:
                 raise ValueError(f"{folder} holds checkpoints of another store or study ({len(held)}, none of "
                                  f"them {self.db.name}'s): use another --db (its folder) or study name or profile")
             temporary = folder / f".{OWNER_FILE}.{os.getpid()}.tmp"
-            temporary.write_text(json.dumps(owner, sort_keys=True), encoding="utf-8")
+            temporary.write_text(text, encoding="utf-8")
             try:
                 os.link(temporary, marker)  # atomic and exclusive: of two processes, one owns the folder
             except FileExistsError:
@@ -316,7 +317,7 @@ class StudyRunner:
             except OSError:  # a file system without hard links: exclusive, if not atomic
                 try:
                     with open(marker, "x", encoding="utf-8") as handle:
-                        handle.write(json.dumps(owner, sort_keys=True))
+                        handle.write(text)
                 except FileExistsError:
                     pass
             finally:
@@ -480,7 +481,7 @@ class StudyRunner:
         try:
             blocked = self._advised_by_failed_runs(missing)
             if blocked:  # recorded as failed, naming the advisor; the rest of the study goes on
-                advisor_ids = {name: self._run_ids(name) for name in {s.advisor_study for s in missing if s.advisors}}
+                advisor_ids = self._advisor_ids(missing)
                 for spec in (s for s in missing if s.run_key in blocked):
                     self.store.record_run(study_id, {**self._run_row(spec, advisor_ids, 0.0), "status": "failed",
                                                      "error": blocked[spec.run_key], "env_steps": 0},
@@ -573,6 +574,10 @@ class StudyRunner:
         study_id = self._advisor_study_id(advisor_study)
         return {r["run_key"]: r["id"] for r in self.store.runs(study_id=study_id, status=None)}
 
+    def _advisor_ids(self, specs: Sequence[RunSpec]) -> dict[str, dict[str, int]]:
+        """Advisor study -> (run key -> run id), for the studies that advise ``specs``."""
+        return {name: self._run_ids(name) for name in {s.advisor_study for s in specs if s.advisors}}
+
     def _run_row(self, spec: RunSpec, advisor_ids: dict[str, dict[str, int]], wall: float) -> dict:
         """The ``runs`` columns of a run (status, error and steps aside)."""
         i, j = self.family.member_columns(spec.member)
@@ -614,8 +619,8 @@ class StudyRunner:
 
         learner = learner_for(self.family, self.config)
         wall = outcome.wall_s / len(job.specs)
-        advisor_ids = {name: self._run_ids(name) for name in {s.advisor_study for s in job.specs if s.advisors}}
-        out_dir = self._claim(self.agents_dir(study), study)
+        advisor_ids = self._advisor_ids(job.specs)
+        out_dir = self.agents_dir(study)  # claimed by _run_missing before the jobs ran
         from .provenance import differences, for_runs
 
         provenance = for_runs(outcome.provenance, self._fixed_shape()) if outcome.provenance else self.provenance()
