@@ -3,7 +3,7 @@
     .venv/bin/python scripts/horizon_plot.py --db docs/results/neural-horizon/neural-horizon.sqlite \
         --csv "seed 0, Intel Xeon=docs/results/neural-horizon/doors-12-12-seed0.intel.partial.csv" --out curves.png
 
-Draws each recorded run of the store's ``neural-horizon`` studies (labelled by run key, and
+Draws each recorded run of the stores' ``neural-horizon`` studies (labelled by run key, and
 the profile where it is not ``paper``) and each ``LABEL=PATH`` CSV of the partial format the
 command writes (episode, return, ...), one line per run: the episodes' returns faintly, the
 running median of ``--window`` episodes over them. -500 is a random walk's return (the
@@ -44,10 +44,10 @@ def _csv_curve(spec: str) -> tuple[str, dict[str, np.ndarray]]:
     return label, {k: np.asarray([float(r[k]) for r in rows]) for k in ("return", "length", "env_steps")}
 
 
-def load_curves(db: pathlib.Path | None, specs: list[str]) -> list[tuple[str, dict[str, np.ndarray]]]:
-    """(label, episode log: return, length and env_steps arrays) of each recorded run of
-    ``db``'s horizon studies, then of each ``LABEL=PATH`` partial CSV."""
-    curves = (_store_curves(db) if db else []) + [_csv_curve(spec) for spec in specs]
+def load_curves(dbs: list[pathlib.Path], specs: list[str]) -> list[tuple[str, dict[str, np.ndarray]]]:
+    """(label, episode log: return, length and env_steps arrays) of each recorded run of the
+    horizon studies of each store in ``dbs``, then of each ``LABEL=PATH`` partial CSV."""
+    curves = [curve for db in dbs for curve in _store_curves(db)] + [_csv_curve(spec) for spec in specs]
     if not curves:
         raise SystemExit("nothing to read: give --db with recorded runs, or --csv")
     return curves
@@ -60,7 +60,8 @@ def running_median(values: np.ndarray, window: int) -> np.ndarray:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--db", type=pathlib.Path, help="a results store of multiadvisor horizon")
+    parser.add_argument("--db", type=pathlib.Path, action="append", default=[],
+                        help="a results store of multiadvisor horizon (repeatable)")
     parser.add_argument("--csv", action="append", default=[], help="LABEL=PATH of a partial curve (repeatable)")
     parser.add_argument("--window", type=int, default=10, help="episodes of the running median")
     parser.add_argument("--out", type=pathlib.Path, required=True, help="the PNG to write")

@@ -66,7 +66,8 @@ def describe(label: str, log: dict[str, np.ndarray], size: int) -> str:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--db", type=pathlib.Path, help="a results store of multiadvisor horizon")
+    parser.add_argument("--db", type=pathlib.Path, action="append", default=[],
+                        help="a results store of multiadvisor horizon (repeatable)")
     parser.add_argument("--csv", action="append", default=[], help="LABEL=PATH of a partial curve (repeatable)")
     parser.add_argument("--block", type=int, default=10, help="episodes a row")
     args = parser.parse_args(argv)

@@ -262,6 +262,8 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     capsys.readouterr()
     plot.main(["--db", str(cut), "--csv", f"episode 1={kept}", "--out", str(tmp_path / "curves.png")])
     assert capsys.readouterr().out.strip().endswith("curves.png: 2 curves")
+    plot.main(["--db", str(cut), "--db", str(tmp_path / "whole.sqlite"), "--out", str(tmp_path / "curves.png")])
+    assert capsys.readouterr().out.strip().endswith("curves.png: 2 curves")  # a run of each store
     assert (tmp_path / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # scripts/horizon_table.py: the README's tables, rows without the goal merged
     monkeypatch.syspath_prepend(str(pathlib.Path(__file__).parents[1] / "scripts"))
