@@ -295,3 +295,57 @@ def test_command_refuses_missing_and_foreign_databases(tmp_path):
     with pytest.raises(ValueError, match="not a multiadvisor results store"):
         run(Args(db=foreign, out=tmp_path / "out"))
     assert not (tmp_path / "out").exists()
+
+
+def test_a_bound_within_its_resampling_error_of_0_decides_nothing():
+    """A lower bound just above 0 under one resampling seed is 'not shown': another seed could
+    put it below; clear of 0 by its resampling error, the comparison holds."""
+    from multiadvisor.experiments.claims import HOLDS, NOT_SHOWN, comparison_outcome, within_resampling_error
+    from multiadvisor.experiments.comparisons import compare
+
+    boot = {"n_boot": 2000, "ci": 0.95, "seed": 0}
+    d = np.random.default_rng(5).normal(0.0, 1.0, size=10)
+    zeros, rows = np.zeros(10), list(range(10))
+    low = compare(d, zeros, rows, rows, boot)["diff"]["low"]
+    marginal = compare(d - low + 1e-3, zeros, rows, rows, boot)["diff"]  # the same resamples, shifted
+    assert marginal["low"] == pytest.approx(1e-3) and marginal["low_limit"] < 0.0
+    assert comparison_outcome(marginal) == NOT_SHOWN and within_resampling_error(marginal)
+    other_seeds = [compare(d - low + 1e-3, zeros, rows, rows, {**boot, "seed": s})["diff"]["low"] for s in range(1, 9)]
+    assert min(other_seeds) < 0.0 < max(other_seeds)  # the sign of that bound is the seed's
+    clear = compare(d - low + 1e-3 - marginal["low_limit"] + 1e-3, zeros, rows, rows, boot)["diff"]
+    assert clear["low_limit"] > 0.0 and comparison_outcome(clear) == HOLDS and not within_resampling_error(clear)
+
+
+def test_a_growing_pool_is_drawn_one_chain_at_a_time(tmp_path):
+    """Each rho's chain (and the agents from scratch) is its own series by k: averaging the
+    chains' agents of one k would mix two conditions."""
+    db = tmp_path / "g.db"
+    with ResultsStore(db) as store:
+        sid = store.ensure_study("growing", "smoke", "five_rooms", 0, {"episodes": N_EPISODES})
+        chains = {"growing pool: from scratch": (None, [0, 0]), "growing pool, rho=1.0": (1.0, [2, 3]),
+                  "growing pool, rho=0.8": (0.8, [2, 3])}
+        for c, (label, (rho, ks)) in enumerate(chains.items()):
+            for r, k in enumerate(ks):
+                level = -400.0 if rho == 1.0 else -100.0
+                run = {"run_key": f"g{c}-{r:03d}", "kind": "growing", "curve": label, "backend": "tabular",
+                       "config_json": {}, "seed": r, "member_i": r, "member_j": r, "advisor_ids_json": list(range(k)),
+                       "rho": rho, "correction": True, "episodes": N_EPISODES, "code_version": "v-test", "wall_s": 1.0}
+                store.record_run(sid, run, {"return": np.full(N_EPISODES, level + 10.0 * r),
+                                            "length": np.full(N_EPISODES, 100), "env_steps": np.arange(1, N_EPISODES + 1) * 100,
+                                            "bumps": np.zeros(N_EPISODES, int), "fallbacks": np.zeros(N_EPISODES, int),
+                                            "correction_fallbacks": np.zeros(N_EPISODES, int)})
+    out = tmp_path / "out"
+    (out / "growing_advice_map_many.png").parent.mkdir(parents=True)
+    for stray in ("growing_advice_map_many.png", "offices-pool_advice_map_few.png"):
+        (out / stray).write_bytes((tmp_path / "g.db").read_bytes()[:2000])  # any bytes: only embedded
+    md = write_report(db, out, n_boot=200).read_text()
+    (study,) = json.loads((out / "report.json").read_text())["studies"]
+    series = study["growing"]["curves"]
+    assert series["growing pool, rho=1.0"]["k"] == [2, 3] and series["growing pool, rho=1.0"]["auc"] == [-400.0, -390.0]
+    assert series["growing pool, rho=0.8"]["auc"] == [-100.0, -90.0]
+    assert series["growing pool: from scratch"] == {"k": [0], "auc": [-95.0], "low": pytest.approx([-100.0]),
+                                                    "high": pytest.approx([-90.0]), "runs": [2]}
+    assert "- growing pool, rho=1.0: -400.0 at k = 2, -390.0 at k = 3 (2 runs)" in md
+    assert (out / "growing_by_k.png").stat().st_size > 1000
+    # advice maps are embedded for this store's studies only, not for whatever else the folder holds
+    assert "](growing_advice_map_many.png)" in md and "offices-pool_advice_map_few" not in md

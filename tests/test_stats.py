@@ -142,3 +142,16 @@ def test_performance_profile_is_the_share_of_runs_above_each_threshold():
     np.testing.assert_allclose(stats.performance_profile(scores, [0.0, 0.5, 0.6, 1.0]), [1.0, 0.25, 0.25, 0.0])
     resamples = np.array([[0.1, 0.1, 0.9, 0.9], [0.5, 0.5, 0.5, 0.5]])
     np.testing.assert_allclose(stats.performance_profile(resamples, [0.0, 0.5]), [[1.0, 0.5], [1.0, 0.0]])
+
+
+def test_bound_limits_are_the_order_statistics_of_the_bounds_resampling_error():
+    # 20 000 resamples 0, 1, ..., 19 999: the 2.5% bound sits near 500; its error range is
+    # ranks 500 -/+ 3 sqrt(20 000 x 0.025 x 0.975) = 500 -/+ 66.2, so values 433 and, from the
+    # top, 19 999 - 433
+    values = np.random.default_rng(0).permutation(20_000).astype(float)
+    assert stats.bound_limits(values, 0.95) == (433.0, 19_566.0)
+    assert stats.bound_limits(values, 0.95, z=0.0) == (500.0, 19_499.0)
+    # few resamples: the range runs to the extremes rather than past them
+    assert stats.bound_limits([3.0, 1.0, 2.0], 0.95) == (1.0, 3.0)
+    with pytest.raises(ValueError, match="no resampled values"):
+        stats.bound_limits([], 0.95)

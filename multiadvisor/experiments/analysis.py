@@ -27,6 +27,7 @@ from multiadvisor.experiments.claims import (
     claim_verdict,
     comparison_outcome,
     curve_label,
+    within_resampling_error,
 )
 from multiadvisor.experiments.comparisons import MIN_RUNS, compare, interval as _interval, iqm_interval as _iqm_interval
 from multiadvisor.experiments.comparisons import pair_runs, too_few_runs
@@ -65,7 +66,7 @@ def analyse(
     studies: Iterable[str | int] | None = None,
     optimal_return: Callable[[tuple[int, int]], float] | str | None = "family",
     worst_return: float | None = None,
-    n_boot: int = 2000,
+    n_boot: int = stats.N_BOOT,
     ci: float = 0.95,
     seed: int = 0,
     smoothing: int | None = None,
@@ -94,6 +95,7 @@ def analyse(
         "bootstrap": {
             **boot,
             "method": "percentile bootstrap over runs",
+            "resampling_z": stats.RESAMPLING_Z,
             "pairing": "a comparison of two curves resamples the pairs (run r of both: the same "
                        "target and seed) with the same indices; curves whose runs are not such "
                        "pairs are resampled independently",
@@ -208,11 +210,12 @@ def _check_claim(claim: Claim, loaded: list[_Study], boot: dict) -> dict:
                          iqm_A=_iqm_interval(values_a, boot), iqm_B=_iqm_interval(values_b, boot),
                          **compare(values_a, values_b, rows_a, rows_b, boot),
                          unpaired_because=why_unpaired)
-            low, high = entry["diff"]["low"], entry["diff"]["high"]
             if too_few_runs(entry, values_a.size, values_b.size):
                 entry.update(outcome=NOT_SHOWN, note=f"fewer than {MIN_RUNS} runs in a curve")
             else:
-                entry["outcome"] = comparison_outcome(low, high)
+                entry["outcome"] = comparison_outcome(entry["diff"])
+                if within_resampling_error(entry["diff"]):
+                    entry["note"] = "the interval's bound is within its resampling error of 0"
             comparisons.append(entry)
         verdict = claim_verdict(c["outcome"] for c in comparisons if c["primary"])
         note = f"missing curves: {', '.join(missing)}" if missing else ""
@@ -261,19 +264,24 @@ def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoo
 
 
 def _growing(study: _Study, boot: dict) -> dict | None:
-    """AUC of a growing pool's agents grouped by k, the number of earlier agents advising each."""
-    by_k: dict[int, list[float]] = {}
-    for curve in study.curves.values():
+    """AUC of a growing pool's agents by k, the number of earlier agents advising each, one
+    series per curve (each rho's chain, the agents trained from scratch): the chains differ
+    in what advises them, so their agents are not runs of one condition."""
+    series: dict[str, dict] = {}
+    for label, curve in study.curves.items():
+        if not _usable(curve):
+            continue
+        by_k: dict[int, list[float]] = {}
         for row, run in enumerate(curve.runs):
-            if run["kind"] == "growing" and _usable(curve):
+            if run["kind"] == "growing":
                 by_k.setdefault(len(run["advisor_ids_json"]), []).append(
                     float(curve.episodes["return"][row].mean()))
-    if not by_k:
-        return None
-    ks = sorted(by_k)
-    intervals = [_interval(np.asarray(by_k[k]), boot) for k in ks]
-    return {"k": ks, "auc": [s["value"] for s in intervals], "low": [s["low"] for s in intervals],
-            "high": [s["high"] for s in intervals], "runs": [s["runs"] for s in intervals]}
+        if by_k:
+            ks = sorted(by_k)
+            intervals = [_interval(np.asarray(by_k[k]), boot) for k in ks]
+            series[label] = {"k": ks, "auc": [s["value"] for s in intervals], "low": [s["low"] for s in intervals],
+                             "high": [s["high"] for s in intervals], "runs": [s["runs"] for s in intervals]}
+    return {"curves": series} if series else None
 
 
 # -- what the figures show ---------------------------------------------------------------------
@@ -295,7 +303,7 @@ def _scale(study: _Study, optimal_return, worst_return):
 def _band(values: np.ndarray, window: int, boot: dict) -> dict:
     """A figure's curve: per-episode mean over runs (each run smoothed first) and its band."""
     mean, low, high = stats.curve_with_band(stats.moving_average(values, window), n_boot=boot["n_boot"],
-                                            seed=boot["seed"])
+                                            ci=boot["ci"], seed=boot["seed"])
     return {"mean": mean.tolist(), "low": low.tolist(), "high": high.tolist(), "runs": int(values.shape[0])}
 
 

@@ -116,13 +116,22 @@ CLAIMS: tuple[Claim, ...] = (
 )
 
 
-def comparison_outcome(low: float, high: float) -> str:
-    """A difference (A - B) interval: entirely above 0 holds, entirely below 0 contradicts."""
-    if low > 0:
+def comparison_outcome(diff: dict) -> str:
+    """A difference (A - B), ``compare``'s ``diff``: its interval entirely above 0 holds, entirely
+    below 0 contradicts, each only when the bound clears 0 by its resampling error too
+    (``low_limit`` > 0, ``high_limit`` < 0: a verdict that another resampling seed would
+    not overturn)."""
+    if diff["low"] > 0 and diff["low_limit"] > 0:
         return HOLDS
-    if high < 0:
+    if diff["high"] < 0 and diff["high_limit"] < 0:
         return CONTRADICTED
     return NOT_SHOWN
+
+
+def within_resampling_error(diff: dict) -> bool:
+    """Whether an interval excludes 0 but its bound does not clear 0 by its resampling error
+    (``comparison_outcome`` then says not shown)."""
+    return (diff["low"] > 0 >= diff["low_limit"]) or (diff["high"] < 0 <= diff["high_limit"])
 
 
 def claim_verdict(outcomes: Iterable[str]) -> str:

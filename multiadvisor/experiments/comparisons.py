@@ -63,25 +63,30 @@ def pair_runs(curve_a, curve_b) -> tuple[list[int], list[int], str]:
 
 
 def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_b: list[int], boot: dict) -> dict:
-    """The difference of means (paired where ``rows_a``/``rows_b`` give the pairs), the IQMs and
-    their difference, and the probability of improvement P(A > B), each with its interval."""
+    """The difference of means (paired where ``rows_a``/``rows_b`` give the pairs) with the
+    resampling error of its bounds (``stats.bound_limits``: ``low_limit``, ``high_limit``), the
+    IQMs and their difference, and the probability of improvement P(A > B), each with its
+    interval. The resamples are those of ``stats.paired_bootstrap_difference`` (or, unpaired,
+    ``stats.bootstrap_difference``) with the same seed."""
     from rliable.metrics import probability_of_improvement
 
     n_boot, seed, ci = boot["n_boot"], boot["seed"], boot["ci"]
     paired = bool(rows_a)
     if paired:
         a, b = values_a[rows_a], values_b[rows_b]
-        diff = stats.paired_bootstrap_difference(a, b, n_boot=n_boot, ci=ci, seed=seed)
         index_a = index_b = stats.bootstrap_indices(a.size, n_boot, seed)
     else:
         a, b = values_a, values_b
-        diff = stats.bootstrap_difference(a, b, n_boot=n_boot, ci=ci, seed=seed)
         index_a, index_b = stats.independent_indices(a.size, b.size, n_boot, seed)
+    resampled = a[index_a].mean(axis=1) - b[index_b].mean(axis=1)
+    low, high = stats.percentile_interval(resampled, ci)
+    low_limit, high_limit = stats.bound_limits(resampled, ci)
     iqm_low, iqm_high = stats.percentile_interval(stats.iqm(a[index_a], axis=1) - stats.iqm(b[index_b], axis=1), ci)
     poi_low, poi_high = stats.percentile_interval(
         stats.probability_of_improvement(a[index_a], b[index_b], axis_samples=True), ci)
     return {
-        "diff": {"value": diff[0], "low": diff[1], "high": diff[2]},
+        "diff": {"value": float(a.mean() - b.mean()), "low": float(low), "high": float(high),
+                 "low_limit": low_limit, "high_limit": high_limit},
         "paired": paired,
         "pairs": len(rows_a),
         "iqm_diff": {"value": float(stats.iqm(a) - stats.iqm(b)), "low": float(iqm_low), "high": float(iqm_high)},

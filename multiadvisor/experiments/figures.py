@@ -31,9 +31,10 @@ def plot_curves(
     title: str,
     ylabel: str = "return",
     smoothing: int = 1,
+    ci: float = 0.95,
 ) -> Path:
     """One line per curve label: ``curves[label]`` holds ``mean``, ``low`` and ``high`` (one
-    value per episode: the mean over runs and its 95% bootstrap band) and ``runs``.
+    value per episode: the mean over runs and its ``ci`` bootstrap band) and ``runs``.
     ``smoothing`` is the moving-average window the runs were smoothed with (for the subtitle).
     The legend (label and run count) sits outside the axes so it never hides a curve."""
     fig = Figure(figsize=(10, 5.2), layout="constrained")
@@ -47,7 +48,7 @@ def plot_curves(
                         color=colour, alpha=0.22, lw=0)
     ax.set_xlabel("episode")
     ax.set_ylabel(ylabel)
-    subtitle = "mean over runs, 95% bootstrap band"
+    subtitle = f"mean over runs, {round(100 * ci)}% bootstrap band"
     if smoothing > 1:
         subtitle += f", moving average over {smoothing} episodes"
     ax.set_title(f"{title}\n{subtitle}", fontsize=11)
@@ -64,6 +65,7 @@ def plot_profiles(
     out_png: str | Path,
     title: str,
     xlabel: str = "normalised score (tau)",
+    ci: float = 0.95,
 ) -> Path:
     """Performance profiles (rliable's ``plot_performance_profiles`` on our axes):
     ``curves[label]`` holds ``profile``, ``low`` and ``high`` over ``taus``, and ``runs``."""
@@ -78,7 +80,7 @@ def plot_profiles(
                               colors=dict(zip(profiles, _colours(len(profiles)))), xlabel=xlabel,
                               ylabel="share of runs with a score above tau", labelsize="medium",
                               ticklabelsize="medium", alpha=0.2, linewidth=1.6)
-    ax.set_title(f"{title}\nshare of runs above each threshold, 95% bootstrap band", fontsize=11)
+    ax.set_title(f"{title}\nshare of runs above each threshold, {round(100 * ci)}% bootstrap band", fontsize=11)
     if curves:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, frameon=False)
     return _save(fig, out_png)
@@ -170,26 +172,32 @@ def _cell_outline(x: int, y: int, label: str | None):
 
 
 def plot_growing(
-    k: Sequence[int],
-    values: Sequence[float],
-    low: Sequence[float],
-    high: Sequence[float],
+    curves: Mapping[str, Mapping[str, Sequence[float]]],
     out_png: str | Path,
     title: str = "growing pool",
     ylabel: str = "area under the curve (mean return)",
     xlabel: str = "k: earlier agents advising the new one",
+    ci: float = 0.95,
 ) -> Path:
     """Performance of a growing pool's agents against k, the number of earlier agents that
-    advised each (0 for those trained from scratch), with its interval."""
-    k = np.asarray(k)
-    values, low, high = (np.asarray(a, dtype=np.float64) for a in (values, low, high))
-    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    advised each (0 for those trained from scratch): one line per curve, ``curves[label]``
+    holding ``k``, ``auc``, ``low``, ``high`` and ``runs`` per k. An interval is drawn where a
+    k has two runs or more (one run has none)."""
+    fig = Figure(figsize=(10, 4.8), layout="constrained")
     ax = fig.add_subplot()
-    ax.fill_between(k, low, high, color="#1f77b4", alpha=0.22, lw=0, label="95% interval")
-    ax.plot(k, values, "o-", color="#1f77b4", ms=3, lw=1.4, label="mean")
+    for colour, (label, c) in zip(_colours(len(curves)), curves.items()):
+        k, runs = np.asarray(c["k"]), np.asarray(c["runs"])
+        values, low, high = (np.asarray(c[name], dtype=np.float64) for name in ("auc", "low", "high"))
+        ax.plot(k, values, "o-", color=colour, ms=3, lw=1.4, label=f"{label} (runs per k: {runs.max()})")
+        several = runs >= 2
+        if several.any():
+            ax.errorbar(k[several], values[several], yerr=[values[several] - low[several], high[several] - values[several]],
+                        fmt="none", ecolor=colour, capsize=3, lw=1.0)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=11)
+    ax.set_title(f"{title}\nmean over the runs of each k, {round(100 * ci)}% bootstrap interval where a k has several",
+                 fontsize=11)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=9)
+    if curves:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, frameon=False)
     return _save(fig, out_png)

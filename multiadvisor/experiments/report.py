@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from multiadvisor.experiments import entropy, figures, provenance, rho_map_render
+from multiadvisor.experiments import entropy, figures, provenance, rho_map_render, stats
 from multiadvisor.experiments.analysis import analyse
 from multiadvisor.experiments.claims import NOT_RUN
 
@@ -25,7 +25,7 @@ def write_report(
     out_dir: str | Path,
     studies: Iterable[str | int] | None = None,
     optimal_return: Callable[[tuple[int, int]], float] | str | None = "family",
-    n_boot: int = 2000,
+    n_boot: int = stats.N_BOOT,
     ci: float = 0.95,
     seed: int = 0,
     smoothing: int | None = None,
@@ -37,7 +37,7 @@ def write_report(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for study in data["studies"]:
-        draw_study(study, out)
+        draw_study(study, out, data["bootstrap"]["ci"])
     for rho_map in data["maps"]:
         rho_map_render.draw(rho_map, out)
     (out / "report.json").write_text(to_json(data))
@@ -46,8 +46,8 @@ def write_report(
     return path
 
 
-def draw_study(study: dict, out: Path) -> list[Path]:
-    """Draw the figures of one study's analysis (its ``plots``)."""
+def draw_study(study: dict, out: Path, ci: float = 0.95) -> list[Path]:
+    """Draw the figures of one study's analysis (its ``plots``; ``ci``: their bands' level)."""
     title = f"{study['name']} ({study['family']}, profile {study['profile']}, seed {study['seed']})"
     paths = []
     for name, plot in study["plots"].items():
@@ -60,13 +60,12 @@ def draw_study(study: dict, out: Path) -> list[Path]:
             else:
                 ylabel, subtitle = quantity, f"{title}: moves into a wall"
             paths.append(figures.plot_curves(plot["curves"], out / name, subtitle, ylabel=ylabel,
-                                             smoothing=plot["window"]))
+                                             smoothing=plot["window"], ci=ci))
         elif plot["kind"] == "profile":
             paths.append(figures.plot_profiles(plot["taus"], plot["curves"], out / name,
-                                               f"{title}: performance profiles of the runs' normalised scores"))
+                                               f"{title}: performance profiles of the runs' normalised scores", ci=ci))
         elif plot["kind"] == "growing":
-            paths.append(figures.plot_growing(plot["k"], plot["auc"], plot["low"], plot["high"], out / name,
-                                              title=f"{title}: growing pool"))
+            paths.append(figures.plot_growing(plot["curves"], out / name, title=f"{title}: growing pool", ci=ci))
     return paths
 
 
@@ -117,7 +116,10 @@ def markdown(data: dict, out: Path) -> str:
         f"({data['total_wall_s']:.0f} s); total environment steps: {data['total_env_steps']:,}",
         f"- Statistics: {boot['method']}, {boot['n_boot']} resamples, {pct}% intervals, seed {boot['seed']}. "
         "A comparison A > B *holds* when the interval of the difference of means A - B is above 0 "
-        "and is *contradicted* when it is below 0; a claim holds when all its primary comparisons hold.",
+        "and is *contradicted* when it is below 0, in each case only if the bound also clears 0 by "
+        f"{boot['resampling_z']:g} standard errors of the resampling itself (a bound that another "
+        "resampling seed could put on the other side of 0 is *not shown*); a claim holds when all "
+        "its primary comparisons hold.",
         "- Pairing: run r of every curve of a figure has the same target and seed (and, for equal "
         "advisor counts, the same advisors), so a comparison resamples the pairs with the same "
         "indices for both curves (*paired*); where the runs are not such pairs they are resampled "
@@ -272,11 +274,12 @@ def _safety_section(data: dict) -> list[str]:
         if any(s["backend"] == "tabular" for s, _, _ in stuck):
             lines += [
                 "A known mechanism does this with tabular advisors at rho = 1.0: their actors give "
-                "probability exactly 0 to most actions, so the combined advice (Eq. 7) forbids "
-                "actions that, never tried, keep their initial Q-values and stay greedy; the actor "
-                "chases an action it can never execute, and the agent is held against a wall far "
-                "from its goal. The fallback counts above show how often the zero fallback fired "
-                "while it happened.",
+                "most actions a probability near 0 (about 1e-37 in float32: the advisor-entropy "
+                "table), so the combined advice (Eq. 7) all but forbids actions that, never tried, "
+                "keep their initial Q-values and stay greedy; the actor chases an action the agent "
+                "almost never takes, and the agent stays far from its goal (its bumps per step, "
+                "above, say whether it also pushes against a wall). The fallback counts above show "
+                "how often the zero fallback fired while it happened.",
                 "",
             ]
     return lines
@@ -291,11 +294,18 @@ def _other_sections(data: dict, out: Path) -> list[str]:
         lines += [f"## Study {study['name']} (profile `{study['profile']}`, family `{study['family']}`, "
                   f"seed {study['seed']})", "", "No claim is checked on this study; its figures:", ""]
         if "growing" in study:
-            g = study["growing"]
-            lines += [f"Growing pool: k from {g['k'][0]} to {g['k'][-1]}; mean return over all "
-                      f"episodes {_fmt(g['auc'][0])} at k = {g['k'][0]}, {_fmt(g['auc'][-1])} at k = {g['k'][-1]}.", ""]
+            lines += ["Growing pool, mean return over all episodes by k (the earlier agents advising each):", ""]
+            for label, g in study["growing"]["curves"].items():
+                ends = f"{_fmt(g['auc'][0])} at k = {g['k'][0]}"
+                if len(g["k"]) > 1:
+                    ends += f", {_fmt(g['auc'][-1])} at k = {g['k'][-1]}"
+                lines.append(f"- {label}: {ends} ({sum(g['runs'])} runs)")
+            lines.append("")
         lines += _embed(study["figures"], out) + [""]
-    maps = sorted(p.name for p in out.glob("*advice*map*.png"))
+    # drawn by ``study`` from the agents' checkpoints (report cannot redraw them): those of
+    # this store's studies that the folder holds
+    prefixes = tuple(f"{s['name']}_advice_map_" for s in data["studies"])
+    maps = sorted(p.name for p in out.glob("*_advice_map_*.png") if p.name.startswith(prefixes))
     if maps:
         lines += ["## Advice maps", "", "Entropy of the combined advice per cell (0: one action, "
                   "2 bits: uniform), furniture and walls dark; the family's marked cells of the target "

@@ -118,8 +118,7 @@ def _map_claim(claim: MapClaim, rhos: list[float], curves: dict, boot: dict) -> 
                 vb = METRICS[claim.metric](curves[b].episodes["return"])
                 rows_a, rows_b, why = pair_runs(curves[a], curves[b])
                 entry.update(compare(va, vb, rows_a, rows_b, boot), unpaired_because=why)
-                low, high = entry["diff"]["low"], entry["diff"]["high"]
-                entry["outcome"] = NOT_SHOWN if too_few_runs(entry, va.size, vb.size) else comparison_outcome(low, high)
+                entry["outcome"] = NOT_SHOWN if too_few_runs(entry, va.size, vb.size) else comparison_outcome(entry["diff"])
             comparisons.append(entry)
         per_rho.append({"rho": rho, "outcome": claim_verdict(c["outcome"] for c in comparisons),
                         "comparisons": comparisons})

@@ -58,6 +58,33 @@ def percentile_interval(boot: np.ndarray, ci: float, axis: int | None = None) ->
     return np.percentile(boot, [100.0 * (1.0 - ci) / 2.0, 100.0 * (1.0 + ci) / 2.0], axis=axis)
 
 
+#: resamples of every interval the report states: enough that a 95% bound moves by a few
+#: hundredths of its interval's width from one resampling seed to another
+N_BOOT = 20_000
+#: how many standard errors of the resampling a bound must clear 0 by for a verdict
+RESAMPLING_Z = 3.0
+
+
+def bound_limits(resampled, ci: float, z: float = RESAMPLING_Z) -> tuple[float, float]:
+    """How far the interval's two bounds can sit from where infinitely many resamples would put
+    them: (the low end of the lower bound, the high end of the upper bound).
+
+    The p-percentile of n resamples estimates the bootstrap distribution's p-quantile; by the
+    binomial count of resamples below that quantile, the order statistics at ranks
+    n p -/+ z sqrt(n p (1 - p)) enclose it with the confidence of z normal standard errors
+    (distribution-free). A bound is clear of 0 when that whole range is: with 2 000
+    resamples a lower bound of +0.4 can be -0.5 under another seed."""
+    d = np.sort(np.asarray(resampled, dtype=np.float64).reshape(-1))
+    n = d.size
+    if n == 0:
+        raise ValueError("bound_limits: no resampled values")
+    p = (1.0 - ci) / 2.0
+    spread = z * np.sqrt(n * p * (1.0 - p))
+    low_rank = int(np.clip(np.floor(n * p - spread), 0, n - 1))
+    high_rank = int(np.clip(np.ceil(n * (1.0 - p) + spread) - 1, 0, n - 1))
+    return float(d[low_rank]), float(d[high_rank])
+
+
 def bootstrap_ci(
     values, statistic: Callable = np.mean, n_boot: int = 2000, ci: float = 0.95, seed: int = 0
 ) -> tuple[float, float, float]:
