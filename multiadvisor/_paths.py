@@ -1,9 +1,14 @@
 """Output paths checked before anything is computed or written: a result is never computed
-only to be lost because it cannot be written where it was asked to go."""
+only to be lost because it cannot be written where it was asked to go; and ``atomic_write``,
+through which every output file is written (here, below the environment and the learner,
+so both can use it)."""
 
 from __future__ import annotations
 
+import contextlib
+import os
 import pathlib
+import secrets
 from collections.abc import Mapping
 
 
@@ -19,9 +24,14 @@ def _blocking_ancestor(path: pathlib.Path) -> pathlib.Path | None:
     return None
 
 
-def check_output_file(path: pathlib.Path, flag: str = "") -> None:
-    """A file to write: named, not a directory, and in folders that exist or can be made."""
-    path = pathlib.Path(path)
+def _temporary(folder: pathlib.Path) -> pathlib.Path:
+    """A fresh temporary name in ``folder``: short whatever the file's name (13 characters),
+    so that any name the folder takes can be written through it."""
+    return folder / f".{secrets.token_hex(4)}.tmp"
+
+
+def _check_file_name(path: pathlib.Path, flag: str) -> None:
+    """Named, not a directory, in folders that exist or can be made; nothing is created."""
     if not path.name:
         raise ValueError(f"{flag or 'the output'} names no file: {str(path)!r}")
     if path.is_dir():
@@ -29,6 +39,27 @@ def check_output_file(path: pathlib.Path, flag: str = "") -> None:
     blocking = _blocking_ancestor(path)
     if blocking is not None:
         raise ValueError(f"{_name(path, flag)}: {blocking} is a file, not a folder")
+
+
+def _probe_folder(path: pathlib.Path, flag: str) -> None:
+    """Create and remove a temporary file as ``atomic_write`` does, in the nearest folder of
+    ``path`` that exists: a folder where no file can be made (/proc, read-only) is found now."""
+    folder = next(p for p in path.absolute().parents if p.exists())
+    probe = _temporary(folder)
+    try:
+        with open(probe, "xb"):
+            pass
+    except OSError as error:
+        raise ValueError(f"{_name(path, flag)}: cannot create a file in {folder} ({error.strerror or error})") from None
+    probe.unlink(missing_ok=True)
+
+
+def check_output_file(path: pathlib.Path, flag: str = "") -> None:
+    """A file to write: named, not a directory, and in folders that exist or can be made and
+    where a file can be created (probed)."""
+    path = pathlib.Path(path)
+    _check_file_name(path, flag)
+    _probe_folder(path, flag)
 
 
 def check_output_folder(path: pathlib.Path, flag: str = "") -> None:
@@ -41,9 +72,11 @@ def check_output_folder(path: pathlib.Path, flag: str = "") -> None:
         raise ValueError(f"{_name(path, flag)}: {blocking} is a file, not a folder")
 
 
-def check_output_files(paths: Mapping[str, pathlib.Path | None]) -> None:
+def check_output_files(paths: Mapping[str, pathlib.Path | None],
+                       inputs: Mapping[str, pathlib.Path] | None = None) -> None:
     """Files to write, keyed by what names them (an option; None: not written): each as
-    ``check_output_file``, and no two the same file, as the second write would replace the first."""
+    ``check_output_file``, and no two the same file, as the second write would replace the first;
+    nor any the same file as one of ``inputs`` (files read, keyed so), which it would replace."""
     seen: dict[pathlib.Path, str] = {}
     for label, path in paths.items():
         if path is None:
@@ -53,3 +86,47 @@ def check_output_files(paths: Mapping[str, pathlib.Path | None]) -> None:
         if resolved in seen:
             raise ValueError(f"{seen[resolved]} and {label} name the same file, {path}")
         seen[resolved] = label
+    for label, path in (inputs or {}).items():
+        resolved = pathlib.Path(path).resolve()
+        if resolved in seen:
+            raise ValueError(f"{seen[resolved]} and {label} name the same file, {path}: writing it would replace what is read")
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "xb", **open_args):
+    """Open a temporary file beside ``path`` for writing, then ``os.replace`` it onto
+    ``path``, so a reader never sees half a file and a crash leaves none at ``path``; on an
+    error the temporary file is removed. The file and then its folder are fsynced, so the
+    new file is on disk before anything that refers to it is written. Mode "x" creates it
+    with the usual permissions. An OSError of the write names ``path``."""
+    path = pathlib.Path(path)
+    _check_file_name(path, "")  # a directory, or a file where a folder must be: ValueError, nothing written
+    temporary = _temporary(path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(temporary, mode, **open_args) as handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except BaseException as error:
+        temporary.unlink(missing_ok=True)
+        if isinstance(error, OSError) and error.filename in (None, str(temporary)):
+            # the temporary's name (or none) means nothing to the user: name the file asked for
+            raise OSError(error.errno, error.strerror or str(error), str(path)) from error
+        raise
+    _fsync_folder(path.parent)
+
+
+def _fsync_folder(folder: pathlib.Path) -> None:
+    """Make a rename in ``folder`` durable (POSIX; a no-op where folders cannot be opened)."""
+    try:
+        descriptor = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)

@@ -4,9 +4,12 @@ atomic writes, and a clear ValueError for every kind of bad file."""
 from __future__ import annotations
 
 import functools
+import io
 import json
 import os
 import re
+import struct
+import zipfile
 
 import jax
 import numpy as np
@@ -185,3 +188,58 @@ def test_malformed_doors_in_the_meta_raise(saved, tmp_path, doors):
     path = tmp_path / "doors.npz"
     np.savez(path, **{**arrays, "meta_json": np.asarray(json.dumps({**meta, "doors": doors}))})
     _expect_error(path, "field 'doors' is malformed")
+
+
+def _patch_zip_headers(data: bytes, local: int, central: int, value: int) -> bytes:
+    """``data`` (a zip archive) with the 2-byte field at offset ``local`` of every local header
+    and ``central`` of every central directory entry set to ``value``."""
+    with zipfile.ZipFile(io.BytesIO(data)) as archive:
+        infos, position = archive.infolist(), archive.start_dir
+    patched = bytearray(data)
+    for info in infos:
+        assert patched[info.header_offset:info.header_offset + 4] == b"PK\x03\x04"
+        struct.pack_into("<H", patched, info.header_offset + local, value)
+    for _ in infos:
+        assert patched[position:position + 4] == b"PK\x01\x02"
+        struct.pack_into("<H", patched, position + central, value)
+        name, extra, comment = struct.unpack_from("<HHH", patched, position + 28)
+        position += 46 + name + extra + comment
+    return bytes(patched)
+
+
+@pytest.mark.parametrize("local, central, value, message", [
+    (8, 10, 99, "compression method is not supported"),  # zipfile: NotImplementedError
+    (6, 8, 0x1, "is encrypted"),  # the encryption flag bit: RuntimeError
+])
+def test_an_unsupported_compression_or_an_encrypted_member_raises(saved, tmp_path, local, central, value, message):
+    from multiadvisor.learner import resume
+
+    path = tmp_path / "crafted.npz"
+    path.write_bytes(_patch_zip_headers(saved.read_bytes(), local, central, value))
+    _expect_error(path, "not a readable .npz archive.*" + message)  # an advisor
+    with pytest.raises(ValueError, match=re.escape(str(path)) + ".*not a readable .npz archive.*" + message):
+        resume.load_carry(path, None, {})  # a resume file: read before the template is looked at
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("family", None, "field 'family' is malformed: None"),
+    ("family", 3, "field 'family' is malformed: 3"),
+    ("member", 676, r"field 'member': a member of the five_rooms family must be an integer in 0\.\.675; got 676"),
+    ("member", -1, r"field 'member': a member of the five_rooms family must be an integer in 0\.\.675; got -1"),
+])
+def test_a_malformed_family_or_a_member_outside_its_family_raises(saved, tmp_path, field, value, message):
+    arrays = _arrays(saved)
+    meta = json.loads(str(arrays["meta_json"]))
+    path = tmp_path / "meta.npz"
+    np.savez(path, **{**arrays, "meta_json": np.asarray(json.dumps({**meta, field: value}))})
+    _expect_error(path, message)
+    # a family this process has not registered cannot be checked: its member is taken as it is
+    np.savez(path, **{**arrays, "meta_json": np.asarray(json.dumps({**meta, "family": "elsewhere", "member": 5000}))})
+    assert (load_agent(path).family, load_agent(path).member) == ("elsewhere", 5000)
+
+
+def test_a_long_but_valid_file_name_is_written(agent, tmp_path):
+    path = tmp_path / ("a" * 250 + ".npz")  # 254 bytes: a temporary name that adds the name to itself would not fit
+    agent.save(path)
+    assert os.listdir(tmp_path) == [path.name]
+    np.testing.assert_array_equal(load_agent(path).advice_table(), agent.advice_table())

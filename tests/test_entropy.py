@@ -5,6 +5,7 @@ checkpoints, and the table and figure drawn from them."""
 from __future__ import annotations
 
 import math
+import re
 import sqlite3
 
 import numpy as np
@@ -127,3 +128,81 @@ def test_the_table_sets_backends_side_by_side():
     assert "| smallest action probability, quantile 0.5 | 0 | 0.25 |" in text
     assert "| share of cells with a smallest probability below 1e-06 | 1.00 | 0.00 |" in text
     assert "| entropy (bits), quantile 1 | 0.00 | 2.00 |" in text
+
+
+def _pool(tmp_path):
+    """A store of a pool of 2 Five Rooms agents, with their checkpoints and rows."""
+    db = tmp_path / "r.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
+        runner.run_pool(size=2, episodes=2)
+    return db
+
+
+def _forget_rows(db):
+    with sqlite3.connect(db) as conn:
+        conn.execute("DELETE FROM advisor_entropy")
+
+
+def test_backfill_refuses_a_checkpoint_of_another_task(tmp_path):
+    import jax
+
+    from multiadvisor.learner import Agent, BDPIConfig, load_agent
+    from multiadvisor.learner.bdpi import init_agent, make_learner
+
+    db = _pool(tmp_path)
+    with ResultsStore.open_existing(db) as store:
+        agents = store.agents()
+        runs = {r["id"]: r for r in store.runs()}
+    first, run = db.parent / agents[0]["path"], runs[agents[0]["run_id"]]
+    offices = make_learner(BDPIConfig(), 256, 4)
+    impostors = {  # an Offices agent (an IndexError), a Five Rooms agent of another member (a bogus row)
+        "offices agent of member 24 with 256 observations": Agent.from_training(
+            offices, init_agent(offices, jax.random.PRNGKey(0)), family="offices", member=24),
+        f"five_rooms agent of member {agents[1]['member_i'] * 26 + agents[1]['member_j']}":
+            load_agent(db.parent / agents[1]["path"]),
+    }
+    member = agents[0]["member_i"] * 26 + agents[0]["member_j"]
+    for have, impostor in impostors.items():
+        impostor.save(first)
+        _forget_rows(db)
+        with ResultsStore(db) as store:
+            with pytest.raises(ValueError, match=re.escape(f"{first}: the checkpoint of run {run['id']} ({run['run_key']})")
+                               + f".*not an agent of the five_rooms family, member {member} "
+                               r"\(812 observations, 4 actions\): it is an? " + have):
+                entropy.backfill(store)
+            assert store.advisor_entropy() == []  # nothing written for it
+
+
+def test_every_store_is_checked_before_any_is_backfilled(tmp_path, capsys):
+    db = _pool(tmp_path)
+    _forget_rows(db)
+    missing, empty = tmp_path / "missing.sqlite", tmp_path / "empty.sqlite"
+    empty.touch()
+    for other, message in ((missing, "no such results database"), (empty, "an empty SQLite database")):
+        assert main(["entropy", "--db", str(db), str(other)]) == 2
+        assert f"{other}: {message}" in capsys.readouterr().err
+        with ResultsStore.open_existing(db) as store:
+            assert store.advisor_entropy() == []  # the first store was not backfilled
+    assert empty.stat().st_size == 0  # not made into a store
+
+
+def test_a_failed_write_of_the_out_files_leaves_the_earlier_ones_whole(tmp_path, capsys, monkeypatch):
+    import matplotlib.figure
+
+    from test_render import broken_savefig
+
+    db, out = _pool(tmp_path), tmp_path / "out"
+    argv = ["entropy", "--db", str(db), "--no-backfill", "--out", str(out)]
+    assert main(argv) == 0
+    names = ["advisor_entropy.png", "entropy.md"]
+    before = {name: (out / name).read_bytes() for name in names}
+    with monkeypatch.context() as patch:  # the figure fails halfway
+        patch.setattr(matplotlib.figure.Figure, "savefig", broken_savefig)
+        assert main(argv) == 2
+        assert f"No space left on device: '{out / 'advisor_entropy.png'}'" in capsys.readouterr().err
+    with monkeypatch.context() as patch:  # the markdown fails: a character UTF-8 cannot encode
+        patch.setattr(entropy, "entropy_section", lambda groups, folder: "## Advisor entropy \udc80\n")
+        assert main(argv) == 2
+        assert "surrogates not allowed" in capsys.readouterr().err
+    assert {name: (out / name).read_bytes() for name in names} == before
+    assert sorted(p.name for p in out.iterdir()) == names  # no temporary file left

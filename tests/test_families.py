@@ -173,6 +173,15 @@ def test_registry_refuses_unknown_and_bad_names():
     assert get_family("goal_rooms").num_members == len(GOALS)
 
 
+def test_a_relative_module_name_is_refused(tmp_path, capsys):
+    from multiadvisor.cli import main
+
+    with pytest.raises(ValueError, match=r"absolute module name, got the relative '\.foo:Bar'"):
+        get_family(".foo:Bar")  # import_module would raise a TypeError
+    assert main(["train", "--family", "..foo:Bar", "--member", "1", "--out", str(tmp_path / "a.npz")]) == 2
+    assert "got the relative '..foo:Bar'" in capsys.readouterr().err
+
+
 def test_members_are_checked():
     family = GoalRooms()
     for bad in (-1, len(GOALS), 2.5, True, "3"):

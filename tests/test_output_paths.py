@@ -3,6 +3,7 @@ or write anything: exit code 2, a message naming the problem, nothing written.""
 
 from __future__ import annotations
 
+import os
 import pathlib
 import re
 import sqlite3
@@ -13,6 +14,8 @@ from multiadvisor import _paths
 from multiadvisor.cli import main
 
 HORIZON_STORE = pathlib.Path(__file__).resolve().parents[1] / "docs" / "results" / "neural-horizon" / "neural-horizon.sqlite"
+#: a folder where no file can be created, even by root
+NEEDS_PROC = pytest.mark.skipif(not pathlib.Path("/proc/self").is_dir(), reason="needs Linux's /proc")
 
 
 @pytest.fixture
@@ -45,6 +48,11 @@ def _listing(folder: pathlib.Path) -> list[str]:
         (["train", "--family", ":", "--member", "1", "--out", "a.npz"], "written package.module:ClassName"),
         (["pool", "--db", "afile/r.sqlite", "--size", "2"], "afile/r.sqlite: .*afile is a file, not a folder"),
         (["pool", "--db", "p.sqlite", "--size", "0"], "--size must be at least 1"),
+        (["pool", "--db", "p.sqlite", "--size", "677"], r"--size must be at most 676 \(the five_rooms family's members\)"),
+        pytest.param(["pool", "--db", "/proc/x.sqlite", "--size", "2"], r"/proc/x\.sqlite: cannot create a file in /proc",
+                     marks=NEEDS_PROC),
+        pytest.param(["train", "--doors", "12,12", "--episodes", "1", "--out", "/proc/agent.npz"],
+                     r"--out /proc/agent\.npz: cannot create a file in /proc", marks=NEEDS_PROC),
         (["study", "fig3", "--profile", "smoke", "--db", "s.sqlite", "--out", "afile"], "--out afile is a file; give a folder"),
         (["report", "--db", str(HORIZON_STORE), "--out", "afile"], "--out afile is a file; give a folder"),
         (["report", "--db", str(HORIZON_STORE), "--out", "afile/r"], "--out afile/r: .*afile is a file"),
@@ -97,6 +105,34 @@ def test_the_checks_by_hand(tmp_path):
     _paths.check_output_files({"--out": tmp_path / "a", "--log": None, "--checkpoint": tmp_path / "b"})
     with pytest.raises(ValueError, match="--out and --log name the same file"):
         _paths.check_output_files({"--out": tmp_path / "a", "--log": tmp_path / "x" / ".." / "a"})
+
+
+def test_output_files_are_probed_and_written_under_short_temporary_names(tmp_path, monkeypatch):
+    long = tmp_path / ("a" * 250 + ".npz")  # 254 bytes: valid, but not with a suffix of 22 characters
+    _paths.check_output_file(long, "--out")
+    assert os.listdir(tmp_path) == []  # the probe leaves nothing
+    with _paths.atomic_write(long) as handle:
+        handle.write(b"x")
+    assert long.read_bytes() == b"x" and os.listdir(tmp_path) == [long.name]
+
+    def fail(descriptor):
+        raise OSError(5, "Input/output error")  # as os.fsync raises it: naming no file
+
+    monkeypatch.setattr(os, "fsync", fail)
+    target = tmp_path / "b.npz"
+    with pytest.raises(OSError, match="Input/output error") as raised:
+        with _paths.atomic_write(target) as handle:
+            handle.write(b"x")
+    assert raised.value.filename == str(target)  # the file asked for, not the temporary
+    assert os.listdir(tmp_path) == [long.name]
+
+
+@NEEDS_PROC
+def test_a_folder_where_no_file_can_be_made_is_found_by_the_check():
+    with pytest.raises(ValueError, match=r"^--out /proc/x\.npz: cannot create a file in /proc \("):
+        _paths.check_output_file(pathlib.Path("/proc/x.npz"), "--out")
+    with pytest.raises(ValueError, match=r"^--out /proc/new/x\.npz: cannot create a file in /proc \("):
+        _paths.check_output_file(pathlib.Path("/proc/new/x.npz"), "--out")  # the nearest folder that exists
 
 
 @pytest.mark.parametrize("error, shown", [

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -109,3 +111,26 @@ def test_cli_writes_an_office_and_rejects_a_bad_one(tmp_path, capsys):
     assert cli.main(["render", "--office", "1000", "--out", str(tmp_path / "bad.png")]) == 2
     assert "member must be an integer in 0..999" in capsys.readouterr().err
     assert not (tmp_path / "bad.png").exists()
+
+
+def broken_savefig(self, fname, *args, **kwargs):
+    """``Figure.savefig`` failing halfway, as on a full disk: part of a PNG written, then an OSError."""
+    if hasattr(fname, "write"):
+        fname.write(PNG_MAGIC)
+    else:
+        with open(fname, "wb") as handle:
+            handle.write(PNG_MAGIC)
+    raise OSError(28, "No space left on device")
+
+
+def test_cli_a_failed_write_leaves_the_earlier_picture_whole(tmp_path, capsys, monkeypatch):
+    import matplotlib.figure
+
+    out = tmp_path / "picture.png"
+    assert cli.main(["render", "--out", str(out)]) == 0
+    before = out.read_bytes()
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", broken_savefig)
+    assert cli.main(["render", "--sheet", "3", "--out", str(out)]) == 2
+    assert f"No space left on device: '{out}'" in capsys.readouterr().err  # the file asked for is named
+    assert out.read_bytes() == before
+    assert os.listdir(tmp_path) == ["picture.png"]  # no temporary file left

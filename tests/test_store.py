@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -91,6 +92,17 @@ def test_newer_schema_is_refused(tmp_path):
     conn.commit()
     conn.close()
     with pytest.raises(ValueError, match=rf"newer multiadvisor.*schema {SCHEMA_VERSION + 1} > {SCHEMA_VERSION}"):
+        ResultsStore(path)
+
+
+def test_a_database_sqlite_cannot_open_is_named(tmp_path, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise sqlite3.OperationalError("unable to open database file")  # as sqlite says it: no file named
+
+    monkeypatch.setattr(sqlite3, "connect", refuse)
+    path = tmp_path / "r.sqlite"
+    with pytest.raises(ValueError, match=f"^{re.escape(str(path))}: cannot open the results database "
+                                         r"\(unable to open database file\)$"):
         ResultsStore(path)
 
 

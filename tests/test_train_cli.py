@@ -5,7 +5,10 @@ clear message."""
 from __future__ import annotations
 
 import csv
+import dataclasses
+import os
 import re
+import shutil
 
 import numpy as np
 import pytest
@@ -137,3 +140,28 @@ def test_train_takes_a_member_of_another_family(tmp_path, capsys):
     assert "--doors is for Five Rooms" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "z.npz")]) == 2
     assert "give the target task" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--out", "--log", "--checkpoint"])
+def test_an_output_naming_an_advisor_is_refused_before_training(first_run, tmp_path, capsys, flag):
+    advisor = tmp_path / "advisor.npz"
+    shutil.copy(first_run[0], advisor)
+    before = advisor.read_bytes()
+    args = {"--doors": "5,5", "--advisors": str(advisor), "--out": str(tmp_path / "b.npz"), flag: str(advisor)}
+    assert _train(*(x for pair in args.items() for x in pair)) == 2
+    assert f"{flag} and advisor {advisor} name the same file" in capsys.readouterr().err
+    assert advisor.read_bytes() == before  # the advisor is neither overwritten nor turned into a CSV
+    assert os.listdir(tmp_path) == ["advisor.npz"]
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -0.25])
+def test_an_advisor_whose_actor_is_not_probabilities_is_named(first_run, tmp_path, capsys, bad):
+    agent = load_agent(first_run[0])
+    actor = np.array(agent.actor)
+    actor[7, 1] = bad
+    path = tmp_path / "broken.npz"
+    dataclasses.replace(agent, state=agent.state._replace(actor=actor)).save(path)
+    assert _train("--doors", "5,5", "--advisors", f"{first_run[0]},{path}", "--out", str(tmp_path / "b.npz")) == 2
+    err = capsys.readouterr().err
+    assert f"advisor {path}'s advice must hold finite, non-negative probabilities" in err, err
+    assert not (tmp_path / "b.npz").exists()

@@ -39,9 +39,11 @@ def run(args: Args) -> int:
     for path in args.db:  # a store named twice counts once
         unique.setdefault(path.resolve(), path)
     stores = tuple(unique.values())
-    for path in stores:
+    for path in stores:  # every store checked before any is written: an empty or foreign file is refused
         if not path.is_file():
             raise ValueError(f"{path}: no such results database")
+        ResultsStore.open_existing(path).close()
+    for path in stores:
         if args.backfill:
             with ResultsStore(path) as store:
                 written, missing = entropy.backfill(store, force=args.force)
@@ -56,7 +58,10 @@ def run(args: Args) -> int:
     table = entropy.entropy_table(groups)
     print(table)
     if args.out is not None:
+        from multiadvisor._paths import atomic_write
+
         section = entropy.entropy_section(groups, args.out)
-        (args.out / "entropy.md").write_text(section)
+        with atomic_write(args.out / "entropy.md", "x", encoding="utf-8") as handle:  # a failed write leaves the old one
+            handle.write(section)
         print(f"wrote {args.out / 'entropy.md'} and {args.out / 'advisor_entropy.png'}")
     return 0

@@ -39,6 +39,11 @@ def run(args: Args) -> int:
     if args.size < 1:
         raise ValueError(f"--size must be at least 1, got {args.size}")  # before the store is made
     from multiadvisor.experiments.runner import StudyRunner
+    from multiadvisor.families import get_family
+
+    family = get_family(args.family)
+    if args.size > family.num_members:  # a pool is drawn without replacement; before the store is made
+        raise ValueError(f"--size must be at most {family.num_members} (the {family.name} family's members), got {args.size}")
 
     with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, family=args.family,
                      allow_mixed=args.allow_mixed) as runner:

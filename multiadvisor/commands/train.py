@@ -112,11 +112,12 @@ def run(args: Args) -> int:
     state_path = checkpoint_path(args)
     resume_label = ("--checkpoint" if args.checkpoint is not None
                     else "the resume checkpoint beside --out (set --checkpoint or --no-resume)")
-    check_output_files({"--out": args.out, "--log": args.log, resume_label: state_path})  # before training
+    paths = _advisor_paths(args.advisors)
+    check_output_files({"--out": args.out, "--log": args.log, resume_label: state_path},  # before training
+                       inputs={f"advisor {path}": path for path in paths})  # writing one would destroy it
 
     config = BDPIConfig(backend=args.backend, init=args.init, truncation=args.truncation,
                         actor_adam_scale=args.actor_adam_scale)  # a ValueError naming the field
-    paths = _advisor_paths(args.advisors)
     for path in paths:
         if path.is_dir():
             raise ValueError(f"advisor {path} is a directory, not an agent checkpoint")
@@ -129,6 +130,7 @@ def run(args: Args) -> int:
     from tqdm.auto import tqdm
 
     from multiadvisor.learner import Agent, advice_table, load_agent, make_trainer
+    from multiadvisor.learner.advice import check_advice
     from multiadvisor.learner.drive import Checkpoints, drive
     from multiadvisor.experiments.provenance import carry_numerics
     from multiadvisor.learner.resume import NUMERICS_KEY, digest
@@ -136,13 +138,17 @@ def run(args: Args) -> int:
 
     advisors = [load_agent(path) for path in paths]  # ValueError names the file
     shape = (family.num_observations, family.num_actions)
+    tables = []
     for path, advisor in zip(paths, advisors):
-        if not advisor.index_inputs or (advisor.num_observations, advisor.num_actions) != shape or advisor.family != family.name:
-            raise ValueError(f"{path}: not an agent of the {family.name} family (it is a {advisor.family} agent with "
-                             f"{advisor.num_observations} observations, {advisor.num_actions} actions)")
+        try:
+            advisor.check_task(family)
+        except ValueError as error:
+            raise ValueError(f"{path}: {error}") from None
+        # NaN, inf or negative actor values: named here, by file (advice_table knows only "advisor k")
+        tables.append(check_advice(advisor.advice_table(), f"advisor {path}'s advice", shape))
         if (advisor.member is not None and advisor.member == member) or (doors is not None and advisor.doors == doors):
             print(f"multiadvisor train: warning: advisor {path} was trained on the target task ({label})", file=sys.stderr)
-    table = advice_table(advisors, args.rho) if advisors else uniform_advice(*shape)
+    table = advice_table(tables, args.rho) if advisors else uniform_advice(*shape)
 
     trainer = make_trainer(config, args.episodes, env=family.jax_env(), correction=args.correction)
     fingerprint = {"command": "train", "config": config.to_json(), "family": family.name, "member": member,

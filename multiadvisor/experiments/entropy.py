@@ -121,7 +121,8 @@ def record_entropy(store: ResultsStore, run_id: int, family, member: int, table:
 def backfill(store: ResultsStore, force: bool = False) -> tuple[int, list[str]]:
     """Rows for every done pool and growing-pool run with an agent checkpoint and no row yet
     (``force``: every such run again). Returns (rows written, checkpoint paths not found:
-    agents are not committed with stores)."""
+    agents are not committed with stores). A checkpoint that is not an agent of its run's
+    family and member is a ValueError naming it and the run; that run gets no row."""
     from multiadvisor.families import get_family
     from multiadvisor.learner.agent import load_agent
 
@@ -142,7 +143,12 @@ def backfill(store: ResultsStore, force: bool = False) -> tuple[int, list[str]]:
         member = run["curve_json"].get("member")
         if member is None:
             member = family.member_from_columns(run["member_i"], run["member_j"])
-        record_entropy(store, run["id"], family, int(member), load_agent(path).advice_table())
+        agent = load_agent(path)
+        try:  # another family's agent would be indexed by this family's cells: a bogus row, or an IndexError
+            agent.check_task(family, int(member))
+        except ValueError as error:
+            raise ValueError(f"{path}: the checkpoint of run {run['id']} ({run['run_key']}) in {store.path}: {error}") from None
+        record_entropy(store, run["id"], family, int(member), agent.advice_table())
         written += 1
     return written, missing
 
@@ -221,8 +227,9 @@ def plot_entropy_cdf(groups: Sequence[_Group], path: str | pathlib.Path) -> path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from multiadvisor._paths import atomic_write
+
     path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for index, group in enumerate(groups):
         color = f"C{index}"
@@ -241,8 +248,11 @@ def plot_entropy_cdf(groups: Sequence[_Group], path: str | pathlib.Path) -> path
     ax.set_title("How far advisors go toward forbidding actions")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        with atomic_write(path) as handle:  # a failed write leaves an earlier figure whole
+            fig.savefig(handle, format=path.suffix[1:].lower() or "png", dpi=120)
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -336,7 +336,10 @@ class ResultsStore:
         else:
             target, uri = str(self.path), False
         # isolation_level=None: transactions are opened explicitly (BEGIN IMMEDIATE) below.
-        conn = sqlite3.connect(target, uri=uri, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+        try:
+            conn = sqlite3.connect(target, uri=uri, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+        except sqlite3.Error as error:  # "unable to open database file" names no file
+            raise ValueError(f"{self.path}: cannot open the results database ({error})") from None
         conn.row_factory = sqlite3.Row
         conn.execute("PRAGMA foreign_keys = ON")
         return conn

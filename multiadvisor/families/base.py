@@ -201,6 +201,9 @@ def _import_family(spec: str) -> TaskFamily:
     module_name, _, attribute = spec.partition(":")
     if not module_name or not attribute:
         raise ValueError(f"a task family outside the registry is written package.module:ClassName, got {spec!r}")
+    if module_name.startswith("."):  # import_module would need a package to be relative to: a TypeError
+        raise ValueError(f"a task family outside the registry is written package.module:ClassName with an "
+                         f"absolute module name, got the relative {spec!r}")
     try:
         value = getattr(importlib.import_module(module_name), attribute)
     except (ImportError, AttributeError) as error:

@@ -124,6 +124,21 @@ class Agent:
             raise ValueError("advice_table needs an agent of a Discrete observation space; this one takes vectors")
         return self.action_probabilities(np.arange(self.num_observations))
 
+    def check_task(self, family: Any, member: int | None = None) -> None:
+        """ValueError unless this agent is one of ``family``'s (a ``TaskFamily``): of its name, on
+        its Discrete observations and its numbers of observations and actions, and trained on
+        ``member`` where both know the member."""
+        fits = (self.index_inputs and self.family == family.name
+                and (self.num_observations, self.num_actions) == (family.num_observations, family.num_actions)
+                and (member is None or self.member is None or self.member == member))
+        if not fits:
+            want = f"the {family.name} family" + ("" if member is None else f", member {member}")
+            inputs = "observations" if self.index_inputs else "inputs (vector observations)"
+            have = (f"a {self.family} agent" + ("" if self.member is None else f" of member {self.member}")
+                    + f" with {self.num_observations} {inputs}, {self.num_actions} actions")
+            raise ValueError(f"not an agent of {want} ({family.num_observations} observations, "
+                             f"{family.num_actions} actions): it is {have}")
+
     def save(self, path: str | os.PathLike, include_critics: bool = False):
         """Write the agent to ``path`` (an ``.npz``, written atomically).
 
@@ -164,7 +179,10 @@ def _meta_field(meta: dict, name: str, kinds: tuple[type, ...], path: Any, optio
 
 def load_agent(path: str | os.PathLike) -> Agent:
     """Read an agent written by ``Agent.save``; its critics come back when it was saved with
-    them. ValueError naming the file and the problem for anything else."""
+    them. ValueError naming the file and the problem for anything else (a member outside its
+    family, where the family is registered, included)."""
+    from multiadvisor.families import family_names, get_family
+
     config, meta, arrays = checkpoint.read_checkpoint(path)
     num_observations = _meta_field(meta, "num_observations", (int,), path)
     num_actions = _meta_field(meta, "num_actions", (int,), path)
@@ -175,6 +193,16 @@ def load_agent(path: str | os.PathLike) -> Agent:
         raise ValueError(f"{path}: checkpoint meta_json field 'doors' is malformed: {doors!r}")
     if num_observations < 1 or num_actions < 1:
         raise ValueError(f"{path}: checkpoint declares {num_observations} observations and {num_actions} actions")
+    family = meta.get("family", "five_rooms")  # older checkpoints have no family: Five Rooms
+    if not isinstance(family, str) or not family:
+        raise ValueError(f"{path}: checkpoint meta_json field 'family' is malformed: {family!r}")
+    # older checkpoints have no member: None
+    member = _meta_field(meta, "member", (int,), path, optional=True) if "member" in meta else None
+    if member is not None and family in family_names():  # a family this process does not know is not checked
+        try:
+            get_family(family).check_member(member)
+        except ValueError as error:
+            raise ValueError(f"{path}: checkpoint meta_json field 'member': {error}") from None
     try:
         learner = make_learner(config, num_observations, num_actions, index_inputs)
     except ValueError as error:
@@ -196,9 +224,8 @@ def load_agent(path: str | os.PathLike) -> Agent:
         index_inputs=index_inputs,
         state=state,
         doors=None if doors is None else tuple(int(d) for d in doors),
-        family=str(meta.get("family", "five_rooms")),
+        family=family,
         seed=_meta_field(meta, "seed", (int,), path, optional=True),
         episodes=_meta_field(meta, "episodes", (int,), path, optional=True),
-        # older checkpoints have no member: None
-        member=_meta_field(meta, "member", (int,), path, optional=True) if "member" in meta else None,
+        member=member,
     )

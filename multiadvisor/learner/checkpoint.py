@@ -18,11 +18,9 @@ file and the problem.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import pathlib
-import secrets
 import zipfile
 import zlib
 from typing import Any, Mapping
@@ -30,6 +28,8 @@ from typing import Any, Mapping
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from multiadvisor._paths import atomic_write  # re-exported: resume, train, export and horizon write through it
 
 from .config import BDPIConfig
 
@@ -81,45 +81,6 @@ def unflatten(template: Any, prefix: str, arrays: Mapping[str, np.ndarray], sour
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template), leaves)
 
 
-@contextlib.contextmanager
-def atomic_write(path: str | os.PathLike, mode: str = "xb", **open_args):
-    """Open a temporary file beside ``path`` for writing, then ``os.replace`` it onto
-    ``path``, so a reader never sees half a file and a crash leaves none at ``path``; on an
-    error the temporary file is removed. The file and then its folder are fsynced, so the
-    new file is on disk before anything that refers to it is written. Mode "x" creates it
-    with the usual permissions."""
-    from multiadvisor._paths import check_output_file
-
-    path = pathlib.Path(path)
-    check_output_file(path)  # a directory, or a file where a folder must be: ValueError, nothing written
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(temporary, mode, **open_args) as handle:
-            yield handle
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    _fsync_folder(path.parent)
-
-
-def _fsync_folder(folder: pathlib.Path) -> None:
-    """Make a rename in ``folder`` durable (POSIX; a no-op where folders cannot be opened)."""
-    try:
-        descriptor = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(descriptor)
-    except OSError:
-        pass
-    finally:
-        os.close(descriptor)
-
-
 def write_checkpoint(path: str | os.PathLike, config: BDPIConfig, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> pathlib.Path:
     """Write the checkpoint to ``path`` atomically (see ``atomic_write``)."""
     path = pathlib.Path(path)
@@ -164,7 +125,8 @@ def _read_npz(handle, path) -> dict[str, np.ndarray]:
         if "allow_pickle" in str(error):
             raise ValueError(f"{path}: holds an object array (pickled data), which checkpoints never do; not loaded") from None
         raise ValueError(f"{corrupt}: {error}") from None
-    except (zipfile.BadZipFile, zlib.error, EOFError, KeyError, OSError) as error:
+    # zipfile: NotImplementedError for an unsupported compression method, RuntimeError for an encrypted member
+    except (zipfile.BadZipFile, zlib.error, EOFError, KeyError, OSError, NotImplementedError, RuntimeError) as error:
         raise ValueError(f"{corrupt}: {error}") from None
 
 
