@@ -119,6 +119,14 @@ def test_ensure_study_is_idempotent_and_rejects_a_changed_definition(store):
     with pytest.raises(ValueError, match="different definition.*episodes"):
         store.ensure_study("fig3", "smoke", "five_rooms", 0, {**DEFINITION, "episodes": 6})
     assert [s["definition_json"] for s in store.studies()][0] == DEFINITION
+    # what the report checks is not what the runs compute: a new set is kept, the study is the same
+    compared = {**DEFINITION, "comparisons": [{"a": "x", "b": "y", "metric": "auc", "primary": True}]}
+    assert store.ensure_study("fig3", "smoke", "five_rooms", 0, compared) == sid
+    assert store.studies()[0]["definition_json"] == compared
+    with pytest.raises(ValueError, match="different definition.*episodes"):
+        store.ensure_study("fig3", "smoke", "five_rooms", 0, {**compared, "episodes": 6})
+    assert store.ensure_study("fig3", "smoke", "five_rooms", 0, DEFINITION) == sid
+    assert store.studies()[0]["definition_json"] == DEFINITION
 
 
 def test_round_trip_of_runs_episodes_and_agents(store):

@@ -1,6 +1,7 @@
 """Study files: the format's expansion rules, its checks (each names the field and the file,
 and nothing is created), the built-in figures as files, and a file study run for real."""
 
+import json
 import sqlite3
 
 import pytest
@@ -126,6 +127,15 @@ def test_bad_curves_are_refused_naming_the_field_and_the_file(tmp_path, extra, f
     ('name = "s"\nepisodes = 3\nbackend = "lookup"\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n',
      "backend"),
     ('name = "s"\nepisodes = [\n', "file"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
+     'runs = 1\n[[compare]]\na = { advisors = 4, rho = 1.0 }\nb = { advisors = 0 }\n', "compare[1].a"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
+     'runs = 1\n[[compare]]\na = { advisors = 2, rho = 1.0 }\nb = { advisors = 0 }\nmetric = "median"\n', "compare[1].metric"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 2\nrho = 1.0\nruns = 1\n[[compare]]\n'
+     'a = { advisors = 2, rho = 1.0 }\nb = { advisors = 2, rho = 1.0 }\n', "compare[1].b"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 2\nrho = 1.0\nruns = 1\n[[compare]]\n'
+     'a = 2\nb = { advisors = 0 }\n', "compare[1].a"),
+    ('name = "s"\nepisodes = 3\n[growing]\nstart = 2\ntotal = 4\nrho = 0.9\n[[compare]]\na = { advisors = 0 }\n', "compare"),
 ])
 def test_bad_study_fields_are_refused(tmp_path, text, field):
     path = _write(tmp_path, text)
@@ -217,3 +227,19 @@ def test_a_file_study_runs_every_expanded_curve(tmp_path):
     assert main(args) == 0  # run again: everything is recorded, nothing runs twice
     with sqlite3.connect(db) as conn:
         assert conn.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 5 + 10
+    # [[compare]] tables added afterwards: the runs stand (what is compared is not what is
+    # computed), and the report checks each as a claim's comparison
+    path.write_text(path.read_text() + '[[compare]]\na = { advisors = 5, rho = 0.9, correction = false }\n'
+                    'b = { advisors = 0 }\nmetric = "long_run"\n')
+    assert load_study_file(path).comparisons[0].a == "5 advisors, rho=0.9, no correction"
+    assert main(args) == 0
+    with sqlite3.connect(db) as conn:
+        assert conn.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 5 + 10
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    (study,) = [s for s in report["studies"] if s["name"] == "tiny"]
+    (compared,) = study["comparisons"]
+    assert (compared["a"], compared["b"], compared["metric"]) == ("5 advisors, rho=0.9, no correction", "no advice",
+                                                                  "long_run")
+    assert compared["outcome"] in ("holds", "contradicted", "not shown") and compared["paired"]
+    assert compared["A"]["runs"] == 2 and "| 5 advisors, rho=0.9, no correction > no advice | long_run |" in \
+        (tmp_path / "out" / "report.md").read_text()

@@ -86,7 +86,8 @@ def run(args: Args) -> int:
     try:
         with StudyRunner(args.db, setup["profile"], setup["seed"], setup["backend"], args.progress,
                          pool_size=args.pool_size, family=setup["family"], executor=executor,
-                         parallel_agents=parallel, studies=setup["studies"], allow_mixed=args.allow_mixed) as runner:
+                         parallel_agents=parallel, studies=setup["studies"], allow_mixed=args.allow_mixed,
+                     comparisons=setup["comparisons"]) as runner:
             runner.check_numerics(setup["name"])  # before anything is computed
             if args.retry_failed:
                 runner.discard_failed(setup["name"])
@@ -139,7 +140,7 @@ def study_setup(args: Args) -> dict:
             raise ValueError(f"the {profile.name} profile is made for the {made_for} backend, not {backend}")
         BDPIConfig(backend=backend)
         return {"name": args.name, "profile": profile, "seed": 0 if args.seed is None else args.seed,
-                "backend": backend, "family": family, "studies": None}
+                "backend": backend, "family": family, "studies": None, "comparisons": None}
     if args.pool_size is not None:
         raise ValueError("--pool-size applies to built-in studies; a study file sets [pool] size")
     if args.profile is not None:
@@ -152,7 +153,8 @@ def study_setup(args: Args) -> dict:
                              f"{option[2:]} = {getattr(study, option[2:])!r}: set it in the file")
     check_study(study.name, study.profile, study.family, study.studies)
     return {"name": study.name, "profile": study.profile, "seed": study.seed if args.seed is None else args.seed,
-            "backend": study.backend, "family": study.family, "studies": study.studies}
+            "backend": study.backend, "family": study.family, "studies": study.studies,
+            "comparisons": {study.name: study.comparisons}}
 
 
 def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:

@@ -193,29 +193,9 @@ def _check_claim(claim: Claim, loaded: list[_Study], boot: dict) -> dict:
         # labels; the study's definition maps each paper label to the label it ran under.
         roles = (study.row.get("definition_json") or {}).get("curve_roles", {})
         for comp in claim.comparisons:
-            label_a, label_b = roles.get(comp.a, comp.a), roles.get(comp.b, comp.b)
-            entry: dict[str, Any] = {"a": label_a, "b": label_b, "metric": comp.metric, "primary": comp.primary}
-            curve_a, curve_b = study.curves.get(label_a), study.curves.get(label_b)
-            absent = [lbl for c, lbl in ((curve_a, label_a), (curve_b, label_b)) if not _usable(c)]
-            if absent:
-                missing += [m for m in absent if m not in missing]
-                entry.update(outcome=NOT_RUN, note="no done runs of " + ", ".join(absent))
-                comparisons.append(entry)
-                continue
-            metric = METRICS[comp.metric]
-            values_a = metric(curve_a.episodes["return"])
-            values_b = metric(curve_b.episodes["return"])
-            rows_a, rows_b, why_unpaired = pair_runs(curve_a, curve_b)
-            entry.update(A=_interval(values_a, boot), B=_interval(values_b, boot),
-                         iqm_A=_iqm_interval(values_a, boot), iqm_B=_iqm_interval(values_b, boot),
-                         **compare(values_a, values_b, rows_a, rows_b, boot),
-                         unpaired_because=why_unpaired)
-            if too_few_runs(entry, values_a.size, values_b.size):
-                entry.update(outcome=NOT_SHOWN, note=f"fewer than {MIN_RUNS} runs in a curve")
-            else:
-                entry["outcome"] = comparison_outcome(entry["diff"])
-                if within_resampling_error(entry["diff"]):
-                    entry["note"] = "the interval's bound is within its resampling error of 0"
+            entry, absent = _comparison(study, roles.get(comp.a, comp.a), roles.get(comp.b, comp.b), comp.metric,
+                                        comp.primary, boot)
+            missing += [m for m in absent if m not in missing]
             comparisons.append(entry)
         verdict = claim_verdict(c["outcome"] for c in comparisons if c["primary"])
         note = f"missing curves: {', '.join(missing)}" if missing else ""
@@ -227,6 +207,34 @@ def _check_claim(claim: Claim, loaded: list[_Study], boot: dict) -> dict:
     verdicts = [r["verdict"] for r in results]
     return {**base, "results": results, "verdict": verdicts[0] if len(set(verdicts)) == 1 else "mixed",
             "note": ""}
+
+
+def _comparison(study: _Study, label_a: str, label_b: str, metric_name: str, primary: bool,
+                boot: dict) -> tuple[dict, list[str]]:
+    """A > B on ``metric_name`` between two curves of ``study``: the intervals, the difference
+    (paired where the runs are the planner's pairs) and its outcome; and the labels of the
+    curves that have no done runs (then the outcome is not run)."""
+    entry: dict[str, Any] = {"a": label_a, "b": label_b, "metric": metric_name, "primary": primary}
+    curve_a, curve_b = study.curves.get(label_a), study.curves.get(label_b)
+    absent = [lbl for c, lbl in ((curve_a, label_a), (curve_b, label_b)) if not _usable(c)]
+    if absent:
+        entry.update(outcome=NOT_RUN, note="no done runs of " + ", ".join(absent))
+        return entry, absent
+    metric = METRICS[metric_name]
+    values_a = metric(curve_a.episodes["return"])
+    values_b = metric(curve_b.episodes["return"])
+    rows_a, rows_b, why_unpaired = pair_runs(curve_a, curve_b)
+    entry.update(A=_interval(values_a, boot), B=_interval(values_b, boot),
+                 iqm_A=_iqm_interval(values_a, boot), iqm_B=_iqm_interval(values_b, boot),
+                 **compare(values_a, values_b, rows_a, rows_b, boot),
+                 unpaired_because=why_unpaired)
+    if too_few_runs(entry, values_a.size, values_b.size):
+        entry.update(outcome=NOT_SHOWN, note=f"fewer than {MIN_RUNS} runs in a curve")
+    else:
+        entry["outcome"] = comparison_outcome(entry["diff"])
+        if within_resampling_error(entry["diff"]):
+            entry["note"] = "the interval's bound is within its resampling error of 0"
+    return entry, []
 
 
 def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoothing) -> dict:
@@ -254,13 +262,17 @@ def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoo
             )
         curves[label] = entry
     growing = _growing(study, boot)
+    # a study file's [[compare]] tables, each checked as a claim's comparison is
+    compared = [_comparison(study, c["a"], c["b"], c["metric"], True, boot)[0]
+                for c in (study.row.get("definition_json") or {}).get("comparisons", [])]
     plots, worst = _plots(study, boot, optimal_return, worst_return, smoothing, growing)
     study.figures = list(plots)
     row = study.row
     return {"id": row["id"], "name": row["name"], "profile": row["profile"], "family": row["family"],
             "backend": study.backend, "seed": row["seed"], "worst_return": worst,
             "definition": row["definition_json"], "figures": study.figures,
-            "curves": curves, **({"growing": growing} if growing else {}), "plots": plots}
+            "curves": curves, **({"growing": growing} if growing else {}),
+            **({"comparisons": compared} if compared else {}), "plots": plots}
 
 
 def _growing(study: _Study, boot: dict) -> dict | None:

@@ -171,24 +171,7 @@ def markdown(data: dict, out: Path) -> str:
             if len(claim["results"]) > 1:
                 lines += [f"### {claim['study']}: profile `{result['profile']}`, family "
                           f"`{result['family']}`, seed {result['seed']}", ""]
-            lines += [
-                f"| comparison (A > B) | metric | A [{pct}% CI] (runs) | B [{pct}% CI] (runs) | "
-                f"A - B [{pct}% CI] | IQM A | IQM B | IQM A - B | P(A > B) | outcome |",
-                "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
-            ]
-            for comp in result["comparisons"]:
-                name = f"{comp['a']} > {comp['b']}" + ("" if comp["primary"] else " (secondary)")
-                if comp["outcome"] == NOT_RUN:
-                    lines.append(f"| {name} | {comp['metric']} | | | | | | | | not run ({comp['note']}) |")
-                    continue
-                outcome = comp["outcome"] + (f" ({comp['note']})" if comp.get("note") else "")
-                lines.append(
-                    f"| {name} | {comp['metric']} | {_fmt_interval(comp['A'])} ({comp['A']['runs']}) | "
-                    f"{_fmt_interval(comp['B'])} ({comp['B']['runs']}) | {_fmt_interval(comp['diff'])} "
-                    f"{_pairing(comp)} | {_fmt_interval(comp['iqm_A'])} | {_fmt_interval(comp['iqm_B'])} | "
-                    f"{_fmt_interval(comp['iqm_diff'])} | {_fmt_interval(comp['probability_of_improvement'], 2)} | "
-                    f"{outcome} |"
-                )
+            lines += _comparison_table(result["comparisons"], pct)
             lines += ["", f"Verdict: **{result['verdict']}**" + (f" ({result['note']})" if result["note"] else ""), ""]
             figs = _embed([f for f in result["figures"] if f not in embedded], out)
             embedded.update(result["figures"])
@@ -285,14 +268,50 @@ def _safety_section(data: dict) -> list[str]:
     return lines
 
 
+def _comparison_table(comparisons: list[dict], pct: int) -> list[str]:
+    """The Markdown table of comparisons (a claim's, or a study file's [[compare]] tables)."""
+    lines = [
+        f"| comparison (A > B) | metric | A [{pct}% CI] (runs) | B [{pct}% CI] (runs) | "
+        f"A - B [{pct}% CI] | IQM A | IQM B | IQM A - B | P(A > B) | outcome |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for comp in comparisons:
+        name = f"{comp['a']} > {comp['b']}" + ("" if comp["primary"] else " (secondary)")
+        if comp["outcome"] == NOT_RUN:
+            lines.append(f"| {name} | {comp['metric']} | | | | | | | | not run ({comp['note']}) |")
+            continue
+        outcome = comp["outcome"] + (f" ({comp['note']})" if comp.get("note") else "")
+        lines.append(
+            f"| {name} | {comp['metric']} | {_fmt_interval(comp['A'])} ({comp['A']['runs']}) | "
+            f"{_fmt_interval(comp['B'])} ({comp['B']['runs']}) | {_fmt_interval(comp['diff'])} "
+            f"{_pairing(comp)} | {_fmt_interval(comp['iqm_A'])} | {_fmt_interval(comp['iqm_B'])} | "
+            f"{_fmt_interval(comp['iqm_diff'])} | {_fmt_interval(comp['probability_of_improvement'], 2)} | "
+            f"{outcome} |"
+        )
+    return lines
+
+
+def _compared_lines(study: dict, pct: int) -> list[str]:
+    """A study file's own comparisons ([[compare]]), each decided as a claim's comparison is."""
+    if not study.get("comparisons"):
+        return []
+    return (["Its study file's comparisons ([[compare]]), each decided as a claim's comparison is:", ""]
+            + _comparison_table(study["comparisons"], pct) + [""])
+
+
 def _other_sections(data: dict, out: Path) -> list[str]:
     claimed = {c["study"] for c in data["claims"]}
+    pct = int(round(100 * data["bootstrap"]["ci"]))
     lines: list[str] = []
     for study in data["studies"]:
+        heading = (f"## Study {study['name']} (profile `{study['profile']}`, family `{study['family']}`, "
+                   f"seed {study['seed']})")
         if study["name"] in claimed:
+            if study.get("comparisons"):
+                lines += [heading, ""] + _compared_lines(study, pct)
             continue
-        lines += [f"## Study {study['name']} (profile `{study['profile']}`, family `{study['family']}`, "
-                  f"seed {study['seed']})", "", "No claim is checked on this study; its figures:", ""]
+        lines += [heading, ""] + _compared_lines(study, pct) + [
+            "No claim is checked on this study; its figures:", ""]
         if "growing" in study:
             lines += ["Growing pool, mean return over all episodes by k (the earlier agents advising each):", ""]
             for label, g in study["growing"]["curves"].items():

@@ -235,7 +235,7 @@ class StudyRunner:
     def __init__(self, db: str | os.PathLike, profile: str | Profile = "quick", seed: int = 0,
                  backend: str = "tabular", progress: bool = True, parallel_agents: int | None = None,
                  pool_size: int | None = None, family=DEFAULT_FAMILY, executor=None, studies: dict | None = None,
-                 allow_mixed: bool = False, batch_size: int | None = None):
+                 allow_mixed: bool = False, batch_size: int | None = None, comparisons: dict | None = None):
         from .executors import LocalExecutor
 
         self.family = _family(family)
@@ -259,6 +259,8 @@ class StudyRunner:
         self.executor = executor if executor is not None else LocalExecutor()
         #: the studies this runner knows: name -> a figure's curves, or None for a growing pool
         self.studies = BUILTIN_STUDIES if studies is None else dict(studies)
+        #: study name -> the comparisons its report checks (a study file's [[compare]] tables)
+        self.comparisons = dict(comparisons or {})
         self.version = code_version()
         self._tables: dict[tuple[str, str], np.ndarray] = {}
         # Resuming under other numerics (provenance.NUMERICS_FIELDS) is refused unless allowed.
@@ -361,9 +363,11 @@ class StudyRunner:
                 pool_study, pool_specs = self.run_pool()
                 ids.append(pool_study)
             specs = self.plan_figure(study, pool_specs)
+            compared = {"comparisons": [dataclasses.asdict(c) for c in self.comparisons[study]]} \
+                if self.comparisons.get(study) else {}  # absent when none: earlier stores' definitions hold no key
             study_id = self._study_id(study, self._definition(
                 curves=[dataclasses.asdict(c) for c in self.studies[study]],
-                curve_roles={s.role: s.curve for s in specs},
+                curve_roles={s.role: s.curve for s in specs}, **compared,
             ))
             self._run_specs(study, study_id, specs)
             ids.append(study_id)

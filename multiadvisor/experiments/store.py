@@ -36,6 +36,9 @@ SCHEMA_VERSION = 3
 APPLICATION = "multiadvisor"
 RUN_KINDS = ("pool", "advised", "growing")
 RUN_STATUSES = ("done", "failed")
+#: definition fields that say what a study's report checks, not what its runs compute: a
+#: resume with other values keeps the runs and stores the new values (a study file's [[compare]])
+REPORT_ONLY_KEYS = ("comparisons",)
 #: fields a caller may leave out of ``record_run``'s episodes (stored as zeros)
 OPTIONAL_EPISODE_FIELDS = ("correction_fallbacks",)
 _EPISODE_COLUMNS = ", ".join(f'"{f}"' for f in EPISODE_FIELDS)
@@ -420,12 +423,16 @@ class ResultsStore:
                 )
                 return int(cursor.lastrowid)
         stored, given = json.loads(row["definition_json"]), json.loads(definition_json)
-        if stored != given:
+        computed = [{k: v for k, v in d.items() if k not in REPORT_ONLY_KEYS} for d in (stored, given)]
+        if computed[0] != computed[1]:
             raise ValueError(
                 f"{self.path}: study {name!r} (profile={profile!r}, family={family!r}, seed={seed}) "
-                f"is already stored with a different definition ({_describe_difference(stored, given)}); "
+                f"is already stored with a different definition ({_describe_difference(*computed)}); "
                 "use another results file, profile or seed, or restore the stored definition"
             )
+        if stored != given:  # only what the report checks changed: the runs stand, the latest set is kept
+            with self._write():
+                self._conn.execute("UPDATE studies SET definition_json = ? WHERE id = ?", (definition_json, row["id"]))
         return int(row["id"])
 
     def studies(self) -> list[dict[str, Any]]:

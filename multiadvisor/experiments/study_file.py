@@ -23,12 +23,14 @@ import tomllib
 from importlib import resources
 from typing import Any
 
-from .claims import curve_label
+from .claims import Comparison, curve_label
 
 TOP_KEYS = ("name", "family", "backend", "episodes", "seed", "profile", "parallel_agents", "batch_size", "pool",
-            "config", "curve", "growing")
+            "config", "curve", "growing", "compare")
 POOL_KEYS = ("size", "episodes")
 CURVE_KEYS = ("advisors", "rho", "correction", "runs")
+COMPARE_KEYS = ("a", "b", "metric")
+COMPARE_METRICS = ("jumpstart", "long_run", "auc")  # stats.METRICS, named here to keep numpy out of parsing
 GROWING_KEYS = ("start", "total", "rho")
 DEFAULT_PARALLEL_AGENTS = 64
 POOL_STUDY = "pool"  # the study of the advisors' pool (StudyRunner.run_pool), not a file's name
@@ -118,6 +120,8 @@ class StudyFile:
     curves: tuple[Curve, ...] | None
     """The figure's curves; None for a growing-pool study."""
     source: str = ""
+    comparisons: tuple[Comparison, ...] = ()
+    """The file's ``[[compare]]`` tables: A > B on a metric, checked by the report."""
 
     @property
     def studies(self) -> dict[str, tuple[Curve, ...] | None]:
@@ -184,7 +188,7 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
         raise StudyFileError(source, "curve", "a study has either [[curve]] tables (a figure) or a [growing] table")
     pool_size, pool_episodes = 0, episodes
     growing = (0, 0, ())
-    curves = None
+    curves, comparisons = None, ()
     if "curve" in data:
         pool = _table(data, "pool", source, required=True)
         _only(pool, POOL_KEYS, source, "pool.")
@@ -192,6 +196,7 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
                              high=family.num_members - 1)
         pool_episodes = _integer(pool.get("episodes", episodes), source, "pool.episodes", low=1)
         curves = parse_curves(data["curve"], source, pool_size=pool_size)
+        comparisons = parse_comparisons(data.get("compare", []), curves, source)
         if any(c.n_advisors == "best" for c in curves):
             try:
                 family.distance(0, 0)
@@ -201,6 +206,8 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
     else:
         if "pool" in data:
             raise StudyFileError(source, "pool", "applies to [[curve]] studies: a [growing] study trains its own chain")
+        if "compare" in data:
+            raise StudyFileError(source, "compare", "applies to [[curve]] studies: it names curves of the file")
         table = _table(data, "growing", source, required=True)
         _only(table, GROWING_KEYS, source, "growing.")
         start = _integer(_required(table, "start", source, "growing."), source, "growing.start", low=1)
@@ -216,7 +223,47 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
     profile = Profile(profile_name, pool_size=pool_size, pool_episodes=pool_episodes, episodes=episodes,
                       runs_per_curve=None, growing_start=growing[0], growing_total=growing[1],
                       growing_rhos=growing[2], parallel_agents=parallel, config_overrides=tuple(config_fields.items()))
-    return StudyFile(name, family.name, backend, seed, profile, curves, source)
+    return StudyFile(name, family.name, backend, seed, profile, curves, source, comparisons)
+
+
+def parse_comparisons(tables: Any, curves: tuple[Curve, ...], source: str) -> tuple[Comparison, ...]:
+    """The ``[[compare]]`` tables: ``a`` and ``b`` each name a curve of the file by its fields
+    (``advisors``, ``rho``, ``correction``), ``metric`` one of ``COMPARE_METRICS`` (default
+    auc). Each becomes the claim-like comparison "A > B"."""
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+        raise StudyFileError(source, "compare", "must be [[compare]] tables")
+    roles = [c.role for c in curves]
+    out: list[Comparison] = []
+    for number, table in enumerate(tables, 1):
+        where = f"compare[{number}]."
+        _only(table, COMPARE_KEYS, source, where)
+        labels = []
+        for side in ("a", "b"):
+            spec = _required(table, side, source, where)
+            if not isinstance(spec, dict):
+                raise StudyFileError(source, where + side, "must name a curve by its fields, e.g. "
+                                     "{ advisors = 4, rho = 1.0 }")
+            _only(spec, ("advisors", "rho", "correction"), source, f"{where}{side}.")
+            n = _advisors(_required(spec, "advisors", source, f"{where}{side}."), source, f"{where}{side}.advisors", None)
+            rho = None if n == 0 or "rho" not in spec else _rho(spec["rho"], source, f"{where}{side}.rho")
+            correction = spec.get("correction", True)
+            if not isinstance(correction, bool):
+                raise StudyFileError(source, f"{where}{side}.correction", f"must be true or false, got {correction!r}")
+            try:
+                label = curve_label(n, rho, correction)
+            except ValueError as error:
+                raise StudyFileError(source, where + side, str(error)) from None
+            if label not in roles:
+                raise StudyFileError(source, where + side, f"names no curve of the study ({label!r}; the curves: "
+                                     f"{', '.join(roles)})")
+            labels.append(label)
+        if labels[0] == labels[1]:
+            raise StudyFileError(source, where + "b", f"is the curve a names ({labels[0]!r})")
+        metric = table.get("metric", "auc")
+        if metric not in COMPARE_METRICS:
+            raise StudyFileError(source, where + "metric", f"must be one of {', '.join(COMPARE_METRICS)}, got {metric!r}")
+        out.append(Comparison(labels[0], labels[1], metric))
+    return tuple(out)
 
 
 def parse_curves(tables: Any, source: str, pool_size: int | None = None) -> tuple[Curve, ...]:
