@@ -151,7 +151,8 @@ def test_bound_limits_are_the_order_statistics_of_the_bounds_resampling_error():
     values = np.random.default_rng(0).permutation(20_000).astype(float)
     assert stats.bound_limits(values, 0.95) == (433.0, 19_566.0)
     assert stats.bound_limits(values, 0.95, z=0.0) == (500.0, 19_499.0)
-    # few resamples: the range runs to the extremes rather than past them
-    assert stats.bound_limits([3.0, 1.0, 2.0], 0.95) == (1.0, 3.0)
+    # too few resamples for those ranks: no bound is clear of 0
+    assert stats.bound_limits([3.0, 1.0, 2.0], 0.95) == (-np.inf, np.inf)
+    assert stats.bound_limits(values[:200], 0.99) == (-np.inf, np.inf)  # n p = 1 < 3 sqrt(0.995)
     with pytest.raises(ValueError, match="no resampled values"):
         stats.bound_limits([], 0.95)

@@ -35,7 +35,7 @@ from multiadvisor.experiments.provenance import summary as provenance_summary
 from multiadvisor.experiments.stats import METRIC_DESCRIPTIONS, METRICS
 from multiadvisor.experiments.store import ResultsStore
 
-REPORT_FORMAT = 2
+REPORT_FORMAT = 3
 #: thresholds of the performance profiles (normalised scores lie in [0, 1])
 PROFILE_TAUS = tuple(np.round(np.linspace(0.0, 1.0, 101), 10).tolist())
 

@@ -119,8 +119,9 @@ CLAIMS: tuple[Claim, ...] = (
 def comparison_outcome(diff: dict) -> str:
     """A difference (A - B), ``compare``'s ``diff``: its interval entirely above 0 holds, entirely
     below 0 contradicts, each only when the bound clears 0 by its resampling error too
-    (``low_limit`` > 0, ``high_limit`` < 0: a verdict that another resampling seed would
-    not overturn)."""
+    (``low_limit`` > 0, ``high_limit`` < 0): then, with the confidence of 3 standard errors,
+    infinitely many resamples would put the bound on the same side of 0. A bound near the
+    limit can still move between holds and not shown with the seed, never to contradicted."""
     if diff["low"] > 0 and diff["low_limit"] > 0:
         return HOLDS
     if diff["high"] < 0 and diff["high_limit"] < 0:

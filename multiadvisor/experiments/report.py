@@ -257,8 +257,11 @@ def _safety_section(data: dict) -> list[str]:
         if any(s["backend"] == "tabular" for s, _, _ in stuck):
             lines += [
                 "A known mechanism does this with tabular advisors at rho = 1.0: their actors give "
-                "most actions a probability near 0 (about 1e-37 in float32: the advisor-entropy "
-                "table), so the combined advice (Eq. 7) all but forbids actions that, never tried, "
+                "most actions a probability near 0 ("
+                + ("the advisor-entropy section gives the values" if data.get("advisor_entropy")
+                   else "in Five Rooms about 1e-37 in float32 after 60 episodes; this store holds no "
+                        "advisor-entropy rows, which `multiadvisor entropy` computes from the checkpoints")
+                + "), so the combined advice (Eq. 7) all but forbids actions that, never tried, "
                 "keep their initial Q-values and stay greedy; the actor chases an action the agent "
                 "almost never takes, and the agent stays far from its goal (its bumps per step, "
                 "above, say whether it also pushes against a wall). The fallback counts above show "

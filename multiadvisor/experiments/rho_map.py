@@ -15,7 +15,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .claims import CONTRADICTED, HOLDS, NOT_RUN, NOT_SHOWN, claim_verdict, comparison_outcome, curve_label
+from .claims import (CONTRADICTED, HOLDS, NOT_RUN, NOT_SHOWN, claim_verdict, comparison_outcome, curve_label,
+                     within_resampling_error)
 from .comparisons import compare, interval, pair_runs, too_few_runs
 from .stats import METRICS
 
@@ -83,7 +84,7 @@ def analyse(study, boot: dict) -> dict:
             cells.append({"advisors": c["n_advisors"], "rho": float(c["rho"]), "correction": bool(c["correction"]),
                           "label": role, **_cell(curves[role], success, boot)})
     return {
-        "study": study.row["name"], "study_id": study.row["id"], "rhos": rhos, "advisors": counts,
+        "study": study.row["name"], "study_id": study.row["id"], "rhos": rhos, "advisors": counts, "ci": boot["ci"],
         "figures": [f"{study.slug}_map_heatmaps.png", f"{study.slug}_map_auc.png"],
         "no_advice": _cell(curves[NO_ADVICE], success, boot) if NO_ADVICE in curves else None,
         "cells": cells,
@@ -119,6 +120,8 @@ def _map_claim(claim: MapClaim, rhos: list[float], curves: dict, boot: dict) -> 
                 rows_a, rows_b, why = pair_runs(curves[a], curves[b])
                 entry.update(compare(va, vb, rows_a, rows_b, boot), unpaired_because=why)
                 entry["outcome"] = NOT_SHOWN if too_few_runs(entry, va.size, vb.size) else comparison_outcome(entry["diff"])
+                if entry["outcome"] == NOT_SHOWN and within_resampling_error(entry["diff"]):
+                    entry["note"] = "the interval's bound is within its resampling error of 0"
             comparisons.append(entry)
         per_rho.append({"rho": rho, "outcome": claim_verdict(c["outcome"] for c in comparisons),
                         "comparisons": comparisons})

@@ -1,6 +1,6 @@
 """Figures and markdown of a rho map (``rho_map.analyse``'s data): heatmaps over rho x
 advisors of each cell metric with and without the correction, AUC against 1 - rho on a log
-axis with 95 % bands, and the claims over the map. Formatting only: every number drawn or
+axis with bootstrap bands, and the claims over the map. Formatting only: every number drawn or
 written is in the data."""
 
 from __future__ import annotations
@@ -107,13 +107,18 @@ def draw_auc(data: dict, path: Path) -> Path:
         ax.set_xlabel("1 - rho")
         ax.set_title(f"{'with' if correction else 'without'} the correction", fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("AUC: mean return over all episodes (95 % band)")
+    axes[0].set_ylabel(f"AUC: mean return over all episodes ({_pct(data)} % band)")
     axes[1].legend(fontsize=7, loc="lower right")
     fig.suptitle(f"{data['study']}: sample efficiency against 1 - rho", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _pct(data: dict) -> int:
+    """The map's interval level in percent (maps analysed before it was stored: 95)."""
+    return round(100 * data.get("ci", 0.95))
 
 
 def _fmt(interval: dict, digits: int = 1) -> str:
@@ -130,7 +135,7 @@ def markdown(data: dict) -> list[str]:
         lines += [f"No advice ({base['runs']} runs): jump-start {_fmt(base['jumpstart'])}, AUC {_fmt(base['auc'])}, "
                   f"long run {_fmt(base['long_run'])}{never}.", ""]
     for correction in (True, False):
-        lines += [f"AUC {'with' if correction else 'without'} the correction (mean over runs, 95 % interval):", ""]
+        lines += [f"AUC {'with' if correction else 'without'} the correction (mean over runs, {_pct(data)} % interval):", ""]
         lines.append("| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |")
         lines.append("|---" * (len(data["rhos"]) + 1) + "|")
         for n in data["advisors"]:
@@ -147,8 +152,9 @@ def markdown(data: dict) -> list[str]:
         lines.append("")
     lines += ["### The claims over the map", "",
               "Each claim as a comparison at every rho of the map: the difference of means A - B with its "
-              "95 % bootstrap interval over the paired runs (run r of both curves: the same target, key and, "
-              "for equal advisor counts, advisors); it holds where the interval lies above 0.", ""]
+              f"{_pct(data)} % bootstrap interval over the paired runs (run r of both curves: the same target, key and, "
+              "for equal advisor counts, advisors); it holds where the interval lies above 0 and its bound "
+              "clears 0 by its resampling error.", ""]
     for claim in data["claims"]:
         holds = ", ".join(f"{r:g}" for r in claim["holds_for"]) or "none"
         against = ", ".join(f"{r:g}" for r in claim["contradicted_for"]) or "none"

@@ -73,15 +73,19 @@ def bound_limits(resampled, ci: float, z: float = RESAMPLING_Z) -> tuple[float, 
     binomial count of resamples below that quantile, the order statistics at ranks
     n p -/+ z sqrt(n p (1 - p)) enclose it with the confidence of z normal standard errors
     (distribution-free). A bound is clear of 0 when that whole range is: with 2 000
-    resamples a lower bound of +0.4 can be -0.5 under another seed."""
+    resamples a lower bound of +0.4 can be -0.5 under another seed. Too few resamples for
+    those ranks (n p below z sqrt(n p (1 - p))): the range is unbounded (-inf, +inf), so no
+    bound is clear of 0."""
     d = np.sort(np.asarray(resampled, dtype=np.float64).reshape(-1))
     n = d.size
     if n == 0:
         raise ValueError("bound_limits: no resampled values")
     p = (1.0 - ci) / 2.0
     spread = z * np.sqrt(n * p * (1.0 - p))
-    low_rank = int(np.clip(np.floor(n * p - spread), 0, n - 1))
-    high_rank = int(np.clip(np.ceil(n * (1.0 - p) + spread) - 1, 0, n - 1))
+    low_rank = int(np.floor(n * p - spread))
+    high_rank = n - 1 - low_rank  # mirrored: the same count of resamples beyond it
+    if low_rank < 0:
+        return -np.inf, np.inf
     return float(d[low_rank]), float(d[high_rank])
 
 
