@@ -251,7 +251,7 @@ def test_fig3_claims_use_their_own_windows_and_draw_figures(tmp_path):
         add_curve(store, sid, curve_label(50, 0.8), curve(-200, -30), rho=0.8)
         # rho = 0.7 curve missing: its comparisons are 'not run', claim 2 cannot be checked
     out = tmp_path / "out"
-    md = write_report(db, out, n_boot=300, optimal_return=lambda doors: 46.0 - doors[0]).read_text()
+    md = write_report(db, out, n_boot=400, optimal_return=lambda doors: 46.0 - doors[0]).read_text()
     report = json.loads((out / "report.json").read_text())
     c1 = claim(report, 1)["results"][0]
     assert c1["verdict"] == "holds"
