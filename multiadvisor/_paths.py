@@ -41,10 +41,12 @@ def _check_file_name(path: pathlib.Path, flag: str) -> None:
         raise ValueError(f"{_name(path, flag)}: {blocking} is a file, not a folder")
 
 
-def _probe_folder(path: pathlib.Path, flag: str) -> None:
+def _probe_folder(path: pathlib.Path, flag: str, inside: bool = False) -> None:
     """Create and remove a temporary file as ``atomic_write`` does, in the nearest folder of
-    ``path`` that exists: a folder where no file can be made (/proc, read-only) is found now."""
-    folder = next(p for p in path.absolute().parents if p.exists())
+    ``path`` that exists (``inside``: ``path`` itself when it exists, a folder to write into):
+    a folder where no file can be made (/proc, read-only) is found now."""
+    absolute = path.absolute()
+    folder = next(p for p in ([absolute] if inside else []) + list(absolute.parents) if p.exists())
     probe = _temporary(folder)
     try:
         with open(probe, "xb"):
@@ -63,13 +65,15 @@ def check_output_file(path: pathlib.Path, flag: str = "") -> None:
 
 
 def check_output_folder(path: pathlib.Path, flag: str = "") -> None:
-    """A folder to write into: a directory, or a path where one can be made."""
+    """A folder to write into: a directory, or a path where one can be made, where a file can
+    be created (probed)."""
     path = pathlib.Path(path)
     if path.exists() and not path.is_dir():
         raise ValueError(f"{_name(path, flag)} is a file; give a folder")
     blocking = _blocking_ancestor(path)
     if blocking is not None:
         raise ValueError(f"{_name(path, flag)}: {blocking} is a file, not a folder")
+    _probe_folder(path, flag, inside=True)  # a study's report must not fail only once it is computed
 
 
 def check_output_files(paths: Mapping[str, pathlib.Path | None],
