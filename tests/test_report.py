@@ -349,3 +349,20 @@ def test_a_growing_pool_is_drawn_one_chain_at_a_time(tmp_path):
     assert (out / "growing_by_k.png").stat().st_size > 1000
     # advice maps are embedded for this store's studies only, not for whatever else the folder holds
     assert "](growing_advice_map_many.png)" in md and "offices-pool_advice_map_few" not in md
+
+
+def test_a_figure_of_many_curves_draws_them_unlabelled(tmp_path):
+    """A rho map's 91 curves: their legend would not fit beside the axes (matplotlib then
+    gives up its layout and cuts the legend off), so past MAX_LABELLED curves none is labelled."""
+    import warnings
+
+    from multiadvisor.experiments import figures
+
+    band = {"mean": [-500.0, -100.0], "low": [-500.0, -200.0], "high": [-500.0, 0.0], "runs": 10}
+    many = {f"{n} advisors, rho=0.{n:02d}": band for n in range(60)}
+    profiles = {label: {"profile": [1.0, 0.5], "low": [1.0, 0.4], "high": [1.0, 0.6], "runs": 10} for label in many}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # "constrained_layout not applied": the legend did not fit
+        assert figures.plot_curves(many, tmp_path / "c.png", "many").stat().st_size > 1000
+        assert figures.plot_profiles([0.0, 1.0], profiles, tmp_path / "p.png", "many").stat().st_size > 1000
+        figures.plot_curves(dict(list(many.items())[:figures.MAX_LABELLED]), tmp_path / "few.png", "few")

@@ -16,6 +16,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 _DPI = 130
+#: curves a figure labels and bands; past it (a rho map's 91) the lines alone are drawn, with
+#: no legend: it would not fit beside the axes, and the map's own figures tell the curves apart
+MAX_LABELLED = 20
 
 
 def _save(fig: Figure, out_png: str | Path) -> Path:
@@ -36,25 +39,29 @@ def plot_curves(
     """One line per curve label: ``curves[label]`` holds ``mean``, ``low`` and ``high`` (one
     value per episode: the mean over runs and its ``ci`` bootstrap band) and ``runs``.
     ``smoothing`` is the moving-average window the runs were smoothed with (for the subtitle).
-    The legend (label and run count) sits outside the axes so it never hides a curve."""
+    The legend (label and run count) sits outside the axes so it never hides a curve; past
+    ``MAX_LABELLED`` curves only their means are drawn, unlabelled."""
     fig = Figure(figsize=(10, 5.2), layout="constrained")
     ax = fig.add_subplot()
     colours = _colours(len(curves))
+    labelled = len(curves) <= MAX_LABELLED
     for colour, (label, band) in zip(colours, curves.items()):
         mean = np.asarray(band["mean"], dtype=np.float64)
         x = np.arange(1, mean.size + 1)
-        ax.plot(x, mean, color=colour, lw=1.6, label=f"{label} (n={band['runs']})")
-        ax.fill_between(x, np.asarray(band["low"], dtype=np.float64), np.asarray(band["high"], dtype=np.float64),
-                        color=colour, alpha=0.22, lw=0)
+        ax.plot(x, mean, color=colour, lw=1.6 if labelled else 0.8, label=f"{label} (n={band['runs']})")
+        if labelled:
+            ax.fill_between(x, np.asarray(band["low"], dtype=np.float64), np.asarray(band["high"], dtype=np.float64),
+                            color=colour, alpha=0.22, lw=0)
     ax.set_xlabel("episode")
     ax.set_ylabel(ylabel)
-    subtitle = f"mean over runs, {round(100 * ci)}% bootstrap band"
+    subtitle = (f"mean over runs, {round(100 * ci)}% bootstrap band" if labelled
+                else f"{len(curves)} curves, the mean over each one's runs (too many to label)")
     if smoothing > 1:
         subtitle += f", moving average over {smoothing} episodes"
     ax.set_title(f"{title}\n{subtitle}", fontsize=11)
     ax.grid(alpha=0.3)
     ax.margins(x=0.01)
-    if curves:
+    if curves and labelled:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, frameon=False)
     return _save(fig, out_png)
 
@@ -68,20 +75,24 @@ def plot_profiles(
     ci: float = 0.95,
 ) -> Path:
     """Performance profiles (rliable's ``plot_performance_profiles`` on our axes):
-    ``curves[label]`` holds ``profile``, ``low`` and ``high`` over ``taus``, and ``runs``."""
+    ``curves[label]`` holds ``profile``, ``low`` and ``high`` over ``taus``, and ``runs``;
+    past ``MAX_LABELLED`` curves unlabelled, without bands (as ``plot_curves``)."""
     from rliable.plot_utils import plot_performance_profiles
 
     fig = Figure(figsize=(10, 5.2), layout="constrained")
     ax = fig.add_subplot()
     labels = {label: f"{label} (n={c['runs']})" for label, c in curves.items()}
     profiles = {labels[k]: np.asarray(c["profile"]) for k, c in curves.items()}
-    bands = {labels[k]: (np.asarray(c["low"]), np.asarray(c["high"])) for k, c in curves.items()}
+    labelled = len(curves) <= MAX_LABELLED
+    bands = {labels[k]: (np.asarray(c["low"]), np.asarray(c["high"])) for k, c in curves.items()} if labelled else None
     plot_performance_profiles(profiles, np.asarray(taus), performance_profile_cis=bands, ax=ax,
                               colors=dict(zip(profiles, _colours(len(profiles)))), xlabel=xlabel,
                               ylabel="share of runs with a score above tau", labelsize="medium",
-                              ticklabelsize="medium", alpha=0.2, linewidth=1.6)
-    ax.set_title(f"{title}\nshare of runs above each threshold, {round(100 * ci)}% bootstrap band", fontsize=11)
-    if curves:
+                              ticklabelsize="medium", alpha=0.2, linewidth=1.6 if labelled else 0.8)
+    what = (f"{round(100 * ci)}% bootstrap band" if labelled
+            else f"{len(curves)} curves (too many to label)")
+    ax.set_title(f"{title}\nshare of runs above each threshold, {what}", fontsize=11)
+    if curves and labelled:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, frameon=False)
     return _save(fig, out_png)
 
