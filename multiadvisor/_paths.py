@@ -53,7 +53,11 @@ def _probe_folder(path: pathlib.Path, flag: str, inside: bool = False) -> None:
             pass
     except OSError as error:
         raise ValueError(f"{_name(path, flag)}: cannot create a file in {folder} ({error.strerror or error})") from None
-    probe.unlink(missing_ok=True)
+    try:
+        probe.unlink(missing_ok=True)
+    except OSError as error:  # created but not removable (an append-only folder): atomic_write's rename would fail too
+        raise ValueError(f"{_name(path, flag)}: cannot remove a file in {folder} ({error.strerror or error}; "
+                         f"{probe.name} is left there)") from None
 
 
 def check_output_file(path: pathlib.Path, flag: str = "") -> None:
@@ -68,6 +72,8 @@ def check_output_folder(path: pathlib.Path, flag: str = "") -> None:
     """A folder to write into: a directory, or a path where one can be made, where a file can
     be created (probed)."""
     path = pathlib.Path(path)
+    if path.is_symlink() and not path.exists():
+        raise ValueError(f"{_name(path, flag)} is a symbolic link to nothing ({os.readlink(path)})")
     if path.exists() and not path.is_dir():
         raise ValueError(f"{_name(path, flag)} is a file; give a folder")
     blocking = _blocking_ancestor(path)

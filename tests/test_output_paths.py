@@ -20,9 +20,11 @@ NEEDS_PROC = pytest.mark.skipif(not pathlib.Path("/proc/self").is_dir(), reason=
 
 @pytest.fixture
 def place(tmp_path, monkeypatch):
-    """A working folder holding a plain file ``afile`` and empty folders ``dir`` and ``dir.png``."""
+    """A working folder holding a plain file ``afile``, empty folders ``dir`` and ``dir.png`` and
+    a symbolic link to nothing, ``dangling``."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "afile").write_text("not a folder\n")
+    (tmp_path / "dangling").symlink_to("nowhere/at/all")
     (tmp_path / "dir").mkdir()
     (tmp_path / "dir.png").mkdir()
     return tmp_path
@@ -58,6 +60,8 @@ def _listing(folder: pathlib.Path) -> list[str]:
                      r"--out /proc/self: cannot create a file in /proc/self", marks=NEEDS_PROC),
         pytest.param(["report", "--db", str(HORIZON_STORE), "--out", "/proc/new"],
                      r"--out /proc/new: cannot create a file in /proc", marks=NEEDS_PROC),
+        (["study", "fig3", "--profile", "smoke", "--db", "s.sqlite", "--out", "dangling"],
+         r"--out dangling is a symbolic link to nothing \(nowhere/at/all\)"),
         (["report", "--db", str(HORIZON_STORE), "--out", "afile"], "--out afile is a file; give a folder"),
         (["report", "--db", str(HORIZON_STORE), "--out", "afile/r"], "--out afile/r: .*afile is a file"),
         (["export", "--db", str(HORIZON_STORE), "--out", "dir", "--overwrite"], "--out dir is a directory"),

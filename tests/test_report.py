@@ -366,3 +366,22 @@ def test_a_figure_of_many_curves_draws_them_unlabelled(tmp_path):
         assert figures.plot_curves(many, tmp_path / "c.png", "many").stat().st_size > 1000
         assert figures.plot_profiles([0.0, 1.0], profiles, tmp_path / "p.png", "many").stat().st_size > 1000
         figures.plot_curves(dict(list(many.items())[:figures.MAX_LABELLED]), tmp_path / "few.png", "few")
+
+
+def test_profiles_of_many_curves_are_all_drawn_thin(tmp_path):
+    """rliable's plot_performance_profiles gives a linewidth to its first curve only."""
+    from matplotlib.figure import Figure
+
+    from multiadvisor.experiments import figures
+
+    drawn = []
+    real = Figure.savefig
+    profiles = {f"curve {n}": {"profile": [1.0, 0.5], "low": [1.0, 0.4], "high": [1.0, 0.6], "runs": 10}
+                for n in range(25)}
+    try:
+        Figure.savefig = lambda fig, *a, **k: drawn.append([line.get_linewidth() for line in fig.axes[0].lines])
+        figures.plot_profiles([0.0, 1.0], profiles, tmp_path / "p.png", "many")
+        figures.plot_profiles([0.0, 1.0], dict(list(profiles.items())[:3]), tmp_path / "q.png", "few")
+    finally:
+        Figure.savefig = real
+    assert drawn[0] == [0.8] * 25 and drawn[1] == [1.6] * 3

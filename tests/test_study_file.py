@@ -2,6 +2,7 @@
 and nothing is created), the built-in figures as files, and a file study run for real."""
 
 import json
+import shutil
 import sqlite3
 
 import pytest
@@ -136,6 +137,11 @@ def test_bad_curves_are_refused_naming_the_field_and_the_file(tmp_path, extra, f
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 2\nrho = 1.0\nruns = 1\n[[compare]]\n'
      'a = 2\nb = { advisors = 0 }\n', "compare[1].a"),
     ('name = "s"\nepisodes = 3\n[growing]\nstart = 2\ntotal = 4\nrho = 0.9\n[[compare]]\na = { advisors = 0 }\n', "compare"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
+     'runs = 1\n[[compare]]\na = { advisors = 2, rho = 1.0 }\nb = { advisors = 0, rho = 0.5 }\n', "compare[1].b.rho"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
+     'runs = 1\n[[compare]]\na = { advisors = 2, rho = 1.0 }\nb = { advisors = 0 }\n[[compare]]\n'
+     'a = { advisors = 2, rho = 1.0 }\nb = { advisors = 0 }\n', "compare[2]"),
 ])
 def test_bad_study_fields_are_refused(tmp_path, text, field):
     path = _write(tmp_path, text)
@@ -204,7 +210,7 @@ def test_a_bad_file_runs_nothing_and_creates_no_store(tmp_path, capsys):
     assert not db.exists()
 
 
-def test_a_file_study_runs_every_expanded_curve(tmp_path):
+def test_a_file_study_runs_every_expanded_curve(tmp_path, capsys):
     path = _write(tmp_path, TINY.replace("advisors = [1, 5]", "advisors = [1, 5]").replace("[true, false]", "false"))
     db = tmp_path / "results.sqlite"
     args = ["study", "--file", str(path), "--db", str(db), "--out", str(tmp_path / "out"), "--no-progress"]
@@ -243,3 +249,39 @@ def test_a_file_study_runs_every_expanded_curve(tmp_path):
     assert compared["outcome"] in ("holds", "contradicted", "not shown") and compared["paired"]
     assert compared["A"]["runs"] == 2 and "| 5 advisors, rho=0.9, no correction > no advice | long_run |" in \
         (tmp_path / "out" / "report.md").read_text()
+    # the store without its agents (as committed): the report is written, the advice maps skipped
+    shutil.rmtree(tmp_path / "results-agents")
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "advice map 'many' not drawn" in capsys.readouterr().err
+    assert (tmp_path / "out" / "report.md").exists()
+
+
+def test_each_process_reports_its_own_comparisons(tmp_path):
+    """[[compare]] tables do not identify a study: two files that differ only there share it,
+    and each runner stores its own set again before its report (store_comparisons)."""
+    from multiadvisor.experiments.runner import StudyRunner
+    from multiadvisor.experiments.store import ResultsStore
+
+    first = load_study_file(_write(tmp_path, TINY + '[[compare]]\na = { advisors = 1, rho = 1.0 }\nb = { advisors = 0 }\n'))
+    second = load_study_file(_write(tmp_path, TINY + '[[compare]]\na = { advisors = 5, rho = 1.0 }\nb = { advisors = 0 }\n',
+                                    "other.toml"))
+    db = tmp_path / "s.sqlite"
+
+    def runner(study):
+        return StudyRunner(db, study.profile, study.seed, study.backend, progress=False, studies=study.studies,
+                           comparisons={study.name: study.comparisons})
+
+    def stored():
+        with ResultsStore.open_existing(db) as store:
+            (row,) = [s for s in store.studies() if s["name"] == "tiny"]
+            return row["id"], [c["a"] for c in row["definition_json"]["comparisons"]]
+
+    with runner(first) as a, runner(second) as b:
+        a.store_comparisons("tiny")
+        assert stored()[1] == ["1 advisor, rho=1.0"]
+        b.store_comparisons("tiny")  # another process, the same study
+        study_id, _ = stored()
+        assert stored()[1] == ["5 advisors, rho=1.0"]
+        a.store_comparisons("tiny")  # what write_study_report does before the first one's report
+        assert stored() == (study_id, ["1 advisor, rho=1.0"])

@@ -87,7 +87,7 @@ def run(args: Args) -> int:
         with StudyRunner(args.db, setup["profile"], setup["seed"], setup["backend"], args.progress,
                          pool_size=args.pool_size, family=setup["family"], executor=executor,
                          parallel_agents=parallel, studies=setup["studies"], allow_mixed=args.allow_mixed,
-                     comparisons=setup["comparisons"]) as runner:
+                         comparisons=setup["comparisons"]) as runner:
             runner.check_numerics(setup["name"])  # before anything is computed
             if args.retry_failed:
                 runner.discard_failed(setup["name"])
@@ -165,5 +165,6 @@ def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:
     out.mkdir(parents=True, exist_ok=True)
     # one report at a time per store: two studies ending together may share --out
     with StoreLock(runner.db, "report", f"the report of {runner.db}", quiet=True):
+        runner.store_comparisons(name)  # this process's [[compare]] tables, whatever another stored since
         draw_advice_maps(runner, name, out)
         return write_report(runner.db, out)  # optimal returns from each study's family

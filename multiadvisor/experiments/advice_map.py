@@ -9,6 +9,7 @@ advisors' ``TaskFamily.marked_cells`` (Five Rooms: their doors).
 from __future__ import annotations
 
 import pathlib
+import sys
 
 from .definitions import expand_studies
 
@@ -35,8 +36,15 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
                          advisor_cells=[c for m in advisors for c in family.marked_cells(m)],
                          n_advisors=len(advisors))
             path = out / f"{study}_advice_map_{tag}.png"
+            from multiadvisor.learner.checkpoint import MissingCheckpoint
+
+            try:
+                advice = runner.advice_for(spec)
+            except MissingCheckpoint as error:  # a store copied without its agents: the report goes on
+                print(f"multiadvisor: {study}: advice map '{tag}' not drawn: {error}", file=sys.stderr)
+                continue
             plot_advice_map(
-                runner.advice_for(spec), family.blocked_cells(spec.member), path,
+                advice, family.blocked_cells(spec.member), path,
                 title=f"{study}: advice entropy for target {family.describe(spec.member)}, {spec.curve}",
                 **marks,
             )

@@ -88,7 +88,9 @@ def plot_profiles(
     plot_performance_profiles(profiles, np.asarray(taus), performance_profile_cis=bands, ax=ax,
                               colors=dict(zip(profiles, _colours(len(profiles)))), xlabel=xlabel,
                               ylabel="share of runs with a score above tau", labelsize="medium",
-                              ticklabelsize="medium", alpha=0.2, linewidth=1.6 if labelled else 0.8)
+                              ticklabelsize="medium", alpha=0.2)
+    for line in ax.lines:  # rliable applies a given linewidth to its first curve only
+        line.set_linewidth(1.6 if labelled else 0.8)
     what = (f"{round(100 * ci)}% bootstrap band" if labelled
             else f"{len(curves)} curves (too many to label)")
     ax.set_title(f"{title}\nshare of runs above each threshold, {what}", fontsize=11)

@@ -314,7 +314,8 @@ def _other_sections(data: dict, out: Path) -> list[str]:
                 lines += [heading, ""] + _compared_lines(study, pct)
             continue
         lines += [heading, ""] + _compared_lines(study, pct) + [
-            "No claim is checked on this study; its figures:", ""]
+            ("No claim of the paper is checked on this study; its figures:" if study.get("comparisons")
+             else "No claim is checked on this study; its figures:"), ""]
         if "growing" in study:
             lines += ["Growing pool, mean return over all episodes by k (the earlier agents advising each):", ""]
             for label, g in study["growing"]["curves"].items():

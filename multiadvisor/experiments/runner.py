@@ -350,6 +350,23 @@ class StudyRunner:
         self._run_specs(name, study_id, specs)
         return study_id, specs
 
+    def _figure_definition(self, study: str, specs: list[RunSpec]) -> dict:
+        compared = {"comparisons": [dataclasses.asdict(c) for c in self.comparisons[study]]} \
+            if self.comparisons.get(study) else {}  # absent when none: earlier stores' definitions hold no key
+        return self._definition(curves=[dataclasses.asdict(c) for c in self.studies[study]],
+                                curve_roles={s.role: s.curve for s in specs}, **compared)
+
+    def store_comparisons(self, name: str) -> None:
+        """Stores this runner's comparisons for the figure studies ``name`` stands for again:
+        another process may have stored its own since ``run`` began (a study file's
+        [[compare]] tables are not part of what identifies a study), and this process's report
+        must check this process's."""
+        names = [s for s in check_study(name, self.profile, self.family, self.studies) if self.studies[s] is not None]
+        if names:
+            pool = self.plan_pool()
+            for study in names:
+                self._study_id(study, self._figure_definition(study, self.plan_figure(study, pool)))
+
     def run(self, name: str) -> list[int]:
         """Runs study ``name`` (or 'all'), the pool first; returns the study ids."""
         names = check_study(name, self.profile, self.family, self.studies)
@@ -363,12 +380,7 @@ class StudyRunner:
                 pool_study, pool_specs = self.run_pool()
                 ids.append(pool_study)
             specs = self.plan_figure(study, pool_specs)
-            compared = {"comparisons": [dataclasses.asdict(c) for c in self.comparisons[study]]} \
-                if self.comparisons.get(study) else {}  # absent when none: earlier stores' definitions hold no key
-            study_id = self._study_id(study, self._definition(
-                curves=[dataclasses.asdict(c) for c in self.studies[study]],
-                curve_roles={s.role: s.curve for s in specs}, **compared,
-            ))
+            study_id = self._study_id(study, self._figure_definition(study, specs))
             self._run_specs(study, study_id, specs)
             ids.append(study_id)
         return sorted(set(ids))

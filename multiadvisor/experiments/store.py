@@ -406,7 +406,8 @@ class ResultsStore:
 
     def ensure_study(self, name: str, profile: str, family: str, seed: int, definition: dict) -> int:
         """The id of study (name, profile, family, seed), created if missing. A study already
-        stored with another definition is an error: its runs would not mean what you think."""
+        stored with another definition is an error: its runs would not mean what you think;
+        except for the ``REPORT_ONLY_KEYS``, which the stored definition takes from ``definition``."""
         definition_json = _to_json(definition, "definition")
         key = (str(name), str(profile), str(family), int(seed))
         with self._write():

@@ -245,7 +245,9 @@ def parse_comparisons(tables: Any, curves: tuple[Curve, ...], source: str) -> tu
                                      "{ advisors = 4, rho = 1.0 }")
             _only(spec, ("advisors", "rho", "correction"), source, f"{where}{side}.")
             n = _advisors(_required(spec, "advisors", source, f"{where}{side}."), source, f"{where}{side}.advisors", None)
-            rho = None if n == 0 or "rho" not in spec else _rho(spec["rho"], source, f"{where}{side}.rho")
+            if n == 0 and "rho" in spec:
+                raise StudyFileError(source, f"{where}{side}.rho", "a curve without advice (advisors = 0) takes no rho")
+            rho = None if "rho" not in spec else _rho(spec["rho"], source, f"{where}{side}.rho")
             correction = spec.get("correction", True)
             if not isinstance(correction, bool):
                 raise StudyFileError(source, f"{where}{side}.correction", f"must be true or false, got {correction!r}")
@@ -255,14 +257,17 @@ def parse_comparisons(tables: Any, curves: tuple[Curve, ...], source: str) -> tu
                 raise StudyFileError(source, where + side, str(error)) from None
             if label not in roles:
                 raise StudyFileError(source, where + side, f"names no curve of the study ({label!r}; the curves: "
-                                     f"{', '.join(roles)})")
+                                     f"{'; '.join(map(repr, roles))})")
             labels.append(label)
         if labels[0] == labels[1]:
             raise StudyFileError(source, where + "b", f"is the curve a names ({labels[0]!r})")
         metric = table.get("metric", "auc")
         if metric not in COMPARE_METRICS:
             raise StudyFileError(source, where + "metric", f"must be one of {', '.join(COMPARE_METRICS)}, got {metric!r}")
-        out.append(Comparison(labels[0], labels[1], metric))
+        comparison = Comparison(labels[0], labels[1], metric)
+        if comparison in out:
+            raise StudyFileError(source, where[:-1], f"repeats compare[{out.index(comparison) + 1}]")
+        out.append(comparison)
     return tuple(out)
 
 

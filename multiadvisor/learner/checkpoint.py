@@ -38,6 +38,10 @@ FORMAT_VERSION = 1
 _HEADER_KEYS = ("format", "format_version", "config_json", "meta_json")
 
 
+class MissingCheckpoint(ValueError):
+    """A checkpoint file that is not there (stores are committed without their agents)."""
+
+
 def package_version() -> str:
     try:
         from importlib.metadata import PackageNotFoundError, version
@@ -139,7 +143,7 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[BDPIConfig, dict[str, Any]
     """
     path = pathlib.Path(path)
     if not path.is_file():
-        raise ValueError(f"{path}: no such checkpoint file")
+        raise MissingCheckpoint(f"{path}: no such checkpoint file")
     try:
         with open(path, "rb") as handle:  # ours to close, whatever np.load makes of it
             arrays = _read_npz(handle, path)
