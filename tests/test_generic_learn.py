@@ -170,6 +170,10 @@ def test_advice_table_accepts_agents_callables_and_arrays():
         advice_table([lambda s: oracle[s]])
     with pytest.raises(ValueError, match=r"advisor 1's advice has shape \(16, 3\)"):
         advice_table([oracle, oracle[:, :3]])
+    with pytest.raises(ValueError, match=r"^b\.npz's advice must hold finite, non-negative probabilities"):
+        advice_table([oracle, -oracle], names=["a.npz", "b.npz"])  # named as the caller knows them
+    with pytest.raises(ValueError, match="1 names for 2 advisors"):
+        advice_table([oracle, oracle], names=["a.npz"])
 
 
 def test_best_advisor_is_the_nearest_door_configuration_ties_to_the_lower_index():

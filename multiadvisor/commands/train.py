@@ -130,7 +130,6 @@ def run(args: Args) -> int:
     from tqdm.auto import tqdm
 
     from multiadvisor.learner import Agent, advice_table, load_agent, make_trainer
-    from multiadvisor.learner.advice import check_advice
     from multiadvisor.learner.drive import Checkpoints, drive
     from multiadvisor.experiments.provenance import carry_numerics
     from multiadvisor.learner.resume import NUMERICS_KEY, digest
@@ -138,17 +137,15 @@ def run(args: Args) -> int:
 
     advisors = [load_agent(path) for path in paths]  # ValueError names the file
     shape = (family.num_observations, family.num_actions)
-    tables = []
     for path, advisor in zip(paths, advisors):
         try:
             advisor.check_task(family)
         except ValueError as error:
             raise ValueError(f"{path}: {error}") from None
-        # NaN, inf or negative actor values: named here, by file (advice_table knows only "advisor k")
-        tables.append(check_advice(advisor.advice_table(), f"advisor {path}'s advice", shape))
         if (advisor.member is not None and advisor.member == member) or (doors is not None and advisor.doors == doors):
             print(f"multiadvisor train: warning: advisor {path} was trained on the target task ({label})", file=sys.stderr)
-    table = advice_table(tables, args.rho) if advisors else uniform_advice(*shape)
+    # NaN, inf or negative actor values are refused naming the file
+    table = advice_table(advisors, args.rho, names=[f"advisor {p}" for p in paths]) if advisors else uniform_advice(*shape)
 
     trainer = make_trainer(config, args.episodes, env=family.jax_env(), correction=args.correction)
     fingerprint = {"command": "train", "config": config.to_json(), "family": family.name, "member": member,

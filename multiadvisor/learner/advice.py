@@ -55,6 +55,7 @@ def advice_table(
     rho: float = DEFAULT_RHO,
     num_observations: int | None = None,
     num_actions: int | None = None,
+    names: Sequence[str] | None = None,
 ) -> jax.Array:
     """Eq. 7 over every state: the (S, A) advice table of ``advisors``.
 
@@ -62,11 +63,15 @@ def advice_table(
     batched call), a callable on each index 0..S-1, an array as given. S and A come from
     ``num_observations``/``num_actions`` or from the first agent or array; callables alone
     need ``num_observations``. ValueError for no advisors, rho outside [0, 1], or advice of
-    the wrong shape.
+    the wrong shape or not finite, non-negative probabilities, naming the advisor by its
+    position or by ``names`` (one per advisor: a file, say).
     """
     advisors = list(advisors)
     if not advisors:
         raise ValueError("advice_table needs at least one advisor (an empty advisor list was given)")
+    names = [f"advisor {k}" for k in range(len(advisors))] if names is None else list(names)
+    if len(names) != len(advisors):
+        raise ValueError(f"advice_table: {len(names)} names for {len(advisors)} advisors")
     is_function = [callable(a) and not isinstance(a, Agent) for a in advisors]
     tables = [
         None if function else advisor.advice_table() if isinstance(advisor, Agent) else np.asarray(advisor, np.float32)
@@ -82,7 +87,7 @@ def advice_table(
             tables[k] = np.stack([advisor_probabilities(advisors[k], s) for s in range(num_observations)])
     if num_actions is None:
         num_actions = (known or tables)[0].shape[-1]
-    tables = [check_advice(t, f"advisor {k}'s advice", (num_observations, num_actions)) for k, t in enumerate(tables)]
+    tables = [check_advice(t, f"{name}'s advice", (num_observations, num_actions)) for name, t in zip(names, tables)]
     return equations.combine_advisors(jnp.asarray(np.stack(tables)), rho)
 
 
