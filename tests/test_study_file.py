@@ -140,6 +140,8 @@ def test_bad_curves_are_refused_naming_the_field_and_the_file(tmp_path, extra, f
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
      'runs = 1\n[[compare]]\na = { advisors = 2, rho = 1.0 }\nb = { advisors = 0, rho = 0.5 }\n', "compare[1].b.rho"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
+     'runs = 1\n[[compare]]\na = { advisors = 2 }\nb = { advisors = 0 }\n', "compare[1].a.rho"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
      'runs = 1\n[[compare]]\na = { advisors = 2, rho = 1.0 }\nb = { advisors = 0 }\n[[compare]]\n'
      'a = { advisors = 2, rho = 1.0 }\nb = { advisors = 0 }\n', "compare[2]"),
 ])

@@ -15,6 +15,8 @@ from .definitions import expand_studies
 
 
 def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]:
+    from multiadvisor.learner.checkpoint import MissingCheckpoint
+
     from .figures import plot_advice_map
 
     family = runner.family
@@ -36,8 +38,6 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
                          advisor_cells=[c for m in advisors for c in family.marked_cells(m)],
                          n_advisors=len(advisors))
             path = out / f"{study}_advice_map_{tag}.png"
-            from multiadvisor.learner.checkpoint import MissingCheckpoint
-
             try:
                 advice = runner.advice_for(spec)
             except MissingCheckpoint as error:  # a store copied without its agents: the report goes on

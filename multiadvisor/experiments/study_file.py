@@ -244,17 +244,8 @@ def parse_comparisons(tables: Any, curves: tuple[Curve, ...], source: str) -> tu
                 raise StudyFileError(source, where + side, "must name a curve by its fields, e.g. "
                                      "{ advisors = 4, rho = 1.0 }")
             _only(spec, ("advisors", "rho", "correction"), source, f"{where}{side}.")
-            n = _advisors(_required(spec, "advisors", source, f"{where}{side}."), source, f"{where}{side}.advisors", None)
-            if n == 0 and "rho" in spec:
-                raise StudyFileError(source, f"{where}{side}.rho", "a curve without advice (advisors = 0) takes no rho")
-            rho = None if "rho" not in spec else _rho(spec["rho"], source, f"{where}{side}.rho")
-            correction = spec.get("correction", True)
-            if not isinstance(correction, bool):
-                raise StudyFileError(source, f"{where}{side}.correction", f"must be true or false, got {correction!r}")
-            try:
-                label = curve_label(n, rho, correction)
-            except ValueError as error:
-                raise StudyFileError(source, where + side, str(error)) from None
+            _required(spec, "advisors", source, f"{where}{side}.")
+            label = curve_label(*_curve_fields(spec, source, f"{where}{side}.", None))
             if label not in roles:
                 raise StudyFileError(source, where + side, f"names no curve of the study ({label!r}; the curves: "
                                      f"{'; '.join(map(repr, roles))})")
@@ -292,18 +283,7 @@ def parse_curves(tables: Any, source: str, pool_size: int | None = None) -> tupl
         keys = list(fields)
         for values in itertools.product(*(fields[k] for k in keys)):
             item = dict(zip(keys, values))
-            n = _advisors(item["advisors"], source, where + "advisors", pool_size)
-            rho = item.get("rho")
-            if n == 0:
-                if rho is not None:
-                    raise StudyFileError(source, where + "rho", "a curve without advice (advisors = 0) takes no rho")
-            elif rho is None:
-                raise StudyFileError(source, where + "rho", "is missing: advice needs a rho in [0, 1]")
-            else:
-                rho = _rho(rho, source, where + "rho")
-            correction = item.get("correction", True)
-            if not isinstance(correction, bool):
-                raise StudyFileError(source, where + "correction", f"must be true or false, got {correction!r}")
+            n, rho, correction = _curve_fields(item, source, where, pool_size)
             runs = _integer(item["runs"], source, where + "runs", low=1)
             curve = Curve(n, rho, correction, paper_runs=runs)
             if curve.role in seen:
@@ -311,6 +291,24 @@ def parse_curves(tables: Any, source: str, pool_size: int | None = None) -> tupl
             seen[curve.role] = number
             curves.append(curve)
     return tuple(curves)
+
+
+def _curve_fields(item: dict, source: str, where: str, pool_size: int | None) -> tuple[int | str, float | None, bool]:
+    """A curve's advisors, rho and correction from a table holding them (``advisors`` present),
+    checked: a rho exactly when there is advice, a boolean correction (default true)."""
+    n = _advisors(item["advisors"], source, where + "advisors", pool_size)
+    rho = item.get("rho")
+    if n == 0:
+        if rho is not None:
+            raise StudyFileError(source, where + "rho", "a curve without advice (advisors = 0) takes no rho")
+    elif rho is None:
+        raise StudyFileError(source, where + "rho", "is missing: advice needs a rho in [0, 1]")
+    else:
+        rho = _rho(rho, source, where + "rho")
+    correction = item.get("correction", True)
+    if not isinstance(correction, bool):
+        raise StudyFileError(source, where + "correction", f"must be true or false, got {correction!r}")
+    return n, rho, correction
 
 
 def builtin_curves(name: str) -> tuple[Curve, ...]:
