@@ -19,18 +19,9 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from multiadvisor.experiments import entropy, rho_map, stats
-from multiadvisor.experiments.claims import (
-    CLAIMS,
-    NOT_RUN,
-    NOT_SHOWN,
-    Claim,
-    claim_verdict,
-    comparison_outcome,
-    curve_label,
-    within_resampling_error,
-)
-from multiadvisor.experiments.comparisons import MIN_RUNS, compare, interval as _interval, iqm_interval as _iqm_interval
-from multiadvisor.experiments.comparisons import pair_runs, too_few_runs
+from multiadvisor.experiments.claims import CLAIMS, NOT_RUN, Claim, claim_verdict, curve_label
+from multiadvisor.experiments.comparisons import compare, interval as _interval, iqm_interval as _iqm_interval
+from multiadvisor.experiments.comparisons import judge, pair_runs
 from multiadvisor.experiments.provenance import summary as provenance_summary
 from multiadvisor.experiments.stats import METRIC_DESCRIPTIONS, METRICS
 from multiadvisor.experiments.store import ResultsStore
@@ -228,12 +219,7 @@ def _comparison(study: _Study, label_a: str, label_b: str, metric_name: str, pri
                  iqm_A=_iqm_interval(values_a, boot), iqm_B=_iqm_interval(values_b, boot),
                  **compare(values_a, values_b, rows_a, rows_b, boot),
                  unpaired_because=why_unpaired)
-    if too_few_runs(entry, values_a.size, values_b.size):
-        entry.update(outcome=NOT_SHOWN, note=f"fewer than {MIN_RUNS} runs in a curve")
-    else:
-        entry["outcome"] = comparison_outcome(entry["diff"])
-        if within_resampling_error(entry["diff"]):
-            entry["note"] = "the interval's bound is within its resampling error of 0"
+    judge(entry, values_a.size, values_b.size)
     return entry, []
 
 

@@ -9,6 +9,7 @@ import re
 import numpy as np
 
 from multiadvisor.experiments import stats
+from multiadvisor.experiments.claims import NOT_SHOWN, comparison_outcome, within_resampling_error
 
 _RUN_INDEX = re.compile(r"-(\d+)$")  # the planner's run keys end in the run index r: "...-007"
 #: fewer runs than this in a curve (or pairs) and its interval says nothing: 'not shown'
@@ -78,12 +79,13 @@ def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_
     else:
         a, b = values_a, values_b
         index_a, index_b = stats.independent_indices(a.size, b.size, n_boot, seed)
-    resampled = a[index_a].mean(axis=1) - b[index_b].mean(axis=1)
+    resampled_a, resampled_b = a[index_a], b[index_b]  # (n_boot, runs) each, shared by the three statistics
+    resampled = resampled_a.mean(axis=1) - resampled_b.mean(axis=1)
     low, high = stats.percentile_interval(resampled, ci)
     low_limit, high_limit = stats.bound_limits(resampled, ci)
-    iqm_low, iqm_high = stats.percentile_interval(stats.iqm(a[index_a], axis=1) - stats.iqm(b[index_b], axis=1), ci)
+    iqm_low, iqm_high = stats.percentile_interval(stats.iqm(resampled_a, axis=1) - stats.iqm(resampled_b, axis=1), ci)
     poi_low, poi_high = stats.percentile_interval(
-        stats.probability_of_improvement(a[index_a], b[index_b], axis_samples=True), ci)
+        stats.probability_of_improvement(resampled_a, resampled_b, axis_samples=True), ci)
     return {
         "diff": {"value": float(a.mean() - b.mean()), "low": float(low), "high": float(high),
                  "low_limit": low_limit, "high_limit": high_limit},
@@ -98,3 +100,14 @@ def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_
 def too_few_runs(compared: dict, runs_a: int, runs_b: int) -> bool:
     """Whether a comparison (``compare``'s result) rests on fewer than MIN_RUNS runs or pairs."""
     return min(runs_a, runs_b) < MIN_RUNS or (compared["paired"] and compared["pairs"] < MIN_RUNS)
+
+
+def judge(compared: dict, runs_a: int, runs_b: int) -> None:
+    """Sets the ``outcome`` of a comparison (``compare``'s result, updated in place), with a
+    ``note`` where too few runs, or a bound within its resampling error of 0, decide nothing."""
+    if too_few_runs(compared, runs_a, runs_b):
+        compared.update(outcome=NOT_SHOWN, note=f"fewer than {MIN_RUNS} runs in a curve")
+        return
+    compared["outcome"] = comparison_outcome(compared["diff"])
+    if within_resampling_error(compared["diff"]):
+        compared["note"] = "the interval's bound is within its resampling error of 0"

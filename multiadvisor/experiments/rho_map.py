@@ -15,9 +15,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .claims import (CONTRADICTED, HOLDS, NOT_RUN, NOT_SHOWN, claim_verdict, comparison_outcome, curve_label,
-                     within_resampling_error)
-from .comparisons import compare, interval, pair_runs, too_few_runs
+from .claims import CONTRADICTED, HOLDS, NOT_RUN, claim_verdict, curve_label
+from .comparisons import compare, interval, judge, pair_runs
 from .stats import METRICS
 
 #: cell metrics: the report's learning-curve metrics and the share of runs that never reach the goal
@@ -119,9 +118,7 @@ def _map_claim(claim: MapClaim, rhos: list[float], curves: dict, boot: dict) -> 
                 vb = METRICS[claim.metric](curves[b].episodes["return"])
                 rows_a, rows_b, why = pair_runs(curves[a], curves[b])
                 entry.update(compare(va, vb, rows_a, rows_b, boot), unpaired_because=why)
-                entry["outcome"] = NOT_SHOWN if too_few_runs(entry, va.size, vb.size) else comparison_outcome(entry["diff"])
-                if entry["outcome"] == NOT_SHOWN and within_resampling_error(entry["diff"]):
-                    entry["note"] = "the interval's bound is within its resampling error of 0"
+                judge(entry, va.size, vb.size)
             comparisons.append(entry)
         per_rho.append({"rho": rho, "outcome": claim_verdict(c["outcome"] for c in comparisons),
                         "comparisons": comparisons})
