@@ -117,8 +117,8 @@ def draw_auc(data: dict, path: Path) -> Path:
 
 
 def _pct(data: dict) -> int:
-    """The map's interval level in percent (maps analysed before it was stored: 95)."""
-    return round(100 * data.get("ci", 0.95))
+    """The map's interval level in percent."""
+    return round(100 * data["ci"])
 
 
 def _fmt(interval: dict, digits: int = 1) -> str:
