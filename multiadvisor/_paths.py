@@ -1,7 +1,7 @@
 """Output paths checked before anything is computed or written: a result is never computed
 only to be lost because it cannot be written where it was asked to go; and ``atomic_write``,
 through which every output file is written (here, below the environment and the learner,
-so both can use it)."""
+so both can use it), with ``write_text`` and ``save_figure`` for text and figures."""
 
 from __future__ import annotations
 
@@ -126,6 +126,23 @@ def atomic_write(path: str | os.PathLike, mode: str = "xb", **open_args):
             raise OSError(error.errno, error.strerror or str(error), str(path)) from error
         raise
     _fsync_folder(path.parent)
+
+
+def write_text(path: str | os.PathLike, text: str) -> pathlib.Path:
+    """Write ``text`` (UTF-8) to ``path`` through ``atomic_write``; returns the path."""
+    path = pathlib.Path(path)
+    with atomic_write(path, "x", encoding="utf-8") as handle:
+        handle.write(text)
+    return path
+
+
+def save_figure(figure, path: str | os.PathLike, **savefig_args) -> pathlib.Path:
+    """Save a matplotlib figure to ``path`` through ``atomic_write``, in the format its
+    suffix names (PNG without one), so a failed write leaves an earlier figure whole."""
+    path = pathlib.Path(path)
+    with atomic_write(path) as handle:  # a handle has no suffix: the format comes from the path's
+        figure.savefig(handle, format=path.suffix[1:].lower() or "png", **savefig_args)
+    return path
 
 
 def _fsync_folder(folder: pathlib.Path) -> None:

@@ -385,3 +385,39 @@ def test_profiles_of_many_curves_are_all_drawn_thin(tmp_path):
     finally:
         Figure.savefig = real
     assert drawn[0] == [0.8] * 25 and drawn[1] == [1.6] * 3
+
+
+def test_a_report_that_fails_while_writing_leaves_the_earlier_one_whole(tmp_path, monkeypatch):
+    """Every report file goes through atomic_write: a figure or the markdown failing part way
+    leaves the files of the earlier report as they were, and no temporary file beside them."""
+    from matplotlib.figure import Figure
+
+    from multiadvisor.experiments import report
+
+    db = fig9_store(tmp_path / "r.db", -100.0, -300.0)
+    out = tmp_path / "out"
+    write_report(db, out, n_boot=400)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert {"report.json", "report.md", "fig9_return.png"} <= set(before)
+
+    def half_a_figure(self, handle, **kwargs):
+        handle.write(b"\x89PNG half")
+        raise RuntimeError("the disk went away")
+
+    monkeypatch.setattr(Figure, "savefig", half_a_figure)
+    with pytest.raises(RuntimeError, match="the disk went away"):
+        write_report(db, out, n_boot=400, seed=1)
+    monkeypatch.undo()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no temporary left either
+
+    def failing_markdown(data, out_dir):
+        raise RuntimeError("no markdown")
+
+    monkeypatch.setattr(report, "markdown", failing_markdown)
+    with pytest.raises(RuntimeError, match="no markdown"):
+        write_report(db, out, n_boot=400, seed=1)
+    after = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert set(after) == set(before) and after["report.md"] == before["report.md"]
+    assert after["report.json"] != before["report.json"]  # seed 1's, written whole before the markdown failed
+    json.loads(after["report.json"])
+    assert all(v.endswith(b"IEND\xaeB`\x82") for k, v in after.items() if k.endswith(".png"))

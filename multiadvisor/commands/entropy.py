@@ -58,10 +58,8 @@ def run(args: Args) -> int:
     table = entropy.entropy_table(groups)
     print(table)
     if args.out is not None:
-        from multiadvisor._paths import atomic_write
+        from multiadvisor._paths import write_text
 
-        section = entropy.entropy_section(groups, args.out)
-        with atomic_write(args.out / "entropy.md", "x", encoding="utf-8") as handle:  # a failed write leaves the old one
-            handle.write(section)
+        write_text(args.out / "entropy.md", entropy.entropy_section(groups, args.out))  # atomic
         print(f"wrote {args.out / 'entropy.md'} and {args.out / 'advisor_entropy.png'}")
     return 0

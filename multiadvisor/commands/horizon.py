@@ -23,6 +23,8 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
+from multiadvisor.experiments.horizon import VARIANTS  # light: no JAX
+
 
 @dataclasses.dataclass(frozen=True)
 class Args:
@@ -30,11 +32,11 @@ class Args:
     """the results store (agents and training states go beside it)"""
     episodes: int = 100
     """episodes per run"""
-    init: str = "glorot"
+    init: str = VARIANTS["init"]
     """initial weights: glorot (the project's default) or torch (PyTorch nn.Linear's, as the original BDPI)"""
-    truncation: str = "bootstrap"
+    truncation: str = VARIANTS["truncation"]
     """after an episode's 500th step: bootstrap (the project's default) or terminal (V(s') = 0, as the original BDPI)"""
-    actor_adam_scale: float = 1.0
+    actor_adam_scale: float = VARIANTS["actor_adam_scale"]
     """the actor's Adam rate is the critics' (1e-4) times this: 1 (the paper's) or 0.1 (the original BDPI code's)"""
     checkpoint_every: float = 300.0
     """seconds between saves of the run in flight"""

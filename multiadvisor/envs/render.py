@@ -137,12 +137,9 @@ def png_path(out: str | pathlib.Path) -> pathlib.Path:
 def _save(figure: Any, out: str | pathlib.Path) -> pathlib.Path:
     """Writes the figure to ``out`` (a name without a suffix gets ".png", as matplotlib
     saves it) atomically, so a failed write leaves an earlier file whole, and returns the path written."""
-    from multiadvisor._paths import atomic_write
+    from multiadvisor._paths import save_figure
 
-    out = png_path(out)
-    with atomic_write(out) as handle:  # a handle has no suffix: the format comes from out's
-        figure.savefig(handle, format=out.suffix[1:].lower(), dpi=110, bbox_inches="tight", pad_inches=0.08)
-    return out
+    return save_figure(figure, png_path(out), dpi=110, bbox_inches="tight", pad_inches=0.08)
 
 
 # ---------------------------------------------------------------------------------------------

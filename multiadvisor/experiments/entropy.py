@@ -227,7 +227,7 @@ def plot_entropy_cdf(groups: Sequence[_Group], path: str | pathlib.Path) -> path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from multiadvisor._paths import atomic_write
+    from multiadvisor._paths import save_figure
 
     path = pathlib.Path(path)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
@@ -249,8 +249,7 @@ def plot_entropy_cdf(groups: Sequence[_Group], path: str | pathlib.Path) -> path
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     try:
-        with atomic_write(path) as handle:  # a failed write leaves an earlier figure whole
-            fig.savefig(handle, format=path.suffix[1:].lower() or "png", dpi=120)
+        save_figure(fig, path, dpi=120)
     finally:
         plt.close(fig)
     return path

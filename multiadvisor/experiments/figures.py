@@ -15,6 +15,8 @@ from typing import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
+from multiadvisor._paths import save_figure
+
 _DPI = 130
 #: curves a figure labels and bands; past it (a rho map's 91) the lines alone are drawn, with
 #: no legend: it would not fit beside the axes, and the map's own figures tell the curves apart
@@ -22,10 +24,7 @@ MAX_LABELLED = 20
 
 
 def _save(fig: Figure, out_png: str | Path) -> Path:
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=_DPI)
-    return out
+    return save_figure(fig, out_png, dpi=_DPI)
 
 
 def plot_curves(

@@ -15,6 +15,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
+from multiadvisor._paths import write_text
 from multiadvisor.experiments import entropy, figures, provenance, rho_map_render, stats
 from multiadvisor.experiments.analysis import analyse
 from multiadvisor.experiments.claims import NOT_RUN
@@ -40,10 +41,8 @@ def write_report(
         draw_study(study, out, data["bootstrap"]["ci"])
     for rho_map in data["maps"]:
         rho_map_render.draw(rho_map, out)
-    (out / "report.json").write_text(to_json(data))
-    path = out / "report.md"
-    path.write_text(markdown(data, out))
-    return path
+    write_text(out / "report.json", to_json(data))  # atomic: a failed write leaves the earlier report whole
+    return write_text(out / "report.md", markdown(data, out))
 
 
 def draw_study(study: dict, out: Path, ci: float = 0.95) -> list[Path]:

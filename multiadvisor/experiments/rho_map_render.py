@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from multiadvisor._paths import save_figure
+
 from .rho_map import CELL_METRICS, cell
 
 TITLES = {
@@ -73,8 +75,10 @@ def draw_heatmaps(data: dict, path: Path) -> Path:
     fig.suptitle(f"{data['study']}: the rho map (no advice: AUC "
                  f"{data['no_advice']['auc']['value']:.0f})" if data.get("no_advice") else data["study"], fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -111,8 +115,10 @@ def draw_auc(data: dict, path: Path) -> Path:
     axes[1].legend(fontsize=7, loc="lower right")
     fig.suptitle(f"{data['study']}: sample efficiency against 1 - rho", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
     return path
 
 
