@@ -1,0 +1,115 @@
+"""The speed goals of docs/performance.md's summary, measured on this machine in one command.
+
+    JAX_PLATFORMS=cpu .venv/bin/python benchmarks/goals.py
+    JAX_PLATFORMS=cpu .venv/bin/python benchmarks/goals.py --skip-original   # without PyTorch
+
+Runs, one after the other and each in its own process (as its own command would), the
+benchmarks that measure the summary's CPU goals, and prints each figure against its goal:
+
+- ``against_original.py --repeats 3``: the neural paper configuration's learning step
+  against a PyTorch implementation of the original BDPI's computation (>= 10x), and the
+  step itself (<= 0.1 s);
+- ``learner_throughput.py --quick --skip-neural``: the tabular fused loop, K = 64 agents,
+  full buffers (>= 20 000 agent-steps/s);
+- ``neural_small.py --configs small``: the suite's smallest neural configuration, K = 8
+  agents through ``make_trainer(...).train_batch`` (>= 5 000 agent-steps/s).
+
+Figures on a shared machine move by +-20-30 % between runs: run it with nothing else
+running, and more than once before concluding. The last line printed is one JSON object:
+each goal with its figure and whether it is met, the load average before and after, the
+machine (``benchmarks/_machine.py``) and each benchmark's own summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import multiadvisor
+
+HERE = pathlib.Path(__file__).resolve().parent
+
+#: (name, what, benchmark and its arguments, how to read the figure from its summary, goal, "at least"/"at most")
+GOALS = (
+    ("neural_vs_original", "neural paper configuration, one agent: speedup over the PyTorch reference",
+     ("against_original.py", "--repeats", "3"), lambda s: s["speedup"], 10.0, "at least"),
+    ("neural_paper_s_per_step", "neural paper configuration, one agent: bdpi.learn_step, s/step",
+     ("against_original.py", "--repeats", "3"), lambda s: s["project_s_per_step"], 0.1, "at most"),
+    ("tabular_k64", "tabular, K = 64, full buffers: agent-steps/s",
+     ("learner_throughput.py", "--quick", "--skip-neural"), lambda s: s["tabular_agent_steps_per_s_k64"],
+     20_000.0, "at least"),
+    ("neural_small_k8", "the suite's smallest neural configuration, K = 8, train_batch: agent-steps/s",
+     ("neural_small.py", "--configs", "small"), lambda s: s["small"]["agent_steps_per_s"], 5_000.0, "at least"),
+)
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--skip-original", action="store_true",
+                        help="leave out against_original.py (it needs PyTorch: the bench extra)")
+    return parser.parse_args(argv)
+
+
+def run_benchmark(arguments: tuple[str, ...]) -> dict:
+    """Run one benchmark in its own process, its output shown as it comes; returns its JSON summary."""
+    command = [sys.executable, str(HERE / arguments[0]), *arguments[1:]]
+    print(f"$ {' '.join(['python', 'benchmarks/' + arguments[0], *arguments[1:]])}", flush=True)
+    env = dict(os.environ, JAX_PLATFORMS=os.environ.get("JAX_PLATFORMS", "cpu"))
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env)
+    last = ""
+    for line in process.stdout:
+        print(f"  {line}", end="", flush=True)
+        if line.strip():
+            last = line
+    if process.wait() != 0:
+        raise SystemExit(f"goals: benchmarks/{arguments[0]} failed (exit status {process.returncode})")
+    try:
+        return json.loads(last)
+    except json.JSONDecodeError:
+        raise SystemExit(f"goals: benchmarks/{arguments[0]} printed no JSON summary last") from None
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    if not args.skip_original:
+        try:
+            import torch  # noqa: F401  (only to fail early, naming the extra)
+        except ImportError:
+            raise SystemExit("goals: against_original.py needs PyTorch (the bench extra, docs/dependencies.md); "
+                             "or pass --skip-original") from None
+    load_before = os.getloadavg()[0]
+    summaries: dict[str, dict] = {}
+    goals = {}
+    for name, what, arguments, read, goal, sense in GOALS:
+        if args.skip_original and arguments[0] == "against_original.py":
+            continue
+        key = " ".join(arguments)
+        if key not in summaries:
+            summaries[key] = run_benchmark(arguments)
+        figure = float(read(summaries[key]))
+        met = figure >= goal if sense == "at least" else figure <= goal
+        goals[name] = {"what": what, "figure": figure, "goal": goal, "sense": sense, "met": met,
+                       "command": f"python benchmarks/{key}"}
+    load_after = os.getloadavg()[0]
+
+    multiadvisor.use_all_cores()
+    sys.path.insert(0, str(HERE))
+    from _machine import machine
+
+    where = machine()
+    print(f"\n{where.get('cpu')} ({where.get('cpu_family_model')}, {where.get('usable_cores')} usable cores), load average {load_before:.2f} before, "
+          f"{load_after:.2f} after")
+    width = max(len(g["what"]) for g in goals.values())
+    for g in goals.values():
+        print(f"{g['what']:<{width}}  {g['figure']:>12,.4g}  goal {g['sense']} {g['goal']:,.4g}: "
+              f"{'met' if g['met'] else 'NOT met'}")
+    print(json.dumps({"goals": goals, "load_before": load_before, "load_after": load_after,
+                      "machine": where, "benchmarks": summaries}))
+
+
+if __name__ == "__main__":
+    main()
