@@ -47,6 +47,10 @@ GOALS = (
 )
 
 
+def _fmt(x: float) -> str:
+    return f"{x:,.0f}" if abs(x) >= 100 else f"{x:.3g}"
+
+
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-original", action="store_true",
@@ -105,7 +109,7 @@ def main(argv=None) -> None:
           f"{load_after:.2f} after")
     width = max(len(g["what"]) for g in goals.values())
     for g in goals.values():
-        print(f"{g['what']:<{width}}  {g['figure']:>12,.4g}  goal {g['sense']} {g['goal']:,.4g}: "
+        print(f"{g['what']:<{width}}  {_fmt(g['figure']):>10}  goal {g['sense']} {_fmt(g['goal'])}: "
               f"{'met' if g['met'] else 'NOT met'}")
     print(json.dumps({"goals": goals, "load_before": load_before, "load_after": load_after,
                       "machine": where, "benchmarks": summaries}))
