@@ -1,14 +1,17 @@
-"""The speed goals of docs/performance.md's summary, measured on this machine in one command.
+"""Five of the CPU speed goals of docs/performance.md's summary, measured in one command.
 
     JAX_PLATFORMS=cpu .venv/bin/python benchmarks/goals.py
     JAX_PLATFORMS=cpu .venv/bin/python benchmarks/goals.py --skip-original   # without PyTorch
 
 Runs, one after the other and each in its own process (as its own command would), the
-benchmarks that measure the summary's CPU goals, and prints each figure against its goal:
+benchmarks of the summary's goals that take minutes, not hours (the studies' costs are left
+out), and prints each figure against its goal:
 
+- ``env_throughput.py --steps 20000 --repeats 5``: the Five Rooms core vmapped over the 676
+  configurations (>= 5 M steps/s);
 - ``against_original.py --repeats 3``: the neural paper configuration's learning step
   against a PyTorch implementation of the original BDPI's computation (>= 10x), and the
-  step itself (<= 0.1 s);
+  step itself (<= 0.1 s); ``--skip-original`` leaves out both (it needs PyTorch);
 - ``learner_throughput.py --quick --skip-neural``: the tabular fused loop, K = 64 agents,
   full buffers (>= 20 000 agent-steps/s);
 - ``neural_small.py --configs small``: the suite's smallest neural configuration, K = 8
@@ -17,7 +20,8 @@ benchmarks that measure the summary's CPU goals, and prints each figure against 
 Figures on a shared machine move by +-20-30 % between runs: run it with nothing else
 running, and more than once before concluding. The last line printed is one JSON object:
 each goal with its figure and whether it is met, the load average before and after, the
-machine (``benchmarks/_machine.py``) and each benchmark's own summary.
+machine (``benchmarks/_machine.py``, as the first benchmark's summary gives it) and each
+benchmark's own summary.
 """
 
 from __future__ import annotations
@@ -29,12 +33,13 @@ import pathlib
 import subprocess
 import sys
 
-import multiadvisor
-
 HERE = pathlib.Path(__file__).resolve().parent
 
 #: (name, what, benchmark and its arguments, how to read the figure from its summary, goal, "at least"/"at most")
 GOALS = (
+    ("env_vmapped", "Five Rooms core, vmapped over the 676 configurations: steps/s",
+     ("env_throughput.py", "--steps", "20000", "--repeats", "5"), lambda s: s["vmapped_steps_per_s"], 5e6,
+     "at least"),
     ("neural_vs_original", "neural paper configuration, one agent: speedup over the PyTorch reference",
      ("against_original.py", "--repeats", "3"), lambda s: s["speedup"], 10.0, "at least"),
     ("neural_paper_s_per_step", "neural paper configuration, one agent: bdpi.learn_step, s/step",
@@ -62,7 +67,7 @@ def run_benchmark(arguments: tuple[str, ...]) -> dict:
     """Run one benchmark in its own process, its output shown as it comes; returns its JSON summary."""
     command = [sys.executable, str(HERE / arguments[0]), *arguments[1:]]
     print(f"$ {' '.join(['python', 'benchmarks/' + arguments[0], *arguments[1:]])}", flush=True)
-    env = dict(os.environ, JAX_PLATFORMS=os.environ.get("JAX_PLATFORMS", "cpu"))
+    env = dict(os.environ, JAX_PLATFORMS=os.environ.get("JAX_PLATFORMS", "cpu"), PYTHONUNBUFFERED="1")
     process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env)
     last = ""
     for line in process.stdout:
@@ -100,11 +105,7 @@ def main(argv=None) -> None:
                        "command": f"python benchmarks/{key}"}
     load_after = os.getloadavg()[0]
 
-    multiadvisor.use_all_cores()
-    sys.path.insert(0, str(HERE))
-    from _machine import machine
-
-    where = machine()
+    where = next(iter(summaries.values())).get("machine", {})  # as the benchmarks' processes saw it
     print(f"\n{where.get('cpu')} ({where.get('cpu_family_model')}, {where.get('usable_cores')} usable cores), load average {load_before:.2f} before, "
           f"{load_after:.2f} after")
     width = max(len(g["what"]) for g in goals.values())

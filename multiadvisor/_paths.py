@@ -136,12 +136,22 @@ def write_text(path: str | os.PathLike, text: str) -> pathlib.Path:
     return path
 
 
-def save_figure(figure, path: str | os.PathLike, **savefig_args) -> pathlib.Path:
-    """Save a matplotlib figure to ``path`` through ``atomic_write``, in the format its
-    suffix names (PNG without one), so a failed write leaves an earlier figure whole."""
+def figure_path(path: str | os.PathLike) -> pathlib.Path:
+    """Where a figure asked for at ``path`` is written: a name without a suffix gets ".png",
+    as matplotlib's own ``savefig`` names it."""
     path = pathlib.Path(path)
+    if path.name and not path.suffix:
+        path = path.with_name(path.name.rstrip(".") + ".png")
+    return path
+
+
+def save_figure(figure, path: str | os.PathLike, **savefig_args) -> pathlib.Path:
+    """Save a matplotlib figure through ``atomic_write`` at ``figure_path(path)``, in the
+    format its suffix names, so a failed write leaves an earlier figure whole; returns the
+    path written."""
+    path = figure_path(path)
     with atomic_write(path) as handle:  # a handle has no suffix: the format comes from the path's
-        figure.savefig(handle, format=path.suffix[1:].lower() or "png", **savefig_args)
+        figure.savefig(handle, format=path.suffix[1:].lower(), **savefig_args)
     return path
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 
 import numpy as np
@@ -389,7 +390,8 @@ def test_profiles_of_many_curves_are_all_drawn_thin(tmp_path):
 
 def test_a_report_that_fails_while_writing_leaves_the_earlier_one_whole(tmp_path, monkeypatch):
     """Every report file goes through atomic_write: a figure or the markdown failing part way
-    leaves the files of the earlier report as they were, and no temporary file beside them."""
+    leaves that file as the earlier report wrote it, never half written, and no temporary
+    file beside it."""
     from matplotlib.figure import Figure
 
     from multiadvisor.experiments import report
@@ -400,8 +402,12 @@ def test_a_report_that_fails_while_writing_leaves_the_earlier_one_whole(tmp_path
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert {"report.json", "report.md", "fig9_return.png"} <= set(before)
 
-    def half_a_figure(self, handle, **kwargs):
-        handle.write(b"\x89PNG half")
+    def half_a_figure(self, target, **kwargs):  # writes part of the file wherever it is told to, then fails
+        if isinstance(target, (str, os.PathLike)):
+            with open(target, "wb") as handle:
+                handle.write(b"\x89PNG half")
+        else:
+            target.write(b"\x89PNG half")
         raise RuntimeError("the disk went away")
 
     monkeypatch.setattr(Figure, "savefig", half_a_figure)
@@ -410,11 +416,11 @@ def test_a_report_that_fails_while_writing_leaves_the_earlier_one_whole(tmp_path
     monkeypatch.undo()
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no temporary left either
 
-    def failing_markdown(data, out_dir):
-        raise RuntimeError("no markdown")
+    def unencodable_markdown(data, out_dir):
+        return "# report\n\ud800"  # a lone surrogate: the UTF-8 write fails part way
 
-    monkeypatch.setattr(report, "markdown", failing_markdown)
-    with pytest.raises(RuntimeError, match="no markdown"):
+    monkeypatch.setattr(report, "markdown", unencodable_markdown)
+    with pytest.raises(UnicodeEncodeError):
         write_report(db, out, n_boot=400, seed=1)
     after = {p.name: p.read_bytes() for p in out.iterdir()}
     assert set(after) == set(before) and after["report.md"] == before["report.md"]

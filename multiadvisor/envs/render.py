@@ -128,10 +128,9 @@ def _new_figure(width: float, height: float) -> Any:
 
 def png_path(out: str | pathlib.Path) -> pathlib.Path:
     """Where a figure asked for at ``out`` is written: a name without a suffix gets ".png"."""
-    out = pathlib.Path(out)
-    if out.name and not out.suffix:
-        out = out.with_name(out.name.rstrip(".") + ".png")
-    return out
+    from multiadvisor._paths import figure_path
+
+    return figure_path(out)
 
 
 def _save(figure: Any, out: str | pathlib.Path) -> pathlib.Path:
@@ -139,7 +138,7 @@ def _save(figure: Any, out: str | pathlib.Path) -> pathlib.Path:
     saves it) atomically, so a failed write leaves an earlier file whole, and returns the path written."""
     from multiadvisor._paths import save_figure
 
-    return save_figure(figure, png_path(out), dpi=110, bbox_inches="tight", pad_inches=0.08)
+    return save_figure(figure, out, dpi=110, bbox_inches="tight", pad_inches=0.08)
 
 
 # ---------------------------------------------------------------------------------------------
