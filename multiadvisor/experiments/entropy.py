@@ -222,15 +222,15 @@ def plot_entropy_cdf(groups: Sequence[_Group], path: str | pathlib.Path) -> path
     """The distribution over free cells of the smallest action probability, one thin line per
     advisor (through its stored quantiles) and a thick one per group (the median advisor's
     quantiles), on a log axis; probabilities of 0 are drawn at ``FLOOR``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from multiadvisor._paths import save_figure
 
     path = pathlib.Path(path)
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig = Figure(figsize=(6.4, 4.0))  # no pyplot: no global figure to close, whatever fails
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
     for index, group in enumerate(groups):
         color = f"C{index}"
         for advisor in group.advisors:
@@ -248,11 +248,7 @@ def plot_entropy_cdf(groups: Sequence[_Group], path: str | pathlib.Path) -> path
     ax.set_title("How far advisors go toward forbidding actions")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    try:
-        save_figure(fig, path, dpi=120)
-    finally:
-        plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def groups_data(groups: Sequence[_Group]) -> list[dict]:

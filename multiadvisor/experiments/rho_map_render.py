@@ -5,7 +5,6 @@ written is in the data."""
 
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -24,19 +23,14 @@ TITLES = {
 RHO_ONE_AT = 1e-5
 
 
-@contextlib.contextmanager
-def _subplots(*args, **kwargs):
-    """``plt.subplots`` on the Agg backend, the figure closed however the drawing ends."""
-    import matplotlib
+def _subplots(*args, figsize: tuple[float, float], **kwargs):
+    """A figure and its axes on the Agg canvas, without pyplot (no global figure to close)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(*args, **kwargs)
-    try:
-        yield fig, axes
-    finally:
-        plt.close(fig)
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(*args, **kwargs)
 
 
 def draw(data: dict, out: Path) -> list[Path]:
@@ -57,31 +51,31 @@ def _grid(data: dict, metric: str, correction: bool) -> np.ndarray:
 
 def draw_heatmaps(data: dict, path: Path) -> Path:
     size = (2.0 + 0.85 * len(data["rhos"]) * 2, 2.6 * len(CELL_METRICS))
-    with _subplots(len(CELL_METRICS), 2, figsize=size, squeeze=False) as (fig, axes):
-        for row, metric in enumerate(CELL_METRICS):
-            grids = [_grid(data, metric, correction) for correction in (True, False)]
-            finite = np.concatenate([g[np.isfinite(g)] for g in grids]) if any(np.isfinite(g).any() for g in grids) else None
-            low, high = (0.0, 1.0) if metric == "never_reached" or finite is None else (finite.min(), finite.max())
-            cmap = "viridis_r" if metric == "never_reached" else "viridis"
-            for col, (grid, correction) in enumerate(zip(grids, (True, False))):
-                ax = axes[row, col]
-                image = ax.imshow(grid, cmap=cmap, vmin=low, vmax=high, aspect="auto")
-                for (i, j), value in np.ndenumerate(grid):
-                    if np.isfinite(value):
-                        text = f"{value:.2f}" if metric == "never_reached" else f"{value:.0f}"
-                        shade = (value - low) / (high - low) if high > low else 0.5
-                        dark = shade < 0.5 if metric != "never_reached" else shade > 0.5
-                        ax.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black")
-                ax.set_xticks(range(len(data["rhos"])), [f"{r:g}" for r in data["rhos"]], fontsize=7)
-                ax.set_yticks(range(len(data["advisors"])), [str(n) for n in data["advisors"]], fontsize=7)
-                ax.set_xlabel("rho")
-                ax.set_ylabel("advisors")
-                ax.set_title(f"{TITLES[metric]}\n{'with' if correction else 'without'} the correction", fontsize=8)
-                fig.colorbar(image, ax=ax, fraction=0.04)
-        fig.suptitle(f"{data['study']}: the rho map (no advice: AUC "
-                     f"{data['no_advice']['auc']['value']:.0f})" if data.get("no_advice") else data["study"], fontsize=10)
-        fig.tight_layout()
-        save_figure(fig, path, dpi=110)
+    fig, axes = _subplots(len(CELL_METRICS), 2, figsize=size, squeeze=False)
+    for row, metric in enumerate(CELL_METRICS):
+        grids = [_grid(data, metric, correction) for correction in (True, False)]
+        finite = np.concatenate([g[np.isfinite(g)] for g in grids]) if any(np.isfinite(g).any() for g in grids) else None
+        low, high = (0.0, 1.0) if metric == "never_reached" or finite is None else (finite.min(), finite.max())
+        cmap = "viridis_r" if metric == "never_reached" else "viridis"
+        for col, (grid, correction) in enumerate(zip(grids, (True, False))):
+            ax = axes[row, col]
+            image = ax.imshow(grid, cmap=cmap, vmin=low, vmax=high, aspect="auto")
+            for (i, j), value in np.ndenumerate(grid):
+                if np.isfinite(value):
+                    text = f"{value:.2f}" if metric == "never_reached" else f"{value:.0f}"
+                    shade = (value - low) / (high - low) if high > low else 0.5
+                    dark = shade < 0.5 if metric != "never_reached" else shade > 0.5
+                    ax.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black")
+            ax.set_xticks(range(len(data["rhos"])), [f"{r:g}" for r in data["rhos"]], fontsize=7)
+            ax.set_yticks(range(len(data["advisors"])), [str(n) for n in data["advisors"]], fontsize=7)
+            ax.set_xlabel("rho")
+            ax.set_ylabel("advisors")
+            ax.set_title(f"{TITLES[metric]}\n{'with' if correction else 'without'} the correction", fontsize=8)
+            fig.colorbar(image, ax=ax, fraction=0.04)
+    fig.suptitle(f"{data['study']}: the rho map (no advice: AUC "
+                 f"{data['no_advice']['auc']['value']:.0f})" if data.get("no_advice") else data["study"], fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -90,34 +84,34 @@ def _x(rho: float) -> float:
 
 
 def draw_auc(data: dict, path: Path) -> Path:
-    with _subplots(1, 2, figsize=(11, 4.2), sharey=True) as (fig, axes):
-        rhos = data["rhos"]
-        xs = [_x(r) for r in rhos]
-        for ax, correction in zip(axes, (True, False)):
-            for n in data["advisors"]:
-                points = [(x, c["auc"]) for x, rho in zip(xs, rhos) if (c := cell(data, n, rho, correction)) is not None]
-                if not points:
-                    continue
-                x = [p[0] for p in points]
-                line = ax.plot(x, [p[1]["value"] for p in points], marker="o", ms=3, label=f"{n} advisor{'s' if n != 1 else ''}")
-                ax.fill_between(x, [p[1]["low"] for p in points], [p[1]["high"] for p in points],
-                                color=line[0].get_color(), alpha=0.15)
-            base = data.get("no_advice")
-            if base:
-                ax.axhline(base["auc"]["value"], color="black", lw=1, ls="--", label="no advice")
-                ax.axhspan(base["auc"]["low"], base["auc"]["high"], color="black", alpha=0.08)
-            ax.set_xscale("log")
-            ticks = sorted(set(xs))
-            ax.set_xticks(ticks, ["0\n(rho=1)" if t == RHO_ONE_AT else f"{t:g}" for t in ticks], fontsize=7)
-            ax.minorticks_off()
-            ax.set_xlabel("1 - rho")
-            ax.set_title(f"{'with' if correction else 'without'} the correction", fontsize=9)
-            ax.grid(alpha=0.3)
-        axes[0].set_ylabel(f"AUC: mean return over all episodes ({_pct(data)} % band)")
-        axes[1].legend(fontsize=7, loc="lower right")
-        fig.suptitle(f"{data['study']}: sample efficiency against 1 - rho", fontsize=10)
-        fig.tight_layout()
-        save_figure(fig, path, dpi=110)
+    fig, axes = _subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    rhos = data["rhos"]
+    xs = [_x(r) for r in rhos]
+    for ax, correction in zip(axes, (True, False)):
+        for n in data["advisors"]:
+            points = [(x, c["auc"]) for x, rho in zip(xs, rhos) if (c := cell(data, n, rho, correction)) is not None]
+            if not points:
+                continue
+            x = [p[0] for p in points]
+            line = ax.plot(x, [p[1]["value"] for p in points], marker="o", ms=3, label=f"{n} advisor{'s' if n != 1 else ''}")
+            ax.fill_between(x, [p[1]["low"] for p in points], [p[1]["high"] for p in points],
+                            color=line[0].get_color(), alpha=0.15)
+        base = data.get("no_advice")
+        if base:
+            ax.axhline(base["auc"]["value"], color="black", lw=1, ls="--", label="no advice")
+            ax.axhspan(base["auc"]["low"], base["auc"]["high"], color="black", alpha=0.08)
+        ax.set_xscale("log")
+        ticks = sorted(set(xs))
+        ax.set_xticks(ticks, ["0\n(rho=1)" if t == RHO_ONE_AT else f"{t:g}" for t in ticks], fontsize=7)
+        ax.minorticks_off()
+        ax.set_xlabel("1 - rho")
+        ax.set_title(f"{'with' if correction else 'without'} the correction", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel(f"AUC: mean return over all episodes ({_pct(data)} % band)")
+    axes[1].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"{data['study']}: sample efficiency against 1 - rho", fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
     return path
 
 
