@@ -18,8 +18,21 @@ The settings:
   library by default; for this project's many tiny gathers, scatters and reductions that
   costs about 3x in tabular throughput (docs/performance.md). Left as the user set it when
   ``xla_cpu_experimental_ynn_fusion_type`` is already in XLA_FLAGS.
+- Devices that wait an hour for each other (``COLLECTIVE_WAIT_FLAGS``), where XLA's CPU
+  backend ends the process after 40 s: a batch split over the devices meets at a
+  cross-device step every chunk, and on a loaded machine one device's share can finish
+  a neural chunk 40 s after the other's (a study on 2 cores with a test run beside it was
+  ended so, "Termination timeout ... of 40 seconds exceeded"). A real deadlock still ends.
+- oneDNN capped at AVX2 (``ONEDNN_MAX_CPU_ISA=AVX2``, on x86-64 only, unless the user set
+  ``ONEDNN_MAX_CPU_ISA`` or ``DNNL_MAX_CPU_ISA``): XLA's CPU matrix products go through
+  oneDNN's kernels, which oneDNN picks by the instruction set of the CPU it finds, and its
+  AVX2 and AVX-512 kernels round differently. That choice is what makes neural numbers
+  differ between x86-64 CPUs; capped, an AVX-512 CPU computes an AVX2 CPU's numbers bit for
+  bit (docs/results-store.md, "Numbers across CPUs"). The cap costs a few per cent of
+  neural speed on an AVX-512 CPU (docs/performance.md); ``ONEDNN_MAX_CPU_ISA=ALL`` lifts it.
 
-``MULTIADVISOR_KEEP_XLA_FLAGS=1`` leaves XLA_FLAGS untouched everywhere, the opt-in included.
+``MULTIADVISOR_KEEP_XLA_FLAGS=1`` leaves XLA_FLAGS and oneDNN's cap untouched everywhere, the
+opt-in included.
 """
 
 from __future__ import annotations
@@ -30,6 +43,14 @@ import sys
 YNN_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
 DEVICE_COUNT_FLAG = "--xla_force_host_platform_device_count="
 OPT_IN_ENV = "MULTIADVISOR_USE_ALL_CORES"
+#: how long a device waits for the others at a cross-device step before XLA ends the process
+#: (its defaults: 40 s, and 30 min for the step itself)
+COLLECTIVE_WAIT_S = 3600
+COLLECTIVE_WAIT_FLAGS = (f"--xla_cpu_collective_call_terminate_timeout_seconds={COLLECTIVE_WAIT_S}",
+                         f"--xla_cpu_collective_timeout_seconds={COLLECTIVE_WAIT_S}")
+#: oneDNN's cap on the instruction set it uses (its older name second); read at its first use
+ONEDNN_ISA_ENV = ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA")
+PORTABLE_ONEDNN_ISA = "AVX2"
 
 
 def usable_cores() -> int:
@@ -54,12 +75,30 @@ def user_xla_flags() -> str | None:
 
 
 def with_package_flags(flags: str, cores: int) -> str:
-    """``flags`` with the library fusions off and ``cores`` CPU devices, each unless set already."""
+    """``flags`` with the library fusions off, ``cores`` CPU devices and the devices' patient
+    rendezvous (``COLLECTIVE_WAIT_FLAGS``), each unless set already."""
     if "xla_cpu_experimental_ynn_fusion_type" not in flags:
         flags = flags + " " + YNN_FLAG
     if "xla_force_host_platform_device_count" not in flags:
         flags = flags + f" {DEVICE_COUNT_FLAG}{cores}"
+    for flag in COLLECTIVE_WAIT_FLAGS:
+        if flag.partition("=")[0].lstrip("-") not in flags:
+            flags = flags + " " + flag
     return flags.strip()
+
+
+def onednn_isa_cap() -> str | None:
+    """The cap on oneDNN's instruction set in this process's environment (upper case), None for none."""
+    value = next((os.environ[name] for name in ONEDNN_ISA_ENV if os.environ.get(name)), None)
+    return value.strip().upper() if value else None
+
+
+def cap_onednn_isa() -> None:
+    """Caps oneDNN at ``PORTABLE_ONEDNN_ISA`` on x86-64, unless a cap is set already."""
+    import platform
+
+    if platform.machine().lower() in ("x86_64", "amd64") and onednn_isa_cap() is None:
+        os.environ[ONEDNN_ISA_ENV[0]] = PORTABLE_ONEDNN_ISA
 
 
 def backends_started() -> bool:
@@ -88,6 +127,7 @@ def configure_xla_flags() -> bool:
         # flags are the parent's user's, not the parent's whole setting
         user = os.environ.get(_INHERITED_USER) or None
     ours = with_package_flags(user or "", usable_cores())
+    cap_onednn_isa()
     os.environ["XLA_FLAGS"] = ours
     os.environ[_INHERITED_OURS], os.environ[_INHERITED_USER] = ours, user or ""
     _APPLIED.update(user=user, ours=ours)
@@ -97,8 +137,9 @@ def configure_xla_flags() -> bool:
 def use_all_cores() -> None:
     """Opts this process in to the settings of multiadvisor's own processes: one XLA CPU
     device per usable core, so that ``Trainer.train_batch`` and ``run_chunk_batch`` split a
-    batch of agents over the cores, and XLA's library fusions off (both measured in
-    docs/performance.md). Call it before the first JAX computation (``jax.devices()``
+    batch of agents over the cores, XLA's library fusions off (both measured in
+    docs/performance.md), and oneDNN capped at AVX2, so that neural numbers are the same on
+    every x86-64 CPU with AVX2 (docs/results-store.md). Call it before the first JAX computation (``jax.devices()``
     included): RuntimeError if JAX's backends exist already, unless it ran before they
     started. Other JAX code in the process sees the extra CPU devices and still runs on the
     first by default. Does nothing under ``MULTIADVISOR_KEEP_XLA_FLAGS=1``."""

@@ -67,6 +67,7 @@ def _study(db, *extra):
 
 def test_numerics_flags_drop_the_device_count_and_dumps_and_keep_the_last_value():
     flags = ("--xla_force_host_platform_device_count=2 --xla_cpu_foo=1 --xla_dump_to=/tmp/x "
+             "--xla_cpu_collective_call_terminate_timeout_seconds=3600 "  # how long devices wait: no number
              "--xla_cpu_foo=3 --xla_bar")
     assert provenance.numerics_flags(flags) == "--xla_bar --xla_cpu_foo=3"
     assert provenance.numerics_flags("") == ""
@@ -93,23 +94,66 @@ def test_current_provenance_describes_this_process():
         if "cpu family" in info:
             family = next(line.split(":")[1].strip() for line in info.splitlines() if line.startswith("cpu family"))
             assert f"family {family} model " in cpu
+        assert here["jax_config_json"][provenance.ISA_SETTING] == provenance.onednn_isa()
         chip = f"{cpu} (another chip)"
-        other = {**here, "jax_config_json": {**here["jax_config_json"], provenance.CPU_SETTING: chip}}
-        assert provenance.differences(other, here) == [
+        native = {**here, "jax_config_json": {**here["jax_config_json"], provenance.ISA_SETTING: "native"}}
+        other = {**native, "jax_config_json": {**native["jax_config_json"], provenance.CPU_SETTING: chip}}
+        assert provenance.differences(other, native) == [
             f"settings: recorded {{'cpu_family_model': {chip!r}}}, here {{'cpu_family_model': {cpu!r}}}"]
     # what a resume state records of the process: the numerics fields, flat, without NumPy
     # (it draws plans, not a run's numbers) and without the batch shape for one agent alone
-    carried = provenance.carry_numerics(fixed_shape=False)
+    carried = provenance.carry_numerics(fixed_shape=False, neural=True)
     assert carried["device"] == here["device"] and carried["jaxlib"] == here["jaxlib"]
     assert "numpy" not in carried and provenance.SHAPE_SETTING not in carried
+    if here["platform"] == "cpu":  # oneDNN's level for neural runs only
+        assert carried[provenance.ISA_SETTING] == here["jax_config_json"][provenance.ISA_SETTING]
+        assert provenance.ISA_SETTING not in provenance.carry_numerics(fixed_shape=False, neural=False)
     assert {k: carried[k] for k in provenance.JAX_SETTINGS} == {k: here["jax_config_json"][k] for k in provenance.JAX_SETTINGS}
     if provenance.SHAPE_SETTING in here["jax_config_json"]:
-        assert provenance.carry_numerics(fixed_shape=True)[provenance.SHAPE_SETTING] == \
+        assert provenance.carry_numerics(fixed_shape=True, neural=True)[provenance.SHAPE_SETTING] == \
             here["jax_config_json"][provenance.SHAPE_SETTING]
 
 
+def test_onednn_level_is_the_cap_where_the_cpu_has_it_else_native():
+    avx2 = {"sse4_2", "avx", "avx2", "fma"}
+    avx512 = avx2 | {"avx512f", "avx512bw", "avx512vl", "avx512dq"}
+    assert provenance.onednn_isa("AVX2", avx2, "x86_64") == "AVX2"
+    assert provenance.onednn_isa(" avx2 ", avx512, "x86_64") == "AVX2"  # as oneDNN reads it: any case
+    assert provenance.onednn_isa("AVX512_CORE", avx512, "x86_64") == "AVX512_CORE"
+    assert provenance.onednn_isa("AVX512_CORE", avx2, "x86_64") == "native"  # a cap above the CPU binds nothing
+    assert provenance.onednn_isa("AVX2", {"sse4_2", "avx", "avx2"}, "x86_64") == "native"  # no FMA
+    assert provenance.onednn_isa("ALL", avx512, "x86_64") == "native"  # the cap lifted
+    assert provenance.onednn_isa("", avx512, "x86_64") == "native"  # none set
+    assert provenance.onednn_isa("AVX2", avx2, "aarch64") == "native"
+
+
+def _cpu_settings(cpu, isa=None):
+    settings = {"jax_enable_x64": False, provenance.CPU_SETTING: cpu}
+    return {"platform": "cpu", "device": f"{cpu.split()[0]} CPU (x86_64)",
+            "jax_config_json": settings if isa is None else {**settings, provenance.ISA_SETTING: isa}}
+
+
+def test_runs_at_one_capped_onednn_level_compare_equal_across_cpus():
+    zen2, xeon = "AuthenticAMD family 23 model 49", "GenuineIntel family 6 model 143"
+    assert provenance.differences(_cpu_settings(zen2, "AVX2"), _cpu_settings(xeon, "AVX2")) == []
+    # oneDNN's own choice: the CPU models decide, and so does another level
+    assert provenance.differences(_cpu_settings(zen2, "native"), _cpu_settings(xeon, "native")) == [
+        "device: recorded 'AuthenticAMD CPU (x86_64)', here 'GenuineIntel CPU (x86_64)'",
+        f"settings: recorded {{'cpu_family_model': {zen2!r}}}, here {{'cpu_family_model': {xeon!r}}}"]
+    assert provenance.differences({**_cpu_settings(zen2, "AVX2"), "jax": "0.0"}, _cpu_settings(xeon, "AVX2")) == [
+        "jax: recorded '0.0', here None"]  # the rest is compared as before
+    assert provenance.differences(_cpu_settings(xeon, "AVX512_CORE"), _cpu_settings(xeon, "AVX2")) == [
+        "settings: recorded {'onednn_isa': 'AVX512_CORE'}, here {'onednn_isa': 'AVX2'}"]
+    # a CPU run recorded before the setting ran at the CPU's own level: not the capped one
+    assert provenance.differences(_cpu_settings(xeon), _cpu_settings(xeon, "AVX2")) == [
+        "settings: recorded {'onednn_isa': 'native'}, here {'onednn_isa': 'AVX2'}"]
+    assert provenance.differences(_cpu_settings(xeon), _cpu_settings(xeon, "native")) == []
+    older = {**_cpu_settings(xeon), "jax_config_json": {}}  # recorded before the CPU's model was: not compared
+    assert provenance.differences(older, _cpu_settings(xeon, "AVX2")) == []
+
+
 def test_every_run_records_the_provenance_it_was_computed_with(fig3_store):
-    here = provenance.for_runs(provenance.current(), fixed_shape=False)  # tabular: no neural shape
+    here = provenance.for_runs(provenance.current(), fixed_shape=False, neural=False)  # tabular: no shape, no oneDNN level
     with ResultsStore.open_existing(fig3_store) as store:
         runs = store.runs(status=None)
         table = store.provenances()
@@ -188,10 +232,16 @@ def test_the_neural_fixed_shape_is_compared_for_neural_batches_only(tmp_path, mo
                                                     "{'neural_shape': '1x4'}"]
     error = provenance.mixing_error("study 'fig3'", [(neural, 5)], here)
     assert "5 runs recorded with other numerics" in error and "MULTIADVISOR_AGENT_GROUP" in error
-    # recorded before the shape was kept, or by tables: compared on everything else only
-    assert provenance.mixing_error("study 'fig3'", [(tabular, 5)], here) is None
-    assert provenance.differences(here, {**tabular, "jaxlib": "0.0"}) == [
+    # recorded before the shape was kept: compared on everything else only
+    settings = {k: v for k, v in here["jax_config_json"].items() if k != provenance.SHAPE_SETTING}
+    old = {**here, "jax_config_json": settings}
+    assert provenance.mixing_error("study 'fig3'", [(old, 5)], here) is None
+    assert provenance.differences(here, {**old, "jaxlib": "0.0"}) == [
         f"jaxlib: recorded {here['jaxlib']!r}, here '0.0'"]
+    # tables record neither the shape nor oneDNN's level
+    assert provenance.ISA_SETTING not in tabular["jax_config_json"]
+    assert provenance.mixing_error("study 'fig3'", [(tabular, 5)],
+                                   provenance.for_runs(here, fixed_shape=False, neural=False)) is None
     # settings that make no batch (a bad MULTIADVISOR_AGENT_GROUP) leave the shape unrecorded
     monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "-3")
     assert provenance.SHAPE_SETTING not in provenance.current()["jax_config_json"]

@@ -70,9 +70,12 @@ def test_ray_gives_the_local_rows_whatever_the_parallel_agents(reference, ray_ex
     with ResultsStore.open_existing(db) as store:
         recorded = [store.provenances()[r["provenance_id"]] for r in store.runs()]
     for here in (ray_executor.provenance(), provenance.current()):
+        here = provenance.for_runs(here, fixed_shape=False, neural=False)  # as a tabular study compares
         assert all(provenance.differences(p, here) == [] for p in recorded)
-    # tabular runs do not record the neural fixed shape (their numbers do not depend on it)
+    # tabular runs record neither the neural fixed shape nor oneDNN's level (their numbers
+    # depend on neither)
     assert all(provenance.SHAPE_SETTING not in p["jax_config_json"] for p in recorded)
+    assert all(provenance.ISA_SETTING not in p["jax_config_json"] for p in recorded)
 
 
 @needs_ray

@@ -221,7 +221,7 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
     assert state.is_file()
     with np.load(state, allow_pickle=False) as saved:  # it says what computed it
         computed = json.loads(str(saved["fingerprint_json"]))[NUMERICS_KEY]
-    assert computed == carry_numerics(fixed_shape=False) and computed["device"] == current()["device"]
+    assert computed == carry_numerics(fixed_shape=False, neural=True) and computed["device"] == current()["device"]
     _inspect_state(state, capsys)
     kept = tmp_path / "episode-1.csv"
     kept.write_bytes(partial.read_bytes())

@@ -4,8 +4,11 @@ command line sets them, the opt-in (``multiadvisor.use_all_cores()``) works befo
 and refuses after, and the fast path says once when it would help. Each in a fresh process."""
 
 import os
+import platform
 import subprocess
 import sys
+
+import pytest
 
 import multiadvisor.learner.bdpi  # noqa: F401  (applies the lowering)
 
@@ -40,7 +43,8 @@ def test_unrolled_threefry_gives_the_bits_of_jax_own_lowering():
 
 def _python(script: str, **env: str) -> subprocess.CompletedProcess:
     base = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MULTIADVISOR_USE_ALL_CORES",
-                                                            "MULTIADVISOR_KEEP_XLA_FLAGS", "MULTIADVISOR_DEVICES")}
+                                                            "MULTIADVISOR_KEEP_XLA_FLAGS", "MULTIADVISOR_DEVICES",
+                                                            "ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA")}
     return subprocess.run([sys.executable, "-c", script], env={**base, "JAX_PLATFORMS": "cpu", **env},
                           capture_output=True, text=True, timeout=120)
 
@@ -120,6 +124,52 @@ def test_the_opt_in_works_before_jax_starts():
     assert int(done.stdout) == _cores()
     done = _python("import multiadvisor", MULTIADVISOR_USE_ALL_CORES="yes")
     assert done.returncode != 0 and "MULTIADVISOR_USE_ALL_CORES must be 1" in done.stderr
+
+
+X86 = platform.machine().lower() in ("x86_64", "amd64")
+
+
+def test_the_package_settings_cap_onednn_at_avx2_on_x86_and_keep_the_users_cap():
+    script = "import os, multiadvisor\nmultiadvisor.use_all_cores()\nprint(os.environ.get('ONEDNN_MAX_CPU_ISA'))\n"
+    done = _python(script)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == (["AVX2"] if X86 else ["None"])
+    for name in ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA"):  # the user's cap, under either name, stays
+        done = _python(f"import os, multiadvisor\nmultiadvisor.use_all_cores()\nprint(os.environ.get({name!r}), "
+                       "os.environ.get('ONEDNN_MAX_CPU_ISA'))", **{name: "ALL"})
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.split() == ["ALL", "ALL" if name == "ONEDNN_MAX_CPU_ISA" else "None"]
+    done = _python(script, MULTIADVISOR_KEEP_XLA_FLAGS="1")  # the opt-out leaves it too
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["None"]
+    done = _python(script.replace("multiadvisor.use_all_cores()", "import multiadvisor.learner"))  # import alone
+    assert done.stdout.split() == ["None"]
+
+
+PRODUCT = """
+import multiadvisor
+multiadvisor.use_all_cores()  # the package's XLA settings (with the library's fusions XLA takes another path)
+import hashlib, numpy as np, jax, jax.numpy as jnp
+rng = np.random.default_rng(0)
+hidden, weights = (jnp.asarray(rng.standard_normal(s).astype(np.float32)) for s in ((256, 256), (256, 5)))
+print(hashlib.sha1(np.asarray(jax.jit(jnp.matmul)(hidden, weights)).tobytes()).hexdigest())
+"""
+
+
+def _has_avx2() -> bool:
+    try:
+        return {"avx2", "fma"} <= set(next(line for line in open("/proc/cpuinfo") if line.startswith("flags")).split())
+    except (OSError, StopIteration):
+        return False
+
+
+@pytest.mark.skipif(not (X86 and _has_avx2()), reason="oneDNN's AVX2 kernels need an x86-64 CPU with AVX2")
+def test_the_cap_reaches_the_matrix_products():
+    """The cap is what oneDNN reads for XLA's matrix products (an actor's 256 x 5 output layer
+    here): its SSE4.1 and AVX2 kernels give other bits on any CPU that has both."""
+    sums = {isa: _python(PRODUCT, ONEDNN_MAX_CPU_ISA=isa) for isa in ("SSE41", "AVX2")}
+    assert all(done.returncode == 0 for done in sums.values()), [d.stderr for d in sums.values()]
+    assert sums["SSE41"].stdout != sums["AVX2"].stdout
 
 
 def test_the_opt_in_complains_once_jax_has_started():

@@ -182,7 +182,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
             member = family.member(run.doors)
             fingerprint = {"study": STUDY, "config": config.to_json(), "member": member, "seed": run.seed,
                            "episodes": episodes, "chunk_steps": trainer.chunk_steps, "advice": digest(advice),
-                           "jax": jax.__version__, NUMERICS_KEY: carry_numerics(fixed_shape=False)}
+                           "jax": jax.__version__, NUMERICS_KEY: carry_numerics(fixed_shape=False, neural=True)}
             say(f"{run.run_key}: {'resuming from ' + str(state_path) if state_path.exists() else 'starting'}")
             if not state_path.exists() and partial_path.exists():  # a restart from the first step
                 say(f"{run.run_key}: the partial curve {partial_path} of an earlier start is kept as "
@@ -224,7 +224,7 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
                 "episodes": episodes, "code_version": version, "wall_s": wall_s,
                 "env_steps": int(log["env_steps"][-1]),
             }, log, agent_path=str(agent_path.relative_to(db.parent)),
-                provenance=for_runs(current(), fixed_shape=False),  # one agent alone: no batch shape
+                provenance=for_runs(current(), fixed_shape=False, neural=True),  # one agent alone: no batch shape
                 advisor_entropy=measure(family, member, agent.advice_table()).as_row())
             state_path.unlink(missing_ok=True)
             partial_path.unlink(missing_ok=True)

@@ -17,6 +17,13 @@ whether two runs' numbers are comparable bit for bit (docs/results-store.md, "Pr
   the dtype promotion;
 - on a CPU its vendor, family and model (``cpu_family_model``, with the JAX settings): the
   device's name does not tell two CPUs sold under one name apart;
+- for neural runs on a CPU, the instruction set of oneDNN's kernels (``onednn_isa``, with the
+  JAX settings): the cap the process set (``_xla.cap_onednn_isa``) where the CPU has it, else
+  ``native``. Neural numbers depend on the CPU only through it: two runs at the same capped
+  level compare equal on any two CPUs, so their CPU models are not compared. A neural run
+  recorded with the CPU's model but before this setting ran at the CPU's own level
+  (``native``). Tabular numbers do not depend on it (the paper's study gives the same rows
+  on an AVX2 and two AVX-512 CPUs, capped or not), and tabular runs do not record it;
 - the neural backend's fixed shape (``neural_shape``, devices x vmap width, recorded with the
   JAX settings): a batched neural run's float roundings follow it. Runs whose numbers do not
   depend on it (tables, one agent alone) do not record it (``for_runs``), and a setting only
@@ -40,7 +47,8 @@ from .store import PROVENANCE_FIELDS
 
 NUMERICS_FIELDS = ("jax", "jaxlib", "numpy", "platform", "device", "xla_flags", "jax_config_json")
 #: XLA flags (by name) that change no number
-NON_NUMERICS_FLAGS = ("xla_force_host_platform_device_count",)
+NON_NUMERICS_FLAGS = ("xla_force_host_platform_device_count", "xla_cpu_collective_call_terminate_timeout_seconds",
+                      "xla_cpu_collective_call_warn_stuck_timeout_seconds", "xla_cpu_collective_timeout_seconds")
 NON_NUMERICS_FLAG_PREFIXES = ("xla_dump",)
 #: JAX settings that change numbers
 JAX_SETTINGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_default_prng_impl",
@@ -50,6 +58,14 @@ UNKNOWN = "unknown"
 
 SHAPE_SETTING = "neural_shape"
 CPU_SETTING = "cpu_family_model"
+ISA_SETTING = "onednn_isa"
+NATIVE_ISA = "native"
+#: the oneDNN caps whose kernels are known to compute the same on every CPU that has them,
+#: with the /proc/cpuinfo flags such a CPU has (XLA's own code needs AVX2 and FMA for it too)
+PORTABLE_ISAS = {
+    "AVX2": frozenset({"avx2", "fma"}),
+    "AVX512_CORE": frozenset({"avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512dq"}),
+}
 
 
 def current() -> dict[str, Any]:
@@ -65,22 +81,25 @@ def current() -> dict[str, Any]:
     return {**here, "jax_config_json": {**here["jax_config_json"], **shape}}
 
 
-def for_runs(provenance: Mapping[str, Any], fixed_shape: bool) -> dict[str, Any]:
+def for_runs(provenance: Mapping[str, Any], fixed_shape: bool, neural: bool) -> dict[str, Any]:
     """``provenance`` as recorded for runs computed at the neural backend's fixed shape
     (``Trainer.fixed_shape`` of a batch), or without ``SHAPE_SETTING`` for runs whose numbers
-    do not depend on it (tabular batches: tested bit for bit; one agent trained alone)."""
+    do not depend on it (tabular batches: tested bit for bit; one agent trained alone); and
+    without ``ISA_SETTING`` for tabular runs (``neural`` False)."""
     settings = dict(provenance["jax_config_json"])
     if not fixed_shape:
         settings.pop(SHAPE_SETTING, None)
+    if not neural:
+        settings.pop(ISA_SETTING, None)
     return {**provenance, "jax_config_json": settings}
 
 
-def carry_numerics(fixed_shape: bool) -> dict[str, Any]:
+def carry_numerics(fixed_shape: bool, neural: bool) -> dict[str, Any]:
     """What in this process changes a fused run's float roundings, flat (the settings beside
     the versions), for a resume state's fingerprint (``learner.resume.NUMERICS_KEY``): a
     state is continued only by a process that computes as the one that saved it. NumPy is
     left out: it draws study plans, not a run's numbers."""
-    here = for_runs(current(), fixed_shape)
+    here = for_runs(current(), fixed_shape, neural)
     return {**{k: here[k] for k in NUMERICS_FIELDS if k not in ("numpy", "jax_config_json")},
             **here["jax_config_json"]}
 
@@ -104,7 +123,8 @@ def _process() -> dict[str, Any]:
         "device_count": len(devices),
         "xla_flags": numerics_flags(os.environ.get("XLA_FLAGS", "")),
         "jax_config_json": {**{name: _setting(jax, name) for name in JAX_SETTINGS},
-                            **({CPU_SETTING: cpu_family_model()} if backend == "cpu" else {})},
+                            **({CPU_SETTING: cpu_family_model(), ISA_SETTING: onednn_isa()}
+                               if backend == "cpu" else {})},
     }
 
 
@@ -177,6 +197,21 @@ def cpu_family_model() -> str:
     return _platform.processor() or _platform.machine() or "unknown"
 
 
+def onednn_isa(cap: str | None = None, flags: Iterable[str] | None = None, machine: str | None = None) -> str:
+    """The level oneDNN's kernels run at, as recorded (``ISA_SETTING``): the cap (default:
+    this process's, ``_xla.onednn_isa_cap``) where it is one of ``PORTABLE_ISAS`` and the CPU
+    (default: /proc/cpuinfo's flags; ``machine``: the architecture) has it; else
+    ``NATIVE_ISA``, oneDNN's own choice for this CPU."""
+    from multiadvisor._xla import onednn_isa_cap
+
+    cap = onednn_isa_cap() if cap is None else cap.strip().upper()
+    machine = (_platform.machine() if machine is None else machine).lower()
+    flags = set(_cpuinfo().get("flags", "").split() if flags is None else flags)
+    if machine in ("x86_64", "amd64") and cap in PORTABLE_ISAS and PORTABLE_ISAS[cap] <= flags:
+        return cap
+    return NATIVE_ISA
+
+
 # -- comparing -----------------------------------------------------------------------------------
 
 
@@ -185,21 +220,40 @@ def _hashable(value: Any) -> Any:
 
 
 def differences(recorded: Mapping[str, Any], here: Mapping[str, Any]) -> list[str]:
-    """The numerics fields that differ, as 'field: recorded X, here Y'."""
+    """The numerics fields that differ, as 'field: recorded X, here Y'. Two CPU runs at one
+    capped oneDNN level (``ISA_SETTING``) are not compared on the CPU: its model
+    (``device``) and family and model (``CPU_SETTING``)."""
+    a_settings, b_settings = _settings_as_compared(recorded.get("jax_config_json"), here.get("jax_config_json"))
+    one_level = (a_settings.get(ISA_SETTING, NATIVE_ISA) != NATIVE_ISA
+                 and a_settings.get(ISA_SETTING) == b_settings.get(ISA_SETTING))
+    if one_level:
+        a_settings.pop(CPU_SETTING, None)
+        b_settings.pop(CPU_SETTING, None)
     out = []
     for field in NUMERICS_FIELDS:
         a, b = recorded.get(field), here.get(field)
-        if _hashable(a) == _hashable(b):
-            continue
-        if isinstance(a, dict) and isinstance(b, dict):
+        if field == "jax_config_json" and isinstance(a, dict) and isinstance(b, dict):
+            a, b = a_settings, b_settings
             # a setting only one side holds was not recorded there: not compared
             changed = sorted(k for k in set(a) & set(b) if a[k] != b[k])
             if not changed:
                 continue
             a = {k: a[k] for k in changed}
             b = {k: b[k] for k in changed}
+        elif _hashable(a) == _hashable(b) or (field == "device" and one_level):
+            continue
         out.append(f"{'settings' if field == 'jax_config_json' else _label(field)}: recorded {a!r}, here {b!r}")
     return out
+
+
+def _settings_as_compared(a: Any, b: Any) -> tuple[dict, dict]:
+    """Two runs' settings (``jax_config_json``) as compared: a CPU run recorded before
+    ``ISA_SETTING`` (it holds ``CPU_SETTING``) counts as ``NATIVE_ISA`` where the other holds it."""
+    a, b = (dict(x) if isinstance(x, dict) else {} for x in (a, b))
+    for one, other in ((a, b), (b, a)):
+        if ISA_SETTING in other and ISA_SETTING not in one and CPU_SETTING in one:
+            one[ISA_SETTING] = NATIVE_ISA
+    return a, b
 
 
 def _label(field: str) -> str:
@@ -277,7 +331,7 @@ def markdown(data: Mapping[str, Any]) -> list[str]:
     more = False
     if provs:
         more = any(not k.startswith("jax_") for p in provs.values() for k in p["jax_config_json"])
-        settings_label = "settings (JAX's; the CPU; the neural fixed shape)" if more else "JAX settings"
+        settings_label = "settings (JAX's; the CPU and oneDNN's level; the neural fixed shape)" if more else "JAX settings"
         lines += [f"| provenance | Python | JAX | jaxlib | NumPy | platform | device | devices | XLA flags (numerics) | {settings_label} |",
                   "|---|---|---|---|---|---|---|---:|---|---|"]
         for key, p in provs.items():

@@ -43,7 +43,7 @@ INSTALL_HINT = "--executor ray needs Ray: pip install 'multiadvisor[ray]'"
 #: JAX computes, and so the numbers. JAX_PLATFORMS is left out when tasks ask for GPUs.
 FORWARDED_ENV = ("JAX_PLATFORMS", "XLA_FLAGS", "JAX_ENABLE_X64", "JAX_DEFAULT_MATMUL_PRECISION",
                  "MULTIADVISOR_KEEP_XLA_FLAGS", "MULTIADVISOR_JAX_CACHE", "MULTIADVISOR_AGENT_GROUP",
-                 "MULTIADVISOR_DEVICES")
+                 "MULTIADVISOR_DEVICES", "ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA")
 
 MIB = 2 ** 20
 

@@ -422,7 +422,8 @@ class StudyRunner:
             from .provenance import current, for_runs
 
             probe = getattr(self.executor, "provenance", None)
-            self._provenance = for_runs(probe() if probe is not None else current(), self._fixed_shape())
+            self._provenance = for_runs(probe() if probe is not None else current(), self._fixed_shape(),
+                                        self.backend != "tabular")
         return self._provenance
 
     def _fixed_shape(self) -> bool:
@@ -639,7 +640,8 @@ class StudyRunner:
         out_dir = self.agents_dir(study)  # claimed by _run_missing before the jobs ran
         from .provenance import differences, for_runs
 
-        provenance = for_runs(outcome.provenance, self._fixed_shape()) if outcome.provenance else self.provenance()
+        provenance = (for_runs(outcome.provenance, self._fixed_shape(), self.backend != "tabular")
+                      if outcome.provenance else self.provenance())
         if not self.allow_mixed:  # a worker unlike the one asked before the study resumed
             different = differences(self.provenance(), provenance)
             if different:
