@@ -1,6 +1,7 @@
 """Where a benchmark ran, for its JSON summary: ``"machine": machine()``.
 
-CPU model (vendor, family/model), cores, AVX-512, L2 cache size, JAX version and devices, and any NVIDIA GPU.
+CPU model (vendor, family/model), cores, AVX-512, L2 cache size, the cap on oneDNN's instruction set,
+JAX version and devices, and any NVIDIA GPU.
 Read from /proc/cpuinfo and /sys (Linux), JAX and ``nvidia-smi -L``; what cannot be read is
 None. Call it after the benchmark has set its XLA flags: it starts JAX's backends.
 """
@@ -72,6 +73,7 @@ def machine() -> dict:
         "usable_cores": usable,
         "avx512": ("avx512f" in flags) if flags else None,
         "l2_cache": _l2_cache(),
+        "onednn_max_cpu_isa": os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA"),
         "jax": jax.__version__,
         "jax_device_count": len(devices),
         "jax_devices": sorted({f"{d.platform}:{d.device_kind}" for d in devices}),

@@ -53,42 +53,49 @@ def parse_args(argv=None):
     return args
 
 
-def main(args) -> None:
-    multiadvisor.use_all_cores()  # before JAX starts
+def measure(name: str, k: int, episodes: int, repeats: int) -> dict:
+    """Configuration ``name`` through ``train_batch``: K agents, ``episodes`` each, the median
+    of ``repeats`` timed calls after one that compiles (call after ``use_all_cores``)."""
     import jax
     import jax.numpy as jnp
     import numpy as np
 
-    from _machine import machine
     from multiadvisor.envs import five_rooms
     from multiadvisor.learner import train
     from multiadvisor.learner.config import BDPIConfig
 
-    k = args.agents
     ids = np.linspace(0, 675, k).astype(int)  # K door configurations spread over the 676
     env_params = jax.tree_util.tree_map(lambda x: x[ids], five_rooms.all_params())
     advice = jnp.broadcast_to(train.uniform_advice(five_rooms.N_CELLS, five_rooms.N_ACTIONS),
                               (k, five_rooms.N_CELLS, five_rooms.N_ACTIONS))
+    trainer = train.make_trainer(BDPIConfig(backend="neural", **CONFIGS[name]), episodes)
+    rates, seconds = [], []
+    for call in range(repeats + 1):  # the first compiles
+        keys = jax.random.split(jax.random.key(call), k)
+        start = time.perf_counter()
+        _, log = trainer.train_batch(keys, env_params, advice)
+        steps = int(np.asarray(log.lengths).sum())
+        elapsed = time.perf_counter() - start
+        if call:
+            rates.append(steps / elapsed)
+            seconds.append(elapsed)
+    return {"agent_steps_per_s": statistics.median(rates), "all": rates, "seconds": seconds,
+            "batch_unit": trainer.batch_unit(), "config": CONFIGS[name]}
+
+
+def main(args) -> None:
+    multiadvisor.use_all_cores()  # before JAX starts
+    from _machine import machine
+
+    k = args.agents
     result = {"agents": k, "episodes": args.episodes, "repeats": args.repeats}
     for name in args.configs:
-        trainer = train.make_trainer(BDPIConfig(backend="neural", **CONFIGS[name]), args.episodes)
-        rates, seconds = [], []
-        for call in range(args.repeats + 1):  # the first compiles
-            keys = jax.random.split(jax.random.key(call), k)
-            start = time.perf_counter()
-            _, log = trainer.train_batch(keys, env_params, advice)
-            steps = int(np.asarray(log.lengths).sum())
-            elapsed = time.perf_counter() - start
-            if call:
-                rates.append(steps / elapsed)
-                seconds.append(elapsed)
-        rate = statistics.median(rates)
-        unit = trainer.batch_unit()
+        figures = measure(name, k, args.episodes, args.repeats)
+        unit = figures["batch_unit"]
         print(f"{name}: K={k} (computed as {-(-k // unit) * unit}: batch_unit {unit}), {args.episodes} episodes: "
-              f"{rate:,.0f} agent-steps/s (median of {args.repeats}; "
-              + ", ".join(f"{r:,.0f}" for r in rates) + ")", flush=True)
-        result[name] = {"agent_steps_per_s": rate, "all": rates, "seconds": seconds, "batch_unit": unit,
-                        "config": CONFIGS[name]}
+              f"{figures['agent_steps_per_s']:,.0f} agent-steps/s (median of {args.repeats}; "
+              + ", ".join(f"{r:,.0f}" for r in figures["all"]) + ")", flush=True)
+        result[name] = figures
     result["machine"] = machine()
     print(json.dumps(result))
 

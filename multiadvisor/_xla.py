@@ -18,11 +18,6 @@ The settings:
   library by default; for this project's many tiny gathers, scatters and reductions that
   costs about 3x in tabular throughput (docs/performance.md). Left as the user set it when
   ``xla_cpu_experimental_ynn_fusion_type`` is already in XLA_FLAGS.
-- Devices that wait an hour for each other (``COLLECTIVE_WAIT_FLAGS``), where XLA's CPU
-  backend ends the process after 40 s: a batch split over the devices meets at a
-  cross-device step every chunk, and on a loaded machine one device's share can finish
-  a neural chunk 40 s after the other's (a study on 2 cores with a test run beside it was
-  ended so, "Termination timeout ... of 40 seconds exceeded"). A real deadlock still ends.
 - oneDNN capped at AVX2 (``ONEDNN_MAX_CPU_ISA=AVX2``, on x86-64 only, unless the user set
   ``ONEDNN_MAX_CPU_ISA`` or ``DNNL_MAX_CPU_ISA``): XLA's CPU matrix products go through
   oneDNN's kernels, which oneDNN picks by the instruction set of the CPU it finds, and its
@@ -43,11 +38,6 @@ import sys
 YNN_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
 DEVICE_COUNT_FLAG = "--xla_force_host_platform_device_count="
 OPT_IN_ENV = "MULTIADVISOR_USE_ALL_CORES"
-#: how long a device waits for the others at a cross-device step before XLA ends the process
-#: (its defaults: 40 s, and 30 min for the step itself)
-COLLECTIVE_WAIT_S = 3600
-COLLECTIVE_WAIT_FLAGS = (f"--xla_cpu_collective_call_terminate_timeout_seconds={COLLECTIVE_WAIT_S}",
-                         f"--xla_cpu_collective_timeout_seconds={COLLECTIVE_WAIT_S}")
 #: oneDNN's cap on the instruction set it uses (its older name second); read at its first use
 ONEDNN_ISA_ENV = ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA")
 PORTABLE_ONEDNN_ISA = "AVX2"
@@ -75,15 +65,11 @@ def user_xla_flags() -> str | None:
 
 
 def with_package_flags(flags: str, cores: int) -> str:
-    """``flags`` with the library fusions off, ``cores`` CPU devices and the devices' patient
-    rendezvous (``COLLECTIVE_WAIT_FLAGS``), each unless set already."""
+    """``flags`` with the library fusions off and ``cores`` CPU devices, each unless set already."""
     if "xla_cpu_experimental_ynn_fusion_type" not in flags:
         flags = flags + " " + YNN_FLAG
     if "xla_force_host_platform_device_count" not in flags:
         flags = flags + f" {DEVICE_COUNT_FLAG}{cores}"
-    for flag in COLLECTIVE_WAIT_FLAGS:
-        if flag.partition("=")[0].lstrip("-") not in flags:
-            flags = flags + " " + flag
     return flags.strip()
 
 

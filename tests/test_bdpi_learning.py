@@ -178,11 +178,8 @@ def test_device_setting(monkeypatch):
     assert count is not None and jax.local_device_count() == int(count.group(1)) == usable_cores()
     added = with_package_flags("--xla_dump_to=/nowhere", 4)
     assert added.startswith("--xla_dump_to=/nowhere ") and "--xla_force_host_platform_device_count=4" in added
-    assert "--xla_cpu_collective_call_terminate_timeout_seconds=3600" in added  # an hour, not XLA's 40 s
-    mine = with_package_flags("--xla_force_host_platform_device_count=3 "
-                              "--xla_cpu_collective_call_terminate_timeout_seconds=-1", 4)  # the user's own stay
+    mine = with_package_flags("--xla_force_host_platform_device_count=3", 4)  # the user's own count stays
     assert mine.count("device_count") == 1 and "count=3" in mine
-    assert mine.count("terminate_timeout") == 1 and "terminate_timeout_seconds=-1" in mine
     flags = os.environ["XLA_FLAGS"]
     assert not configure_xla_flags() and os.environ["XLA_FLAGS"] == flags  # JAX runs: nothing changes
 

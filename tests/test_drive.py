@@ -10,7 +10,7 @@ import pytest
 
 from multiadvisor.envs import five_rooms
 from multiadvisor.learner.config import BDPIConfig
-from multiadvisor.learner.drive import Checkpoints, compiled, drive, stack
+from multiadvisor.learner.drive import Checkpoints, compiled, drive, row, rows, stack
 from multiadvisor.learner.train import make_trainer, uniform_advice
 
 
@@ -29,6 +29,31 @@ def test_progress_adds_up_to_every_episode_and_a_shrinking_batch_changes_no_numb
     whole = drive(trainer, *batch)
     for a, b in zip(jax.tree_util.tree_leaves(stack(shrunk)), jax.tree_util.tree_leaves(stack(whole))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.skipif(jax.local_device_count() < 2, reason="needs a batch split over two devices")
+def test_rows_of_a_batch_split_over_devices_are_read_on_one_device():
+    """Between chunks the driver reads finished agents (``row``) and moves the rest to a
+    narrower batch (``rows``) on one device each, where JAX's own indexing of an array split
+    over devices runs a program on all of them (see drive.py)."""
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    split = NamedSharding(Mesh(np.array(jax.devices()[:2]), ("agents",)), PartitionSpec("agents"))
+    values = np.arange(24, dtype=np.float32).reshape(8, 3)
+    keys = jax.random.split(jax.random.key(3), 8)
+    x, k = jax.device_put(jnp.asarray(values), split), jax.device_put(keys, split)
+    for slot in range(8):
+        got = row(x, slot)
+        assert len(got.sharding.device_set) == 1
+        np.testing.assert_array_equal(np.asarray(got), values[slot])
+        np.testing.assert_array_equal(jax.random.key_data(row(k, slot)), jax.random.key_data(keys[slot]))
+    keep = np.array([1, 6, 6, 7])
+    got, got_keys = rows(x, keep), rows(k, keep)
+    assert len(got.sharding.device_set) == 1 and len(got_keys.sharding.device_set) == 1
+    np.testing.assert_array_equal(np.asarray(got), values[keep])
+    assert got_keys.dtype == keys.dtype
+    np.testing.assert_array_equal(jax.random.key_data(got_keys), jax.random.key_data(keys)[keep])
+    np.testing.assert_array_equal(np.asarray(rows(jnp.asarray(values), keep)), values[keep])  # one device: as is
 
 
 def test_equal_trainers_and_shapes_compile_once():

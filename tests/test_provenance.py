@@ -67,7 +67,6 @@ def _study(db, *extra):
 
 def test_numerics_flags_drop_the_device_count_and_dumps_and_keep_the_last_value():
     flags = ("--xla_force_host_platform_device_count=2 --xla_cpu_foo=1 --xla_dump_to=/tmp/x "
-             "--xla_cpu_collective_call_terminate_timeout_seconds=3600 "  # how long devices wait: no number
              "--xla_cpu_foo=3 --xla_bar")
     assert provenance.numerics_flags(flags) == "--xla_bar --xla_cpu_foo=3"
     assert provenance.numerics_flags("") == ""

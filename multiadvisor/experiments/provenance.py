@@ -47,8 +47,7 @@ from .store import PROVENANCE_FIELDS
 
 NUMERICS_FIELDS = ("jax", "jaxlib", "numpy", "platform", "device", "xla_flags", "jax_config_json")
 #: XLA flags (by name) that change no number
-NON_NUMERICS_FLAGS = ("xla_force_host_platform_device_count", "xla_cpu_collective_call_terminate_timeout_seconds",
-                      "xla_cpu_collective_call_warn_stuck_timeout_seconds", "xla_cpu_collective_timeout_seconds")
+NON_NUMERICS_FLAGS = ("xla_force_host_platform_device_count",)
 NON_NUMERICS_FLAG_PREFIXES = ("xla_dump",)
 #: JAX settings that change numbers
 JAX_SETTINGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_default_prng_impl",

@@ -108,7 +108,7 @@ def drive(
         counts = np.minimum(np.asarray(carry.counters.episode), trainer.num_episodes)
         for slot, k in enumerate(owner):
             if k >= 0 and done[slot] and k not in results:
-                results[k] = jax.tree_util.tree_map(lambda x: x[slot], trainer.result(carry))
+                results[k] = jax.tree_util.tree_map(lambda x: row(x, slot), trainer.result(carry))
         alive = [slot for slot, k in enumerate(owner) if k >= 0 and not done[slot]]
         if on_progress is not None:
             episodes = trainer.num_episodes * len(results) + int(sum(counts[slot] for slot in alive))
@@ -122,7 +122,7 @@ def drive(
         width = -(-width // unit) * unit  # neural: whole multiples of the fixed shape
         if width < len(owner):
             keep = np.asarray(alive + [alive[-1]] * (width - len(alive)))
-            carry = jax.tree_util.tree_map(lambda x: x[keep], carry)
+            carry = jax.tree_util.tree_map(lambda x: rows(x, keep), carry)
             owner = [owner[slot] for slot in alive] + [-1] * (width - len(alive))
         return carry
 
@@ -135,6 +135,40 @@ def drive(
     if len(results) < size:  # resumed from a checkpoint of a finished run: nothing ran
         after_chunk(carry)
     return [results[k] for k in range(size)]
+
+
+# -- reading rows of a batch split over devices ---------------------------------------------
+# Indexing an array split over devices compiles to a program on all of them (a gather, then
+# all-reduces). jaxlib 0.10 runs the devices' programs and the launches queued before them on
+# one thread pool of as many threads as cores, so a burst of such little programs (one per
+# leaf of a carry) can leave one device waiting at an all-reduce for a peer that gets no
+# thread: a neural study on 2 cores with other jobs beside it hung there, or was ended by
+# XLA after 40 s ("Termination timeout for `all reduce ...`"). The chunk itself has no
+# cross-device step; reading rows as below keeps every other program on one device.
+
+
+def row(x: jax.Array, slot: int) -> jax.Array:
+    """Row ``slot`` of a batch array, read on the device that holds it and copied to the
+    first device (where ``rows`` and JAX's own indexing put their results)."""
+    shards = getattr(x, "addressable_shards", None)
+    if shards is None or len(shards) == 1:
+        return x[slot]
+    for shard in shards:
+        start, stop, _ = (shard.index[0] if shard.index else slice(None)).indices(x.shape[0])
+        if start <= slot < stop:
+            return jax.device_put(shard.data[slot - start], jax.devices()[0])
+    return x[slot]  # held by another process: JAX's own gather
+
+
+def rows(x: jax.Array, slots: np.ndarray) -> jax.Array:
+    """Rows ``slots`` of a batch array, as one array on one device: gathered on the host
+    when the array is split over devices."""
+    sharding = getattr(x, "sharding", None)
+    if sharding is None or len(sharding.device_set) <= 1:
+        return x[slots]
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(rows(jax.random.key_data(x), slots), impl=jax.random.key_impl(x))
+    return jnp.asarray(np.asarray(x)[slots])
 
 
 def stack(results: Sequence[tuple[AgentState, EpisodeLog]]) -> tuple[AgentState, EpisodeLog]:

@@ -1,0 +1,91 @@
+"""What capping oneDNN at AVX2 costs: the neural figures with the package's cap and without it.
+
+    JAX_PLATFORMS=cpu .venv/bin/python benchmarks/onednn_level.py
+    JAX_PLATFORMS=cpu .venv/bin/python benchmarks/onednn_level.py --pairs 5 --levels AVX2,ALL
+
+oneDNN reads its cap (``ONEDNN_MAX_CPU_ISA``) once a process, so each figure is measured in
+a child process, the levels in turn, ``--pairs`` times: ``bdpi.learn_step`` at the paper's
+configuration (one agent, seconds a step, as in ``learner_throughput.py``) and the reduced
+configurations of ``neural_small.py`` through ``train_batch`` at K = 8 (agent-steps/s).
+Prints each level's medians over the pairs and their ratio to the first level (the
+package's AVX2: above 1 is faster than it); the last line printed is one JSON object. On a
+CPU without AVX-512 the levels run the same kernels and the ratios are noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pairs", type=int, default=3, help="rounds of one child process per level")
+    parser.add_argument("--levels", default="AVX2,ALL", help="ONEDNN_MAX_CPU_ISA values, comma-separated; "
+                                                            "ratios are to the first")
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    args.levels = [level.strip().upper() for level in args.levels.split(",") if level.strip()]
+    if args.pairs < 1 or len(args.levels) < 2:
+        parser.error("--pairs must be at least 1 and --levels name two levels or more")
+    return args
+
+
+def child() -> None:
+    """One process's figures at the level in its environment, as one JSON line."""
+    import multiadvisor
+
+    multiadvisor.use_all_cores()  # keeps the level set in the environment
+    sys.path.insert(0, HERE)
+    import learner_throughput
+    import neural_small
+
+    step_s, _ = learner_throughput.neural_learn_step(10, 5)
+    figures = {"learn_step_seconds": step_s}
+    for name in neural_small.CONFIGS:
+        figures[f"{name}_agent_steps_per_s"] = neural_small.measure(name, 8, 2, 3)["agent_steps_per_s"]
+    print(json.dumps(figures))
+
+
+def main(args) -> None:
+    runs: dict[str, list[dict]] = {level: [] for level in args.levels}
+    for pair in range(args.pairs):
+        for level in args.levels:
+            env = {**os.environ, "ONEDNN_MAX_CPU_ISA": level}
+            env.pop("DNNL_MAX_CPU_ISA", None)
+            done = subprocess.run([sys.executable, os.path.abspath(__file__), "--child"], env=env,
+                                  capture_output=True, text=True, check=False)
+            if done.returncode:
+                raise SystemExit(f"the child at {level} failed:\n{done.stderr[-2000:]}")
+            figures = json.loads(done.stdout.strip().splitlines()[-1])
+            runs[level].append(figures)
+            print(f"pair {pair + 1}, {level}: " + ", ".join(f"{k} {v:.4g}" for k, v in figures.items()), flush=True)
+    names = list(runs[args.levels[0]][0])
+    medians = {level: {n: statistics.median(r[n] for r in runs[level]) for n in names} for level in args.levels}
+    base = medians[args.levels[0]]
+    ratios = {}
+    for level in args.levels[1:]:
+        # speed against the first level: time ratios inverted, so above 1 is faster
+        ratios[level] = {n: (base[n] / medians[level][n] if n.endswith("_seconds") else medians[level][n] / base[n])
+                         for n in names}
+        print(f"{level} against {args.levels[0]} (speed, medians of {args.pairs}): "
+              + ", ".join(f"{n} {r:.3f}x" for n, r in ratios[level].items()))
+    import multiadvisor
+
+    multiadvisor.use_all_cores()
+    sys.path.insert(0, HERE)
+    from _machine import machine
+
+    print(json.dumps({"pairs": args.pairs, "levels": args.levels, "medians": medians, "speed_ratios": ratios,
+                      "runs": runs, "machine": machine()}))
+
+
+if __name__ == "__main__":
+    arguments = parse_args()
+    child() if arguments.child else main(arguments)
