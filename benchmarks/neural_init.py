@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import multiadvisor
 from _machine import machine
 from multiadvisor.experiments.entropy import advisor_entropy, free_cells
 from multiadvisor.families import get_family
@@ -86,4 +87,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    multiadvisor.use_all_cores()  # the command line's settings, before JAX starts
     main()

@@ -76,10 +76,7 @@ def main(args) -> None:
                          for n in names}
         print(f"{level} against {args.levels[0]} (speed, medians of {args.pairs}): "
               + ", ".join(f"{n} {r:.3f}x" for n, r in ratios[level].items()))
-    import multiadvisor
-
-    multiadvisor.use_all_cores()
-    sys.path.insert(0, HERE)
+    sys.path.insert(0, HERE)  # the machine as this parent sees it: no cap of its own (the levels are above)
     from _machine import machine
 
     print(json.dumps({"pairs": args.pairs, "levels": args.levels, "medians": medians, "speed_ratios": ratios,

@@ -19,12 +19,12 @@ The settings:
   costs about 3x in tabular throughput (docs/performance.md). Left as the user set it when
   ``xla_cpu_experimental_ynn_fusion_type`` is already in XLA_FLAGS.
 - oneDNN capped at AVX2 (``ONEDNN_MAX_CPU_ISA=AVX2``, on x86-64 only, unless the user set
-  ``ONEDNN_MAX_CPU_ISA`` or ``DNNL_MAX_CPU_ISA``): XLA's CPU matrix products go through
-  oneDNN's kernels, which oneDNN picks by the instruction set of the CPU it finds, and its
-  AVX2 and AVX-512 kernels round differently. That choice is what makes neural numbers
-  differ between x86-64 CPUs; capped, an AVX-512 CPU computes an AVX2 CPU's numbers bit for
-  bit (docs/results-store.md, "Numbers across CPUs"). The cap costs a few per cent of
-  neural speed on an AVX-512 CPU (docs/performance.md); ``ONEDNN_MAX_CPU_ISA=ALL`` lifts it.
+  ``ONEDNN_MAX_CPU_ISA`` or ``DNNL_MAX_CPU_ISA``): with the library fusions off, XLA's CPU
+  matrix products run in oneDNN's kernels, which oneDNN picks by the instruction set of the
+  CPU it finds, and its AVX2 and AVX-512 kernels round differently. Capped, an AVX-512 CPU
+  computes what an AVX2 CPU does: an AMD EPYC Zen 5 gives an AMD EPYC Zen 2's neural rows,
+  bit for bit (docs/results-store.md, "Numbers across CPUs"). What it costs on an AVX-512
+  CPU: docs/performance.md, "oneDNN's level"; ``ONEDNN_MAX_CPU_ISA=ALL`` lifts it.
 
 ``MULTIADVISOR_KEEP_XLA_FLAGS=1`` leaves XLA_FLAGS and oneDNN's cap untouched everywhere, the
 opt-in included.
@@ -124,8 +124,8 @@ def use_all_cores() -> None:
     """Opts this process in to the settings of multiadvisor's own processes: one XLA CPU
     device per usable core, so that ``Trainer.train_batch`` and ``run_chunk_batch`` split a
     batch of agents over the cores, XLA's library fusions off (both measured in
-    docs/performance.md), and oneDNN capped at AVX2, so that neural numbers are the same on
-    every x86-64 CPU with AVX2 (docs/results-store.md). Call it before the first JAX computation (``jax.devices()``
+    docs/performance.md), and oneDNN capped at AVX2, so that an AVX-512 CPU computes the
+    neural numbers of an AVX2 one (docs/results-store.md, "Numbers across CPUs"). Call it before the first JAX computation (``jax.devices()``
     included): RuntimeError if JAX's backends exist already, unless it ran before they
     started. Other JAX code in the process sees the extra CPU devices and still runs on the
     first by default. Does nothing under ``MULTIADVISOR_KEEP_XLA_FLAGS=1``."""

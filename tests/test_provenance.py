@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sqlite3
 
@@ -93,7 +94,12 @@ def test_current_provenance_describes_this_process():
         if "cpu family" in info:
             family = next(line.split(":")[1].strip() for line in info.splitlines() if line.startswith("cpu family"))
             assert f"family {family} model " in cpu
-        assert here["jax_config_json"][provenance.ISA_SETTING] == provenance.onednn_isa()
+        import platform
+
+        info = open("/proc/cpuinfo").read() if os.path.exists("/proc/cpuinfo") else ""
+        flags = set(next((line.split(":", 1)[1].split() for line in info.splitlines() if line.startswith("flags")), []))
+        if platform.machine() == "x86_64" and {"avx2", "fma"} <= flags:  # the suite's settings: oneDNN at AVX2
+            assert here["jax_config_json"][provenance.ISA_SETTING] == "AVX2"
         chip = f"{cpu} (another chip)"
         native = {**here, "jax_config_json": {**here["jax_config_json"], provenance.ISA_SETTING: "native"}}
         other = {**native, "jax_config_json": {**native["jax_config_json"], provenance.CPU_SETTING: chip}}
@@ -113,17 +119,25 @@ def test_current_provenance_describes_this_process():
             here["jax_config_json"][provenance.SHAPE_SETTING]
 
 
-def test_onednn_level_is_the_cap_where_the_cpu_has_it_else_native():
+def test_onednn_level_is_the_highest_the_cap_allows_and_the_cpu_has():
     avx2 = {"sse4_2", "avx", "avx2", "fma"}
     avx512 = avx2 | {"avx512f", "avx512bw", "avx512vl", "avx512dq"}
-    assert provenance.onednn_isa("AVX2", avx2, "x86_64") == "AVX2"
-    assert provenance.onednn_isa(" avx2 ", avx512, "x86_64") == "AVX2"  # as oneDNN reads it: any case
-    assert provenance.onednn_isa("AVX512_CORE", avx512, "x86_64") == "AVX512_CORE"
-    assert provenance.onednn_isa("AVX512_CORE", avx2, "x86_64") == "native"  # a cap above the CPU binds nothing
-    assert provenance.onednn_isa("AVX2", {"sse4_2", "avx", "avx2"}, "x86_64") == "native"  # no FMA
-    assert provenance.onednn_isa("ALL", avx512, "x86_64") == "native"  # the cap lifted
-    assert provenance.onednn_isa("", avx512, "x86_64") == "native"  # none set
-    assert provenance.onednn_isa("AVX2", avx2, "aarch64") == "native"
+    off = "--xla_cpu_experimental_ynn_fusion_type= --xla_force_host_platform_device_count=2"  # oneDNN computes
+
+    def level(cap, flags, machine="x86_64", xla_flags=off):
+        return provenance.onednn_isa(cap, flags, machine, xla_flags)
+
+    assert level("AVX2", avx2) == "AVX2" and level("avx2", avx512) == "AVX2"  # oneDNN upper-cases it
+    assert level(" AVX2 ", avx512) == "native"  # and trims nothing: a cap it does not know
+    assert level("AVX512_CORE", avx512) == "AVX512_CORE" and level("AVX512_CORE", avx2) == "AVX2"
+    assert level("ALL", avx512) == level("", avx512) == "AVX512_CORE"  # no cap: the CPU's own
+    assert level("", avx2) == "AVX2"
+    assert level("AVX2", {"sse4_2", "avx", "avx2"}) == "native"  # no FMA
+    assert level("SSE41", avx512) == "native"
+    assert level("AVX2", avx2, machine="aarch64") == "native"
+    # XLA's library fusions on (its default): its matrix products are not oneDNN's
+    assert level("AVX2", avx2, xla_flags="") == "native"
+    assert level("AVX2", avx2, xla_flags=off + " --xla_cpu_experimental_ynn_fusion_type=default") == "native"
 
 
 def _cpu_settings(cpu, isa=None):
@@ -132,23 +146,25 @@ def _cpu_settings(cpu, isa=None):
             "jax_config_json": settings if isa is None else {**settings, provenance.ISA_SETTING: isa}}
 
 
-def test_runs_at_one_capped_onednn_level_compare_equal_across_cpus():
+def test_the_onednn_level_is_compared_beside_the_cpu_model():
     zen2, xeon = "AuthenticAMD family 23 model 49", "GenuineIntel family 6 model 143"
-    assert provenance.differences(_cpu_settings(zen2, "AVX2"), _cpu_settings(xeon, "AVX2")) == []
-    # oneDNN's own choice: the CPU models decide, and so does another level
-    assert provenance.differences(_cpu_settings(zen2, "native"), _cpu_settings(xeon, "native")) == [
-        "device: recorded 'AuthenticAMD CPU (x86_64)', here 'GenuineIntel CPU (x86_64)'",
-        f"settings: recorded {{'cpu_family_model': {zen2!r}}}, here {{'cpu_family_model': {xeon!r}}}"]
-    assert provenance.differences({**_cpu_settings(zen2, "AVX2"), "jax": "0.0"}, _cpu_settings(xeon, "AVX2")) == [
-        "jax: recorded '0.0', here None"]  # the rest is compared as before
+    assert provenance.differences(_cpu_settings(xeon, "AVX2"), _cpu_settings(xeon, "AVX2")) == []
     assert provenance.differences(_cpu_settings(xeon, "AVX512_CORE"), _cpu_settings(xeon, "AVX2")) == [
         "settings: recorded {'onednn_isa': 'AVX512_CORE'}, here {'onednn_isa': 'AVX2'}"]
-    # a CPU run recorded before the setting ran at the CPU's own level: not the capped one
-    assert provenance.differences(_cpu_settings(xeon), _cpu_settings(xeon, "AVX2")) == [
+    # one level on two CPU models: still the models' difference (shown equal for three CPUs only)
+    assert provenance.differences(_cpu_settings(zen2, "AVX2"), _cpu_settings(xeon, "AVX2")) == [
+        "device: recorded 'AuthenticAMD CPU (x86_64)', here 'GenuineIntel CPU (x86_64)'",
+        f"settings: recorded {{'cpu_family_model': {zen2!r}}}, here {{'cpu_family_model': {xeon!r}}}"]
+    # a neural CPU run recorded without the level: AVX2 on a CPU without AVX-512, else native
+    assert provenance.differences(_cpu_settings(zen2), _cpu_settings(zen2, "AVX2")) == []
+    assert provenance.differences(_cpu_settings(zen2, "AVX2"), _cpu_settings(zen2)) == []
+    assert provenance.differences(_cpu_settings(xeon), _cpu_settings(xeon, "AVX512_CORE")) == [
+        "settings: recorded {'onednn_isa': 'native'}, here {'onednn_isa': 'AVX512_CORE'}"]
+    older = {**_cpu_settings(xeon), "jax_config_json": {}}  # recorded before the CPU's model too
+    assert provenance.differences(older, _cpu_settings(xeon, "AVX2")) == [
         "settings: recorded {'onednn_isa': 'native'}, here {'onednn_isa': 'AVX2'}"]
-    assert provenance.differences(_cpu_settings(xeon), _cpu_settings(xeon, "native")) == []
-    older = {**_cpu_settings(xeon), "jax_config_json": {}}  # recorded before the CPU's model was: not compared
-    assert provenance.differences(older, _cpu_settings(xeon, "AVX2")) == []
+    gpu = {"platform": "gpu", "device": "H100", "jax_config_json": {"jax_enable_x64": False}}
+    assert provenance.differences(gpu, {**gpu, "jax_config_json": {"jax_enable_x64": False}}) == []
 
 
 def test_every_run_records_the_provenance_it_was_computed_with(fig3_store):
@@ -224,6 +240,9 @@ def test_the_neural_fixed_shape_is_compared_for_neural_batches_only(tmp_path, mo
         tabular = runner.provenance()
     assert neural["jax_config_json"][provenance.SHAPE_SETTING] == "1x8"
     assert provenance.SHAPE_SETTING not in tabular["jax_config_json"]
+    if neural["platform"] == "cpu":  # oneDNN's level: neural runs only
+        assert neural["jax_config_json"][provenance.ISA_SETTING] == provenance.onednn_isa()
+        assert provenance.ISA_SETTING not in tabular["jax_config_json"]
     monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "4")  # read afresh: an environment setting
     here = provenance.current()
     assert here["jax_config_json"][provenance.SHAPE_SETTING] == "1x4"
@@ -267,3 +286,24 @@ def test_the_report_marks_a_study_mixed_only_where_two_of_its_provenances_differ
     data = provenance.summary(Store(), studies)
     assert [s["mixed"] for s in data["studies"]] == [False, True] and data["mixed"]
     assert data["studies"][1]["runs"] == {"1": 1, "2": 1, "3": 1}
+
+
+def test_same_rows_tells_equal_stores_from_a_changed_one(fig3_store, copy, capsys):
+    """scripts/same_rows.py, the check behind docs/results-store.md's "Numbers across CPUs"."""
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[1] / "scripts" / "same_rows.py"
+    spec = importlib.util.spec_from_file_location("same_rows", path)
+    same_rows = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(same_rows)
+    assert same_rows.main([str(fig3_store), str(copy)]) == 0
+    out = capsys.readouterr().out
+    assert "fig3: 8 runs equal in every row, 0 differ" in out and "pool: 6 runs equal in every row, 0 differ" in out
+    _sql(copy, "UPDATE episodes SET bumps = bumps + 1 WHERE idx = 1 AND run_id = "
+               "(SELECT r.id FROM runs r JOIN studies s ON s.id = r.study_id WHERE s.name = 'pool' ORDER BY r.run_key LIMIT 1)",
+         DROP_TWO_FIG3_RUNS)
+    assert same_rows.main([str(fig3_store), str(copy)]) == 1
+    out = capsys.readouterr().out
+    assert "pool: 5 runs equal in every row, 1 differ (first differing episode: pool-000 1)" in out
+    assert "fig3: 6 runs equal" in out and "only in " in out and ": 2; only in" in out

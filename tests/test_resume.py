@@ -249,7 +249,7 @@ def test_the_horizon_experiment_resumes_into_the_rows_of_an_uninterrupted_run(tm
             (run,) = store.runs()
             rows.append(store.episodes(run["id"]))
             assert len(store.advisor_entropy()) == 1 and run["backend"] == "neural"
-            # where it was computed (another CPU gives other numbers)
+            # where it was computed (its CPU model, compared when it resumes)
             recorded = store.provenances()[run["provenance_id"]]
             assert recorded["device"] == current()["device"]
             assert "neural_shape" not in recorded["jax_config_json"]  # one agent alone: no batch shape

@@ -168,8 +168,10 @@ def test_the_cap_reaches_the_matrix_products():
     """The cap is what oneDNN reads for XLA's matrix products (an actor's 256 x 5 output layer
     here): its SSE4.1 and AVX2 kernels give other bits on any CPU that has both."""
     sums = {isa: _python(PRODUCT, ONEDNN_MAX_CPU_ISA=isa) for isa in ("SSE41", "AVX2")}
+    sums["the package's"] = _python(PRODUCT)  # the cap use_all_cores sets, in the process itself
     assert all(done.returncode == 0 for done in sums.values()), [d.stderr for d in sums.values()]
     assert sums["SSE41"].stdout != sums["AVX2"].stdout
+    assert sums["the package's"].stdout == sums["AVX2"].stdout
 
 
 def test_the_opt_in_complains_once_jax_has_started():

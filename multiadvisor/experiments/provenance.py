@@ -17,13 +17,12 @@ whether two runs' numbers are comparable bit for bit (docs/results-store.md, "Pr
   the dtype promotion;
 - on a CPU its vendor, family and model (``cpu_family_model``, with the JAX settings): the
   device's name does not tell two CPUs sold under one name apart;
-- for neural runs on a CPU, the instruction set of oneDNN's kernels (``onednn_isa``, with the
-  JAX settings): the cap the process set (``_xla.cap_onednn_isa``) where the CPU has it, else
-  ``native``. Neural numbers depend on the CPU only through it: two runs at the same capped
-  level compare equal on any two CPUs, so their CPU models are not compared. A neural run
-  recorded with the CPU's model but before this setting ran at the CPU's own level
-  (``native``). Tabular numbers do not depend on it (the paper's study gives the same rows
-  on an AVX2 and two AVX-512 CPUs, capped or not), and tabular runs do not record it;
+- for neural runs on a CPU, the instruction set of oneDNN's float kernels (``onednn_isa``,
+  with the JAX settings; ``onednn_isa()`` says how it is read): XLA's matrix products run in
+  them, and their AVX2 and AVX-512 kernels round differently (docs/results-store.md,
+  "Numbers across CPUs"). A neural CPU run recorded without it counts as ``native``, unless
+  its CPU has no AVX-512 (``LEGACY_AVX2_CPUS``). Tables do not record it: the paper's study
+  gives the same rows with either kernels;
 - the neural backend's fixed shape (``neural_shape``, devices x vmap width, recorded with the
   JAX settings): a batched neural run's float roundings follow it. Runs whose numbers do not
   depend on it (tables, one agent alone) do not record it (``for_runs``), and a setting only
@@ -59,12 +58,20 @@ SHAPE_SETTING = "neural_shape"
 CPU_SETTING = "cpu_family_model"
 ISA_SETTING = "onednn_isa"
 NATIVE_ISA = "native"
-#: the oneDNN caps whose kernels are known to compute the same on every CPU that has them,
-#: with the /proc/cpuinfo flags such a CPU has (XLA's own code needs AVX2 and FMA for it too)
-PORTABLE_ISAS = {
+#: the levels of oneDNN's float kernels recorded by name, with the /proc/cpuinfo flags a CPU
+#: needs for them (XLA's own code needs AVX2 and FMA to compute as at AVX-512)
+ISA_LEVELS = {
     "AVX2": frozenset({"avx2", "fma"}),
     "AVX512_CORE": frozenset({"avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512dq"}),
 }
+#: caps that leave an AVX-512 CPU at its AVX-512 float kernels (oneDNN's values above
+#: AVX512_CORE add integer and half-precision instructions)
+_AVX512_CAPS = ("ALL", "AVX512_CORE", "AVX512_CORE_VNNI", "AVX512_CORE_BF16", "AVX512_CORE_FP16",
+                "AVX512_CORE_AMX", "AVX512_CORE_AMX_FP16", "AVX10_1_512", "AVX10_1_512_AMX",
+                "AVX10_1_512_AMX_FP16", "AVX10_2_512", "AVX10_2_512_AMX_2")
+#: CPU families without AVX-512 (``cpu_family_model`` prefixes): a neural run recorded there
+#: before ``ISA_SETTING`` ran oneDNN's AVX2 kernels
+LEGACY_AVX2_CPUS = ("AuthenticAMD family 23 ",)  # Zen, Zen+ and Zen 2
 
 
 def current() -> dict[str, Any]:
@@ -188,27 +195,36 @@ def cpu_model() -> str:
 
 def cpu_family_model() -> str:
     """The CPU's vendor, family and model (Linux: /proc/cpuinfo; else the platform's
-    processor string): two CPUs sold under one name ("AMD EPYC": Zen 2, AVX2; Zen 4,
-    AVX-512) get other code from XLA and round differently."""
+    processor string): the device's name covers several CPUs ("AMD EPYC": a Zen 2 without
+    AVX-512, a Zen 5 with it)."""
     fields = _cpuinfo()
     if "cpu family" in fields and "model" in fields:
         return f"{fields.get('vendor_id', '?')} family {fields['cpu family']} model {fields['model']}"
     return _platform.processor() or _platform.machine() or "unknown"
 
 
-def onednn_isa(cap: str | None = None, flags: Iterable[str] | None = None, machine: str | None = None) -> str:
-    """The level oneDNN's kernels run at, as recorded (``ISA_SETTING``): the cap (default:
-    this process's, ``_xla.onednn_isa_cap``) where it is one of ``PORTABLE_ISAS`` and the CPU
-    (default: /proc/cpuinfo's flags; ``machine``: the architecture) has it; else
-    ``NATIVE_ISA``, oneDNN's own choice for this CPU."""
+def onednn_isa(cap: str | None = None, flags: Iterable[str] | None = None, machine: str | None = None,
+               xla_flags: str | None = None) -> str:
+    """The level of oneDNN's float kernels in this process, as recorded (``ISA_SETTING``):
+    ``AVX2`` or ``AVX512_CORE``, the highest of ``ISA_LEVELS`` that the cap allows and the CPU
+    has; ``NATIVE_ISA`` where neither is known to be reached (no AVX2 and FMA, another
+    architecture, a cap this module does not know) or where XLA does not call oneDNN for
+    its matrix products (its library fusions on: ``xla_cpu_experimental_ynn_fusion_type``
+    not set empty). Defaults: this process's cap (``_xla.onednn_isa_cap``; oneDNN upper-cases
+    it and trims nothing), /proc/cpuinfo's flags, the platform's architecture, ``XLA_FLAGS``."""
     from multiadvisor._xla import onednn_isa_cap
 
-    cap = onednn_isa_cap() if cap is None else cap.strip().upper()
+    cap = onednn_isa_cap() if cap is None else (cap.upper() or None)
     machine = (_platform.machine() if machine is None else machine).lower()
     flags = set(_cpuinfo().get("flags", "").split() if flags is None else flags)
-    if machine in ("x86_64", "amd64") and cap in PORTABLE_ISAS and PORTABLE_ISAS[cap] <= flags:
-        return cap
-    return NATIVE_ISA
+    xla_flags = os.environ.get("XLA_FLAGS", "") if xla_flags is None else xla_flags
+    if machine not in ("x86_64", "amd64") or f"--{_YNN_FLAG}=" not in numerics_flags(xla_flags).split():
+        return NATIVE_ISA
+    allowed = ("AVX2",) if cap == "AVX2" else ("AVX512_CORE", "AVX2") if cap in (None, *_AVX512_CAPS) else ()
+    return next((level for level in allowed if ISA_LEVELS[level] <= flags), NATIVE_ISA)
+
+
+_YNN_FLAG = "xla_cpu_experimental_ynn_fusion_type"
 
 
 # -- comparing -----------------------------------------------------------------------------------
@@ -219,40 +235,33 @@ def _hashable(value: Any) -> Any:
 
 
 def differences(recorded: Mapping[str, Any], here: Mapping[str, Any]) -> list[str]:
-    """The numerics fields that differ, as 'field: recorded X, here Y'. Two CPU runs at one
-    capped oneDNN level (``ISA_SETTING``) are not compared on the CPU: its model
-    (``device``) and family and model (``CPU_SETTING``)."""
-    a_settings, b_settings = _settings_as_compared(recorded.get("jax_config_json"), here.get("jax_config_json"))
-    one_level = (a_settings.get(ISA_SETTING, NATIVE_ISA) != NATIVE_ISA
-                 and a_settings.get(ISA_SETTING) == b_settings.get(ISA_SETTING))
-    if one_level:
-        a_settings.pop(CPU_SETTING, None)
-        b_settings.pop(CPU_SETTING, None)
+    """The numerics fields that differ, as 'field: recorded X, here Y'."""
     out = []
     for field in NUMERICS_FIELDS:
         a, b = recorded.get(field), here.get(field)
         if field == "jax_config_json" and isinstance(a, dict) and isinstance(b, dict):
-            a, b = a_settings, b_settings
+            a, b = _with_level(recorded, a, b), _with_level(here, b, a)
+        if _hashable(a) == _hashable(b):
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
             # a setting only one side holds was not recorded there: not compared
             changed = sorted(k for k in set(a) & set(b) if a[k] != b[k])
             if not changed:
                 continue
             a = {k: a[k] for k in changed}
             b = {k: b[k] for k in changed}
-        elif _hashable(a) == _hashable(b) or (field == "device" and one_level):
-            continue
         out.append(f"{'settings' if field == 'jax_config_json' else _label(field)}: recorded {a!r}, here {b!r}")
     return out
 
 
-def _settings_as_compared(a: Any, b: Any) -> tuple[dict, dict]:
-    """Two runs' settings (``jax_config_json``) as compared: a CPU run recorded before
-    ``ISA_SETTING`` (it holds ``CPU_SETTING``) counts as ``NATIVE_ISA`` where the other holds it."""
-    a, b = (dict(x) if isinstance(x, dict) else {} for x in (a, b))
-    for one, other in ((a, b), (b, a)):
-        if ISA_SETTING in other and ISA_SETTING not in one and CPU_SETTING in one:
-            one[ISA_SETTING] = NATIVE_ISA
-    return a, b
+def _with_level(provenance: Mapping[str, Any], settings: dict, other: dict) -> dict:
+    """``settings`` as compared with ``other``: a CPU run recorded before ``ISA_SETTING``,
+    where the other holds it, at ``AVX2`` on a CPU without AVX-512 (``LEGACY_AVX2_CPUS``),
+    else at ``NATIVE_ISA``."""
+    if ISA_SETTING in settings or ISA_SETTING not in other or provenance.get("platform") != "cpu":
+        return settings
+    cpu = str(settings.get(CPU_SETTING, ""))
+    return {**settings, ISA_SETTING: "AVX2" if cpu.startswith(LEGACY_AVX2_CPUS) else NATIVE_ISA}
 
 
 def _label(field: str) -> str:
@@ -330,7 +339,9 @@ def markdown(data: Mapping[str, Any]) -> list[str]:
     more = False
     if provs:
         more = any(not k.startswith("jax_") for p in provs.values() for k in p["jax_config_json"])
-        settings_label = "settings (JAX's; the CPU and oneDNN's level; the neural fixed shape)" if more else "JAX settings"
+        level = any(ISA_SETTING in p["jax_config_json"] for p in provs.values())
+        cpu = "the CPU and oneDNN's level" if level else "the CPU"
+        settings_label = f"settings (JAX's; {cpu}; the neural fixed shape)" if more else "JAX settings"
         lines += [f"| provenance | Python | JAX | jaxlib | NumPy | platform | device | devices | XLA flags (numerics) | {settings_label} |",
                   "|---|---|---|---|---|---|---|---:|---|---|"]
         for key, p in provs.items():

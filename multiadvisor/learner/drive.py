@@ -77,8 +77,9 @@ def drive(
     leading axis) and returns each agent's (state, episode log), in the batch's order.
 
     ``width``: the batch is padded to at least this many agents with copies of the last
-    (None: the batch's size); on the neural backend always up to a multiple of
-    ``trainer.batch_unit``. ``group``, ``devices``: ``run_chunk_batch``'s split (None: the
+    (None: the batch's size), and always up to ``trainer.even_width`` (on the neural
+    backend a multiple of ``trainer.batch_unit``; on the tabular one of the devices).
+    ``group``, ``devices``: ``run_chunk_batch``'s split (None: the
     defaults; for the neural fixed shape they are resolved here, so the compiled chunk is
     keyed on the shape). ``min_width``: when half the batch or more has finished, the
     agents still learning move to a batch half the size, never below ``min_width`` (None:
@@ -92,9 +93,8 @@ def drive(
         raise ValueError("a shrinking batch cannot be checkpointed: give min_width or checkpoints, not both")
     size = int(jax.tree_util.tree_leaves(keys)[0].shape[0])
     group, devices = trainer.resolve_shape(group, devices)
-    unit = trainer.batch_unit(group, devices)
     pieces = compiled(trainer, group, devices)
-    total = -(-max(width or size, size) // unit) * unit
+    total = trainer.even_width(max(width or size, size), group, devices)
     pick = np.minimum(np.arange(total), size - 1)  # padding: copies of the last agent
     inputs = jax.tree_util.tree_map(lambda x: x[pick], (keys, env_params, jnp.asarray(advice_tables, jnp.float32)))
 
@@ -119,7 +119,7 @@ def drive(
         width = len(owner)
         while width // 2 >= max(min_width, 1) and len(alive) <= width // 2:
             width //= 2
-        width = -(-width // unit) * unit  # neural: whole multiples of the fixed shape
+        width = trainer.even_width(width, group, devices)  # neural: whole multiples of the fixed shape
         if width < len(owner):
             keep = np.asarray(alive + [alive[-1]] * (width - len(alive)))
             carry = jax.tree_util.tree_map(lambda x: rows(x, keep), carry)
@@ -142,18 +142,22 @@ def drive(
 # all-reduces). jaxlib 0.10 runs the devices' programs and the launches queued before them on
 # one thread pool of as many threads as cores, so a burst of such little programs (one per
 # leaf of a carry) can leave one device waiting at an all-reduce for a peer that gets no
-# thread: a neural study on 2 cores with other jobs beside it hung there, or was ended by
-# XLA after 40 s ("Termination timeout for `all reduce ...`"). The chunk itself has no
-# cross-device step; reading rows as below keeps every other program on one device.
+# thread: on a loaded 2-core machine a neural study hangs there, or XLA ends it after 40 s
+# ("Termination timeout for `all reduce ...`"). A chunk of a batch that its
+# devices split evenly has no cross-device step (``Trainer.even_width``); reading rows as
+# below keeps every other program on one device.
 
 
 def row(x: jax.Array, slot: int) -> jax.Array:
-    """Row ``slot`` of a batch array, read on the device that holds it and copied to the
-    first device (where ``rows`` and JAX's own indexing put their results)."""
+    """Row ``slot`` of a batch array split over devices along its first axis, read on the
+    device that holds it and copied to the first device (where ``rows`` puts its result);
+    any other array indexed by JAX."""
     shards = getattr(x, "addressable_shards", None)
     if shards is None or len(shards) == 1:
         return x[slot]
     for shard in shards:
+        if shard.data.shape[1:] != x.shape[1:]:  # split along another axis
+            break
         start, stop, _ = (shard.index[0] if shard.index else slice(None)).indices(x.shape[0])
         if start <= slot < stop:
             return jax.device_put(shard.data[slot - start], jax.devices()[0])
@@ -164,7 +168,7 @@ def rows(x: jax.Array, slots: np.ndarray) -> jax.Array:
     """Rows ``slots`` of a batch array, as one array on one device: gathered on the host
     when the array is split over devices."""
     sharding = getattr(x, "sharding", None)
-    if sharding is None or len(sharding.device_set) <= 1:
+    if sharding is None or len(sharding.device_set) <= 1 or not x.is_fully_addressable:
         return x[slots]
     if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
         return jax.random.wrap_key_data(rows(jax.random.key_data(x), slots), impl=jax.random.key_impl(x))

@@ -201,6 +201,17 @@ class Trainer:
         group, devices = self.resolve_shape(group, devices)
         return devices * fixed_width(group)
 
+    def even_width(self, size: int, group: int | None = None, devices: int | None = None) -> int:
+        """The smallest batch width of at least ``size`` agents that ``run_chunk_batch`` splits
+        over its devices without padding inside the compiled chunk (padding there and dropping
+        the copies compiles to steps across the devices, which drive.py keeps out): a multiple
+        of ``batch_unit`` at the fixed shape; for tables a multiple of the devices the batch is
+        split over (one agent alone runs on one device)."""
+        unit = self.batch_unit(group, devices)
+        if not self.fixed_shape:
+            unit = max(1, min(default_devices() if devices is None else devices, size))
+        return -(-size // unit) * unit
+
     def run_chunk_batch(self, carry: Carry, group: int | None = None, devices: int | None = None) -> Carry:
         """``run_chunk`` for a batch of agents (leading axis of every leaf).
 
