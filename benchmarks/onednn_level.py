@@ -8,7 +8,8 @@ a child process, the levels in turn, ``--pairs`` times: ``bdpi.learn_step`` at t
 configuration (one agent, seconds a step, as in ``learner_throughput.py``) and the reduced
 configurations of ``neural_small.py`` through ``train_batch`` at K = 8 (agent-steps/s).
 Prints each level's medians over the pairs and their ratio to the first level (the
-package's AVX2: above 1 is faster than it); the last line printed is one JSON object. On a
+package's AVX2: above 1 is faster than it), and the level of oneDNN's float kernels each cap
+reached (``provenance.onednn_isa``); the last line printed is one JSON object. On a
 CPU without AVX-512 the levels run the same kernels and the ratios are noise.
 """
 
@@ -46,15 +47,18 @@ def child() -> None:
     import learner_throughput
     import neural_small
 
+    from multiadvisor.experiments.provenance import onednn_isa
+
     step_s, _ = learner_throughput.neural_learn_step(10, 5)
     figures = {"learn_step_seconds": step_s}
     for name in neural_small.CONFIGS:
         figures[f"{name}_agent_steps_per_s"] = neural_small.measure(name, 8, 2, 3)["agent_steps_per_s"]
-    print(json.dumps(figures))
+    print(json.dumps({"figures": figures, "onednn_isa": onednn_isa()}))
 
 
 def main(args) -> None:
     runs: dict[str, list[dict]] = {level: [] for level in args.levels}
+    reached: dict[str, str] = {}  # the level of oneDNN's float kernels each cap reached
     for pair in range(args.pairs):
         for level in args.levels:
             env = {**os.environ, "ONEDNN_MAX_CPU_ISA": level}
@@ -63,9 +67,12 @@ def main(args) -> None:
                                   capture_output=True, text=True, check=False)
             if done.returncode:
                 raise SystemExit(f"the child at {level} failed:\n{done.stderr[-2000:]}")
-            figures = json.loads(done.stdout.strip().splitlines()[-1])
+            child_out = json.loads(done.stdout.strip().splitlines()[-1])
+            figures = child_out["figures"]
+            reached[level] = child_out["onednn_isa"]
             runs[level].append(figures)
-            print(f"pair {pair + 1}, {level}: " + ", ".join(f"{k} {v:.4g}" for k, v in figures.items()), flush=True)
+            print(f"pair {pair + 1}, {level} (kernels at {reached[level]}): "
+                  + ", ".join(f"{k} {v:.4g}" for k, v in figures.items()), flush=True)
     names = list(runs[args.levels[0]][0])
     medians = {level: {n: statistics.median(r[n] for r in runs[level]) for n in names} for level in args.levels}
     base = medians[args.levels[0]]
@@ -76,11 +83,11 @@ def main(args) -> None:
                          for n in names}
         print(f"{level} against {args.levels[0]} (speed, medians of {args.pairs}): "
               + ", ".join(f"{n} {r:.3f}x" for n, r in ratios[level].items()))
-    sys.path.insert(0, HERE)  # the machine as this parent sees it: no cap of its own (the levels are above)
+    sys.path.insert(0, HERE)  # the machine as this parent sees it, uncapped: the children's levels are "kernels"
     from _machine import machine
 
-    print(json.dumps({"pairs": args.pairs, "levels": args.levels, "medians": medians, "speed_ratios": ratios,
-                      "runs": runs, "machine": machine()}))
+    print(json.dumps({"pairs": args.pairs, "levels": args.levels, "kernels": reached, "medians": medians,
+                      "speed_ratios": ratios, "runs": runs, "machine": machine()}))
 
 
 if __name__ == "__main__":

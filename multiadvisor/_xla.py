@@ -22,8 +22,8 @@ The settings:
   ``ONEDNN_MAX_CPU_ISA`` or ``DNNL_MAX_CPU_ISA``): with the library fusions off, XLA's CPU
   matrix products run in oneDNN's kernels, which oneDNN picks by the instruction set of the
   CPU it finds, and its AVX2 and AVX-512 kernels round differently. Capped, an AVX-512 CPU
-  computes what an AVX2 CPU does: an AMD EPYC Zen 5 gives an AMD EPYC Zen 2's neural rows,
-  bit for bit (docs/results-store.md, "Numbers across CPUs"). What it costs on an AVX-512
+  runs the AVX2 kernels: an AMD EPYC Zen 5 gives an AMD EPYC Zen 2's neural rows, bit for
+  bit (docs/results-store.md, "Numbers across CPUs"). What it costs on an AVX-512
   CPU: docs/performance.md, "oneDNN's level"; ``ONEDNN_MAX_CPU_ISA=ALL`` lifts it.
 
 ``MULTIADVISOR_KEEP_XLA_FLAGS=1`` leaves XLA_FLAGS and oneDNN's cap untouched everywhere, the
@@ -74,9 +74,10 @@ def with_package_flags(flags: str, cores: int) -> str:
 
 
 def onednn_isa_cap() -> str | None:
-    """The cap on oneDNN's instruction set in this process's environment (upper case), None for none."""
+    """The cap on oneDNN's instruction set in this process's environment, upper-cased as
+    oneDNN reads it (and, as it does, not trimmed); None for none."""
     value = next((os.environ[name] for name in ONEDNN_ISA_ENV if os.environ.get(name)), None)
-    return value.strip().upper() if value else None
+    return value.upper() if value else None
 
 
 def cap_onednn_isa() -> None:
@@ -124,8 +125,8 @@ def use_all_cores() -> None:
     """Opts this process in to the settings of multiadvisor's own processes: one XLA CPU
     device per usable core, so that ``Trainer.train_batch`` and ``run_chunk_batch`` split a
     batch of agents over the cores, XLA's library fusions off (both measured in
-    docs/performance.md), and oneDNN capped at AVX2, so that an AVX-512 CPU computes the
-    neural numbers of an AVX2 one (docs/results-store.md, "Numbers across CPUs"). Call it before the first JAX computation (``jax.devices()``
+    docs/performance.md), and oneDNN capped at AVX2, so that an AVX-512 CPU computes with
+    the kernels of an AVX2 one (docs/results-store.md, "Numbers across CPUs"). Call it before the first JAX computation (``jax.devices()``
     included): RuntimeError if JAX's backends exist already, unless it ran before they
     started. Other JAX code in the process sees the extra CPU devices and still runs on the
     first by default. Does nothing under ``MULTIADVISOR_KEEP_XLA_FLAGS=1``."""

@@ -128,12 +128,12 @@ def test_onednn_level_is_the_highest_the_cap_allows_and_the_cpu_has():
         return provenance.onednn_isa(cap, flags, machine, xla_flags)
 
     assert level("AVX2", avx2) == "AVX2" and level("avx2", avx512) == "AVX2"  # oneDNN upper-cases it
-    assert level(" AVX2 ", avx512) == "native"  # and trims nothing: a cap it does not know
+    assert level(" AVX2 ", avx512) == " AVX2 "  # and trims nothing: a cap it does not know, as set
     assert level("AVX512_CORE", avx512) == "AVX512_CORE" and level("AVX512_CORE", avx2) == "AVX2"
     assert level("ALL", avx512) == level("", avx512) == "AVX512_CORE"  # no cap: the CPU's own
     assert level("", avx2) == "AVX2"
     assert level("AVX2", {"sse4_2", "avx", "avx2"}) == "native"  # no FMA
-    assert level("SSE41", avx512) == "native"
+    assert level("SSE41", avx512) == "SSE41" and level("avx2_vnni", avx512) == "AVX2_VNNI"  # as set
     assert level("AVX2", avx2, machine="aarch64") == "native"
     # XLA's library fusions on (its default): its matrix products are not oneDNN's
     assert level("AVX2", avx2, xla_flags="") == "native"
@@ -158,11 +158,12 @@ def test_the_onednn_level_is_compared_beside_the_cpu_model():
     # a neural CPU run recorded without the level: AVX2 on a CPU without AVX-512, else native
     assert provenance.differences(_cpu_settings(zen2), _cpu_settings(zen2, "AVX2")) == []
     assert provenance.differences(_cpu_settings(zen2, "AVX2"), _cpu_settings(zen2)) == []
-    assert provenance.differences(_cpu_settings(xeon), _cpu_settings(xeon, "AVX512_CORE")) == [
-        "settings: recorded {'onednn_isa': 'native'}, here {'onednn_isa': 'AVX512_CORE'}"]
+    for level in ("AVX512_CORE", "native", "SSE41"):  # elsewhere: equal to no level recorded now
+        assert provenance.differences(_cpu_settings(xeon), _cpu_settings(xeon, level)) == [
+            f"settings: recorded {{'onednn_isa': 'unrecorded'}}, here {{'onednn_isa': {level!r}}}"]
     older = {**_cpu_settings(xeon), "jax_config_json": {}}  # recorded before the CPU's model too
     assert provenance.differences(older, _cpu_settings(xeon, "AVX2")) == [
-        "settings: recorded {'onednn_isa': 'native'}, here {'onednn_isa': 'AVX2'}"]
+        "settings: recorded {'onednn_isa': 'unrecorded'}, here {'onednn_isa': 'AVX2'}"]
     gpu = {"platform": "gpu", "device": "H100", "jax_config_json": {"jax_enable_x64": False}}
     assert provenance.differences(gpu, {**gpu, "jax_config_json": {"jax_enable_x64": False}}) == []
 

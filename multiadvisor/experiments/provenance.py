@@ -20,9 +20,9 @@ whether two runs' numbers are comparable bit for bit (docs/results-store.md, "Pr
 - for neural runs on a CPU, the instruction set of oneDNN's float kernels (``onednn_isa``,
   with the JAX settings; ``onednn_isa()`` says how it is read): XLA's matrix products run in
   them, and their AVX2 and AVX-512 kernels round differently (docs/results-store.md,
-  "Numbers across CPUs"). A neural CPU run recorded without it counts as ``native``, unless
-  its CPU has no AVX-512 (``LEGACY_AVX2_CPUS``). Tables do not record it: the paper's study
-  gives the same rows with either kernels;
+  "Numbers across CPUs"). A neural CPU run recorded without it counts as ``AVX2`` on an AMD
+  family 23 CPU (``LEGACY_AVX2_CPUS``: no AVX-512), else as ``unrecorded``, equal to no
+  level. Tables do not record it: the paper's study gives the same rows with either kernels;
 - the neural backend's fixed shape (``neural_shape``, devices x vmap width, recorded with the
   JAX settings): a batched neural run's float roundings follow it. Runs whose numbers do not
   depend on it (tables, one agent alone) do not record it (``for_runs``), and a setting only
@@ -58,6 +58,7 @@ SHAPE_SETTING = "neural_shape"
 CPU_SETTING = "cpu_family_model"
 ISA_SETTING = "onednn_isa"
 NATIVE_ISA = "native"
+UNRECORDED_ISA = "unrecorded"  # a neural CPU run recorded before ISA_SETTING, on another CPU
 #: the levels of oneDNN's float kernels recorded by name, with the /proc/cpuinfo flags a CPU
 #: needs for them (XLA's own code needs AVX2 and FMA to compute as at AVX-512)
 ISA_LEVELS = {
@@ -207,11 +208,12 @@ def onednn_isa(cap: str | None = None, flags: Iterable[str] | None = None, machi
                xla_flags: str | None = None) -> str:
     """The level of oneDNN's float kernels in this process, as recorded (``ISA_SETTING``):
     ``AVX2`` or ``AVX512_CORE``, the highest of ``ISA_LEVELS`` that the cap allows and the CPU
-    has; ``NATIVE_ISA`` where neither is known to be reached (no AVX2 and FMA, another
-    architecture, a cap this module does not know) or where XLA does not call oneDNN for
-    its matrix products (its library fusions on: ``xla_cpu_experimental_ynn_fusion_type``
-    not set empty). Defaults: this process's cap (``_xla.onednn_isa_cap``; oneDNN upper-cases
-    it and trims nothing), /proc/cpuinfo's flags, the platform's architecture, ``XLA_FLAGS``."""
+    has; any other cap as it is set (``SSE41``, ``AVX2_VNNI``, a misspelt one: never equal to a
+    level above); ``NATIVE_ISA`` where XLA does not call oneDNN for its matrix products (its
+    library fusions on: ``xla_cpu_experimental_ynn_fusion_type`` not set empty), on another
+    architecture, or where oneDNN chooses on a CPU without AVX2 and FMA. Defaults: this
+    process's cap (``_xla.onednn_isa_cap``: upper-cased and not trimmed, as oneDNN reads it),
+    /proc/cpuinfo's flags, the platform's architecture, ``XLA_FLAGS``."""
     from multiadvisor._xla import onednn_isa_cap
 
     cap = onednn_isa_cap() if cap is None else (cap.upper() or None)
@@ -220,7 +222,9 @@ def onednn_isa(cap: str | None = None, flags: Iterable[str] | None = None, machi
     xla_flags = os.environ.get("XLA_FLAGS", "") if xla_flags is None else xla_flags
     if machine not in ("x86_64", "amd64") or f"--{_YNN_FLAG}=" not in numerics_flags(xla_flags).split():
         return NATIVE_ISA
-    allowed = ("AVX2",) if cap == "AVX2" else ("AVX512_CORE", "AVX2") if cap in (None, *_AVX512_CAPS) else ()
+    if cap not in (None, "AVX2", *_AVX512_CAPS):
+        return cap
+    allowed = ("AVX2",) if cap == "AVX2" else ("AVX512_CORE", "AVX2")
     return next((level for level in allowed if ISA_LEVELS[level] <= flags), NATIVE_ISA)
 
 
@@ -257,11 +261,11 @@ def differences(recorded: Mapping[str, Any], here: Mapping[str, Any]) -> list[st
 def _with_level(provenance: Mapping[str, Any], settings: dict, other: dict) -> dict:
     """``settings`` as compared with ``other``: a CPU run recorded before ``ISA_SETTING``,
     where the other holds it, at ``AVX2`` on a CPU without AVX-512 (``LEGACY_AVX2_CPUS``),
-    else at ``NATIVE_ISA``."""
+    else at ``UNRECORDED_ISA``, which no process records."""
     if ISA_SETTING in settings or ISA_SETTING not in other or provenance.get("platform") != "cpu":
         return settings
     cpu = str(settings.get(CPU_SETTING, ""))
-    return {**settings, ISA_SETTING: "AVX2" if cpu.startswith(LEGACY_AVX2_CPUS) else NATIVE_ISA}
+    return {**settings, ISA_SETTING: "AVX2" if cpu.startswith(LEGACY_AVX2_CPUS) else UNRECORDED_ISA}
 
 
 def _label(field: str) -> str:

@@ -78,7 +78,8 @@ def drive(
 
     ``width``: the batch is padded to at least this many agents with copies of the last
     (None: the batch's size), and always up to ``trainer.even_width`` (on the neural
-    backend a multiple of ``trainer.batch_unit``; on the tabular one of the devices).
+    backend a multiple of ``trainer.batch_unit``; on the tabular one of the devices, unless
+    the batch is smaller than their count).
     ``group``, ``devices``: ``run_chunk_batch``'s split (None: the
     defaults; for the neural fixed shape they are resolved here, so the compiled chunk is
     keyed on the shape). ``min_width``: when half the batch or more has finished, the
@@ -119,7 +120,7 @@ def drive(
         width = len(owner)
         while width // 2 >= max(min_width, 1) and len(alive) <= width // 2:
             width //= 2
-        width = trainer.even_width(width, group, devices)  # neural: whole multiples of the fixed shape
+        width = trainer.even_width(width, group, devices)  # whole multiples of the shape or the devices
         if width < len(owner):
             keep = np.asarray(alive + [alive[-1]] * (width - len(alive)))
             carry = jax.tree_util.tree_map(lambda x: rows(x, keep), carry)
