@@ -58,6 +58,7 @@ def machine() -> dict:
     """The machine and JAX setup a benchmark ran on (JSON-serialisable)."""
     import jax
 
+    from multiadvisor._xla import onednn_isa_cap
     from multiadvisor.experiments.provenance import onednn_isa
 
     info = _cpuinfo()
@@ -75,7 +76,7 @@ def machine() -> dict:
         "usable_cores": usable,
         "avx512": ("avx512f" in flags) if flags else None,
         "l2_cache": _l2_cache(),
-        "onednn_max_cpu_isa": os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA"),
+        "onednn_max_cpu_isa": onednn_isa_cap(),  # as oneDNN reads it
         "onednn_isa": onednn_isa(),  # the level of oneDNN's float kernels (provenance.onednn_isa)
         "jax": jax.__version__,
         "jax_device_count": len(devices),

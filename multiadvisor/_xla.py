@@ -41,6 +41,7 @@ OPT_IN_ENV = "MULTIADVISOR_USE_ALL_CORES"
 #: oneDNN's cap on the instruction set it uses (its older name second); read at its first use
 ONEDNN_ISA_ENV = ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA")
 PORTABLE_ONEDNN_ISA = "AVX2"
+X86_64_MACHINES = ("x86_64", "amd64")  # platform.machine(), lower-cased, of the CPUs oneDNN is capped on
 
 
 def usable_cores() -> int:
@@ -84,7 +85,7 @@ def cap_onednn_isa() -> None:
     """Caps oneDNN at ``PORTABLE_ONEDNN_ISA`` on x86-64, unless a cap is set already."""
     import platform
 
-    if platform.machine().lower() in ("x86_64", "amd64") and onednn_isa_cap() is None:
+    if platform.machine().lower() in X86_64_MACHINES and onednn_isa_cap() is None:
         os.environ[ONEDNN_ISA_ENV[0]] = PORTABLE_ONEDNN_ISA
 
 

@@ -152,7 +152,8 @@ def run(args: Args) -> int:
                    "episodes": args.episodes, "seed": args.seed, "rho": args.rho if paths else None,
                    "correction": args.correction, "chunk_steps": trainer.chunk_steps, "advice": digest(table),
                    "agents": 1, "jax": jax.__version__,
-                   NUMERICS_KEY: carry_numerics(fixed_shape=False, neural=args.backend == "neural")}  # alone: no batch shape
+                   # one agent alone: no batch shape
+                   NUMERICS_KEY: carry_numerics(fixed_shape=False, neural=args.backend == "neural")}
     if state_path is not None and state_path.exists():
         print(f"multiadvisor train: resuming from {state_path}", file=sys.stderr)
     started, first = time.perf_counter(), [None]

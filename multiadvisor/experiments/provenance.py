@@ -214,21 +214,18 @@ def onednn_isa(cap: str | None = None, flags: Iterable[str] | None = None, machi
     architecture, or where oneDNN chooses on a CPU without AVX2 and FMA. Defaults: this
     process's cap (``_xla.onednn_isa_cap``: upper-cased and not trimmed, as oneDNN reads it),
     /proc/cpuinfo's flags, the platform's architecture, ``XLA_FLAGS``."""
-    from multiadvisor._xla import onednn_isa_cap
+    from multiadvisor._xla import X86_64_MACHINES, YNN_FLAG, onednn_isa_cap
 
     cap = onednn_isa_cap() if cap is None else (cap.upper() or None)
     machine = (_platform.machine() if machine is None else machine).lower()
     flags = set(_cpuinfo().get("flags", "").split() if flags is None else flags)
     xla_flags = os.environ.get("XLA_FLAGS", "") if xla_flags is None else xla_flags
-    if machine not in ("x86_64", "amd64") or f"--{_YNN_FLAG}=" not in numerics_flags(xla_flags).split():
+    if machine not in X86_64_MACHINES or YNN_FLAG not in numerics_flags(xla_flags).split():
         return NATIVE_ISA
     if cap not in (None, "AVX2", *_AVX512_CAPS):
         return cap
     allowed = ("AVX2",) if cap == "AVX2" else ("AVX512_CORE", "AVX2")
     return next((level for level in allowed if ISA_LEVELS[level] <= flags), NATIVE_ISA)
-
-
-_YNN_FLAG = "xla_cpu_experimental_ynn_fusion_type"
 
 
 # -- comparing -----------------------------------------------------------------------------------

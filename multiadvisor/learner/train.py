@@ -207,8 +207,9 @@ class Trainer:
         the copies compiles to steps across the devices, which drive.py keeps out): a multiple
         of ``batch_unit`` at the fixed shape; for tables a multiple of the devices the batch is
         split over (one agent alone runs on one device)."""
-        unit = self.batch_unit(group, devices)
-        if not self.fixed_shape:
+        if self.fixed_shape:
+            unit = self.batch_unit(group, devices)
+        else:
             unit = max(1, min(default_devices() if devices is None else devices, size))
         return -(-size // unit) * unit
 
