@@ -21,7 +21,9 @@ Figures on a shared machine move by +-20-30 % between runs: run it with nothing 
 running, and more than once before concluding. The last line printed is one JSON object:
 each goal with its figure and whether it is met, the load average before and after, the
 machine (``benchmarks/_machine.py``, as the first benchmark's summary gives it) and each
-benchmark's own summary.
+benchmark's own summary. A benchmark that fails (an error, or no JSON summary last) is reported
+there, its goals ``failed`` and not met, and the others still run; the command then exits with
+an error that names it.
 """
 
 from __future__ import annotations
@@ -63,8 +65,13 @@ def parse_args(argv=None):
     return parser.parse_args(argv)
 
 
+class BenchmarkFailed(Exception):
+    """A benchmark exited with an error or printed no JSON summary last."""
+
+
 def run_benchmark(arguments: tuple[str, ...]) -> dict:
-    """Run one benchmark in its own process, its output shown as it comes; returns its JSON summary."""
+    """Run one benchmark in its own process, its output shown as it comes; returns its JSON
+    summary (``BenchmarkFailed`` when it has none)."""
     command = [sys.executable, str(HERE / arguments[0]), *arguments[1:]]
     print(f"$ {' '.join(['python', 'benchmarks/' + arguments[0], *arguments[1:]])}", flush=True)
     env = dict(os.environ, JAX_PLATFORMS=os.environ.get("JAX_PLATFORMS", "cpu"), PYTHONUNBUFFERED="1")
@@ -75,11 +82,11 @@ def run_benchmark(arguments: tuple[str, ...]) -> dict:
         if line.strip():
             last = line
     if process.wait() != 0:
-        raise SystemExit(f"goals: benchmarks/{arguments[0]} failed (exit status {process.returncode})")
+        raise BenchmarkFailed(f"benchmarks/{arguments[0]} failed (exit status {process.returncode})")
     try:
         return json.loads(last)
     except json.JSONDecodeError:
-        raise SystemExit(f"goals: benchmarks/{arguments[0]} printed no JSON summary last") from None
+        raise BenchmarkFailed(f"benchmarks/{arguments[0]} printed no JSON summary last") from None
 
 
 def main(argv=None) -> None:
@@ -92,28 +99,41 @@ def main(argv=None) -> None:
                              "or pass --skip-original") from None
     load_before = os.getloadavg()[0]
     summaries: dict[str, dict] = {}
+    failures: dict[str, str] = {}  # a failed benchmark's goals are reported as failed; the others still run
     goals = {}
     for name, what, arguments, read, goal, sense in GOALS:
         if args.skip_original and arguments[0] == "against_original.py":
             continue
         key = " ".join(arguments)
-        if key not in summaries:
-            summaries[key] = run_benchmark(arguments)
+        if key not in summaries and key not in failures:
+            try:
+                summaries[key] = run_benchmark(arguments)
+            except BenchmarkFailed as error:
+                failures[key] = str(error)
+                print(f"goals: {error}; going on with the others", flush=True)
+        if key in failures:
+            goals[name] = {"what": what, "figure": None, "goal": goal, "sense": sense, "met": False,
+                           "command": f"python benchmarks/{key}", "failed": failures[key]}
+            continue
         figure = float(read(summaries[key]))
         met = figure >= goal if sense == "at least" else figure <= goal
         goals[name] = {"what": what, "figure": figure, "goal": goal, "sense": sense, "met": met,
                        "command": f"python benchmarks/{key}"}
     load_after = os.getloadavg()[0]
 
-    where = next(iter(summaries.values())).get("machine", {})  # as the benchmarks' processes saw it
+    # as the benchmarks' processes saw it
+    where = next(iter(summaries.values())).get("machine", {}) if summaries else {}
     print(f"\n{where.get('cpu')} ({where.get('cpu_family_model')}, {where.get('usable_cores')} usable cores), load average {load_before:.2f} before, "
           f"{load_after:.2f} after")
     width = max(len(g["what"]) for g in goals.values())
     for g in goals.values():
-        print(f"{g['what']:<{width}}  {_fmt(g['figure']):>10}  goal {g['sense']} {_fmt(g['goal'])}: "
+        figure = "failed" if g["figure"] is None else _fmt(g["figure"])
+        print(f"{g['what']:<{width}}  {figure:>10}  goal {g['sense']} {_fmt(g['goal'])}: "
               f"{'met' if g['met'] else 'NOT met'}")
     print(json.dumps({"goals": goals, "load_before": load_before, "load_after": load_after,
-                      "machine": where, "benchmarks": summaries}))
+                      "machine": where, "benchmarks": summaries, "failed": failures}))
+    if failures:
+        raise SystemExit(f"goals: {len(failures)} benchmark(s) failed: {'; '.join(failures.values())}")
 
 
 if __name__ == "__main__":
