@@ -74,6 +74,8 @@ def _listing(folder: pathlib.Path) -> list[str]:
         (["main", "--out", "afile"], "--out afile is a file"),
         (["horizon", "--runs", "", "--db", "h.sqlite"], "unknown horizon run\\(s\\) ''"),
         (["horizon", "--estimate", "--estimate-steps", "-5"], "--estimate-steps must be at least 1"),
+        (["study", "--db", "s.sqlite"], r"no study given: name a built-in study \(fig3, .*\) or give --file PATH\.toml"),
+        (["study", "fig3", "--file", "x.toml", "--db", "s.sqlite"], r"or give --file, not both"),
     ],
 )
 def test_refused_before_anything_is_written(place, capsys, argv, message):

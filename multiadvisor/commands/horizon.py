@@ -43,7 +43,7 @@ class Args:
     estimate: bool = False
     """only time a few hundred learning steps and print the expected hours; nothing is written"""
     estimate_steps: int = 300
-    """learning steps timed by --estimate"""
+    """learning steps timed by --estimate, rounded up to whole chunks of 100 (after warm-up chunks that fill the buffer)"""
     progress: bool = True
     """show a progress bar (--no-progress to hide)"""
     runs: tuple[str, ...] = ()
@@ -63,7 +63,7 @@ def run(args: Args) -> int:
         raise ValueError(f"--estimate-steps must be at least 1, got {args.estimate_steps}")
     runs = horizon.select(args.runs)
     if args.estimate:
-        horizon.main_estimate(args.estimate_steps, variant, args.episodes, runs=len(runs))
+        horizon.main_estimate(args.estimate_steps, variant, args.episodes, runs=len(runs), progress=args.progress)
         return 0
     recorded = horizon.run_horizon(args.db, args.episodes, variant, args.checkpoint_every, runs=runs,
                                    progress=args.progress)

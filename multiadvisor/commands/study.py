@@ -37,7 +37,7 @@ class Args:
     report: bool = True
     """Write report.md and the figures when the study is done (--no-report to skip)."""
     pool_size: int | None = None
-    """Advisors in the pool (default: the profile's: 100 for paper, 30 for quick, 6 for smoke)."""
+    """Advisors in the pool (default: the profile's: 100 for paper, 30 for quick and neural, 6 for smoke)."""
     family: str | None = None
     """Task family: five_rooms (the paper's; taken when none is given), offices, frozen_lake, or
     your own as package.module:ClassName (a multiadvisor.families.TaskFamily subclass). With
@@ -126,8 +126,9 @@ def study_setup(args: Args) -> dict:
     from multiadvisor.learner.config import BDPIConfig
 
     if (args.name is None) == (args.file is None):
-        raise ValueError("name a built-in study (fig3, fig5, fig7, fig9, growing, rho-map, all) or give --file, "
-                         "not both")
+        builtin = "a built-in study (fig3, fig5, fig7, fig9, growing, rho-map, all)"
+        raise ValueError(f"name {builtin} or give --file, not both" if args.name is not None
+                         else f"no study given: name {builtin} or give --file PATH.toml")
     if args.file is None:
         from multiadvisor.experiments.definitions import PROFILE_BACKENDS
 

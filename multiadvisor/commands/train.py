@@ -155,7 +155,8 @@ def run(args: Args) -> int:
                    # one agent alone: no batch shape
                    NUMERICS_KEY: carry_numerics(fixed_shape=False, neural=args.backend == "neural")}
     if state_path is not None and state_path.exists():
-        print(f"multiadvisor train: resuming from {state_path}", file=sys.stderr)
+        print(f"multiadvisor train: found the training state {state_path}; resuming from it once it "
+              "is checked to be this run's", file=sys.stderr)
     started, first = time.perf_counter(), [None]
     with tqdm(total=args.episodes, disable=not args.progress, unit="episode", desc=f"train {doors or label}") as bar:
 

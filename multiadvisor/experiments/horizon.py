@@ -235,10 +235,14 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
     return recorded
 
 
-def time_steps(steps: int = 300, variant: dict | None = None, doors=(12, 12), seed: int = 0) -> float:
-    """Seconds per environment step of one run while it learns (after the buffer holds a
-    batch), measured over ``steps`` steps after a compiled warm-up chunk."""
+def time_steps(steps: int = 300, variant: dict | None = None, doors=(12, 12), seed: int = 0,
+               say: Callable[[str], None] | None = None, progress: bool = False) -> float:
+    """Seconds per environment step of one run while it learns, measured over ``steps``
+    steps rounded up to whole chunks of 100, after compiled warm-up chunks that fill the
+    buffer past one batch (learning runs from then on). ``say``: told what is computed
+    first; ``progress``: a bar over the warm-up and timed chunks."""
     import jax
+    from tqdm.auto import tqdm
 
     from multiadvisor.families import get_family
     from multiadvisor.learner.train import make_trainer, uniform_advice
@@ -246,23 +250,31 @@ def time_steps(steps: int = 300, variant: dict | None = None, doors=(12, 12), se
     family = get_family("five_rooms")
     config = config_for(changed(variant))
     warm = -(-config.batch_size // 100) + 1  # chunks until learning runs, plus one
+    timed = -(-steps // 100)
+    if say is not None:
+        say(f"compiling, then {warm} warm-up chunks of 100 steps (the buffer fills past a batch of "
+            f"{config.batch_size}) and {timed} timed ones")
     trainer = make_trainer(config, 100, env=family.jax_env(), chunk_steps=100)
     chunk = jax.jit(trainer.run_chunk, donate_argnums=0)
     carry = jax.jit(trainer.init)(jax.random.key(seed), family.params(family.member(doors)),
                                   uniform_advice(family.num_observations, family.num_actions))
-    for _ in range(warm):
-        carry = chunk(carry)
-    jax.block_until_ready(carry)
-    start = time.perf_counter()
-    for _ in range(-(-steps // 100)):
-        carry = chunk(carry)
-    jax.block_until_ready(carry)
-    return (time.perf_counter() - start) / (100 * -(-steps // 100))
+    with tqdm(total=warm + timed, disable=not progress, unit="chunk", desc="estimate") as bar:
+        for _ in range(warm):
+            carry = jax.block_until_ready(chunk(carry))
+            bar.update()
+        start = time.perf_counter()
+        for _ in range(timed):  # a chunk is seconds of work: waiting for each costs nothing
+            carry = jax.block_until_ready(chunk(carry))
+            bar.update()
+        seconds = time.perf_counter() - start
+    return seconds / (100 * timed)
 
 
-def main_estimate(steps: int, variant: dict | None, episodes: int, say=print, runs: int = len(RUNS)) -> float:
-    """Times ``steps`` learning steps and says the hours ``runs`` runs of ``episodes`` would take at most."""
-    per_step = time_steps(steps, variant)
+def main_estimate(steps: int, variant: dict | None, episodes: int, say=print, runs: int = len(RUNS),
+                  progress: bool = False) -> float:
+    """Times ``steps`` learning steps (whole chunks of 100) and says the hours ``runs`` runs of
+    ``episodes`` would take at most."""
+    per_step = time_steps(steps, variant, say=say, progress=progress)
     worst = runs * episodes * 500 * per_step / 3600
     say(f"{per_step:.3f} s per learning step; {runs} run{'s' if runs != 1 else ''} x {episodes} episodes x at most "
         f"500 steps: at most {worst:.1f} h (less for every episode that reaches the goal)")

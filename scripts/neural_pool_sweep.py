@@ -1,0 +1,89 @@
+"""Pools of the `neural` profile's reduced network and of variants of it, side by side.
+
+    MULTIADVISOR_AGENT_GROUP=8 .venv/bin/python scripts/neural_pool_sweep.py --out /tmp/sweep
+    .venv/bin/python scripts/neural_pool_sweep.py --out /tmp/sweep --only base critics4
+
+Each variant changes one or two fields of the profile's learner (docs/results/neural/README.md)
+and trains a pool of ``--size`` agents from scratch, ``--episodes`` episodes each, on the
+members the seed draws (the same for every variant), into a store of its own,
+``<out>/<variant>.sqlite``; a store that holds its pool already is only read. Then it prints,
+per variant, how many agents hold the goal (the median return of their last 20 episodes is 30
+or more, as in tests/test_neural_training.py), the share of episodes that reach it and the
+median over agents of the last 20 episodes' median return. The last line printed is one JSON
+object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+import multiadvisor
+
+from multiadvisor.experiments.definitions import PROFILES  # light: no JAX
+
+PROFILE = dict(PROFILES["neural"].config_overrides)  # the `neural` profile's learner
+VARIANTS = {
+    "base": {},
+    "critics4": dict(num_critics=4),
+    "iter2": dict(critic_iterations=2),
+    "hidden128": dict(hidden_units=128),
+    "steps4": dict(gradient_steps=4, adam_lr=5e-4),
+    "batch128": dict(batch_size=128),
+    "lambda01": dict(actor_lr=0.01),
+}
+HOLD = 30.0  # the median return of the last 20 episodes that counts as holding the goal
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=pathlib.Path, required=True, help="folder of the variants' stores")
+    parser.add_argument("--only", nargs="+", choices=sorted(VARIANTS), help="these variants (default: all)")
+    parser.add_argument("--size", type=int, default=16, help="agents per pool")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per agent")
+    parser.add_argument("--seed", type=int, default=0, help="the study seed: members and keys")
+    return parser.parse_args(argv)
+
+
+def summary(returns: list[np.ndarray]) -> dict:
+    """Holding agents, the share of episodes at the goal, the median last-20 median; ``returns``: per agent."""
+    last = [float(np.median(r[-20:])) for r in returns]
+    return {"agents": len(returns), "hold": int(sum(m >= HOLD for m in last)),
+            "episodes_at_goal": float(np.mean(np.concatenate(returns) > -500)),
+            "median_last20": float(np.median(last))}
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    multiadvisor.use_all_cores()
+    from multiadvisor.experiments.runner import StudyRunner
+    from multiadvisor.experiments.store import ResultsStore
+    from multiadvisor.experiments.study_file import parse_study
+
+    results = {}
+    for name in args.only or list(VARIANTS):
+        config = dict(PROFILE, **VARIANTS[name])
+        study = parse_study({"name": f"sweep-{name}", "backend": "neural", "episodes": 60, "seed": args.seed,
+                             "pool": {"size": args.size, "episodes": args.episodes}, "config": config,
+                             "curve": [{"advisors": 0, "runs": 1}]}, f"variant {name}")
+        db = args.out / f"{name}.sqlite"
+        started = time.perf_counter()
+        with StudyRunner(db, study.profile, study.seed, "neural", progress=False) as runner:
+            runner.run_pool(args.size, args.episodes)
+        seconds = time.perf_counter() - started
+        with ResultsStore.open_existing(db) as store:
+            returns = [store.episodes(run["id"])["return"] for run in store.runs(kind="pool")]
+        results[name] = {"changed": VARIANTS[name], "seconds": seconds, **summary(returns)}
+        r = results[name]
+        print(f"{name:10s} hold {r['hold']:2d} of {r['agents']}  episodes at the goal {r['episodes_at_goal']:.3f}  "
+              f"median of the last 20 {r['median_last20']:7.1f}  ({seconds:.0f} s)", flush=True)
+    print(json.dumps({"size": args.size, "episodes": args.episodes, "seed": args.seed, "variants": results}))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
