@@ -193,6 +193,21 @@ def test_device_setting(monkeypatch):
             default_devices()
 
 
+@pytest.mark.parametrize("field, value", [("chunk_steps", 0), ("chunk_steps", -5), ("chunk_steps", 1.5),
+                                          ("chunk_steps", True), ("num_episodes", 0)])
+def test_make_trainer_refuses_counts_that_are_not_positive_integers(field, value):
+    """A chunk of no steps would loop for ever (negative) or return before any episode (0)."""
+    arguments = {"num_episodes": 1, "chunk_steps": 100, field: value}
+    with pytest.raises(ValueError, match=f"{field} must be a positive integer, got {value!r}"):
+        make_trainer(BDPIConfig(), **arguments)
+    assert make_trainer(BDPIConfig(), np.int64(2), chunk_steps=np.int32(50)).chunk_steps == 50  # NumPy integers are counts
+
+
+def test_make_trainer_wants_a_config():
+    with pytest.raises(TypeError, match="config must be a BDPIConfig, got dict"):
+        make_trainer({"backend": "tabular"}, 1)
+
+
 def test_an_advice_table_of_the_wrong_shape_is_refused(short_trainer):
     with pytest.raises(ValueError, match=r"advice_table has shape \(812, 3\)"):
         short_trainer.init(jax.random.key(0), five_rooms.make_params(TARGET), jnp.ones((812, 3)) / 3)

@@ -141,6 +141,8 @@ def test_refuses_another_runs_checkpoint_and_damaged_files(tmp_path):
         load_carry(path, template, {**machine, NUMERICS_KEY: {"device": "CPU B", "jax": "0.10.2"}})
     with pytest.raises(ValueError, match=r"another run \(seed: checkpoint 0, now 1\)"):
         load_carry(path, template, {**machine, "seed": 1})
+    with pytest.raises(ValueError, match=r"another run \(seed: checkpoint 0, now 1\)\; delete"):  # not the machine
+        load_carry(path, template, {**machine, "seed": 1, NUMERICS_KEY: {"device": "CPU B", "jax": "0.10.2"}})
     _assert_same(load_carry(path, template, {"seed": 0, "episodes": 1}), carry)  # a caller that does not say
     save_carry(path, carry, {"seed": 0, "episodes": 1})
     _assert_same(load_carry(path, template, machine), carry)

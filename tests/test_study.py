@@ -261,6 +261,9 @@ def test_runs_advised_by_a_failed_advisor_are_recorded_failed_and_the_study_goes
         runner.run("fig3")
         specs = runner.plan_figure("fig3", runner.plan_pool())
         runs = {r["run_key"]: r for r in runner.store.runs(status=None)}
+        with pytest.raises(ValueError, match=r"advisor run 'pool-001' of study 'pool' failed \(RuntimeError: lost\); "
+                                             r".*--retry-failed"):
+            runner._table("pool", "pool-001")  # its advice, asked for anyway: why there is none
     blocked = [s.run_key for s in specs if "pool-001" in s.advisors]
     assert blocked and len(blocked) < len(specs)  # the smoke fig3 has curves with and without it
     assert runs["pool-001"]["status"] == "failed"

@@ -122,6 +122,9 @@ def test_bad_curves_are_refused_naming_the_field_and_the_file(tmp_path, extra, f
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[growing]\nstart = 2\ntotal = 4\nrho = 0.9\n', "pool"),
     ('name = "s"\nepisodes = 0\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "episodes"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 676\n[[curve]]\nadvisors = 0\nruns = 1\n', "pool.size"),
+    ('name = "s"\nseed = 4294967296\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "seed"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[config]\nbuffer_size = 100000000000\n[[curve]]\nadvisors = 0\n'
+     'runs = 1\n', "config.buffer_size"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\ncolour = 2\n[[curve]]\nadvisors = 0\nruns = 1\n', "pool.colour"),
     ('name = "s"\nepisodes = 3\n[[curve]]\nadvisors = 0\nruns = 1\n', "pool"),
     ('name = "s"\nepisodes = 3\n[growing]\nstart = 2\ntotal = 2\nrho = 0.9\n', "growing.total"),

@@ -165,3 +165,27 @@ def test_an_advisor_whose_actor_is_not_probabilities_is_named(first_run, tmp_pat
     err = capsys.readouterr().err
     assert f"advisor {path}'s advice must hold finite, non-negative probabilities" in err, err
     assert not (tmp_path / "b.npz").exists()
+
+
+@pytest.mark.parametrize("flag", ["--out", "--log"])
+def test_an_existing_file_of_another_kind_is_not_replaced(tmp_path, capsys, flag):
+    """A results store (or any file train did not write) named as an output is refused before
+    training, unchanged; train's own files of an earlier start are replaced."""
+    store = tmp_path / "results.sqlite"
+    store.write_bytes(b"SQLite format 3\x00" + bytes(100))
+    before = store.read_bytes()
+    args = {"--doors": "5,5", "--out": str(tmp_path / "a.npz"), "--log": str(tmp_path / "a.csv"), flag: str(store)}
+    assert _train(*(x for pair in args.items() for x in pair)) == 2
+    err = capsys.readouterr().err
+    what = "an agent checkpoint" if flag == "--out" else "an episode CSV"
+    assert f"{flag} {store} exists and is not {what}" in err and "give another" in err
+    assert store.read_bytes() == before and sorted(os.listdir(tmp_path)) == ["results.sqlite"]
+
+
+def test_a_run_started_again_replaces_its_own_files(first_run, tmp_path):
+    out, log = tmp_path / "agent.npz", tmp_path / "episodes.csv"
+    shutil.copy(first_run[0], out)
+    shutil.copy(first_run[1], log)
+    assert main(["train", "--episodes", "1", "--no-progress", "--doors", "3,20", "--out", str(out),
+                 "--log", str(log)]) == 0
+    assert load_agent(out).episodes == 1 and len(_read_csv(log)[1]) == 1

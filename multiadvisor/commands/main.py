@@ -31,7 +31,10 @@ def run(args: Args) -> int:
     from multiadvisor.envs.render import plot_configuration, plot_sheet
     from multiadvisor.experiments.definitions import get_profile
 
+    from multiadvisor.learner.config import check_seed
+
     get_profile(args.profile)  # an unknown profile fails before anything is drawn
+    check_seed(args.seed, "--seed")
     check_output_folder(args.out, "--out")
     args.out.mkdir(parents=True, exist_ok=True)
     plot_configuration(ORIGINAL_DOORS, args.out / "original.png", show_path=True)

@@ -33,7 +33,10 @@ class Args:
 def run(args: Args) -> int:
     from multiadvisor.experiments.definitions import get_profile
 
+    from multiadvisor.learner.config import check_seed
+
     get_profile(args.profile)
+    check_seed(args.seed, "--seed")
     if args.episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {args.episodes}")
     if args.size < 1:

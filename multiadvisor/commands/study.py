@@ -123,8 +123,10 @@ def study_setup(args: Args) -> dict:
     """What the runner needs, checked: from the study file, or a built-in study and profile."""
     from multiadvisor.experiments.runner import check_study, resolve_profile
     from multiadvisor.experiments.study_file import load_study_file
-    from multiadvisor.learner.config import BDPIConfig
+    from multiadvisor.learner.config import BDPIConfig, check_seed
 
+    if args.seed is not None:
+        check_seed(args.seed, "--seed")
     if (args.name is None) == (args.file is None):
         builtin = "a built-in study (fig3, fig5, fig7, fig9, growing, rho-map, all)"
         raise ValueError(f"name {builtin} or give --file, not both" if args.name is not None

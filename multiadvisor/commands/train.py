@@ -104,10 +104,11 @@ def run(args: Args) -> int:
         raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
     if not 0.0 <= args.rho <= 1.0:
         raise ValueError(f"--rho must lie in [0, 1] (Eq. 7), got {args.rho}")
-    if not 0 <= args.seed < 2**32:
-        raise ValueError(f"--seed must lie in 0 .. 2**32 - 1, got {args.seed}")
     from multiadvisor._paths import check_output_files
     from multiadvisor.learner import BDPIConfig
+    from multiadvisor.learner.config import check_seed
+
+    check_seed(args.seed, "--seed")
 
     state_path = checkpoint_path(args)
     resume_label = ("--checkpoint" if args.checkpoint is not None
@@ -115,6 +116,7 @@ def run(args: Args) -> int:
     paths = _advisor_paths(args.advisors)
     check_output_files({"--out": args.out, "--log": args.log, resume_label: state_path},  # before training
                        inputs={f"advisor {path}": path for path in paths})  # writing one would destroy it
+    _check_replaceable(args.out, args.log)
 
     config = BDPIConfig(backend=args.backend, init=args.init, truncation=args.truncation,
                         actor_adam_scale=args.actor_adam_scale)  # a ValueError naming the field
@@ -200,6 +202,30 @@ def checkpoint_path(args: Args) -> pathlib.Path | None:
         return args.checkpoint
     name = args.out.name[:-4] if args.out.name.endswith(".npz") else args.out.name
     return args.out.with_name(f"{name}.resume.npz")
+
+
+def _check_replaceable(out: pathlib.Path, log: pathlib.Path | None) -> None:
+    """An existing --out is replaced only if it is an agent checkpoint, an existing --log only
+    if it is an episode CSV (a run started again replaces its own files); any other file (a
+    results store, an advisor's folder's other files, a CSV of something else) is refused."""
+    from multiadvisor.learner.checkpoint import read_checkpoint
+    from multiadvisor.learner.episodes import CSV_COLUMNS
+
+    if out.is_file():
+        try:
+            read_checkpoint(out)
+        except ValueError as error:
+            raise ValueError(f"--out {out} exists and is not an agent checkpoint, which train would replace "
+                             f"({error}); give another --out or remove it") from None
+    if log is not None and log.is_file():
+        try:
+            with open(log, newline="", encoding="utf-8") as handle:
+                first = next(csv.reader(handle), None)
+        except (OSError, UnicodeDecodeError, csv.Error):
+            first = None
+        if first != list(CSV_COLUMNS):
+            raise ValueError(f"--log {log} exists and is not an episode CSV (its first line is not "
+                             f"{','.join(CSV_COLUMNS)}), which train would replace; give another --log or remove it")
 
 
 def _write_csv(path: pathlib.Path, log) -> None:

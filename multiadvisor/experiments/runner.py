@@ -30,6 +30,8 @@ from typing import Sequence
 
 import numpy as np
 
+from multiadvisor.learner.config import check_seed
+
 from .claims import curve_label
 from .definitions import BUILTIN_STUDIES, Profile, expand_studies, get_profile, required_pool_size
 from .entropy import ADVISOR_KINDS, measure
@@ -243,7 +245,7 @@ class StudyRunner:
             self.profile = profile if pool_size is None else dataclasses.replace(profile, pool_size=pool_size)
         else:
             self.profile = resolve_profile(profile, pool_size, self.family)
-        self.seed = int(seed)
+        self.seed = check_seed(seed, "the study seed")  # before the store is made
         self.backend = backend
         self.config = bdpi_config(self.profile, backend)  # validates the backend
         self.db = pathlib.Path(db)
@@ -583,6 +585,12 @@ class StudyRunner:
                 path = path if path.is_absolute() else self.db.parent / path
                 self._tables[(advisor_study, key)] = load_agent(path).advice_table()
             if (advisor_study, run_key) not in self._tables:
+                failed = [r for r in self.store.runs(study_id=study_id, status="failed") if r["run_key"] == run_key]
+                if failed:  # the advisor's run failed: say why, not only that its agent is missing
+                    last = (failed[-1].get("error") or "").strip().splitlines()
+                    raise ValueError(f"advisor run {run_key!r} of study {advisor_study!r} failed"
+                                     + (f" ({last[-1]})" if last else "")
+                                     + "; see the runs table's error column, and --retry-failed to run it again")
                 raise ValueError(f"advisor run {run_key!r} of study {advisor_study!r} has no agent checkpoint")
         return self._tables[(advisor_study, run_key)]
 

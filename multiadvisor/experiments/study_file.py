@@ -23,6 +23,8 @@ import tomllib
 from importlib import resources
 from typing import Any
 
+from multiadvisor.learner.config import SEED_LIMIT
+
 from .claims import Comparison, curve_label
 
 TOP_KEYS = ("name", "family", "backend", "episodes", "seed", "profile", "parallel_agents", "batch_size", "pool",
@@ -173,7 +175,7 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
         named = [k for k in config_fields if str(error).startswith(f"{k} ")]
         field = "backend" if str(error).startswith("backend") else f"config.{named[0]}" if named else "config"
         raise StudyFileError(source, field, str(error)) from None
-    seed = _integer(data.get("seed", 0), source, "seed", low=0)
+    seed = _integer(data.get("seed", 0), source, "seed", low=0, high=SEED_LIMIT - 1)
     episodes = _integer(_required(data, "episodes", source, ""), source, "episodes", low=1)
     if "batch_size" in data:  # the old spelling: agents vmapped together, not the learner's [config] batch_size
         if "parallel_agents" in data:

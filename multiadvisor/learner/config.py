@@ -11,6 +11,15 @@ from typing import Literal
 BACKENDS = ("tabular", "neural")
 INITS = ("glorot", "torch")
 TRUNCATIONS = ("bootstrap", "terminal")
+INT32_MAX = 2**31 - 1
+SEED_LIMIT = 2**32  # seeds are 32-bit: 0 .. 2**32 - 1
+
+
+def check_seed(seed, what: str = "seed") -> int:
+    """``seed`` as an int in 0 .. 2**32 - 1, or a ValueError naming ``what``."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < SEED_LIMIT:
+        raise ValueError(f"{what} must be an integer in 0 .. 2**32 - 1, got {seed!r}")
+    return int(seed)
 _REAL_FIELDS = ("critic_lr", "actor_lr", "discount", "adam_lr", "actor_adam_scale", "adam_eps", "correction_eps",
                 "tabular_init_scale")
 #: fields written by ``to_json`` only when they differ from their default, so that stores and
@@ -77,6 +86,8 @@ class BDPIConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+            if value > INT32_MAX:  # sizes and indices are int32 on the device
+                raise ValueError(f"{name} must be at most 2**31 - 1, got {value!r}")
         for name in _REAL_FIELDS:  # a string or a bool is no rate (True would pass as 1.0)
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):

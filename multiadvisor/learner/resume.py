@@ -124,6 +124,10 @@ def load_carry(path: str | os.PathLike, template: Any, fingerprint: Mapping[str,
     except ValueError as error:
         raise ValueError(f"{path}: training checkpoint fingerprint does not parse: {error}") from None
     given = json.loads(_canonical(fingerprint))
+    run_stored, run_given = ({k: v for k, v in f.items() if k != NUMERICS_KEY} for f in (stored, given))
+    if run_stored != run_given:  # another run first: its arguments are what the user can act on
+        raise ValueError(f"{path}: a training checkpoint of another run ({_differences(run_stored, run_given)}); "
+                         "delete it to start afresh, or give the arguments it was made with")
     if NUMERICS_KEY not in stored or NUMERICS_KEY not in given:  # compared only where both hold it
         stored.pop(NUMERICS_KEY, None)
         given.pop(NUMERICS_KEY, None)
@@ -136,9 +140,6 @@ def load_carry(path: str | os.PathLike, template: Any, fingerprint: Mapping[str,
         raise ValueError(f"{path}: a training checkpoint computed by other software or another kind of machine "
                          f"({_differences(computed, here)}); it would not continue as the run it stopped: resume "
                          "it where it was computed, or delete it to start afresh")
-    if stored != given:
-        raise ValueError(f"{path}: a training checkpoint of another run ({_differences(stored, given)}); "
-                         "delete it to start afresh, or give the arguments it was made with")
     body = {k: v for k, v in arrays.items() if k not in _HEADER and k != _HISTORY}
     keys = [_is_key(leaf) for leaf in jax.tree_util.tree_leaves(template)]
     plain = jax.eval_shape(_plain, template)

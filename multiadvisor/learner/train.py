@@ -17,6 +17,7 @@ same results in any batch computed at the fixed shape (``Trainer.run_chunk_batch
 from __future__ import annotations
 
 import dataclasses
+import numbers
 import os
 import warnings
 from typing import Any, Callable, NamedTuple
@@ -414,11 +415,14 @@ def make_trainer(
     correction: bool = True,
     chunk_steps: int = 500,
 ) -> Trainer:
-    if not isinstance(num_episodes, int) or isinstance(num_episodes, bool) or num_episodes < 1:
-        raise ValueError(f"num_episodes must be a positive integer, got {num_episodes!r}")
+    if not isinstance(config, BDPIConfig):
+        raise TypeError(f"config must be a BDPIConfig, got {type(config).__name__}")
+    for name, value in (("num_episodes", num_episodes), ("chunk_steps", chunk_steps)):
+        if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
     env = env or five_rooms_env()
     learner = make_learner(config, env.num_observations, env.num_actions)
-    return Trainer(learner, env, num_episodes, correction, chunk_steps)
+    return Trainer(learner, env, int(num_episodes), correction, int(chunk_steps))
 
 
 def make_train(
