@@ -62,7 +62,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         if isinstance(error, (sqlite3.IntegrityError, sqlite3.ProgrammingError, sqlite3.InterfaceError)):
             raise
-        print(f"multiadvisor {name}: error: {error}", file=sys.stderr)
+        message = str(error)
+        store = getattr(args, "db", None)  # a database error of a command's store: name the store
+        if isinstance(error, sqlite3.DatabaseError) and store is not None and str(store) not in message:
+            message = f"{store}: {message}"
+        print(f"multiadvisor {name}: error: {message}", file=sys.stderr)
         return 2
 
 

@@ -238,6 +238,24 @@ def test_a_malformed_family_or_a_member_outside_its_family_raises(saved, tmp_pat
     assert (load_agent(path).family, load_agent(path).member) == ("elsewhere", 5000)
 
 
+@pytest.mark.parametrize("change, message", [
+    ({"doors": [99, 0]}, r"field 'doors': doors must be a pair \(i, j\) of integers, each in 0\.\.25"),
+    ({"doors": [1, 2, 3]}, r"field 'doors': doors must be a pair"),
+    ({"doors": [0, 0], "member": 98}, r"fields 'doors' \[0, 0\] and 'member' 98 disagree \(member 98 is doors \(3, 20\)\)"),
+    ({"family": "offices", "member": 3}, r"field 'doors' is set, but the offices family has no door configurations"),
+    ({"episodes": -3}, r"field 'episodes' must be at least 1, got -3"),
+    ({"seed": -7}, r"field 'seed' must be at least 0, got -7"),
+])
+def test_meta_that_contradicts_its_task_raises(saved, tmp_path, change, message):
+    """An advisor's task, as its meta states it, is what train and the studies read: a door
+    pair outside Five Rooms, or one that is not its member's, is refused, naming the file."""
+    arrays = _arrays(saved)
+    meta = json.loads(str(arrays["meta_json"]))
+    path = tmp_path / "meta.npz"
+    np.savez(path, **{**arrays, "meta_json": np.asarray(json.dumps({**meta, **change}))})
+    _expect_error(path, message)
+
+
 def test_a_long_but_valid_file_name_is_written(agent, tmp_path):
     path = tmp_path / ("a" * 250 + ".npz")  # 254 bytes: a temporary name that adds the name to itself would not fit
     agent.save(path)

@@ -155,6 +155,21 @@ def test_unsupported_spaces_raise():
         learn(frozen_lake(), episodes=0)
 
 
+@pytest.mark.parametrize("arguments, error, message", [
+    ({"config": {"backend": "tabular"}}, TypeError, "config must be a BDPIConfig, got dict"),
+    ({"seed": -1}, ValueError, r"seed must be an integer in 0 \.\. 2\*\*32 - 1, got -1"),
+    ({"seed": 2**70}, ValueError, r"seed must be an integer in 0 \.\. 2\*\*32 - 1"),
+    ({"seed": "x"}, ValueError, "seed must be an integer"),
+    ({"rho": "0.5", "advisors": [lambda s: [0.25] * 4]}, TypeError, "rho must be a number in"),
+    ({"rho": True, "advisors": [lambda s: [0.25] * 4]}, TypeError, "rho must be a number in"),
+    ({"correction": "no"}, TypeError, "correction must be True or False, got 'no'"),
+    ({"advisors": lambda s: [0.25] * 4}, TypeError, "advisors must be a sequence of Agents or callables"),
+])
+def test_learn_refuses_arguments_of_the_wrong_kind_before_it_trains(arguments, error, message):
+    with pytest.raises(error, match=message):
+        learn(frozen_lake(), **{"episodes": 1, **arguments})
+
+
 def test_advice_table_accepts_agents_callables_and_arrays():
     agent, _ = learn(frozen_lake(), episodes=3, seed=0)
     oracle = oracle_table(frozen_lake())

@@ -168,3 +168,22 @@ def test_the_cli_shows_file_errors_and_keeps_defects_tracebacks(monkeypatch, cap
     else:
         with pytest.raises(type(error)):
             main(argv)
+
+
+@pytest.mark.parametrize("damage, message", [
+    ("UPDATE runs SET curve_json = '[1' WHERE id = (SELECT MIN(id) FROM runs)",
+     r"column curve_json of the row with id \d+ is not valid JSON .*the store is damaged"),
+    ("DROP TABLE episodes", "no such table: episodes"),
+])
+def test_a_damaged_store_is_named_with_what_is_wrong(place, capsys, damage, message):
+    import shutil
+    import sqlite3
+
+    shutil.copy(HORIZON_STORE, place / "h.sqlite")
+    with sqlite3.connect(place / "h.sqlite") as conn:
+        conn.execute(damage)
+    conn.close()
+    assert main(["export", "--db", "h.sqlite", "--out", "e.csv"]) == 2
+    err = capsys.readouterr().err
+    assert re.search(r"^multiadvisor export: error: h\.sqlite: " + message, err), err
+    assert not (place / "e.csv").exists()

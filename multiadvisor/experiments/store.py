@@ -247,11 +247,21 @@ def _to_json(value: Any, column: str) -> str:
     return json.dumps(value, sort_keys=True, default=_json_default)
 
 
+def _json_column(text: Any, column: str, row_id: Any) -> Any:
+    """A JSON column's value; this module writes them as JSON, so one that does not parse is
+    a damaged store (a DatabaseError naming the column and the row)."""
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, TypeError) as error:
+        raise sqlite3.DatabaseError(f"column {column} of the row with id {row_id} is not valid JSON ({error}): "
+                                    "the store is damaged") from None
+
+
 def _decode_row(row: sqlite3.Row) -> dict[str, Any]:
     out = dict(row)
     for column in _JSON_COLUMNS:
         if column in out and out[column] is not None:
-            out[column] = json.loads(out[column])
+            out[column] = _json_column(out[column], column, out.get("id"))
     if "correction" in out:
         out["correction"] = bool(out["correction"])
     return out
@@ -423,7 +433,7 @@ class ResultsStore:
                     (*key, definition_json, _now()),
                 )
                 return int(cursor.lastrowid)
-        stored, given = json.loads(row["definition_json"]), json.loads(definition_json)
+        stored, given = _json_column(row["definition_json"], "definition_json", row["id"]), json.loads(definition_json)
         computed = [{k: v for k, v in d.items() if k not in REPORT_ONLY_KEYS} for d in (stored, given)]
         if computed[0] != computed[1]:
             raise ValueError(

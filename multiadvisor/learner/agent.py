@@ -198,11 +198,28 @@ def load_agent(path: str | os.PathLike) -> Agent:
         raise ValueError(f"{path}: checkpoint meta_json field 'family' is malformed: {family!r}")
     # older checkpoints have no member: None
     member = _meta_field(meta, "member", (int,), path, optional=True) if "member" in meta else None
-    if member is not None and family in family_names():  # a family this process does not know is not checked
-        try:
-            get_family(family).check_member(member)
-        except ValueError as error:
-            raise ValueError(f"{path}: checkpoint meta_json field 'member': {error}") from None
+    if family in family_names():  # a family this process does not know is not checked
+        known = get_family(family)
+        if member is not None:
+            try:
+                known.check_member(member)
+            except ValueError as error:
+                raise ValueError(f"{path}: checkpoint meta_json field 'member': {error}") from None
+        if doors is not None:
+            try:
+                from_doors = known.member_from_doors(doors)
+            except NotImplementedError:
+                raise ValueError(f"{path}: checkpoint meta_json field 'doors' is set, but the {family} family "
+                                 "has no door configurations") from None
+            except ValueError as error:
+                raise ValueError(f"{path}: checkpoint meta_json field 'doors': {error}") from None
+            if member is not None and from_doors != member:
+                raise ValueError(f"{path}: checkpoint meta_json fields 'doors' {doors} and 'member' {member} "
+                                 f"disagree (member {member} is doors {known.door_pair(member)})")
+    for name, low in (("seed", 0), ("episodes", 1)):
+        value = _meta_field(meta, name, (int,), path, optional=True)
+        if value is not None and value < low:
+            raise ValueError(f"{path}: checkpoint meta_json field {name!r} must be at least {low}, got {value}")
     try:
         learner = make_learner(config, num_observations, num_actions, index_inputs)
     except ValueError as error:

@@ -14,6 +14,7 @@ Observations: a ``Discrete`` space gives index inputs (tabular or neural backend
 from __future__ import annotations
 
 import functools
+import numbers
 import time
 from typing import Any, Sequence
 
@@ -28,7 +29,7 @@ from .advice import DEFAULT_RHO, Advisor, advice_table, advisor_probabilities, c
 from .agent import Agent
 from .bdpi import Learner, init_agent, learn_step, make_learner
 from .buffer import Transitions, buffer_add, buffer_init
-from .config import BDPIConfig
+from .config import BDPIConfig, check_seed
 from .episodes import DTYPES, EPISODE_FIELDS, step_counts
 from .train import sample_action
 
@@ -112,11 +113,21 @@ def learn(
     """
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    if config is not None and not isinstance(config, BDPIConfig):
+        raise TypeError(f"config must be a BDPIConfig, got {type(config).__name__}")
+    seed = check_seed(seed)
+    if isinstance(rho, bool) or not isinstance(rho, numbers.Real):
+        raise TypeError(f"rho must be a number in [0, 1], got {rho!r}")
+    if not isinstance(correction, (bool, np.bool_)):
+        raise TypeError(f"correction must be True or False, got {correction!r}")
+    if advisors is not None and (isinstance(advisors, (str, bytes, Agent)) or callable(advisors)):
+        raise TypeError("advisors must be a sequence of Agents or callables (obs -> probabilities), "
+                        f"got one {type(advisors).__name__}: wrap it in a list")
     owned = isinstance(env, str)
     if owned:
         env = gymnasium.make(env)
     try:
-        return _learn(env, config or BDPIConfig(), int(episodes), int(seed), advisors, rho, correction, progress)
+        return _learn(env, config or BDPIConfig(), int(episodes), seed, advisors, rho, correction, progress)
     finally:
         if owned:
             env.close()
