@@ -114,3 +114,16 @@ def test_a_chunk_of_two_steps_per_iteration_equals_a_loop_of_single_steps(config
         if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
             x, y = jax.random.key_data(x), jax.random.key_data(y)
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_a_batch_with_fewer_tables_or_parameter_sets_than_keys_is_refused():
+    """Each agent has its key, parameters and advice table: a shorter one would be padded with
+    copies of its last entry, training agents on what they were not given."""
+    trainer = make_trainer(BDPIConfig(), num_episodes=1, chunk_steps=100)
+    keys = jax.random.split(jax.random.key(0), 2)
+    params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *(five_rooms.make_params((d, d)) for d in (1, 2, 3)))
+    advice = jnp.full((2, 812, 4), 0.25)
+    with pytest.raises(ValueError, match=r"2 keys but env_params for \[3\] agents"):
+        drive(trainer, keys, params, advice)
+    with pytest.raises(ValueError, match=r"2 keys but advice_tables for \[1\] agents"):
+        drive(trainer, keys, jax.tree_util.tree_map(lambda x: x[:2], params), advice[:1])

@@ -164,7 +164,8 @@ def test_the_cli_shows_file_errors_and_keeps_defects_tracebacks(monkeypatch, cap
     argv = ["export", "--db", "x.sqlite", "--out", "y.csv"]
     if shown:
         assert main(argv) == 2
-        assert capsys.readouterr().err == f"multiadvisor export: error: {error}\n"
+        named = "x.sqlite: " if isinstance(error, sqlite3.DatabaseError) else ""  # the command's store
+        assert capsys.readouterr().err == f"multiadvisor export: error: {named}{error}\n"
     else:
         with pytest.raises(type(error)):
             main(argv)

@@ -70,7 +70,11 @@ def test_an_advised_run_reads_the_first_agent(first_run, tmp_path, capsys):
     assert len(_read_csv(log)[1]) == EPISODES
     # An advisor trained on the target's own doors is allowed, with a warning.
     assert _train("--doors", "3,20", "--advisors", f"{advisor},{advisor}", "--out", str(out)) == 0
-    assert "warning: advisor" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "was trained on the target task" in err
+    assert f"warning: advisor {advisor} is given more than once" in err  # the same file twice: weighed twice
+    assert _train("--doors", "5,5", "--rho", "0.5", "--out", str(out)) == 0
+    assert "warning: --rho 0.5 has no effect without --advisors" in capsys.readouterr().err
 
 
 def test_the_original_bdpis_choices_reach_the_agents_configuration(tmp_path):

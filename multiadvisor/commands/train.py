@@ -70,6 +70,12 @@ def _advisor_paths(text: str | None) -> list[pathlib.Path]:
     paths = [pathlib.Path(p.strip()) for p in text.split(",") if p.strip()]
     if not paths:
         raise ValueError(f"--advisors names no files: {text!r}")
+    seen: set[pathlib.Path] = set()
+    for path in paths:
+        if path.resolve() in seen:
+            print(f"multiadvisor train: warning: advisor {path} is given more than once; each time counts as one "
+                  "more advisor in Eq. 7's average", file=sys.stderr)
+        seen.add(path.resolve())
     return paths
 
 
@@ -114,6 +120,9 @@ def run(args: Args) -> int:
     resume_label = ("--checkpoint" if args.checkpoint is not None
                     else "the resume checkpoint beside --out (set --checkpoint or --no-resume)")
     paths = _advisor_paths(args.advisors)
+    if not paths and args.rho != Args.rho:
+        print(f"multiadvisor train: warning: --rho {args.rho} has no effect without --advisors (plain BDPI)",
+              file=sys.stderr)
     check_output_files({"--out": args.out, "--log": args.log, resume_label: state_path},  # before training
                        inputs={f"advisor {path}": path for path in paths})  # writing one would destroy it
     _check_replaceable(args.out, args.log)
