@@ -253,7 +253,7 @@ def time_steps(steps: int = 300, variant: dict | None = None, doors=(12, 12), se
     timed = -(-steps // 100)
     if say is not None:
         say(f"compiling, then {warm} warm-up chunks of 100 steps (the buffer fills past a batch of "
-            f"{config.batch_size}) and {timed} timed ones")
+            f"{config.batch_size}) and {timed} timed chunk{'s' if timed != 1 else ''}")
     trainer = make_trainer(config, 100, env=family.jax_env(), chunk_steps=100)
     chunk = jax.jit(trainer.run_chunk, donate_argnums=0)
     carry = jax.jit(trainer.init)(jax.random.key(seed), family.params(family.member(doors)),
