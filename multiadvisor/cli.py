@@ -11,6 +11,7 @@ CPU device per core) before a command imports JAX, for the console script and
 from __future__ import annotations
 
 import importlib
+import pathlib
 import sqlite3
 import sys
 
@@ -64,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
             raise
         message = str(error)
         store = getattr(args, "db", None)  # a database error of a command's store: name the store
-        if isinstance(error, sqlite3.DatabaseError) and store is not None and str(store) not in message:
+        named = store is not None and any(str(p) in message for p in (store, pathlib.Path(store).resolve()))
+        if isinstance(error, sqlite3.DatabaseError) and store is not None and not named:
             message = f"{store}: {message}"
         print(f"multiadvisor {name}: error: {message}", file=sys.stderr)
         return 2

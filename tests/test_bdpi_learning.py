@@ -200,7 +200,11 @@ def test_make_trainer_refuses_counts_that_are_not_positive_integers(field, value
     arguments = {"num_episodes": 1, "chunk_steps": 100, field: value}
     with pytest.raises(ValueError, match=f"{field} must be a positive integer, got {value!r}"):
         make_trainer(BDPIConfig(), **arguments)
-    assert make_trainer(BDPIConfig(), np.int64(2), chunk_steps=np.int32(50)).chunk_steps == 50  # NumPy integers are counts
+
+
+def test_make_trainer_takes_numpy_integers_as_counts():
+    trainer = make_trainer(BDPIConfig(), np.int64(2), chunk_steps=np.int32(50))
+    assert (trainer.num_episodes, trainer.chunk_steps) == (2, 50) and type(trainer.chunk_steps) is int
 
 
 def test_make_trainer_wants_a_config():

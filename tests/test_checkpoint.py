@@ -244,7 +244,8 @@ def test_a_malformed_family_or_a_member_outside_its_family_raises(saved, tmp_pat
     ({"doors": [0, 0], "member": 98}, r"fields 'doors' \[0, 0\] and 'member' 98 disagree \(member 98 is doors \(3, 20\)\)"),
     ({"family": "offices", "member": 3}, r"field 'doors' is set, but the offices family has no door configurations"),
     ({"episodes": -3}, r"field 'episodes' must be at least 1, got -3"),
-    ({"seed": -7}, r"field 'seed' must be at least 0, got -7"),
+    ({"seed": -7}, r"field 'seed' must be an integer in 0 \.\. 2\*\*32 - 1, got -7"),
+    ({"seed": 2**32}, r"field 'seed' must be an integer in 0 \.\. 2\*\*32 - 1"),
 ])
 def test_meta_that_contradicts_its_task_raises(saved, tmp_path, change, message):
     """An advisor's task, as its meta states it, is what train and the studies read: a door

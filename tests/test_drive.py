@@ -123,7 +123,10 @@ def test_a_batch_with_fewer_tables_or_parameter_sets_than_keys_is_refused():
     keys = jax.random.split(jax.random.key(0), 2)
     params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *(five_rooms.make_params((d, d)) for d in (1, 2, 3)))
     advice = jnp.full((2, 812, 4), 0.25)
-    with pytest.raises(ValueError, match=r"2 keys but env_params for \[3\] agents"):
+    with pytest.raises(ValueError, match=r"env_params: every leaf needs a leading axis of 2, one entry per key; "
+                                         r"found leading sizes 3 \(stack one per agent\)"):
         drive(trainer, keys, params, advice)
-    with pytest.raises(ValueError, match=r"2 keys but advice_tables for \[1\] agents"):
+    with pytest.raises(ValueError, match=r"advice_tables: every leaf needs a leading axis of 2, .* found leading sizes 1 "):
         drive(trainer, keys, jax.tree_util.tree_map(lambda x: x[:2], params), advice[:1])
+    with pytest.raises(ValueError, match=r"env_params: .* found leading sizes 2, 812 "):  # one set, not stacked
+        drive(trainer, keys, five_rooms.make_params((1, 1)), advice)

@@ -163,7 +163,8 @@ def test_unsupported_spaces_raise():
     ({"rho": "0.5", "advisors": [lambda s: [0.25] * 4]}, TypeError, "rho must be a number in"),
     ({"rho": True, "advisors": [lambda s: [0.25] * 4]}, TypeError, "rho must be a number in"),
     ({"correction": "no"}, TypeError, "correction must be True or False, got 'no'"),
-    ({"advisors": lambda s: [0.25] * 4}, TypeError, "advisors must be a sequence of Agents or callables"),
+    ({"advisors": lambda s: [0.25] * 4}, TypeError, r"advisors must be a sequence of advisors .* got one function"),
+    ({"advisors": np.full((16, 4), 0.25)}, TypeError, r"advisors must be a sequence .* got one ndarray: wrap it"),
 ])
 def test_learn_refuses_arguments_of_the_wrong_kind_before_it_trains(arguments, error, message):
     with pytest.raises(error, match=message):

@@ -143,6 +143,17 @@ def test_refuses_another_runs_checkpoint_and_damaged_files(tmp_path):
         load_carry(path, template, {**machine, "seed": 1})
     with pytest.raises(ValueError, match=r"another run \(seed: checkpoint 0, now 1\)\; delete"):  # not the machine
         load_carry(path, template, {**machine, "seed": 1, NUMERICS_KEY: {"device": "CPU B", "jax": "0.10.2"}})
+    versioned = {**machine, "jax": "0.10.2"}  # the commands record JAX's version beside the numerics too
+    save_carry(path, carry, versioned)
+    with pytest.raises(ValueError, match=r"other software or another kind of machine \(jax: checkpoint '0\.10\.2', "
+                                         r"now '0\.10\.3'\)"):  # no argument of the run would change it
+        load_carry(path, template, {**versioned, "jax": "0.10.3"})
+    with open(path, "rb") as handle:
+        arrays = dict(np.load(handle, allow_pickle=False))
+    np.savez(path, **{**arrays, "fingerprint_json": np.asarray("[1, 2]")})
+    with pytest.raises(ValueError, match="fingerprint is not an object"):
+        load_carry(path, template, machine)
+    save_carry(path, carry, machine)
     _assert_same(load_carry(path, template, {"seed": 0, "episodes": 1}), carry)  # a caller that does not say
     save_carry(path, carry, {"seed": 0, "episodes": 1})
     _assert_same(load_carry(path, template, machine), carry)

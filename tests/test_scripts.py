@@ -26,9 +26,12 @@ def test_the_pool_sweep_counts_agents_that_hold_the_goal():
     assert got["median_last20"] == 29.0
 
 
-def test_the_pool_sweep_starts_from_the_neural_profile():
-    from multiadvisor.experiments.definitions import PROFILES
-
+def test_every_variant_of_the_pool_sweep_changes_the_profiles_learner():
+    """The table in docs/results/neural/README.md: one baseline, each other row a real change
+    of a field the profile sets (a variant equal to the baseline would measure nothing)."""
     sweep = _script("neural_pool_sweep")
-    assert sweep.PROFILE == dict(PROFILES["neural"].config_overrides)
-    assert sweep.VARIANTS["base"] == {} and all(set(v) <= set(sweep.PROFILE) for v in sweep.VARIANTS.values())
+    assert sweep.VARIANTS["base"] == {}
+    for name, change in sweep.VARIANTS.items():
+        if name != "base":
+            assert change and set(change) <= set(sweep.PROFILE), name
+            assert any(sweep.PROFILE[field] != value for field, value in change.items()), name

@@ -181,8 +181,8 @@ def test_an_existing_file_of_another_kind_is_not_replaced(tmp_path, capsys, flag
     args = {"--doors": "5,5", "--out": str(tmp_path / "a.npz"), "--log": str(tmp_path / "a.csv"), flag: str(store)}
     assert _train(*(x for pair in args.items() for x in pair)) == 2
     err = capsys.readouterr().err
-    what = "an agent checkpoint" if flag == "--out" else "an episode CSV"
-    assert f"{flag} {store} exists and is not {what}" in err and "give another" in err
+    what = "cannot be read as an agent checkpoint (not a multiadvisor checkpoint" if flag == "--out" else "is not an episode CSV"
+    assert f"{flag} {store} exists and {what}" in err and "give another" in err and err.count(str(store)) == 1
     assert store.read_bytes() == before and sorted(os.listdir(tmp_path)) == ["results.sqlite"]
 
 
@@ -193,3 +193,8 @@ def test_a_run_started_again_replaces_its_own_files(first_run, tmp_path):
     assert main(["train", "--episodes", "1", "--no-progress", "--doors", "3,20", "--out", str(out),
                  "--log", str(log)]) == 0
     assert load_agent(out).episodes == 1 and len(_read_csv(log)[1]) == 1
+    (tmp_path / "made.npz").touch()  # empty files made beforehand (mktemp) hold nothing to lose
+    (tmp_path / "made.csv").touch()
+    assert main(["train", "--episodes", "1", "--no-progress", "--doors", "3,20", "--out", str(tmp_path / "made.npz"),
+                 "--log", str(tmp_path / "made.csv")]) == 0
+    assert load_agent(tmp_path / "made.npz").episodes == 1

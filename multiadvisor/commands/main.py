@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
+from multiadvisor.learner.config import check_seed  # light: no JAX
+
 
 @dataclasses.dataclass(frozen=True)
 class Args:
@@ -30,8 +32,6 @@ def run(args: Args) -> int:
     from multiadvisor.envs.five_rooms import ORIGINAL_DOORS
     from multiadvisor.envs.render import plot_configuration, plot_sheet
     from multiadvisor.experiments.definitions import get_profile
-
-    from multiadvisor.learner.config import check_seed
 
     get_profile(args.profile)  # an unknown profile fails before anything is drawn
     check_seed(args.seed, "--seed")

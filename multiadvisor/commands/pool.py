@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
+from multiadvisor.learner.config import check_seed  # light: no JAX
+
 
 @dataclasses.dataclass(frozen=True)
 class Args:
@@ -32,8 +34,6 @@ class Args:
 
 def run(args: Args) -> int:
     from multiadvisor.experiments.definitions import get_profile
-
-    from multiadvisor.learner.config import check_seed
 
     get_profile(args.profile)
     check_seed(args.seed, "--seed")

@@ -215,18 +215,19 @@ def checkpoint_path(args: Args) -> pathlib.Path | None:
 
 def _check_replaceable(out: pathlib.Path, log: pathlib.Path | None) -> None:
     """An existing --out is replaced only if it is an agent checkpoint, an existing --log only
-    if it is an episode CSV (a run started again replaces its own files); any other file (a
-    results store, an advisor's folder's other files, a CSV of something else) is refused."""
+    if it is an episode CSV (a run started again replaces its own files), either if it is
+    empty; any other file (a results store, a CSV of something else) is refused."""
     from multiadvisor.learner.checkpoint import read_checkpoint
     from multiadvisor.learner.episodes import CSV_COLUMNS
 
-    if out.is_file():
+    if out.is_file() and out.stat().st_size > 0:  # an empty file made beforehand holds nothing to lose
         try:
             read_checkpoint(out)
         except ValueError as error:
-            raise ValueError(f"--out {out} exists and is not an agent checkpoint, which train would replace "
-                             f"({error}); give another --out or remove it") from None
-    if log is not None and log.is_file():
+            why = str(error).removeprefix(f"{out}: ")
+            raise ValueError(f"--out {out} exists and cannot be read as an agent checkpoint ({why}); train would "
+                             "replace it: give another --out or remove it") from None
+    if log is not None and log.is_file() and log.stat().st_size > 0:
         try:
             with open(log, newline="", encoding="utf-8") as handle:
                 first = next(csv.reader(handle), None)
@@ -234,7 +235,7 @@ def _check_replaceable(out: pathlib.Path, log: pathlib.Path | None) -> None:
             first = None
         if first != list(CSV_COLUMNS):
             raise ValueError(f"--log {log} exists and is not an episode CSV (its first line is not "
-                             f"{','.join(CSV_COLUMNS)}), which train would replace; give another --log or remove it")
+                             f"{','.join(CSV_COLUMNS)}); train would replace it: give another --log or remove it")
 
 
 def _write_csv(path: pathlib.Path, log) -> None:

@@ -228,6 +228,12 @@ def _slug(label: str) -> str:
     return "".join(ch if ch.isalnum() or ch in ".=" else "-" for ch in label).strip("-")
 
 
+def _last_line(error: str | None) -> str:
+    """The last line of a failed run's recorded error (a traceback's: the exception)."""
+    lines = (error or "").strip().splitlines()
+    return lines[-1] if lines else "no error recorded"
+
+
 class StudyRunner:
     """Runs studies of one family, profile, seed and backend into one results store.
 
@@ -587,10 +593,9 @@ class StudyRunner:
             if (advisor_study, run_key) not in self._tables:
                 failed = [r for r in self.store.runs(study_id=study_id, status="failed") if r["run_key"] == run_key]
                 if failed:  # the advisor's run failed: say why, not only that its agent is missing
-                    last = (failed[-1].get("error") or "").strip().splitlines()
-                    raise ValueError(f"advisor run {run_key!r} of study {advisor_study!r} failed"
-                                     + (f" ({last[-1]})" if last else "")
-                                     + "; see the runs table's error column, and --retry-failed to run it again")
+                    raise ValueError(f"advisor run {run_key!r} of study {advisor_study!r} failed "
+                                     f"({_last_line(failed[-1]['error'])}); see the runs table's error column, "
+                                     "and --retry-failed to run it again")
                 raise ValueError(f"advisor run {run_key!r} of study {advisor_study!r} has no agent checkpoint")
         return self._tables[(advisor_study, run_key)]
 
@@ -624,14 +629,14 @@ class StudyRunner:
         for name in {s.advisor_study for s in specs if s.advisors}:
             rows = self._own_studies({name})
             runs = self.store.runs(study_id=int(rows[0]["id"]), status="failed") if rows else []
-            failed[name] = {r["run_key"]: r["error"] or "no error recorded" for r in runs}
+            failed[name] = {r["run_key"]: r["error"] for r in runs}
         blocked = {}
         for spec in specs:
             bad = [key for key in spec.advisors if key in failed.get(spec.advisor_study, {})]
             if bad:
-                first = (failed[spec.advisor_study][bad[0]].strip().splitlines() or ["no error recorded"])[-1]
                 blocked[spec.run_key] = (
-                    f"not computed: its advisor run {bad[0]!r} of study {spec.advisor_study!r} failed ({first})"
+                    f"not computed: its advisor run {bad[0]!r} of study {spec.advisor_study!r} failed "
+                    f"({_last_line(failed[spec.advisor_study][bad[0]])})"
                     + (f", and {len(bad) - 1} more of its advisors" if len(bad) > 1 else "")
                     + "; --retry-failed on this run's study computes the advisor, if it is still failed, then this run")
         return blocked

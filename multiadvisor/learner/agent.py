@@ -18,7 +18,7 @@ import numpy as np
 
 from . import checkpoint
 from .bdpi import AgentState, Learner, init_agent, make_learner
-from .config import BDPIConfig
+from .config import BDPIConfig, check_seed
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -177,6 +177,27 @@ def _meta_field(meta: dict, name: str, kinds: tuple[type, ...], path: Any, optio
     return value
 
 
+def _check_doors(family: Any, doors: list[int], member: int | None, path) -> None:
+    """A checkpoint's doors: its member's where it names one (``door_pair``), else doors the
+    family knows (``member_from_doors``); a family without door configurations has none."""
+    if member is not None:
+        expected = family.door_pair(member)
+        if expected is None:
+            raise ValueError(f"{path}: checkpoint meta_json field 'doors' is set, but the {family.name} family "
+                             "has no door configurations")
+        if tuple(doors) != tuple(expected):
+            raise ValueError(f"{path}: checkpoint meta_json fields 'doors' {doors} and 'member' {member} "
+                             f"disagree (member {member} is doors {tuple(expected)})")
+        return
+    try:
+        family.member_from_doors(doors)
+    except NotImplementedError:
+        raise ValueError(f"{path}: checkpoint meta_json field 'doors' is set, but the {family.name} family "
+                         "has no door configurations") from None
+    except ValueError as error:
+        raise ValueError(f"{path}: checkpoint meta_json field 'doors': {error}") from None
+
+
 def load_agent(path: str | os.PathLike) -> Agent:
     """Read an agent written by ``Agent.save``; its critics come back when it was saved with
     them. ValueError naming the file and the problem for anything else (a member outside its
@@ -206,20 +227,16 @@ def load_agent(path: str | os.PathLike) -> Agent:
             except ValueError as error:
                 raise ValueError(f"{path}: checkpoint meta_json field 'member': {error}") from None
         if doors is not None:
-            try:
-                from_doors = known.member_from_doors(doors)
-            except NotImplementedError:
-                raise ValueError(f"{path}: checkpoint meta_json field 'doors' is set, but the {family} family "
-                                 "has no door configurations") from None
-            except ValueError as error:
-                raise ValueError(f"{path}: checkpoint meta_json field 'doors': {error}") from None
-            if member is not None and from_doors != member:
-                raise ValueError(f"{path}: checkpoint meta_json fields 'doors' {doors} and 'member' {member} "
-                                 f"disagree (member {member} is doors {known.door_pair(member)})")
-    for name, low in (("seed", 0), ("episodes", 1)):
-        value = _meta_field(meta, name, (int,), path, optional=True)
-        if value is not None and value < low:
-            raise ValueError(f"{path}: checkpoint meta_json field {name!r} must be at least {low}, got {value}")
+            _check_doors(known, [int(d) for d in doors], member, path)
+    seed = _meta_field(meta, "seed", (int,), path, optional=True)
+    if seed is not None:
+        try:
+            check_seed(seed, "field 'seed'")
+        except ValueError as error:
+            raise ValueError(f"{path}: checkpoint meta_json {error}") from None
+    episodes = _meta_field(meta, "episodes", (int,), path, optional=True)
+    if episodes is not None and episodes < 1:
+        raise ValueError(f"{path}: checkpoint meta_json field 'episodes' must be at least 1, got {episodes}")
     try:
         learner = make_learner(config, num_observations, num_actions, index_inputs)
     except ValueError as error:
@@ -242,7 +259,7 @@ def load_agent(path: str | os.PathLike) -> Agent:
         state=state,
         doors=None if doors is None else tuple(int(d) for d in doors),
         family=family,
-        seed=_meta_field(meta, "seed", (int,), path, optional=True),
-        episodes=_meta_field(meta, "episodes", (int,), path, optional=True),
+        seed=seed,
+        episodes=episodes,
         member=member,
     )

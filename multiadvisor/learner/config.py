@@ -14,17 +14,18 @@ TRUNCATIONS = ("bootstrap", "terminal")
 INT32_MAX = 2**31 - 1
 SEED_LIMIT = 2**32  # seeds are 32-bit: 0 .. 2**32 - 1
 
+_REAL_FIELDS = ("critic_lr", "actor_lr", "discount", "adam_lr", "actor_adam_scale", "adam_eps", "correction_eps",
+                "tabular_init_scale")
+#: fields written by ``to_json`` only when they differ from their default, so that stores and
+#: checkpoints written before the field existed keep their definitions
+_OMITTED_AT_DEFAULT = ("init", "truncation", "actor_adam_scale")
+
 
 def check_seed(seed, what: str = "seed") -> int:
     """``seed`` as an int in 0 .. 2**32 - 1, or a ValueError naming ``what``."""
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < SEED_LIMIT:
         raise ValueError(f"{what} must be an integer in 0 .. 2**32 - 1, got {seed!r}")
     return int(seed)
-_REAL_FIELDS = ("critic_lr", "actor_lr", "discount", "adam_lr", "actor_adam_scale", "adam_eps", "correction_eps",
-                "tabular_init_scale")
-#: fields written by ``to_json`` only when they differ from their default, so that stores and
-#: checkpoints written before the field existed keep their definitions
-_OMITTED_AT_DEFAULT = ("init", "truncation", "actor_adam_scale")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -93,11 +93,14 @@ def drive(
     if checkpoints is not None and min_width is not None:
         raise ValueError("a shrinking batch cannot be checkpointed: give min_width or checkpoints, not both")
     size = int(jax.tree_util.tree_leaves(keys)[0].shape[0])
-    counts = {name: {int(np.shape(leaf)[0]) if np.ndim(leaf) else None for leaf in jax.tree_util.tree_leaves(tree)}
-              for name, tree in (("env_params", env_params), ("advice_tables", advice_tables))}
-    for name, found in counts.items():  # one per agent each: a shorter one would be padded silently
+    # one parameter set and advice table per key: a shorter batch would be padded silently
+    leading = {"env_params": {np.shape(leaf)[0] if np.ndim(leaf) else None for leaf in jax.tree_util.tree_leaves(env_params)},
+               "advice_tables": {np.shape(advice_tables)[0] if np.ndim(advice_tables) else None}}
+    for name, found in leading.items():
         if found != {size}:
-            raise ValueError(f"{size} keys but {name} for {sorted(found, key=str)} agents: give one of each per agent")
+            sizes = ", ".join("none" if n is None else str(n) for n in sorted(found, key=lambda n: -1 if n is None else n))
+            raise ValueError(f"{name}: every leaf needs a leading axis of {size}, one entry per key; found leading "
+                             f"sizes {sizes} (stack one per agent)")
     group, devices = trainer.resolve_shape(group, devices)
     pieces = compiled(trainer, group, devices)
     total = trainer.even_width(max(width or size, size), group, devices)

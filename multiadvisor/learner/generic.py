@@ -120,9 +120,10 @@ def learn(
         raise TypeError(f"rho must be a number in [0, 1], got {rho!r}")
     if not isinstance(correction, (bool, np.bool_)):
         raise TypeError(f"correction must be True or False, got {correction!r}")
-    if advisors is not None and (isinstance(advisors, (str, bytes, Agent)) or callable(advisors)):
-        raise TypeError("advisors must be a sequence of Agents or callables (obs -> probabilities), "
-                        f"got one {type(advisors).__name__}: wrap it in a list")
+    if advisors is not None and (isinstance(advisors, (str, bytes, Agent)) or callable(advisors)
+                                 or (isinstance(advisors, np.ndarray) and advisors.ndim == 2)):
+        raise TypeError("advisors must be a sequence of advisors (Agents, callables obs -> probabilities, or "
+                        f"advice tables), got one {type(advisors).__name__}: wrap it in a list")
     owned = isinstance(env, str)
     if owned:
         env = gymnasium.make(env)

@@ -91,6 +91,11 @@ def save_carry(path: str | os.PathLike, carry: Any, fingerprint: Mapping[str, An
     return path
 
 
+#: fingerprint entries that say what computed a carry, not which run it is: the ``numerics``
+#: of ``provenance.carry_numerics`` and the JAX version the commands also record beside it
+_SOFTWARE_KEYS = (NUMERICS_KEY, "jax")
+
+
 def _differences(stored: dict, given: dict) -> str:
     keys = sorted(set(stored) | set(given))
     parts = [f"{k}: checkpoint {stored.get(k, '<absent>')!r}, now {given.get(k, '<absent>')!r}"
@@ -123,20 +128,23 @@ def load_carry(path: str | os.PathLike, template: Any, fingerprint: Mapping[str,
         stored = json.loads(checkpoint._scalar(arrays, "fingerprint_json", "U", path))
     except ValueError as error:
         raise ValueError(f"{path}: training checkpoint fingerprint does not parse: {error}") from None
+    if not isinstance(stored, dict):
+        raise ValueError(f"{path}: training checkpoint fingerprint is not an object")
     given = json.loads(_canonical(fingerprint))
-    run_stored, run_given = ({k: v for k, v in f.items() if k != NUMERICS_KEY} for f in (stored, given))
-    if run_stored != run_given:  # another run first: its arguments are what the user can act on
+    # the run's arguments first (the user can act on them), then what computed the carry
+    run_stored, run_given = ({k: v for k, v in f.items() if k not in _SOFTWARE_KEYS} for f in (stored, given))
+    if run_stored != run_given:
         raise ValueError(f"{path}: a training checkpoint of another run ({_differences(run_stored, run_given)}); "
                          "delete it to start afresh, or give the arguments it was made with")
-    if NUMERICS_KEY not in stored or NUMERICS_KEY not in given:  # compared only where both hold it
-        stored.pop(NUMERICS_KEY, None)
-        given.pop(NUMERICS_KEY, None)
-    elif stored[NUMERICS_KEY] != given[NUMERICS_KEY]:
-        computed, here = stored[NUMERICS_KEY], given[NUMERICS_KEY]
-        if isinstance(computed, dict) and isinstance(here, dict):
-            computed, here = dict(computed), dict(here)
-        else:
-            computed, here = {NUMERICS_KEY: computed}, {NUMERICS_KEY: here}
+    computed, here = {}, {}
+    for key in _SOFTWARE_KEYS:  # compared only where both hold it
+        if key in stored and key in given and stored[key] != given[key]:
+            if key == NUMERICS_KEY and isinstance(stored[key], dict) and isinstance(given[key], dict):
+                computed.update(stored[key])
+                here.update(given[key])
+            else:
+                computed[key], here[key] = stored[key], given[key]
+    if computed != here:
         raise ValueError(f"{path}: a training checkpoint computed by other software or another kind of machine "
                          f"({_differences(computed, here)}); it would not continue as the run it stopped: resume "
                          "it where it was computed, or delete it to start afresh")
