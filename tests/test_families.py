@@ -7,6 +7,7 @@ import sqlite3
 from typing import NamedTuple
 
 import gymnasium
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -322,3 +323,33 @@ def test_five_rooms_marks_its_doors_and_other_families_nothing():
     with pytest.raises(NotImplementedError):
         offices.member_from_doors((1, 2))
     assert GoalRooms().episode_success(np.zeros(2), np.ones(2)) is None  # a family that cannot tell
+
+
+class DoorGoalRooms(GoalRooms):
+    """A user's family that names its members by a door pair, with ``door_pair`` alone (the
+    optional ``member_from_doors`` left out)."""
+
+    name = "door_goal_rooms"
+
+    def door_pair(self, member):
+        return (int(GOALS[self.check_member(member)]), 0)
+
+
+def test_an_agent_of_a_family_with_door_pairs_only_loads(tmp_path):
+    from multiadvisor.learner import BDPIConfig, load_agent
+    from multiadvisor.learner.agent import Agent
+    from multiadvisor.learner.bdpi import init_agent, make_learner
+
+    family = DoorGoalRooms()
+    register_family(family, replace=True)
+    learner = make_learner(BDPIConfig(), family.num_observations, family.num_actions)
+    state = init_agent(learner, jax.random.key(0))
+    member = 2
+    agent = Agent.from_training(learner, state, doors=family.door_pair(member), seed=1, episodes=3,
+                                family=family.name, member=member)
+    agent.save(tmp_path / "a.npz")
+    loaded = load_agent(tmp_path / "a.npz")
+    assert (loaded.family, loaded.member, loaded.doors) == (family.name, member, family.door_pair(member))
+    Agent.from_training(learner, state, doors=family.door_pair(3), family=family.name, member=member).save(tmp_path / "b.npz")
+    with pytest.raises(ValueError, match=r"fields 'doors' .* and 'member' 2 disagree"):
+        load_agent(tmp_path / "b.npz")
