@@ -64,7 +64,9 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(error, (sqlite3.IntegrityError, sqlite3.ProgrammingError, sqlite3.InterfaceError)):
             raise
         message = str(error)
-        store = getattr(args, "db", None)  # a database error of a command's store: name the store
+        store = getattr(args, "db", None)  # a database error of a command's one store: name the store
+        if not isinstance(store, (str, pathlib.Path)):  # none, or several (entropy): which one is not known
+            store = None
         named = store is not None and any(str(p) in message for p in (store, pathlib.Path(store).resolve()))
         if isinstance(error, sqlite3.DatabaseError) and store is not None and not named:
             message = f"{store}: {message}"
