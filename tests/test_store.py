@@ -127,6 +127,10 @@ def test_ensure_study_is_idempotent_and_rejects_a_changed_definition(store):
         store.ensure_study("fig3", "smoke", "five_rooms", 0, {**compared, "episodes": 6})
     assert store.ensure_study("fig3", "smoke", "five_rooms", 0, DEFINITION) == sid
     assert store.studies()[0]["definition_json"] == DEFINITION
+    nested = {**DEFINITION, "profile": {"episodes": 4, "pool_size": 6}}  # named down to the key that differs
+    store.ensure_study("fig5", "smoke", "five_rooms", 0, nested)
+    with pytest.raises(ValueError, match=r"different definition \(profile\.episodes: stored 4, given 5\)"):
+        store.ensure_study("fig5", "smoke", "five_rooms", 0, {**nested, "profile": {"episodes": 5, "pool_size": 6}})
 
 
 def test_round_trip_of_runs_episodes_and_agents(store):

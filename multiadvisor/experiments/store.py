@@ -667,16 +667,22 @@ class ResultsStore:
         self.close()
 
 
-def _describe_difference(stored: Any, given: Any) -> str:
+def _differing(stored: Any, given: Any, prefix: str = "") -> list[str]:
+    """Where two definitions differ, down to the innermost keys of nested objects (a
+    profile's episode count, not the whole profile)."""
     if isinstance(stored, dict) and isinstance(given, dict):
-        keys = sorted(set(stored) | set(given))
-        parts = [
-            f"{k}: stored {stored.get(k, '<absent>')!r}, given {given.get(k, '<absent>')!r}"
-            for k in keys
-            if stored.get(k, "<absent>") != given.get(k, "<absent>")
-        ]
-        return "; ".join(parts[:5]) + (f"; and {len(parts) - 5} more" if len(parts) > 5 else "")
-    return f"stored {stored!r}, given {given!r}"
+        parts = []
+        for k in sorted(set(stored) | set(given)):
+            a, b = stored.get(k, "<absent>"), given.get(k, "<absent>")
+            if a != b:
+                parts += _differing(a, b, f"{prefix}{k}.")
+        return parts
+    return [f"{prefix[:-1] + ': ' if prefix else ''}stored {stored!r}, given {given!r}"]
+
+
+def _describe_difference(stored: Any, given: Any) -> str:
+    parts = _differing(stored, given)
+    return "; ".join(parts[:5]) + (f"; and {len(parts) - 5} more" if len(parts) > 5 else "")
 
 
 def _as_int(value: Any, name: str) -> int:
