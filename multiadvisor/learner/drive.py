@@ -101,6 +101,9 @@ def drive(
             sizes = ", ".join("none" if n is None else str(n) for n in sorted(found, key=lambda n: -1 if n is None else n))
             raise ValueError(f"{name}: every leaf needs a leading axis of {size}, one entry per key; found leading "
                              f"sizes {sizes} (stack one per agent)")
+    tables = np.asarray(advice_tables, np.float32)  # checked once on the host: NaN advice trains on NaN
+    if not np.all(np.isfinite(tables)) or np.any(tables < 0.0):
+        raise ValueError("advice_tables must hold finite, non-negative probabilities")
     group, devices = trainer.resolve_shape(group, devices)
     pieces = compiled(trainer, group, devices)
     total = trainer.even_width(max(width or size, size), group, devices)
