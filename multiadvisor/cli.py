@@ -65,11 +65,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         message = str(error)
         store = getattr(args, "db", None)  # a database error of a command's one store: name the store
-        if not isinstance(store, (str, pathlib.Path)):  # none, or several (entropy): which one is not known
-            store = None
-        named = store is not None and any(str(p) in message for p in (store, pathlib.Path(store).resolve()))
-        if isinstance(error, sqlite3.DatabaseError) and store is not None and not named:
-            message = f"{store}: {message}"
+        if isinstance(error, sqlite3.DatabaseError) and isinstance(store, (str, pathlib.Path)):  # not entropy's several
+            if not any(str(p) in message for p in (store, pathlib.Path(store).resolve())):
+                message = f"{store}: {message}"
         print(f"multiadvisor {name}: error: {message}", file=sys.stderr)
         return 2
 

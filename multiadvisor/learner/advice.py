@@ -37,14 +37,19 @@ def advisor_probabilities(advisor: Advisor, obs: Any) -> np.ndarray:
     raise ValueError(f"an advisor must be an Agent or a callable obs -> probabilities; got {type(advisor).__name__}")
 
 
+def check_finite_probabilities(values: np.ndarray, what: str) -> None:
+    """ValueError naming ``what`` unless every entry of ``values`` is finite and non-negative."""
+    if not np.all(np.isfinite(values)) or np.any(values < 0.0):
+        raise ValueError(f"{what} must hold finite, non-negative probabilities")
+
+
 def check_advice(values: np.ndarray, what: str, shape: tuple[int, ...]) -> np.ndarray:
     """``values`` as float32 of ``shape``, finite, non-negative, no all-zero row (Eq. 7 would
     then divide 0 by 0 at rho = 1); ValueError naming ``what`` otherwise."""
     values = np.asarray(values, np.float32)
     if values.shape != shape:
         raise ValueError(f"{what} has shape {values.shape}, expected {shape}")
-    if not np.all(np.isfinite(values)) or np.any(values < 0.0):
-        raise ValueError(f"{what} must hold finite, non-negative probabilities")
+    check_finite_probabilities(values, what)
     if np.any(values.sum(axis=-1) <= 0.0):
         raise ValueError(f"{what} gives probability 0 to every action somewhere")
     return values

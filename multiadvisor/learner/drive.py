@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .advice import check_finite_probabilities
 from .episodes import EpisodeLog
 
 # The trainer (``train.Trainer``) is passed in: this module does not import the loop it
@@ -93,22 +94,21 @@ def drive(
     if checkpoints is not None and min_width is not None:
         raise ValueError("a shrinking batch cannot be checkpointed: give min_width or checkpoints, not both")
     size = int(jax.tree_util.tree_leaves(keys)[0].shape[0])
+    tables = np.asarray(advice_tables, np.float32)  # read once on the host: checked here, padded below
     # one parameter set and advice table per key: a shorter batch would be padded silently
     leading = {"env_params": {np.shape(leaf)[0] if np.ndim(leaf) else None for leaf in jax.tree_util.tree_leaves(env_params)},
-               "advice_tables": {np.shape(advice_tables)[0] if np.ndim(advice_tables) else None}}
+               "advice_tables": {tables.shape[0] if tables.ndim else None}}
     for name, found in leading.items():
         if found != {size}:
             sizes = ", ".join("none" if n is None else str(n) for n in sorted(found, key=lambda n: -1 if n is None else n))
             raise ValueError(f"{name}: every leaf needs a leading axis of {size}, one entry per key; found leading "
                              f"sizes {sizes} (stack one per agent)")
-    tables = np.asarray(advice_tables, np.float32)  # checked once on the host: NaN advice trains on NaN
-    if not np.all(np.isfinite(tables)) or np.any(tables < 0.0):
-        raise ValueError("advice_tables must hold finite, non-negative probabilities")
+    check_finite_probabilities(tables, "advice_tables")  # NaN advice would train on NaN
     group, devices = trainer.resolve_shape(group, devices)
     pieces = compiled(trainer, group, devices)
     total = trainer.even_width(max(width or size, size), group, devices)
     pick = np.minimum(np.arange(total), size - 1)  # padding: copies of the last agent
-    inputs = jax.tree_util.tree_map(lambda x: x[pick], (keys, env_params, jnp.asarray(advice_tables, jnp.float32)))
+    inputs = jax.tree_util.tree_map(lambda x: x[pick], (keys, env_params, jnp.asarray(tables)))
 
     owner = [k if k < size else -1 for k in range(total)]  # agent of each slot, -1: padding
     results: dict[int, tuple[AgentState, EpisodeLog]] = {}
