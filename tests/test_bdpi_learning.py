@@ -158,7 +158,7 @@ def test_agent_group_setting(monkeypatch):
     shapes = [_group_shape(64, 16), _group_shape(59, 16), _group_shape(17, 16), _group_shape(7, 1), _group_shape(8, 0)]
     assert shapes == [(4, 16), (4, 15), (2, 9), (7, 1), (1, 8)]
     monkeypatch.delenv("MULTIADVISOR_AGENT_GROUP", raising=False)
-    assert (default_group(), default_group(fixed_shape=True)) == (4, 4)  # tables: 4 fit L2; networks: width 4
+    assert (default_group(), default_group(fixed_shape=True)) == (1, 4)  # tables: one agent in L2; networks: width 4
     monkeypatch.setenv("MULTIADVISOR_AGENT_GROUP", "8")
     assert (default_group(), default_group(fixed_shape=True)) == (8, 8)
     for bad in ("eight", "-1"):

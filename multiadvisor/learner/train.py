@@ -369,19 +369,19 @@ def _hint_use_all_cores() -> None:
         )
 
 
-# Agents per vmapped group on a CPU. Tables: a group's tables and buffers stay in L2 for a
-# whole chunk; 4 agents (1.6 MB) fit a 2 MiB L2 where 8 (3.2 MB) do not (docs/performance.md,
-# "The Intel Xeon's tabular figure"). Networks: the fixed shape's width, which sets their
-# roundings; 4 makes the smallest batch 8 agents on 2 cores (docs/performance.md, "The fixed
-# shape's width").
-DEFAULT_CPU_GROUP = 4
+# Agents per vmapped group on a CPU. Tables: one agent at a time, whose tables and buffer
+# (394 KB) stay in L2 for a whole chunk; a step of random lookups gains nothing from a vmap
+# over agents, and smaller groups were the faster on every CPU measured (docs/performance.md,
+# "Groups"). Networks: the fixed shape's width, which sets their roundings; 4 makes the
+# smallest batch 8 agents on 2 cores (docs/performance.md, "The fixed shape's width").
+DEFAULT_CPU_GROUP = 1
 NEURAL_CPU_WIDTH = 4
 
 
 def default_group(fixed_shape: bool = False) -> int:
-    """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else on a CPU 4, for
-    the tables and at the neural backend's fixed shape (``fixed_shape``) alike; on an
-    accelerator one vmap over the whole batch (0 = no grouping)."""
+    """Agents per vmapped group: ``MULTIADVISOR_AGENT_GROUP`` if set, else on a CPU 1 for the
+    tables and 4 at the neural backend's fixed shape (``fixed_shape``); on an accelerator
+    one vmap over the whole batch (0 = no grouping)."""
     group = _int_setting("MULTIADVISOR_AGENT_GROUP", 0, "0 (no grouping) or a positive integer")
     if group is not None:
         return group
