@@ -53,10 +53,19 @@ def test_combine_advisors_broadcasts_over_states():
     np.testing.assert_allclose(combined[0], [0.5, 0.0, 0.0, 0.5])
 
 
-@pytest.mark.parametrize("rho", [-0.1, 1.01, 2.0])
+@pytest.mark.parametrize("rho", [-0.1, 1.01, 2.0, float("nan")])
 def test_combine_advisors_rejects_rho_outside_unit_interval(rho):
     with pytest.raises(ValueError, match="rho"):
         eq.combine_advisors(jnp.full((2, 4), 0.25), rho)
+
+
+@pytest.mark.parametrize("rho", [True, "0.8", np.bool_(True)])
+def test_combine_advisors_rejects_rho_that_is_not_a_number(rho):
+    with pytest.raises(TypeError, match="rho must be a number"):
+        eq.combine_advisors(jnp.full((2, 4), 0.25), rho)
+    # numbers of any kind pass: Python, NumPy and JAX scalars
+    for good in (0.8, np.float32(0.8), jnp.float32(0.8), 1):
+        assert eq.combine_advisors(jnp.full((2, 4), 0.25), good).shape == (4,)
 
 
 def test_combine_advisors_rejects_empty_set():

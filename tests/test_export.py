@@ -58,7 +58,7 @@ def test_one_row_per_episode_with_its_runs_fields(db, tmp_path):
     rows = _read(out)
     assert len(rows) == 6  # 3 + 3 episodes; the failed run has none
     pool, advised = rows[:3], rows[3:]
-    assert [r["episode"] for r in pool] == ["0", "1", "2"]
+    assert [r["episode"] for r in pool] == ["1", "2", "3"]  # from 1, as train --log
     assert pool[1] == {**pool[1], "study": "pool", "family": "five_rooms", "run_key": "pool-000", "rho": "",
                        "n_advisors": "0", "member": str(26 * 3 + 24), "member_i": "3", "member_j": "24",
                        "return": "-20.5", "length": "11", "env_steps": "21", "bumps": "2", "jax": ""}

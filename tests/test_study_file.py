@@ -252,8 +252,13 @@ def test_a_file_study_runs_every_expanded_curve(tmp_path, capsys):
     assert (compared["a"], compared["b"], compared["metric"]) == ("5 advisors, rho=0.9, no correction", "no advice",
                                                                   "long_run")
     assert compared["outcome"] in ("holds", "contradicted", "not shown") and compared["paired"]
-    assert compared["A"]["runs"] == 2 and "| 5 advisors, rho=0.9, no correction > no advice | long_run |" in \
-        (tmp_path / "out" / "report.md").read_text()
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert compared["A"]["runs"] == 2 and "| 5 advisors, rho=0.9, no correction > no advice | long_run |" in md
+    # none of the paper's figure studies in the store: one line for its claims, not five empty ones
+    assert "Not run: none of their studies (fig3, fig5, fig7, fig9) is in this results store; its own " \
+           "comparisons follow." in md
+    assert "## Claim" not in md and "**Not run**" not in md
+    assert [c["verdict"] for c in report["claims"]] == ["not run"] * 5  # the JSON keeps every claim
     # the store without its agents (as committed): the report is written, the advice maps skipped
     shutil.rmtree(tmp_path / "results-agents")
     capsys.readouterr()

@@ -8,8 +8,8 @@ Columns (``COLUMNS``): the study (name, profile, family, seed), the run (id, key
 curve, the paper's curve label as ``role``, rho (empty without advice), correction as 0/1,
 number of advisors, the task as ``member`` and its columns ``member_i``, ``member_j``: the
 door configuration in Five Rooms, (member, 0) in other families; seed, backend, status,
-code version, JAX and jaxlib versions (empty where unknown)), then the episode (0-based
-``episode``, return, length, cumulative env_steps, bumps, fallbacks, correction_fallbacks).
+code version, JAX and jaxlib versions (empty where unknown)), then the episode (``episode``,
+numbered from 1 as in ``train --log``; the store's ``idx`` + 1), return, length, cumulative env_steps, bumps, fallbacks, correction_fallbacks).
 Returns are written exactly (shortest round-trip decimal).
 """
 
@@ -25,7 +25,7 @@ from multiadvisor.learner.episodes import CSV_COLUMNS
 RUN_COLUMNS = ("study", "profile", "family", "study_seed", "run_id", "run_key", "kind", "curve", "role", "rho",
                "correction", "n_advisors", "member", "member_i", "member_j", "seed", "backend", "status",
                "code_version", "jax", "jaxlib")
-EPISODE_COLUMNS = CSV_COLUMNS  # the episode (0-based here), then its fields
+EPISODE_COLUMNS = CSV_COLUMNS  # the episode (from 1, as train --log), then its fields
 COLUMNS = RUN_COLUMNS + EPISODE_COLUMNS
 
 
@@ -79,9 +79,9 @@ def write_csv(store, studies, path: pathlib.Path) -> int:
                 fields = _run_fields(study, run, member_of, provenance.get(run["provenance_id"], {}))
                 episodes = store.episodes(run["id"])
                 columns = [episodes[name] for name in EPISODE_COLUMNS[1:]]
-                for idx, values in enumerate(zip(*columns)):
+                for episode, values in enumerate(zip(*columns), start=1):
                     ret, *counts = values
-                    writer.writerow([*fields, idx, repr(float(ret)), *(int(c) for c in counts)])
+                    writer.writerow([*fields, episode, repr(float(ret)), *(int(c) for c in counts)])
                     count += 1
     return count
 

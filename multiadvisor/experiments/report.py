@@ -160,7 +160,15 @@ def markdown(data: dict, out: Path) -> str:
         lines.append("")
 
     embedded: set[str] = set()  # a study's figures are shown under its first claim only
-    for claim in data["claims"]:
+    held = {study["name"] for study in data["studies"]}
+    claims = data["claims"]
+    if claims and not any(c["study"] in held or c.get("over_map") for c in claims):
+        # a store of other studies (a study file's, say): one line, not five empty claims
+        names = ", ".join(dict.fromkeys(c["study"] for c in claims))
+        lines += ["## The paper's claims", "", f"Not run: none of their studies ({names}) is in this "
+                  "results store" + ("; its own comparisons follow." if data["studies"] else "."), ""]
+        claims = []
+    for claim in claims:
         lines += [f"## Claim {claim['number']}", "", f"> {claim['text']}", "",
                   f"Study `{claim['study']}`, metric: {claim['metric']}.", ""]
         if not claim["results"]:

@@ -14,6 +14,8 @@ import jax.numpy as jnp
 def _validate_rho(rho) -> None:
     if isinstance(rho, jax.core.Tracer):
         return  # traced inside jit: validated where it was a Python number
+    if isinstance(rho, (bool, str, bytes)) or getattr(rho, "dtype", None) == bool:
+        raise TypeError(f"rho must be a number in [0, 1] (Eq. 7), got {type(rho).__name__} {rho!r}")
     value = float(rho)
     if not 0.0 <= value <= 1.0:
         raise ValueError(f"rho must lie in [0, 1] (Eq. 7), got {value!r}")
@@ -49,7 +51,7 @@ def combine_advisors(advisor_policies: jax.Array, rho: float = 1.0) -> jax.Array
 
     ``advisor_policies`` has shape (N, ..., A): axis 0 indexes the advisors. rho = 1 is the
     plain average; rho < 1 raises the entropy of the advice. Raises ValueError for N = 0 or
-    rho outside [0, 1].
+    rho outside [0, 1] (NaN included), TypeError for a rho that is a bool or a string.
     """
     advisor_policies = jnp.asarray(advisor_policies)
     if advisor_policies.ndim < 1 or advisor_policies.shape[0] == 0:
