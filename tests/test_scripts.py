@@ -35,3 +35,28 @@ def test_every_variant_of_the_pool_sweep_changes_the_profiles_learner():
         if name != "base":
             assert change and set(change) <= set(sweep.PROFILE), name
             assert any(sweep.PROFILE[field] != value for field, value in change.items()), name
+
+
+def test_compare_stores_pairs_runs_by_key_and_refuses_other_targets():
+    compare = _script("compare_stores").compare
+    a = {"c": {"r0": ((1, 2, 7), np.array([-500.0, 10.0])), "r1": ((3, 4, 8), np.array([-500.0, -500.0]))},
+         "only in a": {"r0": ((1, 2, 7), np.array([0.0, 0.0]))}}
+    b = {"c": {"r0": ((1, 2, 7), np.array([-500.0, -500.0])), "r1": ((3, 4, 8), np.array([-500.0, -500.0]))}}
+    (got,) = compare(a, b, "auc", -500.0, n_boot=200).values()
+    # per-run AUC: A -245, -500; B -500, -500: the mean difference (255 + 0) / 2; r1 the same returns
+    assert got["pairs"] == 2 and got["same_returns"] == 1
+    assert got["a"] == -372.5 and got["b"] == -500.0 and got["difference"][0] == 127.5
+    assert 0.0 <= got["difference"][1] <= 127.5 <= got["difference"][2] <= 255.0
+    assert got["goal_a"] == 0.25 and got["goal_b"] == 0.0
+    b["c"]["r1"] = ((3, 5, 8), b["c"]["r1"][1])  # another target: not a pair
+    with pytest.raises(SystemExit, match="r1 have other targets"):
+        compare(a, b, "auc", -500.0, n_boot=200)
+
+
+def test_compare_stores_reads_a_committed_store():
+    script = _script("compare_stores")
+    db = str(pathlib.Path(__file__).parents[1] / "docs/results/neural-claims/claims.sqlite")
+    curves, family = script.load(db, "neural-claims")
+    assert family == "five_rooms" and len(curves) == 6 and all(len(runs) == 20 for runs in curves.values())
+    same = script.compare(curves, curves, "jumpstart", -500.0, n_boot=100)
+    assert all(r["same_returns"] == 20 and r["difference"] == [0.0, 0.0, 0.0] for r in same.values())
