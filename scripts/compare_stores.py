@@ -19,16 +19,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sqlite3
 import sys
 
 import numpy as np
 
 from multiadvisor.experiments import stats
+from multiadvisor.experiments.store import ResultsStore
 from multiadvisor.families import get_family
-
-RUNS = ("SELECT r.curve, r.run_key, r.member_i, r.member_j, r.seed, r.id, s.family FROM runs r "
-        "JOIN studies s ON s.id = r.study_id WHERE s.name = ? AND r.status = 'done' ORDER BY r.curve, r.run_key")
 
 
 def parse_args(argv=None):
@@ -37,38 +34,44 @@ def parse_args(argv=None):
     parser.add_argument("b", help="results store B")
     parser.add_argument("--study", required=True, help="the study both stores hold")
     parser.add_argument("--metric", choices=sorted(stats.METRICS), default="auc", help="per-run metric (default auc)")
-    parser.add_argument("--n-boot", type=int, default=20_000, help="bootstrap resamples")
+    parser.add_argument("--n-boot", type=int, default=stats.N_BOOT, help="bootstrap resamples")
     return parser.parse_args(argv)
 
 
-def load(path: str, study: str) -> tuple[dict[str, dict[str, tuple]], str | None]:
-    """curve -> run key -> (target and seed, returns), and the study's family, read-only."""
+def load(path: str, study: str) -> tuple[dict[str, dict[str, tuple]], str]:
+    """curve -> run key -> (target and seed, returns) of the study's done runs, and its family.
+    SystemExit for a store that cannot be read, or a study name it holds under no or several
+    (profile, family, seed)."""
     try:
-        conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-        rows = conn.execute(RUNS, (study,)).fetchall()
-        curves: dict[str, dict[str, tuple]] = {}
-        for curve, key, i, j, seed, run_id, _ in rows:
-            returns = np.array([r[0] for r in conn.execute(
-                'SELECT "return" FROM episodes WHERE run_id = ? ORDER BY idx', (run_id,))], float)
-            curves.setdefault(curve, {})[key] = ((i, j, seed), returns)
-    except sqlite3.Error as error:
-        raise SystemExit(f"{path}: not a results store that can be read ({error})") from None
-    return curves, (rows[0][6] if rows else None)
+        with ResultsStore.open_existing(path) as store:
+            found = [s for s in store.studies() if s["name"] == study]
+            if len(found) != 1:
+                raise SystemExit(f"{path}: {len(found)} studies named {study!r} (one needed)")
+            curves: dict[str, dict[str, tuple]] = {}
+            for run in store.runs(study_id=found[0]["id"]):
+                pair = ((run["member_i"], run["member_j"], run["seed"]), store.episodes(run["id"])["return"])
+                curves.setdefault(run["curve"], {})[run["run_key"]] = pair
+    except ValueError as error:  # a missing or foreign store, as ResultsStore says
+        raise SystemExit(str(error)) from None
+    return curves, found[0]["family"]
 
 
-def compare(a: dict, b: dict, metric: str, worst: float | None, n_boot: int = 20_000) -> dict[str, dict]:
-    """Per curve both hold: the metric's means, the paired difference A - B [interval], the
-    shares of episodes above ``worst`` (None where the family has no worst return). Raises
-    SystemExit where a pair differs in target or seed."""
+def compare(a: dict, b: dict, metric: str, worst: float | None, n_boot: int = stats.N_BOOT) -> dict[str, dict]:
+    """Per curve both hold with at least one run key in common: the metric's means, the paired
+    difference A - B [interval], the pairs with the same returns, the shares of episodes above
+    ``worst`` (None where the family has no worst return). SystemExit where a pair differs in
+    target or seed."""
     out = {}
     for curve in [c for c in a if c in b]:
         keys = sorted(set(a[curve]) & set(b[curve]))
+        if not keys:
+            continue
         unlike = [k for k in keys if a[curve][k][0] != b[curve][k][0]]
         if unlike:
             raise SystemExit(f"curve {curve!r}: runs {', '.join(unlike[:3])} have other targets or seeds "
                              "in the two stores: not pairs")
-        ra = np.stack([a[curve][k][1] for k in keys])
-        rb = np.stack([b[curve][k][1] for k in keys])
+        ra = np.stack([a[curve][k][1] for k in keys]).astype(float)
+        rb = np.stack([b[curve][k][1] for k in keys]).astype(float)
         ma, mb = stats.METRICS[metric](ra), stats.METRICS[metric](rb)
         diff, low, high = stats.paired_bootstrap_difference(ma, mb, n_boot=n_boot)
         out[curve] = {"pairs": len(keys), "a": float(np.mean(ma)), "b": float(np.mean(mb)),
@@ -81,10 +84,10 @@ def compare(a: dict, b: dict, metric: str, worst: float | None, n_boot: int = 20
 def main(argv=None) -> None:
     args = parse_args(argv)
     (a, family), (b, _) = load(args.a, args.study), load(args.b, args.study)
-    if not a or not b:
-        raise SystemExit(f"study {args.study!r} has no done runs in {args.a if not a else args.b}")
     worst = get_family(family).worst_return
     result = compare(a, b, args.metric, worst, args.n_boot)
+    if not result:
+        raise SystemExit(f"study {args.study!r}: no curve with runs of the same key in both stores")
     for curve, r in result.items():
         d = r["difference"]
         goal = "" if worst is None else f"  goal A {100 * r['goal_a']:.1f} %  B {100 * r['goal_b']:.1f} %"

@@ -63,9 +63,13 @@ def test_combine_advisors_rejects_rho_outside_unit_interval(rho):
 def test_combine_advisors_rejects_rho_that_is_not_a_number(rho):
     with pytest.raises(TypeError, match="rho must be a number"):
         eq.combine_advisors(jnp.full((2, 4), 0.25), rho)
-    # numbers of any kind pass: Python, NumPy and JAX scalars
-    for good in (0.8, np.float32(0.8), jnp.float32(0.8), 1):
-        assert eq.combine_advisors(jnp.full((2, 4), 0.25), good).shape == (4,)
+
+
+@pytest.mark.parametrize("rho", [0.8, np.float32(0.8), jnp.float32(0.8), 1])
+def test_combine_advisors_takes_python_numpy_and_jax_numbers(rho):
+    np.testing.assert_allclose(eq.combine_advisors(jnp.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]]), rho),
+                               np.array([1 + 2 * (1 - rho), 1 + 2 * (1 - rho), 2 * (1 - rho), 2 * (1 - rho)])
+                               / (2 + 8 * (1 - rho)), rtol=1e-6)
 
 
 def test_combine_advisors_rejects_empty_set():

@@ -74,6 +74,20 @@ def test_verdicts(tmp_path, mean_with, mean_without, same_noise, verdict):
     assert "**Not run**: study 'fig3' is not in this results store" in md
 
 
+def test_a_store_without_the_papers_studies_says_so_in_one_line(tmp_path):
+    """Five empty claim sections would say nothing: one line, ended by what follows it."""
+    with ResultsStore(tmp_path / "other.db") as store:
+        sid = store.ensure_study("mine", "smoke", "five_rooms", 0, {"episodes": N_EPISODES})
+        add_curve(store, sid, WITH, np.full((2, N_EPISODES), -100.0))
+    with ResultsStore(tmp_path / "empty.db"):
+        pass
+    for name, ending in (("other", "is in this results store."), ("empty", "is in this results store.")):
+        md = write_report(tmp_path / f"{name}.db", tmp_path / name, n_boot=200).read_text()
+        assert f"Not run: none of their studies (fig3, fig5, fig7, fig9) {ending}" in md, name
+        assert "## Claim" not in md and "**Not run**" not in md, name
+    assert "The store holds no studies." in (tmp_path / "empty" / "report.md").read_text()
+
+
 def test_report_numbers_match_an_independent_computation(tmp_path):
     db = fig9_store(tmp_path / "r.db", -100.0, -300.0)
     write_report(db, tmp_path / "out", n_boot=800, seed=7)

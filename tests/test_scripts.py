@@ -53,10 +53,17 @@ def test_compare_stores_pairs_runs_by_key_and_refuses_other_targets():
         compare(a, b, "auc", -500.0, n_boot=200)
 
 
-def test_compare_stores_reads_a_committed_store():
+def test_compare_stores_on_the_committed_neural_claims_stores():
+    """docs/results/neural-claims-300/README.md's table: the study run from the 100- and the
+    300-episode pool, paired by run; the runs without advice are the same in both."""
     script = _script("compare_stores")
-    db = str(pathlib.Path(__file__).parents[1] / "docs/results/neural-claims/claims.sqlite")
-    curves, family = script.load(db, "neural-claims")
-    assert family == "five_rooms" and len(curves) == 6 and all(len(runs) == 20 for runs in curves.values())
-    same = script.compare(curves, curves, "jumpstart", -500.0, n_boot=100)
-    assert all(r["same_returns"] == 20 and r["difference"] == [0.0, 0.0, 0.0] for r in same.values())
+    results = pathlib.Path(__file__).parents[1] / "docs/results"
+    longer, family = script.load(str(results / "neural-claims-300/claims.sqlite"), "neural-claims")
+    shorter, _ = script.load(str(results / "neural-claims/claims.sqlite"), "neural-claims")
+    assert family == "five_rooms" and len(longer) == 6 and all(len(runs) == 20 for runs in longer.values())
+    got = script.compare(longer, shorter, "auc", -500.0, n_boot=2_000)
+    assert got["no advice"]["same_returns"] == 20 and got["no advice"]["difference"] == [0.0, 0.0, 0.0]
+    assert got["30 advisors, rho=1.0"]["difference"][0] == pytest.approx(25.255, abs=1e-3)
+    assert got["30 advisors, rho=1.0"]["goal_a"] == pytest.approx(0.148, abs=1e-3)
+    with pytest.raises(SystemExit, match="0 studies named 'fig3'"):
+        script.load(str(results / "neural-claims/claims.sqlite"), "fig3")

@@ -165,8 +165,9 @@ def markdown(data: dict, out: Path) -> str:
     if claims and not any(c["study"] in held or c.get("over_map") for c in claims):
         # a store of other studies (a study file's, say): one line, not five empty claims
         names = ", ".join(dict.fromkeys(c["study"] for c in claims))
+        compared = any(study.get("comparisons") for study in data["studies"])
         lines += ["## The paper's claims", "", f"Not run: none of their studies ({names}) is in this "
-                  "results store" + ("; its own comparisons follow." if data["studies"] else "."), ""]
+                  "results store" + ("; its own comparisons follow." if compared else "."), ""]
         claims = []
     for claim in claims:
         lines += [f"## Claim {claim['number']}", "", f"> {claim['text']}", "",

@@ -221,8 +221,9 @@ class Trainer:
         ``default_devices()``), and on each device vmapped in groups of at most ``group``
         agents that run one after another (``lax.map``; ``None``: ``default_group()``). On a
         CPU a group's tables and buffers stay in the caches for its whole chunk, where one
-        vmapped batch of 64 sweeps 25 MB every step (1.5-2.5x the agent-steps/s), and one
-        device per core runs the cores' shares side by side (1.7-2.2x; docs/performance.md).
+        vmapped batch of 64 sweeps 25 MB every step, and one device per core runs the cores'
+        shares side by side: together 2.4-3.7x one vmap's agent-steps/s on the 2-core CPUs
+        measured (docs/performance.md).
 
         Tabular backend: splits and groups are of equal width, a batch that does not split
         evenly is padded with copies of its last agent (computed and dropped), and a batch
@@ -369,9 +370,10 @@ def _hint_use_all_cores() -> None:
         )
 
 
-# Agents per vmapped group on a CPU. Tables: one agent at a time, whose tables and buffer
-# (394 KB) stay in L2 for a whole chunk; a step of random lookups gains nothing from a vmap
-# over agents, and smaller groups were the faster on every CPU measured (docs/performance.md,
+# Agents per vmapped group on a CPU. Tables: one agent at a time, its tables and buffer
+# (394 KB) in the caches for a whole chunk; a step of random lookups gains nothing from a vmap
+# over agents: groups of 1 are 1.02-1.15x groups of 4 on the AMD EPYC Zen 2 and Zen 5, on one
+# device or two, and groups of 2 were 1.24x groups of 4 on the Intel Xeon (docs/performance.md,
 # "Groups"). Networks: the fixed shape's width, which sets their roundings; 4 makes the
 # smallest batch 8 agents on 2 cores (docs/performance.md, "The fixed shape's width").
 DEFAULT_CPU_GROUP = 1
