@@ -111,6 +111,46 @@ def project_step(config, steps: int):
     return call
 
 
+def zero_gradient_passes(config, n_obs: int, steps: int):
+    """A jitted call of ``steps`` steps' zero-gradient passes alone (``adam.zero_gradient_steps``
+    at the step's shapes: each of the critic iterations one pass over the vmapped critics'
+    ``w1``, then one pass over the actor's ``w1`` per critic), and the element-steps a step
+    computes in them (one square root and one division each)."""
+    import jax
+    import jax.numpy as jnp
+
+    from multiadvisor.learner import adam
+
+    n, h, k = config.num_critics, config.hidden_units, config.gradient_steps
+    lr, eps = config.adam_lr, config.adam_eps
+
+    def passes(arrays, count):
+        def pass_(p, mu, nu):
+            return adam.zero_gradient_steps(p, mu, nu, count, k, lr, eps)
+
+        critics, actor = arrays
+        for _ in range(config.critic_iterations):
+            critics = jax.vmap(pass_)(*critics)
+        for _ in range(n):
+            actor = pass_(*actor)
+        return (critics, actor), count + k
+
+    @jax.jit
+    def run(arrays, count):
+        return jax.lax.fori_loop(0, steps, lambda _, c: passes(*c), (arrays, count))
+
+    key = jax.random.key(3)
+    w = lambda *shape: 0.01 * jax.random.normal(key, shape, jnp.float32) ** 2  # noqa: E731 (nu >= 0)
+    state = {"carry": (((w(n, n_obs, h), w(n, n_obs, h), w(n, n_obs, h)),
+                        (w(n_obs, h), w(n_obs, h), w(n_obs, h))), jnp.int32(1))}
+
+    def call():
+        state["carry"] = jax.block_until_ready(run(*state["carry"]))
+
+    element_steps = (config.critic_iterations * n + n) * k * n_obs * h
+    return call, element_steps
+
+
 def adam_traffic(config, n_obs: int, n_act: int) -> dict:
     """Bytes of parameters and Adam moments one learning step reads and writes, both sides."""
     h, b = config.hidden_units, config.batch_size
@@ -252,6 +292,7 @@ def main(args) -> None:
           f"{args.torch_threads}; repeats {args.repeats}; load average before: {os.getloadavg()[0]:.2f}", flush=True)
 
     ours = project_step(config, args.steps)
+    passes, pass_element_steps = zero_gradient_passes(config, n_obs, args.steps)
     reference = OriginalBDPI(config, n_obs, n_act)
     bandwidth = copy_probe(args.copy_mib)
 
@@ -261,10 +302,11 @@ def main(args) -> None:
             reference.learn_step()
 
     ours()  # compiles
+    passes()
     for threads in args.torch_threads:
         original(threads)
     sides = ["project"] + args.torch_threads
-    project_s, original_s, bandwidths = [], {t: [] for t in args.torch_threads}, []
+    project_s, original_s, bandwidths, passes_s = [], {t: [] for t in args.torch_threads}, [], []
     for repeat in range(args.repeats):
         for side in sides if repeat % 2 == 0 else sides[::-1]:
             if side == "project":
@@ -272,11 +314,14 @@ def main(args) -> None:
             else:
                 original_s[side].append(_timed(lambda: original(side)) / args.torch_steps)
         bandwidths.append(bandwidth())
+        passes_s.append(_timed(passes) / args.steps)
         print(f"repeat {repeat + 1}: project {project_s[-1]:.4f} s/step, original "
               + ", ".join(f"{original_s[t][-1]:.4f} ({t} thread(s))" for t in args.torch_threads)
-              + f" s/step, copy {bandwidths[-1] / 1e9:.1f} GB/s", flush=True)
+              + f" s/step, copy {bandwidths[-1] / 1e9:.1f} GB/s, "
+              f"zero-gradient passes alone {passes_s[-1]:.4f} s/step", flush=True)
 
     project, bytes_per_s = statistics.median(project_s), statistics.median(bandwidths)
+    pass_s = statistics.median(passes_s)
     by_threads = {t: statistics.median(times) for t, times in original_s.items()}
     best = min(by_threads, key=by_threads.get)  # the reference at its fastest thread count
     orig = by_threads[best]
@@ -291,6 +336,9 @@ def main(args) -> None:
           f"({traffic['zero_gradient_pass_bytes_per_step'] / 1e6:.1f} MB of it the zero-gradient passes); "
           f"copy bandwidth {bytes_per_s / 1e9:.1f} GB/s: floor {floor:.4f} s/step, "
           f"measured {project / floor:.1f}x the floor")
+    print(f"the step's zero-gradient passes alone: {pass_s:.4f} s/step ({pass_s / project:.0%} of the step's time), "
+          f"{pass_s / pass_element_steps * 1e9:.3f} ns per element and Adam step "
+          f"({pass_element_steps / 1e6:.1f} M a step, a square root and a division each)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     result = {
         "project_s_per_step": project,
@@ -310,6 +358,10 @@ def main(args) -> None:
         "copy_mib": args.copy_mib,
         "adam_floor_s": floor,
         "project_over_floor": project / floor,
+        "zero_gradient_passes_s": pass_s,
+        "zero_gradient_passes_s_all": passes_s,
+        "zero_gradient_element_steps": pass_element_steps,
+        "zero_gradient_ns_per_element_step": pass_s / pass_element_steps * 1e9,
         "xla_flags": os.environ.get("XLA_FLAGS"),
         "machine": machine(),
     }

@@ -3,8 +3,9 @@
     MULTIADVISOR_AGENT_GROUP=8 .venv/bin/python scripts/neural_pool_sweep.py --out /tmp/sweep
     .venv/bin/python scripts/neural_pool_sweep.py --out /tmp/sweep --only base critics4
 
-Each variant changes one or two fields of the profile's learner (docs/results/neural/README.md)
-and trains a pool of ``--size`` agents from scratch, ``--episodes`` episodes each, on the
+Each variant changes one or two fields of the profile's learner (docs/results/neural/README.md),
+or its backend (``tabular``, ``tabular-low``: the same settings with tables; ``paper-tabular``,
+``paper-tabular-low``: tables with the paper's settings, BDPIConfig's defaults), and trains a pool of ``--size`` agents from scratch, ``--episodes`` episodes each, on the
 members the seed draws (the same for every variant), into a store of its own,
 ``<out>/<variant>.sqlite``; a store that holds its pool already is only read. Then it prints,
 per variant, how many agents hold the goal (the median return of their last 20 episodes is 30
@@ -36,7 +37,17 @@ VARIANTS = {
     "steps4": dict(gradient_steps=4, adam_lr=5e-4),
     "batch128": dict(batch_size=128),
     "lambda01": dict(actor_lr=0.01),
+    # the same learner with tables: initial Q about 0 (above the values of the step costs),
+    # and at -1 / (1 - discount), at or below every true value (docs/design.md section 5)
+    "tabular": dict(backend="tabular"),
+    "tabular-low": dict(backend="tabular", tabular_init_offset=-1.0 / (1.0 - PROFILE["discount"])),
 }
+#: variants of the paper's learner (BDPIConfig's defaults, discount 0.999), not the profile's
+PAPER_VARIANTS = {
+    "paper-tabular": dict(backend="tabular"),
+    "paper-tabular-low": dict(backend="tabular", tabular_init_offset=-1.0 / (1.0 - 0.999)),
+}
+VARIANTS.update(PAPER_VARIANTS)
 HOLD = 30.0  # the median return of the last 20 episodes that counts as holding the goal
 
 
@@ -67,13 +78,14 @@ def main(argv=None) -> None:
 
     results = {}
     for name in args.only or list(VARIANTS):
-        config = dict(PROFILE, **VARIANTS[name])
-        study = parse_study({"name": f"sweep-{name}", "backend": "neural", "episodes": 60, "seed": args.seed,
+        config = dict(VARIANTS[name]) if name in PAPER_VARIANTS else dict(PROFILE, **VARIANTS[name])
+        backend = config.pop("backend", "neural")
+        study = parse_study({"name": f"sweep-{name}", "backend": backend, "episodes": 60, "seed": args.seed,
                              "pool": {"size": args.size, "episodes": args.episodes}, "config": config,
                              "curve": [{"advisors": 0, "runs": 1}]}, f"variant {name}")
         db = args.out / f"{name}.sqlite"
         started = time.perf_counter()
-        with StudyRunner(db, study.profile, study.seed, "neural", progress=False) as runner:
+        with StudyRunner(db, study.profile, study.seed, backend, progress=False) as runner:
             runner.run_pool(args.size, args.episodes)
         seconds = time.perf_counter() - started
         with ResultsStore.open_existing(db) as store:

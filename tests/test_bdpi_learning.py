@@ -7,6 +7,7 @@ the five others on the optimum; a deterministic tabular actor stops exploring on
 path works.
 """
 
+import json
 import os
 
 import jax
@@ -250,3 +251,22 @@ def test_truncation_terminal_stores_the_cut_off_step_as_an_end():
         np.testing.assert_array_equal(getattr(stored["bootstrap"], field), getattr(stored["terminal"], field))
     with pytest.raises(ValueError, match="truncation must be one of"):
         BDPIConfig(truncation="end")
+
+
+def test_tabular_init_offset_shifts_the_initial_tables_and_is_stored_only_when_set():
+    from multiadvisor.learner.backends import make_approximators
+
+    key = jax.random.key(4)
+    base, _ = make_approximators(BDPIConfig(), 812, 4)
+    shifted, _ = make_approximators(BDPIConfig(tabular_init_offset=-50.0), 812, 4)
+    table, shifted_table = np.asarray(base.init(key)[0]), np.asarray(shifted.init(key)[0])
+    assert np.abs(table).max() <= 1e-4 and np.abs(table).max() > 0.9e-4
+    np.testing.assert_array_equal(shifted_table, table + np.float32(-50.0))
+    assert "tabular_init_offset" not in json.loads(BDPIConfig().to_json())  # stored definitions unchanged
+    variant = BDPIConfig(tabular_init_offset=-50.0)
+    assert BDPIConfig.from_json(variant.to_json()) == variant
+    for bad in (float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="tabular_init_offset must be finite"):
+            BDPIConfig(tabular_init_offset=bad)
+    with pytest.raises(ValueError, match="tabular_init_offset must be a number"):
+        BDPIConfig(tabular_init_offset="-50")

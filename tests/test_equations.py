@@ -59,7 +59,7 @@ def test_combine_advisors_rejects_rho_outside_unit_interval(rho):
         eq.combine_advisors(jnp.full((2, 4), 0.25), rho)
 
 
-@pytest.mark.parametrize("rho", [True, "0.8", np.bool_(True)])
+@pytest.mark.parametrize("rho", [True, "0.8", np.bool_(True), None, jnp.array([0.5, 0.5])])
 def test_combine_advisors_rejects_rho_that_is_not_a_number(rho):
     with pytest.raises(TypeError, match="rho must be a number"):
         eq.combine_advisors(jnp.full((2, 4), 0.25), rho)
@@ -70,6 +70,12 @@ def test_combine_advisors_takes_python_numpy_and_jax_numbers(rho):
     np.testing.assert_allclose(eq.combine_advisors(jnp.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]]), rho),
                                np.array([1 + 2 * (1 - rho), 1 + 2 * (1 - rho), 2 * (1 - rho), 2 * (1 - rho)])
                                / (2 + 8 * (1 - rho)), rtol=1e-6)
+
+
+@pytest.mark.parametrize("rho", [0.25, np.float32(0.25), jnp.float32(0.25), jnp.array(0.25), 0, 1])
+def test_check_rho_gives_one_python_float(rho):
+    value = eq.check_rho(rho)
+    assert type(value) is float and value == float(rho)
 
 
 def test_combine_advisors_rejects_empty_set():

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import gymnasium
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from gymnasium import spaces
@@ -169,6 +170,17 @@ def test_unsupported_spaces_raise():
 def test_learn_refuses_arguments_of_the_wrong_kind_before_it_trains(arguments, error, message):
     with pytest.raises(error, match=message):
         learn(frozen_lake(), **{"episodes": 1, **arguments})
+
+
+def test_learn_takes_rho_as_a_jax_or_numpy_number_and_checks_it_without_advisors():
+    oracle = oracle_table(frozen_lake())
+    runs = [learn(frozen_lake(), episodes=2, seed=3, advisors=[oracle], rho=rho)[1]
+            for rho in (float(np.float32(0.9)), np.float32(0.9), jnp.float32(0.9))]
+    for log in runs[1:]:
+        for name in EPISODE_FIELDS:
+            np.testing.assert_array_equal(log[name], runs[0][name])
+    with pytest.raises(ValueError, match=r"rho must lie in \[0, 1\]"):
+        learn(frozen_lake(), episodes=1, rho=1.5)  # no advisors: still a bad argument
 
 
 def test_advice_table_accepts_agents_callables_and_arrays():

@@ -26,15 +26,27 @@ def test_the_pool_sweep_counts_agents_that_hold_the_goal():
     assert got["median_last20"] == 29.0
 
 
-def test_every_variant_of_the_pool_sweep_changes_the_profiles_learner():
-    """The table in docs/results/neural/README.md: one baseline, each other row a real change
-    of a field the profile sets (a variant equal to the baseline would measure nothing)."""
+def test_every_variant_of_the_pool_sweep_changes_the_learner():
+    """The tables in docs/results/neural/README.md: one baseline, each other row a real change
+    of a field the profile sets (a variant equal to the baseline would measure nothing), or
+    tables, at the profile's settings or the paper's, from their usual start or from
+    -1 / (1 - discount)."""
+    from multiadvisor.learner.config import BDPIConfig
+
     sweep = _script("neural_pool_sweep")
     assert sweep.VARIANTS["base"] == {}
     for name, change in sweep.VARIANTS.items():
-        if name != "base":
-            assert change and set(change) <= set(sweep.PROFILE), name
-            assert any(sweep.PROFILE[field] != value for field, value in change.items()), name
+        if name == "base":
+            continue
+        if "backend" in change:  # the same settings (or the paper's) with tables
+            assert change["backend"] == "tabular" and set(change) <= {"backend", "tabular_init_offset"}, name
+            continue
+        assert change and set(change) <= set(sweep.PROFILE), name
+        assert any(sweep.PROFILE[field] != value for field, value in change.items()), name
+    # the low starts are -1 / (1 - discount), the value of the step cost paid for ever
+    assert sweep.VARIANTS["tabular-low"]["tabular_init_offset"] == pytest.approx(-1 / (1 - sweep.PROFILE["discount"]))
+    assert sweep.PAPER_VARIANTS["paper-tabular-low"]["tabular_init_offset"] == pytest.approx(
+        -1 / (1 - BDPIConfig().discount))
 
 
 def test_compare_stores_pairs_runs_by_key_and_refuses_other_targets():

@@ -66,7 +66,7 @@ def run(args: Args) -> int:
 def write_csv(store, studies, path: pathlib.Path) -> int:
     """Write the episodes of ``studies`` (rows of ``store.studies()``) to ``path``; returns
     the number of episode rows."""
-    from multiadvisor.learner.checkpoint import atomic_write
+    from multiadvisor._paths import atomic_write
 
     provenance = store.provenances()
     count = 0

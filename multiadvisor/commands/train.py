@@ -240,7 +240,7 @@ def _check_replaceable(out: pathlib.Path, log: pathlib.Path | None) -> None:
 
 def _write_csv(path: pathlib.Path, log) -> None:
     """The per-episode CSV, written atomically like the checkpoint."""
-    from multiadvisor.learner.checkpoint import atomic_write
+    from multiadvisor._paths import atomic_write
     from multiadvisor.learner.episodes import CSV_COLUMNS, as_rows, csv_row
 
     rows = as_rows(log)

@@ -115,7 +115,7 @@ def _provenance_of(history: list[dict]) -> tuple[str, float]:
 def _write_partial(path: pathlib.Path, log, episodes: int) -> None:
     import csv
 
-    from multiadvisor.learner.checkpoint import atomic_write
+    from multiadvisor._paths import atomic_write
     from multiadvisor.learner.episodes import CSV_COLUMNS, as_rows, csv_row
 
     rows = as_rows(log, episodes)

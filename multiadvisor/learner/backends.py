@@ -70,11 +70,14 @@ class TabularCritic:
     num_states: int
     num_actions: int
     init_scale: float
+    init_offset: float = 0.0
 
     def init(self, key):
         table = jax.random.uniform(
             key, (self.num_states, self.num_actions), jnp.float32, -self.init_scale, self.init_scale
         )
+        if self.init_offset:  # no addition at 0: the tables keep their bits (and signed zeros)
+            table = table + jnp.float32(self.init_offset)
         return table, ()
 
     def apply(self, params, obs):
@@ -361,7 +364,7 @@ def make_approximators(config, num_observations: int, num_actions: int, index_in
         if not index_inputs:
             raise ValueError("the tabular backend needs a Discrete observation space; use backend='neural'")
         return (
-            TabularCritic(num_observations, num_actions, config.tabular_init_scale),
+            TabularCritic(num_observations, num_actions, config.tabular_init_scale, config.tabular_init_offset),
             TabularActor(num_observations, num_actions),
         )
     common = dict(

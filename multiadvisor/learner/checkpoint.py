@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from multiadvisor._paths import atomic_write  # re-exported: resume, train, export and horizon write through it
+from multiadvisor._paths import atomic_write
 
 from .config import BDPIConfig
 

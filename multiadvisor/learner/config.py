@@ -15,10 +15,10 @@ INT32_MAX = 2**31 - 1
 SEED_LIMIT = 2**32  # seeds are 32-bit: 0 .. 2**32 - 1
 
 _REAL_FIELDS = ("critic_lr", "actor_lr", "discount", "adam_lr", "actor_adam_scale", "adam_eps", "correction_eps",
-                "tabular_init_scale")
+                "tabular_init_scale", "tabular_init_offset")
 #: fields written by ``to_json`` only when they differ from their default, so that stores and
 #: checkpoints written before the field existed keep their definitions
-_OMITTED_AT_DEFAULT = ("init", "truncation", "actor_adam_scale")
+_OMITTED_AT_DEFAULT = ("init", "truncation", "actor_adam_scale", "tabular_init_offset")
 
 
 def check_seed(seed, what: str = "seed") -> int:
@@ -75,6 +75,11 @@ class BDPIConfig:
     """Tabular backend: initial Q-values are uniform in [-scale, scale], which breaks the
     ties of Gamma(Q) at random (docs/design.md section 5). 0 gives zero tables, whose
     greedy targets all go to action 0 until rewards differ (kept to show that failure)."""
+    tabular_init_offset: float = 0.0
+    """Tabular backend: added to every initial Q-value (the tables start uniform in [offset -
+    scale, offset + scale]). 0 starts them above the values of Five Rooms' step costs, so an
+    action not yet tried stays greedy (docs/design.md section 5); -1 / (1 - discount), the
+    value of paying the step cost for ever, starts them at or below every true value."""
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -104,6 +109,8 @@ class BDPIConfig:
                 raise ValueError(f"{name} must be positive and finite, got {getattr(self, name)!r}")
         if not 0.0 <= self.tabular_init_scale < math.inf:
             raise ValueError(f"tabular_init_scale must be >= 0 and finite, got {self.tabular_init_scale!r}")
+        if not math.isfinite(self.tabular_init_offset):
+            raise ValueError(f"tabular_init_offset must be finite, got {self.tabular_init_offset!r}")
 
     def to_json(self) -> str:
         data = dataclasses.asdict(self)

@@ -11,14 +11,23 @@ import jax
 import jax.numpy as jnp
 
 
-def _validate_rho(rho) -> None:
-    if isinstance(rho, jax.core.Tracer):
-        return  # traced inside jit: validated where it was a Python number
+def check_rho(rho) -> float:
+    """rho (Eq. 7) as a Python float: a Python, NumPy or JAX number in [0, 1]. TypeError for a
+    bool, a string or anything that is not one number; ValueError outside [0, 1] (NaN included)."""
     if isinstance(rho, (bool, str, bytes)) or getattr(rho, "dtype", None) == bool:
         raise TypeError(f"rho must be a number in [0, 1] (Eq. 7), got {type(rho).__name__} {rho!r}")
-    value = float(rho)
+    try:
+        value = float(rho)
+    except (TypeError, ValueError):
+        raise TypeError(f"rho must be a number in [0, 1] (Eq. 7), got {type(rho).__name__} {rho!r}") from None
     if not 0.0 <= value <= 1.0:
         raise ValueError(f"rho must lie in [0, 1] (Eq. 7), got {value!r}")
+    return value
+
+
+def _validate_rho(rho) -> None:
+    if not isinstance(rho, jax.core.Tracer):  # traced inside jit: checked where it was a number
+        check_rho(rho)
 
 
 def shape_policy(pi_learned: jax.Array, advice: jax.Array) -> jax.Array:

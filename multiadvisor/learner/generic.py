@@ -14,7 +14,6 @@ Observations: a ``Discrete`` space gives index inputs (tabular or neural backend
 from __future__ import annotations
 
 import functools
-import numbers
 import time
 from typing import Any, Sequence
 
@@ -116,8 +115,7 @@ def learn(
     if config is not None and not isinstance(config, BDPIConfig):
         raise TypeError(f"config must be a BDPIConfig, got {type(config).__name__}")
     seed = check_seed(seed)
-    if isinstance(rho, bool) or not isinstance(rho, numbers.Real):
-        raise TypeError(f"rho must be a number in [0, 1], got {rho!r}")
+    rho = equations.check_rho(rho)  # a Python float: Eq. 7 per step takes it as a static argument
     if not isinstance(correction, (bool, np.bool_)):
         raise TypeError(f"correction must be True or False, got {correction!r}")
     if advisors is not None and (isinstance(advisors, (str, bytes, Agent)) or callable(advisors)
@@ -159,7 +157,7 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
         table = np.asarray(advice_table(advisors, rho, num_observations, num_actions))
     elif advisors is not None:
         per_step = list(advisors)
-        equations.combine_advisors(np.ones((len(per_step), num_actions)), rho)  # Eq. 7's checks of N and rho, now
+        equations.combine_advisors(np.ones((len(per_step), num_actions)), rho)  # Eq. 7's check of N, now
     uniform = np.full(num_actions, 1.0 / num_actions, np.float32)
 
     def advice_at(obs):

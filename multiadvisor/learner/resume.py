@@ -40,6 +40,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from multiadvisor._paths import atomic_write
+
 from . import checkpoint
 
 FORMAT = "multiadvisor-carry"
@@ -86,7 +88,7 @@ def save_carry(path: str | os.PathLike, carry: Any, fingerprint: Mapping[str, An
         **({} if history is None else {_HISTORY: np.asarray(json.dumps(list(history)))}),
         **arrays,
     }
-    with checkpoint.atomic_write(path) as handle:
+    with atomic_write(path) as handle:
         np.savez(handle, **entries)
     return path
 

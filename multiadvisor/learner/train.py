@@ -65,10 +65,21 @@ class Carry(NamedTuple):
 
 
 def sample_action(key: jax.Array, policy: jax.Array) -> jax.Array:
-    """One draw from a categorical distribution given as probabilities (last axis)."""
+    """One draw from a categorical distribution given as probabilities (last axis); an
+    action of probability exactly 0 is never drawn."""
     u = jax.random.uniform(key, policy.shape[:-1] + (1,), policy.dtype)
+    return invert_cumulative(u, policy)
+
+
+def invert_cumulative(u: jax.Array, policy: jax.Array) -> jax.Array:
+    """The action whose share of the cumulative sum holds ``u`` (in [0, 1), one per row, last
+    axis of size 1): the first with u * total < cumulative. A draw of u = 0 (2^-23 of
+    float32 draws) is raised to the smallest normal number, so that it skips actions of
+    probability 0 before the first positive one instead of taking the first action; every
+    other draw is above it and keeps its action."""
     cumulative = jnp.cumsum(policy, axis=-1)
-    action = jnp.sum(cumulative < u * cumulative[..., -1:], axis=-1)
+    threshold = jnp.maximum(u * cumulative[..., -1:], jnp.finfo(policy.dtype).tiny)
+    action = jnp.sum(cumulative < threshold, axis=-1)
     return jnp.minimum(action, policy.shape[-1] - 1).astype(jnp.int32)
 
 
