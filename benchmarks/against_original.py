@@ -22,8 +22,8 @@ transitions, then the actor's 8 fits of 10 steps, networks 812 -> 256 tanh -> 4,
   and timed on one thread as well (``--torch-threads``): on a loaded machine its OpenMP
   threads wait on each other, and one thread can be the faster.
 
-Timed calls alternate between the sides (and a memory-bandwidth probe), in alternating
-order, so the machine's load affects all alike; each figure is the median of ``--repeats``
+Timed calls alternate between the sides, in alternating order (each repeat then times a
+memory-bandwidth probe and the step's zero-gradient passes alone), so the machine's load affects all alike; each figure is the median of ``--repeats``
 calls after a warm-up, and ``speedup`` is the faster reference's median over the project's
 (``speedup_by_threads`` for each thread count).
 
@@ -128,11 +128,9 @@ def zero_gradient_passes(config, n_obs: int, steps: int):
         def pass_(p, mu, nu):
             return adam.zero_gradient_steps(p, mu, nu, count, k, lr, eps)
 
-        critics, actor = arrays
-        for _ in range(config.critic_iterations):
-            critics = jax.vmap(pass_)(*critics)
-        for _ in range(n):
-            actor = pass_(*actor)
+        critics, actor = arrays  # loops, not a Python chain: one 10-step fusion a pass, as in the step
+        critics = jax.lax.fori_loop(0, config.critic_iterations, lambda _, c: jax.vmap(pass_)(*c), critics)
+        actor = jax.lax.fori_loop(0, n, lambda _, a: pass_(*a), actor)
         return (critics, actor), count + k
 
     @jax.jit

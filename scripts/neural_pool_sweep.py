@@ -4,9 +4,10 @@
     .venv/bin/python scripts/neural_pool_sweep.py --out /tmp/sweep --only base critics4
 
 Each variant changes one or two fields of the profile's learner (docs/results/neural/README.md),
-or its backend (``tabular``, ``tabular-low``: the same settings with tables; ``paper-tabular``,
-``paper-tabular-low``: tables with the paper's settings, BDPIConfig's defaults), and trains a pool of ``--size`` agents from scratch, ``--episodes`` episodes each, on the
-members the seed draws (the same for every variant), into a store of its own,
+or its backend (only with ``--only``: ``tabular``, ``tabular-low``, the same settings with
+tables; ``paper-tabular``, ``paper-tabular-low``, tables with the paper's settings, BDPIConfig's
+defaults), and trains a pool of ``--size`` agents from scratch, ``--episodes`` episodes each, on
+the members the seed draws (the same for every variant), into a store of its own,
 ``<out>/<variant>.sqlite``; a store that holds its pool already is only read. Then it prints,
 per variant, how many agents hold the goal (the median return of their last 20 episodes is 30
 or more, as in tests/test_neural_training.py), the share of episodes that reach it and the
@@ -54,7 +55,7 @@ HOLD = 30.0  # the median return of the last 20 episodes that counts as holding 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, required=True, help="folder of the variants' stores")
-    parser.add_argument("--only", nargs="+", choices=sorted(VARIANTS), help="these variants (default: all)")
+    parser.add_argument("--only", nargs="+", choices=sorted(VARIANTS), help="these variants (default: every neural one)")
     parser.add_argument("--size", type=int, default=16, help="agents per pool")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per agent")
     parser.add_argument("--seed", type=int, default=0, help="the study seed: members and keys")
@@ -77,7 +78,7 @@ def main(argv=None) -> None:
     from multiadvisor.experiments.study_file import parse_study
 
     results = {}
-    for name in args.only or list(VARIANTS):
+    for name in args.only or [v for v, change in VARIANTS.items() if "backend" not in change]:
         config = dict(VARIANTS[name]) if name in PAPER_VARIANTS else dict(PROFILE, **VARIANTS[name])
         backend = config.pop("backend", "neural")
         study = parse_study({"name": f"sweep-{name}", "backend": backend, "episodes": 60, "seed": args.seed,

@@ -53,13 +53,14 @@ def test_combine_advisors_broadcasts_over_states():
     np.testing.assert_allclose(combined[0], [0.5, 0.0, 0.0, 0.5])
 
 
-@pytest.mark.parametrize("rho", [-0.1, 1.01, 2.0, float("nan")])
+@pytest.mark.parametrize("rho", [-0.1, 1.01, 2.0, float("nan"), 10**400])
 def test_combine_advisors_rejects_rho_outside_unit_interval(rho):
     with pytest.raises(ValueError, match="rho"):
         eq.combine_advisors(jnp.full((2, 4), 0.25), rho)
 
 
-@pytest.mark.parametrize("rho", [True, "0.8", np.bool_(True), None, jnp.array([0.5, 0.5])])
+@pytest.mark.parametrize("rho", [True, "0.8", np.bool_(True), None, jnp.array([0.5, 0.5]), np.array("0.5"),
+                                 np.complex64(0.5), 0.5j, jnp.array(True)])
 def test_combine_advisors_rejects_rho_that_is_not_a_number(rho):
     with pytest.raises(TypeError, match="rho must be a number"):
         eq.combine_advisors(jnp.full((2, 4), 0.25), rho)

@@ -38,6 +38,22 @@ def test_no_draw_on_the_float32_grid_takes_an_action_of_probability_zero():
         assert drawn == {a for a, p in enumerate(policy) if p > 0}, policy
 
 
+def test_every_draw_but_zero_keeps_the_action_of_the_plain_inverse():
+    # the plain inverse, the first action with u * total < cumulative, on float32's whole grid
+    grid = jnp.arange(2**23, dtype=jnp.float32)[:, None] / 2**23
+    for policy in ([0.25] * 4, [0.1, 0.0, 0.6, 0.3], [1e-37, 1.0 - 1e-7, 1e-7, 0.0], [0.0, 0.5, 0.0, 0.5]):
+        row = jnp.broadcast_to(jnp.asarray(policy, jnp.float32), (grid.shape[0], 4))
+        cumulative = jnp.cumsum(row, axis=-1)
+        plain = jnp.minimum(jnp.sum(cumulative < grid * cumulative[..., -1:], axis=-1), 3)
+        differ = np.flatnonzero(np.asarray(invert_cumulative(grid, row) != plain))
+        assert set(differ.tolist()) <= {0}, policy  # u = 0 only, and only where it met a zero
+        assert (differ.size == 1) == (policy[0] == 0.0), policy
+
+
+def test_a_row_without_mass_draws_its_last_action():
+    assert _draw([0.0, 0.5], [0.0, 0.0, 0.0, 0.0]) == [3, 3]
+
+
 def test_draws_follow_the_probabilities():
     policy = jnp.asarray([0.1, 0.0, 0.6, 0.3], jnp.float32)
     keys = jax.random.split(jax.random.key(0), 40_000)

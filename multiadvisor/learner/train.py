@@ -75,8 +75,9 @@ def invert_cumulative(u: jax.Array, policy: jax.Array) -> jax.Array:
     """The action whose share of the cumulative sum holds ``u`` (in [0, 1), one per row, last
     axis of size 1): the first with u * total < cumulative. A draw of u = 0 (2^-23 of
     float32 draws) is raised to the smallest normal number, so that it skips actions of
-    probability 0 before the first positive one instead of taking the first action; every
-    other draw is above it and keeps its action."""
+    probability 0 before the first positive one instead of taking the first action. Every
+    other draw of a row whose total is above about 1e-31 (a distribution's is 1) lies above
+    that number and keeps its action; a row without mass draws its last action."""
     cumulative = jnp.cumsum(policy, axis=-1)
     threshold = jnp.maximum(u * cumulative[..., -1:], jnp.finfo(policy.dtype).tiny)
     action = jnp.sum(cumulative < threshold, axis=-1)
