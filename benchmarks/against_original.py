@@ -114,8 +114,7 @@ def project_step(config, steps: int):
 def zero_gradient_passes(config, n_obs: int, steps: int):
     """A jitted call of ``steps`` steps' zero-gradient passes alone (``adam.zero_gradient_steps``
     at the step's shapes: each of the critic iterations one pass over the vmapped critics'
-    ``w1``, then one pass over the actor's ``w1`` per critic), and the element-steps a step
-    computes in them (one square root and one division each)."""
+    ``w1``, then one pass over the actor's ``w1`` per critic: ``adam_traffic``'s fits)."""
     import jax
     import jax.numpy as jnp
 
@@ -145,8 +144,7 @@ def zero_gradient_passes(config, n_obs: int, steps: int):
     def call():
         state["carry"] = jax.block_until_ready(run(*state["carry"]))
 
-    element_steps = (config.critic_iterations * n + n) * k * n_obs * h
-    return call, element_steps
+    return call
 
 
 def adam_traffic(config, n_obs: int, n_act: int) -> dict:
@@ -290,7 +288,7 @@ def main(args) -> None:
           f"{args.torch_threads}; repeats {args.repeats}; load average before: {os.getloadavg()[0]:.2f}", flush=True)
 
     ours = project_step(config, args.steps)
-    passes, pass_element_steps = zero_gradient_passes(config, n_obs, args.steps)
+    passes = zero_gradient_passes(config, n_obs, args.steps)
     reference = OriginalBDPI(config, n_obs, n_act)
     bandwidth = copy_probe(args.copy_mib)
 
@@ -324,6 +322,8 @@ def main(args) -> None:
     best = min(by_threads, key=by_threads.get)  # the reference at its fastest thread count
     orig = by_threads[best]
     traffic = adam_traffic(config, n_obs, n_act)
+    # the passes' element-steps, one square root and one division each
+    pass_element_steps = traffic["fits_per_step"] * config.gradient_steps * n_obs * config.hidden_units
     floor = traffic["adam_bytes_per_step"] / bytes_per_s
     print(f"project learn_step: {project:.4f} s/step (median of {args.repeats})")
     for t, median in by_threads.items():
