@@ -6,7 +6,7 @@
 Each variant changes one or two fields of the profile's learner (docs/results/neural/README.md),
 or its backend (only with ``--only``: ``tabular``, ``tabular-low``, the same settings with
 tables; ``paper-tabular``, ``paper-tabular-low``, tables with the paper's settings, BDPIConfig's
-defaults), and trains a pool of ``--size`` agents from scratch, ``--episodes`` episodes each, on
+defaults; ``paper-tabular-low-wide``, the latter with initial noise of +-0.1), and trains a pool of ``--size`` agents from scratch, ``--episodes`` episodes each, on
 the members the seed draws (the same for every variant), into a store of its own,
 ``<out>/<variant>.sqlite``; a store that holds its pool already is only read. Then it prints,
 per variant, how many agents hold the goal (the median return of their last 20 episodes is 30
@@ -47,6 +47,10 @@ VARIANTS = {
 PAPER_VARIANTS = {
     "paper-tabular": dict(backend="tabular"),
     "paper-tabular-low": dict(backend="tabular", tabular_init_offset=-1.0 / (1.0 - 0.999)),
+    # the same start with noise of +-0.1: at -1000 float32's spacing (6.1e-5) leaves the
+    # default +-1e-4 only a few values a cell, and ties go to action 0; +-0.1 leaves thousands
+    "paper-tabular-low-wide": dict(backend="tabular", tabular_init_offset=-1.0 / (1.0 - 0.999),
+                                   tabular_init_scale=0.1),
 }
 VARIANTS.update(PAPER_VARIANTS)
 HOLD = 30.0  # the median return of the last 20 episodes that counts as holding the goal

@@ -60,7 +60,8 @@ def test_combine_advisors_rejects_rho_outside_unit_interval(rho):
 
 
 @pytest.mark.parametrize("rho", [True, "0.8", np.bool_(True), None, jnp.array([0.5, 0.5]), np.array("0.5"),
-                                 np.complex64(0.5), 0.5j, jnp.array(True)])
+                                 np.complex64(0.5), 0.5j, jnp.array(True),
+                                 np.timedelta64(1, "s"), np.datetime64("2026-01-01")])
 def test_combine_advisors_rejects_rho_that_is_not_a_number(rho):
     with pytest.raises(TypeError, match="rho must be a number"):
         eq.combine_advisors(jnp.full((2, 4), 0.25), rho)
@@ -73,7 +74,8 @@ def test_combine_advisors_takes_python_numpy_and_jax_numbers(rho):
                                / (2 + 8 * (1 - rho)), rtol=1e-6)
 
 
-@pytest.mark.parametrize("rho", [0.25, np.float32(0.25), jnp.float32(0.25), jnp.array(0.25), 0, 1])
+@pytest.mark.parametrize("rho", [0.25, np.float32(0.25), jnp.float32(0.25), jnp.array(0.25), 0, 1,
+                                 jnp.bfloat16(0.25), jnp.array(0.25, jnp.bfloat16), np.uint8(1)])
 def test_check_rho_gives_one_python_float(rho):
     value = eq.check_rho(rho)
     assert type(value) is float and value == float(rho)

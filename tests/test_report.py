@@ -297,6 +297,8 @@ def test_claims_are_data_with_labels_from_one_function():
                          (("some", 1.0), "n_advisors must be 0")):
         with pytest.raises(ValueError, match=message):
             curve_label(*bad)
+    with pytest.raises(TypeError, match="rho must be a number"):  # True is not rho = 1.0
+        curve_label(4, True)
 
 
 def test_command_refuses_missing_and_foreign_databases(tmp_path):

@@ -4,6 +4,8 @@ and nothing is created), the built-in figures as files, and a file study run for
 import json
 import shutil
 import sqlite3
+import subprocess
+import sys
 
 import pytest
 
@@ -90,6 +92,9 @@ BAD = [
     ("[[curve]]\nadvisors = 1\nrho = 0.9\nruns = 0\n", "curve[2].runs"),
     ("[[curve]]\nadvisors = 1\nrho = 0.9\nruns = 2\nshade = 3\n", "curve[2].shade"),
     ("[[curve]]\nadvisors = 1\nruns = 2\n", "curve[2].rho"),
+    ("[[curve]]\nadvisors = 1\nrho = nan\nruns = 2\n", "curve[2].rho"),
+    ("[[curve]]\nadvisors = 1\nrho = true\nruns = 2\n", "curve[2].rho"),
+    ("[[curve]]\nadvisors = 1\nrho = \"0.9\"\nruns = 2\n", "curve[2].rho"),
     ("[[curve]]\nadvisors = 0\nrho = 0.9\nruns = 2\n", "curve[2].rho"),
     ("[[curve]]\nadvisors = 0\nruns = 2\n", "curve[2]"),  # repeats curve[1]
 ]
@@ -295,3 +300,15 @@ def test_each_process_reports_its_own_comparisons(tmp_path):
         assert stored()[1] == ["5 advisors, rho=1.0"]
         a.store_comparisons("tiny")  # what write_study_report does before the first one's report
         assert stored() == (study_id, ["1 advisor, rho=1.0"])
+
+
+def test_study_files_and_claims_are_read_without_jax():
+    """Checking a study file (rho included) starts no JAX: study_file, claims and the
+    configuration share ``config.check_rho`` with the equations."""
+    script = ("import sys\n"
+              "import multiadvisor.experiments.study_file, multiadvisor.experiments.claims\n"
+              "from multiadvisor.learner.config import check_rho\n"
+              "assert check_rho(0.5) == 0.5\n"
+              "print(sorted(m for m in sys.modules if m == 'jax' or m.startswith('jax.')))\n")
+    found = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert found.stdout.strip() == "[]"

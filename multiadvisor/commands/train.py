@@ -108,12 +108,11 @@ def run(args: Args) -> int:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
     if not args.checkpoint_every >= 0:
         raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
-    if not 0.0 <= args.rho <= 1.0:
-        raise ValueError(f"--rho must lie in [0, 1] (Eq. 7), got {args.rho}")
     from multiadvisor._paths import check_output_files
     from multiadvisor.learner import BDPIConfig
-    from multiadvisor.learner.config import check_seed
+    from multiadvisor.learner.config import check_rho, check_seed
 
+    check_rho(args.rho, "--rho")
     check_seed(args.seed, "--seed")
 
     state_path = checkpoint_path(args)

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable
 
+from multiadvisor.learner.config import check_rho
+
 #: verdicts, for a comparison and for a claim
 HOLDS, CONTRADICTED, NOT_SHOWN, NOT_RUN = "holds", "contradicted", "not shown", "not run"
 
@@ -33,9 +35,7 @@ def curve_label(n_advisors: int | str, rho: float | None, correction: bool = Tru
         raise ValueError(f"n_advisors must be 0, a positive int or 'best', got {n_advisors!r}")
     if rho is None:
         raise ValueError(f"{head}: advice needs a rho in [0, 1]")
-    rho = float(rho)
-    if not 0.0 <= rho <= 1.0:
-        raise ValueError(f"rho must lie in [0, 1], got {rho}")
+    rho = check_rho(rho)
     return f"{head}, rho={rho!r}" + ("" if correction else ", no correction")
 
 

@@ -30,6 +30,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from multiadvisor.learner.config import check_rho
 from multiadvisor.learner.episodes import EPISODE_FIELDS
 
 SCHEMA_VERSION = 3
@@ -713,9 +714,7 @@ def _run_values(run: Mapping[str, Any]) -> dict[str, Any]:
         advisors = json.loads(advisors)
     advisors = [_as_int(a, "advisor id") for a in advisors]
     if values["rho"] is not None:
-        values["rho"] = float(values["rho"])
-        if not 0.0 <= values["rho"] <= 1.0:
-            raise ValueError(f"rho must lie in [0, 1], got {values['rho']}")
+        values["rho"] = check_rho(values["rho"])
     # rho NULL means "no advice": it and an empty advisor list go together.
     if (values["rho"] is None) != (len(advisors) == 0):
         raise ValueError(

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
 import os
 import pathlib
 import sys
@@ -23,7 +22,7 @@ import tomllib
 from importlib import resources
 from typing import Any
 
-from multiadvisor.learner.config import SEED_LIMIT
+from multiadvisor.learner.config import SEED_LIMIT, check_rho
 
 from .claims import Comparison, curve_label
 
@@ -368,11 +367,12 @@ def _integer(value: Any, source: str, field: str, low: int | None = None, high: 
 
 
 def _rho(value: Any, source: str, field: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise StudyFileError(source, field, f"must be a number in [0, 1], got {value!r}")
-    if not 0.0 <= value <= 1.0:
-        raise StudyFileError(source, field, f"must lie in [0, 1], got {value!r}")
-    return float(value)
+    try:
+        return check_rho(value)
+    except TypeError:
+        raise StudyFileError(source, field, f"must be a number in [0, 1], got {value!r}") from None
+    except ValueError:
+        raise StudyFileError(source, field, f"must lie in [0, 1], got {value!r}") from None
 
 
 def _advisors(value: Any, source: str, field: str, pool_size: int | None) -> int | str:

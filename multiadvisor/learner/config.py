@@ -28,6 +28,28 @@ def check_seed(seed, what: str = "seed") -> int:
     return int(seed)
 
 
+def check_rho(rho, what: str = "rho") -> float:
+    """rho (Eq. 7) as a Python float: a Python, NumPy or JAX number in [0, 1]. TypeError for a
+    bool, a string or anything that is not one number; ValueError outside [0, 1] (NaN included).
+    ``what`` names it in the message (``--rho`` on a command line)."""
+    dtype = getattr(rho, "dtype", None)
+    if dtype is None:
+        real = isinstance(rho, numbers.Real) and not isinstance(rho, bool)
+    else:  # a NumPy or JAX number: one value of an integer or floating type (kind "V" with
+        # "float" in its name: ml_dtypes' bfloat16 and float8 types, which JAX uses)
+        kind, name = getattr(dtype, "kind", ""), getattr(dtype, "name", "")
+        real = getattr(rho, "shape", None) == () and (kind in ("i", "u", "f") or (kind == "V" and "float" in name))
+    if not real:  # a bool, a string, a complex number, a timedelta, an array of several numbers ...
+        raise TypeError(f"{what} must be a number in [0, 1] (Eq. 7), got {type(rho).__name__} {rho!r}")
+    try:
+        value = float(rho)
+    except OverflowError:
+        raise ValueError(f"{what} must lie in [0, 1] (Eq. 7), got {rho!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{what} must lie in [0, 1] (Eq. 7), got {value!r}")
+    return value
+
+
 @dataclasses.dataclass(frozen=True)
 class BDPIConfig:
     """Bootstrapped Dual Policy Iteration with advice (paper sections 3.2, 4.1, 5.2)."""

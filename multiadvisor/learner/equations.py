@@ -7,30 +7,10 @@ section 7) and report where they fired, so the training loop can count them.
 
 from __future__ import annotations
 
-import numbers
-
 import jax
 import jax.numpy as jnp
 
-
-def check_rho(rho) -> float:
-    """rho (Eq. 7) as a Python float: a Python, NumPy or JAX number in [0, 1]. TypeError for a
-    bool, a string or anything that is not one number; ValueError outside [0, 1] (NaN included)."""
-    dtype = getattr(rho, "dtype", None)
-    if dtype is None:
-        real = isinstance(rho, numbers.Real) and not isinstance(rho, bool)
-    else:  # a NumPy or JAX number: one value of an integer or floating type
-        real = getattr(rho, "shape", None) == () and (
-            jnp.issubdtype(dtype, jnp.integer) or jnp.issubdtype(dtype, jnp.floating))
-    if not real:  # a bool, a string, a complex number, an array of more than one number ...
-        raise TypeError(f"rho must be a number in [0, 1] (Eq. 7), got {type(rho).__name__} {rho!r}")
-    try:
-        value = float(rho)
-    except OverflowError:
-        raise ValueError(f"rho must lie in [0, 1] (Eq. 7), got {rho!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise ValueError(f"rho must lie in [0, 1] (Eq. 7), got {value!r}")
-    return value
+from .config import check_rho  # light: also used where JAX is not imported
 
 
 def _validate_rho(rho) -> None:
