@@ -7,11 +7,20 @@
 # The bench extra (PyTorch, benchmarks/against_original.py) is in no lock and not in the hash
 # (scripts/lock_inputs.py, UNLOCKED_EXTRAS): its CPU build is not on PyPI (docs/dependencies.md).
 # Run it after changing a dependency, an extra or the build requirements in pyproject.toml
-# (tests/test_lock.py fails until then); it needs the network. The resolver is uv, installed
-# at a pinned version into a throwaway venv unless $UV names one. Installing needs only pip:
-#   pip install --require-hashes -r locks/dev.txt && pip install --no-deps --no-build-isolation -e .
+# (tests/test_lock.py fails until then); it needs the network. With --keep, every package
+# keeps its version in the present locks/dev-ray.txt (for a change that needs no upgrade; the
+# resolver fails if those versions no longer fit). The resolver is uv, installed
+# at a pinned version into a throwaway venv unless $UV names one. Installing needs only pip
+# (scripts/setup.sh): the lock's setuptools and wheel first, then the lock and the package
+# without build isolation, so that what is built from source (rliable) builds with them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+keep=0
+case "${1:-}" in
+  --keep) keep=1 ;;
+  "") ;;
+  *) echo "lock: unknown argument $1; use --keep, or none" >&2; exit 2 ;;
+esac
 UV_VERSION=0.13.15
 PY=${PYTHON:-python3}
 uv=${UV:-}
@@ -31,18 +40,36 @@ resolve() {  # resolve INPUT... [uv options...]: the pins with their hashes
   "$uv" pip compile "$@" --quiet --generate-hashes --no-header \
     --python-version 3.11 --python-platform x86_64-manylinux_2_28 --default-index https://pypi.org/simple
 }
+unkept() {  # --keep's constraint left out of the "via" notes, which then read as without it
+  awk -v kept="    #   -c $work/kept.txt" '
+    $0 == kept {next}
+    {line[++n] = $0}
+    END {
+      for (i = 1; i <= n; i++) {
+        if (line[i] == "    # via" && line[i + 1] ~ /^    #   / && line[i + 2] !~ /^    #   /) {
+          sub(/^    #   /, "", line[i + 1]); print "    # via " line[i + 1]; i++
+        } else print line[i]
+      }
+    }'
+}
 compile() {  # compile OUT [uv options...]
   local out=$1; shift
   {
     echo "# pyproject-dependencies-sha256: $hash"
-    echo "# CPython 3.11, Linux x86-64, from PyPI. Refresh: bash scripts/lock.sh. Install with pip:"
-    echo "#   pip install --require-hashes -r $out && pip install --no-deps --no-build-isolation -e ."
+    echo "# CPython 3.11, Linux x86-64, from PyPI. Refresh: bash scripts/lock.sh. Install: bash scripts/setup.sh"
+    echo "#   (pip: this lock's setuptools and wheel, then the lock and -e . with --no-build-isolation)"
     resolve pyproject.toml "$work/build.txt" --extra dev "$@" \
-      | sed -e "s|$work/build.txt|pyproject.toml (build-system)|" -e "s|-c $work/pins.txt|locks/dev-ray.txt (its versions)|"
+      | sed -e "s|$work/build.txt|pyproject.toml (build-system)|" -e "s|-c $work/pins.txt|locks/dev-ray.txt (its versions)|" \
+      | unkept
   } > "$work/out.txt"
   mv "$work/out.txt" "$out"
 }
-compile locks/dev-ray.txt --extra ray
+kept=()
+if [ "$keep" = 1 ]; then
+  grep -E '^[A-Za-z0-9._-]+==' locks/dev-ray.txt | sed 's/ *\\$//' > "$work/kept.txt"
+  kept=(--constraint "$work/kept.txt")
+fi
+compile locks/dev-ray.txt --extra ray "${kept[@]}"
 # the dev lock at the versions of the full one: its pins, without their hashes, as constraints
 grep -E '^[A-Za-z0-9._-]+==' locks/dev-ray.txt | sed 's/ *\\$//' > "$work/pins.txt"
 compile locks/dev.txt --constraint "$work/pins.txt"

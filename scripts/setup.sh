@@ -46,10 +46,19 @@ want=$(cat pyproject.toml locks/pip.txt "$lock" | sha256sum | cut -d' ' -f1)
 missing=$(comm -23 <(echo "$asked") <(list <<<"$have_extras"))
 if [ "$have" != "$want" ] || [ -n "$missing" ]; then
   echo "setup: installing multiadvisor[$all] into .venv from $lock" >&2
-  # pip first (the venv's own varies), then the lock; it pins setuptools and wheel too, so the
-  # editable install builds without fetching anything unpinned.
+  # pip first (the venv's own varies), then the lock's build requirements (setuptools and
+  # wheel), then the lock without build isolation: rliable, a source archive only, and the
+  # editable install build with those pinned versions and fetch nothing unpinned (an isolated
+  # build would fetch the newest setuptools).
   .venv/bin/python -m pip install --quiet --require-hashes -r locks/pip.txt
-  .venv/bin/python -m pip install --quiet --require-hashes -r "$lock"
+  build=$(mktemp)
+  trap 'rm -f "$build"' EXIT
+  for name in setuptools wheel; do  # the lock's entry: its pinned line and its hash lines
+    awk -v n="$name" 'tolower($0) ~ "^"n"==" {on=1} on {print; if ($0 !~ /\\$/) exit}' "$lock" >>"$build"
+    grep -qi "^$name==" "$build" || { echo "setup: $lock pins no $name" >&2; exit 1; }
+  done
+  .venv/bin/python -m pip install --quiet --require-hashes --no-deps -r "$build"
+  .venv/bin/python -m pip install --quiet --require-hashes --no-build-isolation -r "$lock"
   .venv/bin/python -m pip install --quiet --no-deps --no-build-isolation -e .
   printf '%s\n%s\n' "$want" "$all" > "$stamp"
 fi
