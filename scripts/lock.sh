@@ -8,18 +8,18 @@
 # (scripts/lock_inputs.py, UNLOCKED_EXTRAS): its CPU build is not on PyPI (docs/dependencies.md).
 # Run it after changing a dependency, an extra or the build requirements in pyproject.toml
 # (tests/test_lock.py fails until then); it needs the network. With --keep, every package
-# keeps its version in the present locks/dev-ray.txt (for a change that needs no upgrade; the
-# resolver fails if those versions no longer fit). The resolver is uv, installed
+# keeps its version in the present locks/dev-ray.txt and pip its version in locks/pip.txt (for
+# a change that needs no upgrade; the resolver fails if those versions no longer fit). The resolver is uv, installed
 # at a pinned version into a throwaway venv unless $UV names one. Installing needs only pip
 # (scripts/setup.sh): the lock's setuptools and wheel first, then the lock and the package
 # without build isolation, so that what is built from source (rliable) builds with them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 keep=0
-case "${1:-}" in
+case "$*" in
   --keep) keep=1 ;;
   "") ;;
-  *) echo "lock: unknown argument $1; use --keep, or none" >&2; exit 2 ;;
+  *) echo "lock: unknown argument(s) $*; use --keep, or none" >&2; exit 2 ;;
 esac
 UV_VERSION=0.13.15
 PY=${PYTHON:-python3}
@@ -69,11 +69,15 @@ if [ "$keep" = 1 ]; then
   grep -E '^[A-Za-z0-9._-]+==' locks/dev-ray.txt | sed 's/ *\\$//' > "$work/kept.txt"
   kept=(--constraint "$work/kept.txt")
 fi
-compile locks/dev-ray.txt --extra ray "${kept[@]}"
+compile locks/dev-ray.txt --extra ray ${kept[@]+"${kept[@]}"}  # (an empty array is unset to bash < 4.4)
 # the dev lock at the versions of the full one: its pins, without their hashes, as constraints
 grep -E '^[A-Za-z0-9._-]+==' locks/dev-ray.txt | sed 's/ *\\$//' > "$work/pins.txt"
 compile locks/dev.txt --constraint "$work/pins.txt"
-echo pip > "$work/pip.in"
+if [ "$keep" = 1 ]; then
+  grep -E '^pip==' locks/pip.txt | sed 's/ *\\$//' > "$work/pip.in"  # pip at its locked version
+else
+  echo pip > "$work/pip.in"
+fi
 {
   echo "# pip for scripts/setup.sh (a venv's own pip varies with the Python it came with). Refresh: bash scripts/lock.sh"
   resolve "$work/pip.in" | sed -e "s|$work/pip.in|scripts/lock.sh|"

@@ -30,7 +30,7 @@ def test_every_variant_of_the_pool_sweep_changes_the_learner():
     """The tables in docs/results/neural/README.md: one baseline, each other row a real change
     of a field the profile sets (a variant equal to the baseline would measure nothing), or
     tables, at the profile's settings or the paper's, from their usual start or from
-    -1 / (1 - discount)."""
+    -1 / (1 - discount) (at the paper's, also with wider initial noise)."""
     from multiadvisor.learner.config import BDPIConfig
 
     sweep = _script("neural_pool_sweep")
@@ -39,7 +39,8 @@ def test_every_variant_of_the_pool_sweep_changes_the_learner():
         if name == "base":
             continue
         if "backend" in change:  # the same settings (or the paper's) with tables
-            assert change["backend"] == "tabular" and set(change) <= {"backend", "tabular_init_offset"}, name
+            allowed = {"backend", "tabular_init_offset", "tabular_init_scale"}
+            assert change["backend"] == "tabular" and set(change) <= allowed, name
             continue
         assert change and set(change) <= set(sweep.PROFILE), name
         assert any(sweep.PROFILE[field] != value for field, value in change.items()), name
@@ -47,6 +48,9 @@ def test_every_variant_of_the_pool_sweep_changes_the_learner():
     assert sweep.VARIANTS["tabular-low"]["tabular_init_offset"] == pytest.approx(-1 / (1 - sweep.PROFILE["discount"]))
     assert sweep.PAPER_VARIANTS["paper-tabular-low"]["tabular_init_offset"] == pytest.approx(
         -1 / (1 - BDPIConfig().discount))
+    # the wide start: the same low start with noise of +-0.1 in place of the default +-1e-4
+    wide, low = sweep.PAPER_VARIANTS["paper-tabular-low-wide"], sweep.PAPER_VARIANTS["paper-tabular-low"]
+    assert wide == dict(low, tabular_init_scale=0.1) and BDPIConfig().tabular_init_scale == 1e-4
 
 
 def test_compare_stores_pairs_runs_by_key_and_refuses_other_targets():

@@ -187,6 +187,11 @@ def test_invalid_runs_are_refused(store):
         store.record_run(sid, make_run("short", n=6), make_episodes(5))
     with pytest.raises(ValueError, match="rho is None exactly"):
         store.record_run(sid, make_run("x", rho=None), make_episodes())
+    with pytest.raises(ValueError, match=r"rho must lie in \[0, 1\]"):
+        store.record_run(sid, make_run("x", rho=1.5), make_episodes())
+    for not_a_number in (True, "0.5"):  # once stored as rho 1.0 and 0.5
+        with pytest.raises(TypeError, match="rho must be a number"):
+            store.record_run(sid, make_run("x", rho=not_a_number), make_episodes())
     with pytest.raises(ValueError, match="unknown run fields"):
         store.record_run(sid, make_run("x", colour="red"), make_episodes())
     with pytest.raises(ValueError, match="no study"):

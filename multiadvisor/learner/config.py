@@ -35,10 +35,11 @@ def check_rho(rho, what: str = "rho") -> float:
     dtype = getattr(rho, "dtype", None)
     if dtype is None:
         real = isinstance(rho, numbers.Real) and not isinstance(rho, bool)
-    else:  # a NumPy or JAX number: one value of an integer or floating type (kind "V" with
-        # "float" in its name: ml_dtypes' bfloat16 and float8 types, which JAX uses)
+    else:  # a NumPy or JAX number: one value of an integer or floating type (kind "V": the
+        # ml_dtypes types JAX uses, bfloat16, float8 ..., int4 and uint4)
         kind, name = getattr(dtype, "kind", ""), getattr(dtype, "name", "")
-        real = getattr(rho, "shape", None) == () and (kind in ("i", "u", "f") or (kind == "V" and "float" in name))
+        extension = kind == "V" and ("float" in name or name.startswith(("int", "uint")))
+        real = getattr(rho, "shape", None) == () and (kind in ("i", "u", "f") or extension)
     if not real:  # a bool, a string, a complex number, a timedelta, an array of several numbers ...
         raise TypeError(f"{what} must be a number in [0, 1] (Eq. 7), got {type(rho).__name__} {rho!r}")
     try:
@@ -47,7 +48,7 @@ def check_rho(rho, what: str = "rho") -> float:
         raise ValueError(f"{what} must lie in [0, 1] (Eq. 7), got {rho!r}") from None
     if not 0.0 <= value <= 1.0:
         raise ValueError(f"{what} must lie in [0, 1] (Eq. 7), got {value!r}")
-    return value
+    return value + 0.0  # -0.0 as 0.0: one label a value
 
 
 @dataclasses.dataclass(frozen=True)
