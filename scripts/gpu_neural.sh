@@ -25,11 +25,7 @@ if [ "${1:-}" = "--prepare" ]; then
   set -e
   PY=${PYTHON:-python3}
   req=$(mktemp)
-  for name in $NEEDED; do
-    # the lock's entry: the pinned line and its hash lines
-    awk -v n="$name" 'tolower($0) ~ "^"n"==" {on=1} on {print; if ($0 !~ /\\$/) exit}' locks/dev.txt >>"$req"
-    grep -qi "^$name==" "$req" || { echo "gpu_neural: $name is not in locks/dev.txt" >&2; exit 1; }
-  done
+  "$PY" scripts/lock_inputs.py entries locks/dev.txt $NEEDED > "$req"  # their pins and hashes
   mkdir -p "$WHEELS"
   "$PY" -m pip download --quiet --no-deps --only-binary=:all: --require-hashes -r "$req" \
     --python-version 3.12 --implementation cp --platform manylinux2014_x86_64 -d "$WHEELS"

@@ -40,6 +40,9 @@ resolve() {  # resolve INPUT... [uv options...]: the pins with their hashes
   "$uv" pip compile "$@" --quiet --generate-hashes --no-header \
     --python-version 3.11 --python-platform x86_64-manylinux_2_28 --default-index https://pypi.org/simple
 }
+pins() {  # pins FILE [NAME-PATTERN]: its pinned lines without their continuation, as constraints
+  grep -E "^${2:-[A-Za-z0-9._-]+}==" "$1" | sed 's/ *\\$//'
+}
 unkept() {  # --keep's constraint left out of the "via" notes, which then read as without it
   awk -v kept="    #   -c $work/kept.txt" '
     $0 == kept {next}
@@ -66,15 +69,15 @@ compile() {  # compile OUT [uv options...]
 }
 kept=()
 if [ "$keep" = 1 ]; then
-  grep -E '^[A-Za-z0-9._-]+==' locks/dev-ray.txt | sed 's/ *\\$//' > "$work/kept.txt"
+  pins locks/dev-ray.txt > "$work/kept.txt"
   kept=(--constraint "$work/kept.txt")
 fi
 compile locks/dev-ray.txt --extra ray ${kept[@]+"${kept[@]}"}  # (an empty array is unset to bash < 4.4)
 # the dev lock at the versions of the full one: its pins, without their hashes, as constraints
-grep -E '^[A-Za-z0-9._-]+==' locks/dev-ray.txt | sed 's/ *\\$//' > "$work/pins.txt"
+pins locks/dev-ray.txt > "$work/pins.txt"
 compile locks/dev.txt --constraint "$work/pins.txt"
 if [ "$keep" = 1 ]; then
-  grep -E '^pip==' locks/pip.txt | sed 's/ *\\$//' > "$work/pip.in"  # pip at its locked version
+  pins locks/pip.txt pip > "$work/pip.in"  # pip at its locked version
 else
   echo pip > "$work/pip.in"
 fi

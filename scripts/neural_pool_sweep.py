@@ -28,8 +28,10 @@ import numpy as np
 import multiadvisor
 
 from multiadvisor.experiments.definitions import PROFILES  # light: no JAX
+from multiadvisor.learner.config import BDPIConfig  # light: no JAX
 
 PROFILE = dict(PROFILES["neural"].config_overrides)  # the `neural` profile's learner
+PAPER_LOW = -1.0 / (1.0 - BDPIConfig().discount)  # the paper's step cost paid for ever: -1000
 VARIANTS = {
     "base": {},
     "critics4": dict(num_critics=4),
@@ -46,11 +48,10 @@ VARIANTS = {
 #: variants of the paper's learner (BDPIConfig's defaults, discount 0.999), not the profile's
 PAPER_VARIANTS = {
     "paper-tabular": dict(backend="tabular"),
-    "paper-tabular-low": dict(backend="tabular", tabular_init_offset=-1.0 / (1.0 - 0.999)),
+    "paper-tabular-low": dict(backend="tabular", tabular_init_offset=PAPER_LOW),
     # the same start with noise of +-0.1: at -1000 float32's spacing (6.1e-5) leaves the
     # default +-1e-4 only a few values a cell, and ties go to action 0; +-0.1 leaves thousands
-    "paper-tabular-low-wide": dict(backend="tabular", tabular_init_offset=-1.0 / (1.0 - 0.999),
-                                   tabular_init_scale=0.1),
+    "paper-tabular-low-wide": dict(backend="tabular", tabular_init_offset=PAPER_LOW, tabular_init_scale=0.1),
 }
 VARIANTS.update(PAPER_VARIANTS)
 HOLD = 30.0  # the median return of the last 20 episodes that counts as holding the goal

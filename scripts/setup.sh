@@ -53,10 +53,7 @@ if [ "$have" != "$want" ] || [ -n "$missing" ]; then
   .venv/bin/python -m pip install --quiet --require-hashes -r locks/pip.txt
   build=$(mktemp)
   trap 'rm -f "$build"' EXIT
-  for name in setuptools wheel; do  # the lock's entry: its pinned line and its hash lines
-    awk -v n="$name" 'tolower($0) ~ "^"n"==" {on=1} on {print; if ($0 !~ /\\$/) exit}' "$lock" >>"$build"
-    grep -qi "^$name==" "$build" || { echo "setup: $lock pins no $name" >&2; exit 1; }
-  done
+  "$PY" scripts/lock_inputs.py entries "$lock" setuptools wheel > "$build"  # their pins and hashes
   .venv/bin/python -m pip install --quiet --require-hashes --no-deps -r "$build"
   .venv/bin/python -m pip install --quiet --require-hashes --no-build-isolation -r "$lock"
   .venv/bin/python -m pip install --quiet --no-deps --no-build-isolation -e .

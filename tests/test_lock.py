@@ -120,3 +120,15 @@ def test_the_check_sees_a_changed_pyproject(tmp_path):
     unhashed = re.sub(r"(?m)^\s+--hash=sha256:.*\n", "", lock)
     missing = [p for p in disagreements(ROOT / "pyproject.toml", unhashed, ("dev",)) if p.endswith(": no sha256 hash")]
     assert len(missing) == len(parse_lock(lock)[1]) > 40
+
+
+def test_lock_entries_give_each_named_pin_with_all_its_hashes():
+    """``lock_inputs.py entries``, which scripts/setup.sh installs the build requirements from."""
+    text = (ROOT / "locks" / "dev.txt").read_text()
+    _, pins = parse_lock(text)
+    got = INPUTS.lock_entries(text, ["setuptools", "Farama_Notifications"])  # names as pip compares them
+    recorded, entries = parse_lock(got)
+    assert recorded is None and entries == {n: pins[n] for n in ("setuptools", "farama-notifications")}
+    assert got.splitlines()[0].startswith("setuptools==") and got.count("--hash=") == sum(h for _, h in entries.values())
+    with pytest.raises(ValueError, match="pins no nosuch"):
+        INPUTS.lock_entries(text, ["wheel", "nosuch"])
