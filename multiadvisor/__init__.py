@@ -51,6 +51,7 @@ _EXPORTS = {
     "shape_policy": "multiadvisor.learner",
     "combine_advisors": "multiadvisor.learner",
     "corrected_actor_target": "multiadvisor.learner",
+    "evaluate": "multiadvisor.learner",
     "make_train": "multiadvisor.learner",
     "make_trainer": "multiadvisor.learner",
     "learn": "multiadvisor.learner",

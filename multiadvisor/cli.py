@@ -26,13 +26,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export": ("multiadvisor.commands.export", "write every episode of a results database to a CSV file"),
     "horizon": ("multiadvisor.commands.horizon", "learning curves of the paper's neural configuration"),
     "entropy": ("multiadvisor.commands.entropy", "advisor entropy of the pools in results stores"),
+    "zero-shot": ("multiadvisor.commands.zero_shot", "each run's advice executed alone, learning nothing"),
 }
 
 
 def _usage() -> str:
     lines = ["usage: multiadvisor COMMAND [ARGS...]", "", "commands:"]
     for name, (_, summary) in COMMANDS.items():
-        lines.append(f"  {name:<8} {summary}")
+        lines.append(f"  {name:<9} {summary}")
     lines.append("")
     lines.append("Run 'multiadvisor COMMAND --help' for the arguments of one command.")
     return "\n".join(lines)

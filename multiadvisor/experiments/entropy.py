@@ -124,31 +124,23 @@ def backfill(store: ResultsStore, force: bool = False) -> tuple[int, list[str]]:
     agents are not committed with stores). A checkpoint that is not an agent of its run's
     family and member is a ValueError naming it and the run; that run gets no row."""
     from multiadvisor.families import get_family
-    from multiadvisor.learner.agent import load_agent
+
+    from .checkpoints import checkpoint_paths, load_run_agent, run_member
 
     have = set() if force else {r["run_id"] for r in store.advisor_entropy()}
     studies = {s["id"]: s for s in store.studies()}
     runs = {r["id"]: r for r in store.runs(status="done")}
     written, missing = 0, []
-    for agent_row in store.agents():
-        run = runs.get(agent_row["run_id"])
+    for run_id, path in checkpoint_paths(store).items():
+        run = runs.get(run_id)
         if run is None or run["kind"] not in ADVISOR_KINDS or run["id"] in have:
             continue
-        path = pathlib.Path(agent_row["path"])
-        path = path if path.is_absolute() else store.path.parent / path
         if not path.is_file():
             missing.append(str(path))
             continue
         family = get_family(studies[run["study_id"]]["family"])
-        member = run["curve_json"].get("member")
-        if member is None:
-            member = family.member_from_columns(run["member_i"], run["member_j"])
-        agent = load_agent(path)
-        try:  # another family's agent would be indexed by this family's cells: a bogus row, or an IndexError
-            agent.check_task(family, int(member))
-        except ValueError as error:
-            raise ValueError(f"{path}: the checkpoint of run {run['id']} ({run['run_key']}) in {store.path}: {error}") from None
-        record_entropy(store, run["id"], family, int(member), agent.advice_table())
+        agent = load_run_agent(store, run, path, family)
+        record_entropy(store, run["id"], family, run_member(run, family), agent.advice_table())
         written += 1
     return written, missing
 

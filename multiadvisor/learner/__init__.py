@@ -17,6 +17,7 @@ _EXPORTS = {
     "best_advisor": "advice",
     "combine_advisors": "equations",
     "corrected_actor_target": "equations",
+    "evaluate": "evaluate",
     "learn": "generic",
     "load_agent": "agent",
     "make_train": "train",

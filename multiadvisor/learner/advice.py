@@ -106,3 +106,41 @@ def best_advisor(target_doors: Any, advisor_doors: Sequence[Any]) -> int:
     i, j = validate_doors(target_doors)
     distances = [abs(i - a) + abs(j - b) for a, b in map(validate_doors, advisor_doors)]
     return int(np.argmin(distances))  # argmin returns the first minimum: the lower index
+
+
+# Eq. 7 per step for vector observations; rho is static (it is validated where it is a number).
+_combine_advisors = jax.jit(equations.combine_advisors, static_argnames="rho")
+
+
+class AdviceSource:
+    """Eq. 7 of a set of advisors at any observation (``source(obs)``: float32 (A,)).
+
+    Index observations: ``table``, the (S, A) advice table computed once (``advice_table``).
+    Vectors: ``table`` is None and the advisors are evaluated and combined at every call.
+    The advisor count and rho are checked at construction."""
+
+    def __init__(self, advisors: Sequence[Advisor], rho: float, index_inputs: bool, num_observations: int,
+                 num_actions: int):
+        self.rho, self.num_actions = rho, num_actions
+        self.table, self.advisors = None, list(advisors)
+        if index_inputs:
+            self.table = np.asarray(advice_table(self.advisors, rho, num_observations, num_actions))
+        else:
+            equations.combine_advisors(np.ones((len(self.advisors), num_actions)), rho)  # Eq. 7's check of N, now
+
+    def __call__(self, obs) -> np.ndarray:
+        if self.table is not None:
+            return self.table[obs]
+        stacked = np.stack([advisor_probabilities(a, obs) for a in self.advisors])
+        stacked = check_advice(stacked, "advisors' advice", (len(self.advisors), self.num_actions))
+        return np.asarray(_combine_advisors(stacked, rho=self.rho))
+
+
+def advice_source(advisors: Sequence[Advisor], rho: float, index_inputs: bool, num_observations: int,
+                  num_actions: int) -> AdviceSource:
+    """``AdviceSource`` of ``advisors`` (a sequence: a single Agent, callable or table is a TypeError)."""
+    if isinstance(advisors, (str, bytes, Agent)) or callable(advisors) or (
+            isinstance(advisors, np.ndarray) and advisors.ndim == 2):
+        raise TypeError("advisors must be a sequence of advisors (Agents, callables obs -> probabilities, or "
+                        f"advice tables), got one {type(advisors).__name__}: wrap it in a list")
+    return AdviceSource(advisors, rho, index_inputs, num_observations, num_actions)

@@ -24,7 +24,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import equations
-from .advice import DEFAULT_RHO, Advisor, advice_table, advisor_probabilities, check_advice
+from .advice import DEFAULT_RHO, Advisor, advice_source
 from .agent import Agent
 from .bdpi import Learner, init_agent, learn_step, make_learner
 from .buffer import Transitions, buffer_add, buffer_init
@@ -57,10 +57,6 @@ def _learn_function(learner: Learner, correction: bool):
         return agent, buffer, jnp.stack([counts.bumps, counts.fallbacks, correction_fallbacks.astype(jnp.int32)])
 
     return jax.jit(observe_and_learn, donate_argnums=(0, 1))  # buffer and agent updated in place
-
-
-# Eq. 7 per step for vector observations; rho is static (it is validated where it is a number).
-_combine_advisors = jax.jit(equations.combine_advisors, static_argnames="rho")
 
 
 def _describe(env) -> tuple[Any, str, int | None]:
@@ -118,10 +114,6 @@ def learn(
     rho = equations.check_rho(rho)  # a Python float: Eq. 7 per step takes it as a static argument
     if not isinstance(correction, (bool, np.bool_)):
         raise TypeError(f"correction must be True or False, got {correction!r}")
-    if advisors is not None and (isinstance(advisors, (str, bytes, Agent)) or callable(advisors)
-                                 or (isinstance(advisors, np.ndarray) and advisors.ndim == 2)):
-        raise TypeError("advisors must be a sequence of advisors (Agents, callables obs -> probabilities, or "
-                        f"advice tables), got one {type(advisors).__name__}: wrap it in a list")
     owned = isinstance(env, str)
     if owned:
         env = gymnasium.make(env)
@@ -152,22 +144,9 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
         to_obs = lambda raw: np.asarray(raw, np.float32).reshape(num_observations)  # noqa: E731
 
     # Advice: one table for index observations, per-step Eq. 7 for vectors, uniform without.
-    table = per_step = None
-    if advisors is not None and index_inputs:
-        table = np.asarray(advice_table(advisors, rho, num_observations, num_actions))
-    elif advisors is not None:
-        per_step = list(advisors)
-        equations.combine_advisors(np.ones((len(per_step), num_actions)), rho)  # Eq. 7's check of N, now
     uniform = np.full(num_actions, 1.0 / num_actions, np.float32)
-
-    def advice_at(obs):
-        if table is not None:
-            return table[obs]
-        if per_step is None:
-            return uniform
-        stacked = np.stack([advisor_probabilities(a, obs) for a in per_step])
-        stacked = check_advice(stacked, "advisors' advice", (len(per_step), num_actions))
-        return np.asarray(_combine_advisors(stacked, rho=rho))
+    advice_at = (lambda obs: uniform) if advisors is None else advice_source(  # noqa: E731
+        advisors, rho, index_inputs, num_observations, num_actions)
 
     log = {name: np.zeros(episodes, DTYPES[name]) for name in EPISODE_FIELDS}
     stored, env_steps, step_in_block, keys = 0, 0, _KEY_BLOCK, None

@@ -1,0 +1,63 @@
+"""``multiadvisor zero-shot``: each run's advice executed alone on its target, learning nothing.
+
+Runs, for every done advised run of a store, the policy its agent executes before learning
+anything (Eq. 4 of a uniform actor and its advice), and each pool agent's own actor on its
+own task; prints per study and curve the share of episodes that reach the goal and their
+return beside what the run learned (docs/experiments.md, "Advice executed alone").
+
+    multiadvisor zero-shot --db out/results.sqlite
+    multiadvisor zero-shot --db out/paper.sqlite --episodes 20 --out out/zero-shot
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    db: pathlib.Path = pathlib.Path("out/results.sqlite")
+    """The results store; its advisors' checkpoints must lie where it names them."""
+    episodes: int = 20
+    """Episodes executed per run."""
+    seed: int = 0
+    """Seed of the draws (each run's key derives from it, the study and the run key)."""
+    greedy: bool = False
+    """Execute the most probable action of each state instead of drawing from the policy."""
+    out: pathlib.Path | None = None
+    """Folder for zero-shot.md and zero-shot.json (none: print the table only)."""
+    progress: bool = True
+    """Show a progress bar (--no-progress to hide)."""
+
+
+def run(args: Args) -> int:
+    from multiadvisor._paths import check_output_folder, write_text
+    from multiadvisor.experiments import zero_shot
+    from multiadvisor.experiments.store import ResultsStore
+    from multiadvisor.learner.config import check_seed
+
+    check_seed(args.seed, "--seed")
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    if args.out is not None:
+        check_output_folder(args.out, "--out")
+    if not args.db.is_file():
+        raise ValueError(f"{args.db}: no such results database")
+    with ResultsStore.open_existing(args.db) as store:
+        rows = zero_shot.measure(store, args.episodes, args.seed, args.greedy, args.progress)
+    if not rows:
+        print(f"{args.db}: no done advised or pool runs")
+        return 0
+    summary = zero_shot.summarise(rows)
+    table = zero_shot.markdown(summary, args.episodes, args.seed, args.greedy, args.db.name)
+    print(table)
+    if args.out is not None:
+        import json
+
+        write_text(args.out / "zero-shot.md", table)
+        settings = {"db": str(args.db), "episodes": args.episodes, "seed": args.seed, "greedy": args.greedy}
+        write_text(args.out / "zero-shot.json", json.dumps({"settings": settings, "summary": summary, "runs": rows},
+                                                            indent=1) + "\n")
+        print(f"wrote {args.out / 'zero-shot.md'} and {args.out / 'zero-shot.json'}")
+    return 0

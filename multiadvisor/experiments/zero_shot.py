@@ -1,0 +1,179 @@
+"""Advice executed alone: what each run's advice does on its target before anything is learned.
+
+An advised agent's actor starts uniform, so Eq. 4 first executes the advice itself (Eq. 7
+of its advisors at its rho). This module runs that policy zero-shot, learning nothing
+(``multiadvisor.learner.evaluate``), for every done run of a store's figure studies and
+rho maps on its target, and each pool agent's own actor on its own task ("at home"):
+
+- ``measure(store, episodes, seed, greedy)``: one row a run: the share of its episodes
+  that reach the goal, their mean return and bumps, beside what the store recorded of the
+  run's learning (its first episode's return and its jump-start) and the return of a
+  shortest episode where the family knows it. Runs without advisors
+  execute the uniform random policy. The advisors' checkpoints must lie where the store
+  names them (agents are not committed with stores: training the pool again computes them);
+- ``summarise(rows)``: per study and curve, means over runs with 95 % bootstrap intervals;
+- ``markdown(summary, ...)``: the table ``multiadvisor zero-shot`` prints and writes.
+
+Each run's episodes draw from a key of its own (``seed``, the study and the run key), so a
+run's numbers do not depend on the others measured beside it.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import stats
+from .checkpoints import checkpoint_paths, load_run_agent, run_member
+from .runner import seed_for
+from .store import ResultsStore
+
+#: run kinds measured: advised runs (their advice) and pool agents (their own actor, at home)
+KINDS = ("advised", "pool")
+AT_HOME = "at home: its own actor on its own task"
+#: the order of the summary's studies (any other after them, by name)
+STUDY_ORDER = ("pool", "fig3", "fig5", "fig7", "fig9", "rho-map")
+#: runs computed in one compiled call
+BATCH = 64
+
+
+def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool = False,
+            progress: bool = True) -> list[dict[str, Any]]:
+    """One row per done advised and pool run of ``store`` (see the module docstring)."""
+    import jax
+    from tqdm.auto import tqdm
+
+    from multiadvisor.families import get_family
+    from multiadvisor.learner import equations
+    from multiadvisor.learner.evaluate import executed_policy, rollout
+
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    studies = {s["id"]: s for s in store.studies()}
+    runs = [r for r in store.runs(status="done") if r["kind"] in KINDS]
+    by_id = {r["id"]: r for r in store.runs(status="done")}
+    paths = checkpoint_paths(store)
+    needed = sorted({a for r in runs if r["kind"] == "advised" for a in _advisor_ids(r)}
+                    | {r["id"] for r in runs if r["kind"] == "pool"})
+    missing = [i for i in needed if i not in paths or not paths[i].is_file()]
+    if missing:
+        first = paths.get(missing[0], f"run {missing[0]}: no checkpoint recorded")
+        raise ValueError(
+            f"{store.path}: {len(missing)} of the {len(needed)} advisor checkpoints are missing (first: {first}); "
+            "agents are not committed with stores: train the pool again into a copy of the store "
+            "(docs/experiments.md, 'Advice executed alone')")
+
+    tables: dict[int, np.ndarray] = {}
+
+    def table(run_id: int, family) -> np.ndarray:
+        if run_id not in tables:
+            tables[run_id] = load_run_agent(store, by_id[run_id], paths[run_id], family).advice_table()
+        return tables[run_id]
+
+    groups: dict[str, list] = {}
+    for run in runs:
+        study = studies[run["study_id"]]
+        groups.setdefault(study["family"], []).append((study, run))
+
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=len(runs), disable=not progress, unit="run", desc="zero-shot")
+    try:
+        for family_name, members in groups.items():
+            family = get_family(family_name)
+            env = family.jax_env()
+            if env is None:
+                raise ValueError(f"the {family.name} family has no JAX core: its runs cannot be executed here")
+            run_batch = jax.jit(jax.vmap(lambda p, e, k: rollout(env, p, e, k, episodes)))
+            uniform = np.full((family.num_observations, env.num_actions), 1.0 / env.num_actions, np.float32)
+            for start in range(0, len(members), BATCH):
+                chunk = members[start:start + BATCH]
+                policies, params, keys = [], [], []
+                for study, run in chunk:
+                    if run["kind"] == "pool":
+                        policy = executed_policy(table(run["id"], family), None, greedy)
+                    elif _advisor_ids(run):
+                        advice = equations.combine_advisors(np.stack([table(i, family) for i in _advisor_ids(run)]),
+                                                            run["rho"])
+                        policy = executed_policy(None, advice, greedy)
+                    else:
+                        policy = executed_policy(uniform, None, greedy)
+                    policies.append(np.asarray(policy))
+                    params.append(family.params(run_member(run, family)))
+                    keys.append(jax.random.PRNGKey(seed_for(seed, "zero-shot", study["name"], run["run_key"])))
+                stacked = jax.tree_util.tree_map(lambda *leaves: np.stack(leaves), *params)
+                out = jax.device_get(run_batch(np.stack(policies), stacked, np.stack(keys)))
+                for k, (study, run) in enumerate(chunk):
+                    rows.append(_row(store, family, study, run, {name: value[k] for name, value in out.items()}))
+                bar.update(len(chunk))
+    finally:
+        bar.close()
+    return rows
+
+
+def _advisor_ids(run: dict[str, Any]) -> list[int]:
+    ids = run["advisor_ids_json"]
+    return [int(i) for i in (json.loads(ids) if isinstance(ids, str) else ids or [])]
+
+
+def _row(store, family, study, run, episodes: dict[str, np.ndarray]) -> dict[str, Any]:
+    success = family.episode_success(episodes["return"], episodes["length"])
+    reached = episodes["terminated"] if success is None else success
+    learned = store.episodes(run["id"])["return"]
+    optimal = family.optimal_return(run_member(run, family))
+    return {
+        "study": study["name"], "curve": AT_HOME if run["kind"] == "pool" else run["curve"], "kind": run["kind"],
+        "run_key": run["run_key"], "member": run_member(run, family), "advisors": len(_advisor_ids(run)),
+        "rho": run["rho"], "goal": float(np.mean(reached)), "return": float(np.mean(episodes["return"])),
+        "bumps": float(np.mean(episodes["bumps"])), "optimal": None if optimal is None else float(optimal),
+        "learned_first": float(learned[0]) if len(learned) else None,
+        "learned_jumpstart": float(stats.jumpstart(learned[None])[0]) if len(learned) else None,
+    }
+
+
+def summarise(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (study, curve): the run count and means over runs, the goal share and the return
+    with 95 % bootstrap intervals. Studies in ``STUDY_ORDER`` (then by name), curves in the
+    rows' order."""
+    keyed: dict[tuple[str, str], list] = {}
+    for row in rows:
+        keyed.setdefault((row["study"], row["curve"]), []).append(row)
+    rank = {name: k for k, name in enumerate(STUDY_ORDER)}
+    keyed = dict(sorted(keyed.items(), key=lambda item: (rank.get(item[0][0], len(rank)), item[0][0])))
+    summary = []
+    for (study, curve), group in keyed.items():
+        entry = {"study": study, "curve": curve, "runs": len(group)}
+        for name in ("goal", "return"):
+            entry[name] = stats.bootstrap_ci([r[name] for r in group])
+        entry["bumps"] = float(np.mean([r["bumps"] for r in group]))
+        for name in ("optimal", "learned_first", "learned_jumpstart"):
+            values = [r[name] for r in group if r[name] is not None]
+            entry[name] = float(np.mean(values)) if values else None
+        summary.append(entry)
+    return summary
+
+
+def _interval(point_low_high, digits: int, scale: float = 1.0) -> str:
+    point, low, high = (scale * v for v in point_low_high)
+    return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def markdown(summary: Sequence[dict[str, Any]], episodes: int, seed: int, greedy: bool, store: str) -> str:
+    """The summary as a markdown table with a header that says what was run."""
+    drawn = "the most probable action of each state (ties drawn)" if greedy else "actions drawn from the policy"
+    lines = [
+        f"Advice executed alone, zero-shot, on each run's target (`{store}`): {episodes} episodes a run, "
+        f"{drawn}, seed {seed}. Goal: the share of episodes that reach the goal; return and bumps: "
+        "per episode; optimal: the return of a shortest episode; means over runs with 95 % bootstrap "
+        "intervals. 'Learned': the run's recorded learning, its first episode's return and its "
+        "jump-start (the first 10 % of its episodes).",
+        "",
+        "| study | curve | runs | goal (advice alone) | return (advice alone) | bumps | optimal | learned: first episode | learned: jump-start |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for e in summary:
+        known = [f"{e[n]:.1f}" if e[n] is not None else "" for n in ("optimal", "learned_first", "learned_jumpstart")]
+        lines.append(f"| {e['study']} | {e['curve']} | {e['runs']} | {_interval(e['goal'], 1, 100.0)} % | "
+                     f"{_interval(e['return'], 1)} | {e['bumps']:.1f} | {' | '.join(known)} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,199 @@
+"""Executing a policy without learning: an agent's actor, advice, or both (Eq. 4).
+
+What runs is the policy an advised agent executes, Eq. 4 of its actor pi_L and the advice
+pi_E, with nothing learned on the way:
+
+- an agent alone: Eq. 4 of its actor and uniform advice (as an agent without advice acts);
+- advice alone: Eq. 4 of a uniform actor and the advice (as an advised agent acts before it
+  has learned anything: the advice executed zero-shot);
+- both: Eq. 4 of the two; neither: the uniform random policy.
+
+``greedy`` takes, in every state, the most probable action of that policy (ties drawn
+uniformly). Actions are drawn as training draws them (``train.invert_cumulative``: an
+action of probability 0 is never taken) from one uniform number a step: episode e's steps
+read blocks of ``DRAW_BLOCK`` numbers, block b drawn with ``fold_in(fold_in(key, e), b)``.
+
+``rollout`` runs a policy table on a ``JaxEnv`` (jittable, vmappable over tables, task
+parameters and keys); ``evaluate`` runs any Gymnasium environment with Discrete actions.
+On a Five Rooms member the two give the same episodes for the same key.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Sequence
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnasium import spaces
+
+from . import equations
+from .advice import DEFAULT_RHO, Advisor, advice_source
+from .agent import Agent
+from .config import check_seed
+from .train import invert_cumulative
+
+#: uniform numbers per draw block (one block covers a 500-step Five Rooms episode)
+DRAW_BLOCK = 512
+
+#: the per-episode fields ``rollout`` and ``evaluate`` return
+FIELDS = ("return", "length", "bumps", "terminated")
+
+
+def executed_policy(pi_learned: jax.Array | None, advice: jax.Array | None, greedy: bool = False) -> jax.Array:
+    """The rows (..., A) an advised agent executes: Eq. 4 of ``pi_learned`` and ``advice``,
+    either of them uniform when None; ``greedy``: the most probable actions only, equally."""
+    if pi_learned is None and advice is None:
+        raise ValueError("executed_policy needs an actor, advice or both (None and None given)")
+    like = pi_learned if advice is None else advice
+    uniform = jnp.full(jnp.shape(like), 1.0 / jnp.shape(like)[-1], jnp.float32)
+    policy = equations.shape_policy_safe(uniform if pi_learned is None else jnp.asarray(pi_learned, jnp.float32),
+                                         uniform if advice is None else jnp.asarray(advice, jnp.float32))[0]
+    if greedy:
+        best = (policy == jnp.max(policy, axis=-1, keepdims=True)).astype(jnp.float32)
+        policy = best / jnp.sum(best, axis=-1, keepdims=True)
+    return policy
+
+
+def episode_draws(key: jax.Array, episode, steps: int) -> jax.Array:
+    """The uniform numbers of episode ``episode``'s first ``steps`` steps (the module's stream)."""
+    k = jax.random.fold_in(key, episode)
+    blocks = [jax.random.uniform(jax.random.fold_in(k, b), (DRAW_BLOCK,)) for b in range(-(-steps // DRAW_BLOCK))]
+    return jnp.concatenate(blocks)[:steps]
+
+
+def rollout(env, policy: jax.Array, env_params: Any, key: jax.Array, episodes: int) -> dict[str, jax.Array]:
+    """``episodes`` episodes of the (num_observations, A) ``policy`` table on a ``JaxEnv``.
+
+    Returns ``FIELDS`` as arrays of length ``episodes``: the undiscounted return, the length,
+    the bumps (moves that left the observation unchanged without terminating) and whether
+    the episode terminated (reached its goal) rather than being cut off. Traceable.
+    """
+    steps = int(env.max_episode_steps)
+    draw_key, env_key = jax.random.split(key)
+
+    def episode(_, e):
+        u = episode_draws(draw_key, e, steps)
+        k_episode = jax.random.fold_in(env_key, e)
+        obs, state = env.reset(jax.random.fold_in(k_episode, steps), env_params)
+
+        def step(carry, t):
+            obs, state, done, total, length, bumps, ended = carry
+            action = invert_cumulative(u[t][None], policy[obs])
+            next_obs, next_state, reward, terminated, truncated = env.step(
+                jax.random.fold_in(k_episode, t), state, action, env_params)
+            live = ~done
+            total = total + jnp.where(live, reward, 0.0)
+            length = length + live.astype(jnp.int32)
+            bumps = bumps + (live & (next_obs == obs) & ~terminated).astype(jnp.int32)
+            ended = ended | (live & terminated)
+            state = jax.tree_util.tree_map(lambda new, old: jnp.where(live, new, old), next_state, state)
+            obs = jnp.where(live, next_obs, obs)
+            return (obs, state, done | terminated | truncated, total, length, bumps, ended), None
+
+        start = (obs, state, jnp.bool_(False), jnp.float32(0.0), jnp.int32(0), jnp.int32(0), jnp.bool_(False))
+        (_, _, _, total, length, bumps, ended), _ = jax.lax.scan(step, start, jnp.arange(steps))
+        return None, (total, length, bumps, ended)
+
+    _, columns = jax.lax.scan(episode, None, jnp.arange(episodes))
+    return dict(zip(FIELDS, columns))
+
+
+@jax.jit
+def _draw(u, row):
+    return invert_cumulative(u[None], row)
+
+
+_executed = jax.jit(executed_policy, static_argnames="greedy")
+
+
+def evaluate(
+    env: gymnasium.Env | str,
+    agent: Agent | None = None,
+    advisors: Sequence[Advisor] | None = None,
+    rho: float = DEFAULT_RHO,
+    episodes: int = 10,
+    seed: int = 0,
+    greedy: bool = False,
+) -> dict[str, np.ndarray]:
+    """Run ``agent`` (its actor), ``advisors`` (Eq. 7 with ``rho``) or both (Eq. 4) on
+    ``env`` for ``episodes`` episodes, learning nothing. Neither: the uniform random policy.
+
+    ``env``: an instance or a Gymnasium id. ``advisors`` as for ``learn``. Index
+    observations (Discrete) evaluate the actor and the advice once on every state, vectors
+    (1-D Box) at every step. Returns ``FIELDS`` as NumPy arrays, one entry per episode.
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    if agent is not None and not isinstance(agent, Agent):
+        raise TypeError(f"agent must be an Agent (multiadvisor.load_agent) or None, got {type(agent).__name__}")
+    seed = check_seed(seed)
+    rho = equations.check_rho(rho)
+    owned = isinstance(env, str)
+    if owned:
+        env = gymnasium.make(env)
+    try:
+        return _evaluate(env, agent, advisors, rho, int(episodes), seed, bool(greedy))
+    finally:
+        if owned:
+            env.close()
+
+
+def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
+    if not isinstance(env.action_space, spaces.Discrete):
+        raise ValueError(f"evaluate needs a Discrete action space; this environment's is {env.action_space}")
+    num_actions, action_start = int(env.action_space.n), int(env.action_space.start)
+    space = env.observation_space
+    if isinstance(space, spaces.Discrete):
+        index_inputs, num_observations, obs_start = True, int(space.n), int(space.start)
+    elif isinstance(space, spaces.Box) and len(space.shape) == 1:
+        index_inputs, num_observations, obs_start = False, int(space.shape[0]), 0
+    else:
+        raise ValueError(f"evaluate supports Discrete or 1-D Box observation spaces; this environment's is {space}")
+    if agent is not None and (agent.index_inputs, agent.num_observations, agent.num_actions) != (
+            index_inputs, num_observations, num_actions):
+        raise ValueError(
+            f"the agent takes {'indices' if agent.index_inputs else 'vectors'} of {agent.num_observations} and "
+            f"{agent.num_actions} actions; this environment gives {'indices' if index_inputs else 'vectors'} "
+            f"of {num_observations} and {num_actions} actions")
+    advice_at = None if advisors is None else advice_source(advisors, rho, index_inputs, num_observations, num_actions)
+
+    if index_inputs:  # one table of executed rows
+        table = np.asarray(_executed(None if agent is None else agent.advice_table(),
+                                     None if advice_at is None else advice_at.table, greedy=greedy)) \
+            if (agent is not None or advice_at is not None) else np.full((num_observations, num_actions),
+                                                                          1.0 / num_actions, np.float32)
+        row_at = lambda obs: table[obs]  # noqa: E731
+        to_obs = lambda raw: int(raw) - obs_start  # noqa: E731
+    else:
+        uniform = np.full(num_actions, 1.0 / num_actions, np.float32)
+
+        def row_at(obs):
+            pi = None if agent is None else agent.action_probabilities(obs)
+            advice = None if advice_at is None else advice_at(obs)
+            return uniform if pi is None and advice is None else np.asarray(_executed(pi, advice, greedy=greedy))
+
+        to_obs = lambda raw: np.asarray(raw, np.float32).reshape(num_observations)  # noqa: E731
+
+    draw_key = jax.random.split(jax.random.PRNGKey(seed))[0]  # rollout's stream for the same key
+    log = {name: np.zeros(episodes, np.float32 if name == "return" else bool if name == "terminated" else np.int32)
+           for name in FIELDS}
+    for episode in range(episodes):
+        raw, _ = env.reset(seed=seed if episode == 0 else None)
+        obs, done, t, blocks = to_obs(raw), False, 0, {}
+        while not done:
+            b = t // DRAW_BLOCK
+            if b not in blocks:
+                k = jax.random.fold_in(jax.random.fold_in(draw_key, episode), b)
+                blocks = {b: np.asarray(jax.random.uniform(k, (DRAW_BLOCK,)))}
+            action = int(_draw(blocks[b][t % DRAW_BLOCK], row_at(obs)))
+            raw, reward, terminated, truncated, _ = env.step(action + action_start)
+            next_obs = to_obs(raw)
+            log["return"][episode] += np.float32(reward)
+            log["length"][episode] += 1
+            log["bumps"][episode] += int(bool(np.all(np.asarray(next_obs) == np.asarray(obs))) and not terminated)
+            log["terminated"][episode] |= bool(terminated)
+            obs, done, t = next_obs, bool(terminated or truncated), t + 1
+    return log

@@ -1,0 +1,128 @@
+"""Executing a policy without learning: Eq. 4's executed rows by hand, episodes of known
+policies on Five Rooms against its spec, the JAX rollout against the Gymnasium loop, and
+bad input."""
+
+from __future__ import annotations
+
+import gymnasium
+import jax
+import numpy as np
+import pytest
+
+import multiadvisor  # noqa: F401 (registers the environments)
+from multiadvisor.envs import five_rooms
+from multiadvisor.envs.paths import optimal_policy, optimal_return, shortest_path_length
+from multiadvisor.learner import equations
+from multiadvisor.learner.evaluate import DRAW_BLOCK, episode_draws, evaluate, executed_policy, rollout
+
+DOORS = (12, 12)
+
+
+def _rollout(policy, doors=DOORS, seed=0, episodes=3):
+    out = jax.jit(rollout, static_argnums=(0, 4))(five_rooms.jax_env(), np.asarray(policy, np.float32),
+                                                  five_rooms.make_params(doors), jax.random.PRNGKey(seed), episodes)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _env(doors=DOORS):
+    return gymnasium.make("multiadvisor/FiveRooms-v0", doors=doors)
+
+
+def test_executed_rows_are_eq4_by_hand():
+    actor = np.array([[0.5, 0.5, 0.0, 0.0], [0.1, 0.2, 0.3, 0.4]], np.float32)
+    advice = np.array([[0.0, 0.5, 0.5, 0.0], [0.25, 0.25, 0.25, 0.25]], np.float32)
+    np.testing.assert_allclose(executed_policy(actor, advice), [[0, 1, 0, 0], [0.1, 0.2, 0.3, 0.4]], rtol=1e-6)
+    np.testing.assert_allclose(executed_policy(None, advice[:1]), [[0, 0.5, 0.5, 0]], rtol=1e-6)  # advice alone
+    np.testing.assert_allclose(executed_policy(actor[1:], None), [[0.1, 0.2, 0.3, 0.4]], rtol=1e-6)  # actor alone
+    # greedy: the most probable actions, equally; Eq. 4's product of 0 falls back to the advice
+    np.testing.assert_array_equal(executed_policy(None, advice, greedy=True), [[0, 0.5, 0.5, 0], [0.25] * 4])
+    np.testing.assert_array_equal(executed_policy(actor, advice, greedy=True), [[0, 1, 0, 0], [0, 0, 0, 1]])
+    forbidding = np.array([[0.0, 0.0, 1.0, 0.0]], np.float32)
+    np.testing.assert_allclose(executed_policy(np.array([[1.0, 0, 0, 0]], np.float32), forbidding), forbidding)
+    with pytest.raises(ValueError, match="an actor, advice or both"):
+        executed_policy(None, None)
+
+
+def test_the_draws_are_blocks_of_the_episode_key():
+    key = jax.random.PRNGKey(5)
+    u = np.asarray(episode_draws(key, 2, DRAW_BLOCK + 3))
+    k = jax.random.fold_in(key, 2)
+    np.testing.assert_array_equal(u[:DRAW_BLOCK], jax.random.uniform(jax.random.fold_in(k, 0), (DRAW_BLOCK,)))
+    np.testing.assert_array_equal(u[DRAW_BLOCK:], jax.random.uniform(jax.random.fold_in(k, 1), (DRAW_BLOCK,))[:3])
+
+
+def test_a_shortest_path_policy_reaches_the_goal_at_the_optimal_return():
+    policy = executed_policy(optimal_policy(DOORS), None, greedy=True)  # one of the shortest moves, drawn
+    out = _rollout(policy)
+    assert out["terminated"].all() and (out["bumps"] == 0).all()
+    np.testing.assert_array_equal(out["length"], shortest_path_length(DOORS))
+    np.testing.assert_array_equal(out["return"], optimal_return(DOORS))
+
+
+def test_a_policy_into_the_wall_bumps_every_step_until_the_limit():
+    up = np.zeros((five_rooms.N_CELLS, 4), np.float32)
+    up[:, five_rooms.UP] = 1.0  # the start is in the top row: up is the grid's edge
+    out = _rollout(up, episodes=2)
+    np.testing.assert_array_equal(out["length"], five_rooms.MAX_STEPS)
+    np.testing.assert_array_equal(out["bumps"], five_rooms.MAX_STEPS)
+    np.testing.assert_array_equal(out["return"], -float(five_rooms.MAX_STEPS))
+    assert not out["terminated"].any()
+
+
+def test_the_rollout_is_the_gymnasium_loop_of_the_same_seed():
+    rng = np.random.default_rng(0)
+    actor = rng.dirichlet(np.ones(4), five_rooms.N_CELLS).astype(np.float32)
+    for seed in (0, 7):
+        want = _rollout(executed_policy(actor, None), seed=seed, episodes=4)
+        got = evaluate(_env(), advisors=[actor], rho=1.0, episodes=4, seed=seed)  # advice alone: the same rows
+        assert want["bumps"].std() > 0  # a stochastic policy: the draws matter
+        for name in want:
+            np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+
+
+def test_an_agent_at_home_and_elsewhere(tmp_path):
+    from multiadvisor.learner import learn
+
+    agent, log = learn(_env((3, 20)), episodes=40, seed=0)
+    assert (log["return"][-5:] > 0).all()  # it learned its own task
+    home = evaluate(_env((3, 20)), agent, episodes=3, greedy=True)
+    assert home["terminated"].all() and (home["length"] <= 2 * shortest_path_length((3, 20))).all()
+    uniform = evaluate(_env((3, 20)), episodes=2)  # neither agent nor advice: the uniform random walk
+    assert not uniform["terminated"].any() and (uniform["bumps"] > 0).all()
+    both = evaluate(_env((3, 20)), agent, advisors=[agent], rho=0.5, episodes=2, seed=1)
+    table = equations.combine_advisors(agent.advice_table()[None], 0.5)
+    want = _rollout(executed_policy(agent.advice_table(), table), doors=(3, 20), seed=1, episodes=2)
+    for name in want:
+        np.testing.assert_array_equal(both[name], want[name], err_msg=name)
+
+
+def test_vector_observations_are_evaluated_at_every_step():
+    left = lambda obs: np.array([1.0, 0.0], np.float32)  # noqa: E731
+    log = evaluate("CartPole-v1", advisors=[left], rho=1.0, episodes=2, seed=3)
+    env = gymnasium.make("CartPole-v1")
+    lengths = []
+    for episode in range(2):
+        env.reset(seed=3 if episode == 0 else None)
+        done, n = False, 0
+        while not done:
+            _, _, terminated, truncated, _ = env.step(0)
+            done, n = terminated or truncated, n + 1
+        lengths.append(n)
+    np.testing.assert_array_equal(log["length"], lengths)
+    assert log["terminated"].all() and (log["return"] == log["length"]).all()
+
+
+def test_bad_input_is_named():
+    with pytest.raises(ValueError, match="episodes must be a positive integer"):
+        evaluate(_env(), episodes=0)
+    with pytest.raises(ValueError, match="rho"):
+        evaluate(_env(), advisors=[np.full((812, 4), 0.25)], rho=1.5)
+    with pytest.raises(TypeError, match="wrap it in a list"):
+        evaluate(_env(), advisors=np.full((812, 4), 0.25))
+    with pytest.raises(TypeError, match="agent must be an Agent"):
+        evaluate(_env(), agent="a.npz")
+    with pytest.raises(ValueError, match="shape"):
+        evaluate(_env(), advisors=[np.full((10, 4), 0.25)])
+    with pytest.raises(ValueError, match="Discrete action space"):
+        evaluate("Pendulum-v1")
+
