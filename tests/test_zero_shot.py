@@ -78,6 +78,7 @@ def test_the_command_writes_its_table_and_a_missing_checkpoint_is_named(store_pa
         path = store_path.parent / store.agents()[0]["path"]
     assert data["settings"]["episodes"] == 2
     assert "| pool | at home" in (out / "zero-shot.md").read_text()
+    assert (out / "zero-shot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     path.rename(path.with_suffix(".away"))
     try:
         capsys.readouterr()

@@ -26,7 +26,7 @@ class Args:
     greedy: bool = False
     """Execute the most probable action of each state instead of drawing from the policy."""
     out: pathlib.Path | None = None
-    """Folder for zero-shot.md and zero-shot.json (none: print the table only)."""
+    """Folder for zero-shot.md, zero-shot.json and zero-shot.png (none: print the table only)."""
     progress: bool = True
     """Show a progress bar (--no-progress to hide)."""
 
@@ -59,5 +59,8 @@ def run(args: Args) -> int:
         settings = {"db": str(args.db), "episodes": args.episodes, "seed": args.seed, "greedy": args.greedy}
         write_text(args.out / "zero-shot.json", json.dumps({"settings": settings, "summary": summary, "runs": rows},
                                                             indent=1) + "\n")
-        print(f"wrote {args.out / 'zero-shot.md'} and {args.out / 'zero-shot.json'}")
+        drawn = "greedy" if args.greedy else "drawn"
+        zero_shot.plot_summary(summary, args.out / "zero-shot.png",
+                               f"{args.db.name}: the advice alone, {args.episodes} episodes a run ({drawn})")
+        print(f"wrote {args.out / 'zero-shot.md'}, {args.out / 'zero-shot.json'} and {args.out / 'zero-shot.png'}")
     return 0

@@ -12,7 +12,8 @@ rho maps on its target, and each pool agent's own actor on its own task ("at hom
   execute the uniform random policy. The advisors' checkpoints must lie where the store
   names them (agents are not committed with stores: training the pool again computes them);
 - ``summarise(rows)``: per study and curve, means over runs with 95 % bootstrap intervals;
-- ``markdown(summary, ...)``: the table ``multiadvisor zero-shot`` prints and writes.
+- ``markdown(summary, ...)``: the table ``multiadvisor zero-shot`` prints and writes;
+  ``plot_summary``: its goal shares as a bar chart.
 
 Each run's episodes draw from a key of its own (``seed``, the study and the run key), so a
 run's numbers do not depend on the others measured beside it.
@@ -177,3 +178,29 @@ def markdown(summary: Sequence[dict[str, Any]], episodes: int, seed: int, greedy
         lines.append(f"| {e['study']} | {e['curve']} | {e['runs']} | {_interval(e['goal'], 1, 100.0)} % | "
                      f"{_interval(e['return'], 1)} | {e['bumps']:.1f} | {' | '.join(known)} |")
     return "\n".join(lines) + "\n"
+
+
+def plot_summary(summary: Sequence[dict[str, Any]], path, title: str):
+    """One bar per study and curve: the share of episodes the advice alone takes to the goal,
+    with its 95 % interval; returns the PNG's path."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from multiadvisor._paths import save_figure
+
+    labels = [f"{e['study']}: {e['curve']}" for e in summary]
+    goal = np.array([[100.0 * v for v in e["goal"]] for e in summary]).reshape(-1, 3)
+    fig = Figure(figsize=(7.5, 1.2 + 0.22 * len(summary)))  # no pyplot: no global figure state
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    rows = np.arange(len(summary))[::-1]
+    colors = ["C1" if e["curve"] == AT_HOME else "C0" for e in summary]
+    ax.barh(rows, goal[:, 0], color=colors, height=0.7,
+            xerr=np.abs(goal[:, 1:].T - goal[:, 0]), error_kw={"lw": 0.8, "capsize": 2})
+    ax.set_yticks(rows, labels, fontsize=7)
+    ax.set_xlim(0, 100)
+    ax.set_xlabel("episodes that reach the goal, advice executed alone (%)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(axis="x", color="0.9")
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=120)
