@@ -23,6 +23,7 @@ def store_path(tmp_path_factory):
     db = tmp_path_factory.mktemp("zero-shot") / "results.sqlite"
     with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
         runner.run("fig5")
+        runner.run("growing")
     return db
 
 
@@ -47,6 +48,8 @@ def test_each_run_is_its_advice_executed_alone(store_path):
     assert advised["return"] == pytest.approx(float(np.mean(out["return"])))
     assert advised["bumps"] == pytest.approx(float(np.mean(out["bumps"])))
     assert all(r["learned_first"] == first[r["run_key"]] for r in rows)
+    grown = [r for r in rows if r["kind"] == "growing"]  # advised by the earlier agents of their chain
+    assert grown and max(r["advisors"] for r in grown) > 0 and min(r["advisors"] for r in grown) == 0
     home = next(r for r in rows if r["kind"] == "pool")
     assert home["advisors"] == 0 and home["rho"] is None
     assert home["optimal"] == family.optimal_return(home["member"])

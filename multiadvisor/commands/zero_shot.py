@@ -1,7 +1,7 @@
 """``multiadvisor zero-shot``: each run's advice executed alone on its target, learning nothing.
 
-Runs, for every done advised run of a store, the policy its agent executes before learning
-anything (Eq. 4 of a uniform actor and its advice), and each pool agent's own actor on its
+Runs, for every done advised and growing-pool run of a store, the policy its agent executes
+before learning anything (Eq. 4 of a uniform actor and its advice), and each pool agent's own actor on its
 own task; prints per study and curve the share of episodes that reach the goal and their
 return beside what the run learned (docs/experiments.md, "Advice executed alone").
 
@@ -47,7 +47,7 @@ def run(args: Args) -> int:
     with ResultsStore.open_existing(args.db) as store:
         rows = zero_shot.measure(store, args.episodes, args.seed, args.greedy, args.progress)
     if not rows:
-        print(f"{args.db}: no done advised or pool runs")
+        print(f"{args.db}: no done advised, growing-pool or pool runs")
         return 0
     summary = zero_shot.summarise(rows)
     table = zero_shot.markdown(summary, args.episodes, args.seed, args.greedy, args.db.name)

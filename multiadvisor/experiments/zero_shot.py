@@ -2,8 +2,9 @@
 
 An advised agent's actor starts uniform, so Eq. 4 first executes the advice itself (Eq. 7
 of its advisors at its rho). This module runs that policy zero-shot, learning nothing
-(``multiadvisor.learner.evaluate``), for every done run of a store's figure studies and
-rho maps on its target, and each pool agent's own actor on its own task ("at home"):
+(``multiadvisor.learner.evaluate``), for every done advised run of a store (figure studies,
+rho maps, study files) and growing-pool run on its target, and each pool agent's own actor
+on its own task ("at home"):
 
 - ``measure(store, episodes, seed, greedy)``: one row a run: the share of its episodes
   that reach the goal, their mean return and bumps, beside what the store recorded of the
@@ -31,18 +32,18 @@ from .checkpoints import checkpoint_paths, load_run_agent, run_member
 from .runner import seed_for
 from .store import ResultsStore
 
-#: run kinds measured: advised runs (their advice) and pool agents (their own actor, at home)
-KINDS = ("advised", "pool")
+#: run kinds measured: advised and growing-pool runs (their advice), pool agents (their own actor, at home)
+KINDS = ("advised", "growing", "pool")
 AT_HOME = "at home: its own actor on its own task"
 #: the order of the summary's studies (any other after them, by name)
-STUDY_ORDER = ("pool", "fig3", "fig5", "fig7", "fig9", "rho-map")
+STUDY_ORDER = ("pool", "fig3", "fig5", "fig7", "fig9", "growing", "rho-map")
 #: runs computed in one compiled call
 BATCH = 64
 
 
 def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool = False,
             progress: bool = True) -> list[dict[str, Any]]:
-    """One row per done advised and pool run of ``store`` (see the module docstring)."""
+    """One row per done advised, growing-pool and pool run of ``store`` (see the module docstring)."""
     import jax
     from tqdm.auto import tqdm
 
@@ -56,7 +57,7 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
     runs = [r for r in store.runs(status="done") if r["kind"] in KINDS]
     by_id = {r["id"]: r for r in store.runs(status="done")}
     paths = checkpoint_paths(store)
-    needed = sorted({a for r in runs if r["kind"] == "advised" for a in _advisor_ids(r)}
+    needed = sorted({a for r in runs if r["kind"] != "pool" for a in _advisor_ids(r)}
                     | {r["id"] for r in runs if r["kind"] == "pool"})
     missing = [i for i in needed if i not in paths or not paths[i].is_file()]
     if missing:
@@ -125,7 +126,7 @@ def _row(store, family, study, run, episodes: dict[str, np.ndarray]) -> dict[str
     optimal = family.optimal_return(run_member(run, family))
     return {
         "study": study["name"], "curve": AT_HOME if run["kind"] == "pool" else run["curve"], "kind": run["kind"],
-        "run_key": run["run_key"], "member": run_member(run, family), "advisors": len(_advisor_ids(run)),
+        "run_id": run["id"], "run_key": run["run_key"], "member": run_member(run, family), "advisors": len(_advisor_ids(run)),
         "rho": run["rho"], "goal": float(np.mean(reached)), "return": float(np.mean(episodes["return"])),
         "bumps": float(np.mean(episodes["bumps"])), "optimal": None if optimal is None else float(optimal),
         "learned_first": float(learned[0]) if len(learned) else None,
