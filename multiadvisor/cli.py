@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "main": ("multiadvisor.commands.main", "the README's main job on embedded defaults"),
     "render": ("multiadvisor.commands.render", "draw a door configuration or a sheet of them"),
     "train": ("multiadvisor.commands.train", "train one (advised) BDPI agent"),
+    "evaluate": ("multiadvisor.commands.evaluate", "execute an agent, advice or both on one task, learning nothing"),
     "pool": ("multiadvisor.commands.pool", "train a pool of advisors from scratch"),
     "study": ("multiadvisor.commands.study", "run one of the paper's studies"),
     "report": ("multiadvisor.commands.report", "write the claims report from a results database"),

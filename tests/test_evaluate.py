@@ -13,7 +13,7 @@ import multiadvisor  # noqa: F401 (registers the environments)
 from multiadvisor.envs import five_rooms
 from multiadvisor.envs.paths import optimal_policy, optimal_return, shortest_path_length
 from multiadvisor.learner import equations
-from multiadvisor.learner.evaluate import DRAW_BLOCK, episode_draws, evaluate, executed_policy, rollout
+from multiadvisor.learner.evaluation import DRAW_BLOCK, episode_draws, evaluate, executed_policy, rollout
 
 DOORS = (12, 12)
 
@@ -80,11 +80,16 @@ def test_the_rollout_is_the_gymnasium_loop_of_the_same_seed():
             np.testing.assert_array_equal(got[name], want[name], err_msg=name)
 
 
-def test_an_agent_at_home_and_elsewhere(tmp_path):
+@pytest.fixture(scope="module")
+def agent():
     from multiadvisor.learner import learn
 
     agent, log = learn(_env((3, 20)), episodes=40, seed=0)
     assert (log["return"][-5:] > 0).all()  # it learned its own task
+    return agent
+
+
+def test_an_agent_at_home_and_elsewhere(agent):
     home = evaluate(_env((3, 20)), agent, episodes=3, greedy=True)
     assert home["terminated"].all() and (home["length"] <= 2 * shortest_path_length((3, 20))).all()
     uniform = evaluate(_env((3, 20)), episodes=2)  # neither agent nor advice: the uniform random walk
@@ -126,3 +131,32 @@ def test_bad_input_is_named():
     with pytest.raises(ValueError, match="Discrete action space"):
         evaluate("Pendulum-v1")
 
+
+
+def test_the_package_gives_the_function_after_the_module_is_imported():
+    import multiadvisor.learner
+    import multiadvisor.learner.evaluation  # noqa: F401 (a submodule named like the function would shadow it)
+
+    assert callable(multiadvisor.learner.evaluate) and callable(multiadvisor.evaluate)
+    assert multiadvisor.evaluate is evaluate
+
+
+def test_the_command_prints_and_logs_the_episodes(agent, tmp_path, capsys):
+    from multiadvisor.cli import main
+
+    path = agent.save(tmp_path / "a.npz")
+    log = tmp_path / "e.csv"
+    assert main(["evaluate", "--agent", str(path), "--advisors", f"{path},{path}", "--rho", "0.8", "--doors", "4,20",
+                 "--episodes", "3", "--seed", "2", "--log", str(log)]) == 0
+    want = evaluate(_env((4, 20)), agent, [agent, agent], rho=0.8, episodes=3, seed=2)
+    rows = [line.split(",") for line in log.read_text().splitlines()]
+    assert rows[0] == ["episode", "return", "length", "bumps", "terminated"] and len(rows) == 4
+    assert [float(r[1]) for r in rows[1:]] == want["return"].tolist()
+    assert [int(r[3]) for r in rows[1:]] == want["bumps"].tolist()
+    out = capsys.readouterr()
+    assert f"the goal in {int(want['terminated'].sum())}, mean return {want['return'].mean():.1f}" in out.out
+    assert "given more than once" in out.err
+    assert main(["evaluate", "--agent", str(path)]) == 2  # no task
+    assert main(["evaluate", "--agent", str(tmp_path / "none.npz"), "--doors", "1,1"]) == 2
+    assert main(["evaluate", "--agent", str(path), "--family", "offices", "--member", "3"]) == 2  # another family's
+    assert "not an agent of the offices family" in capsys.readouterr().err

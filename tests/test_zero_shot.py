@@ -15,7 +15,7 @@ from multiadvisor.experiments.runner import StudyRunner, seed_for
 from multiadvisor.experiments.store import ResultsStore
 from multiadvisor.families import get_family
 from multiadvisor.learner import equations, load_agent
-from multiadvisor.learner.evaluate import executed_policy, rollout
+from multiadvisor.learner.evaluation import executed_policy, rollout
 
 
 @pytest.fixture(scope="module")

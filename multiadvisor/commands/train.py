@@ -64,7 +64,7 @@ class Args:
     """save the training state and resume from it (--no-resume: neither)"""
 
 
-def _advisor_paths(text: str | None) -> list[pathlib.Path]:
+def _advisor_paths(text: str | None, command: str = "train") -> list[pathlib.Path]:
     if text is None:
         return []
     paths = [pathlib.Path(p.strip()) for p in text.split(",") if p.strip()]
@@ -73,14 +73,15 @@ def _advisor_paths(text: str | None) -> list[pathlib.Path]:
     seen: set[pathlib.Path] = set()
     for path in paths:
         if path.resolve() in seen:
-            print(f"multiadvisor train: warning: advisor {path} is given more than once; each time counts as one "
+            print(f"multiadvisor {command}: warning: advisor {path} is given more than once; each time counts as one "
                   "more advisor in Eq. 7's average", file=sys.stderr)
         seen.add(path.resolve())
     return paths
 
 
-def _target(args: Args):
-    """(family, member, label) of the target task, checked."""
+def _target(args, need_jax_core: bool = True):
+    """(family, member, label) of the target task of ``args`` (its ``family``, ``doors`` and
+    ``member``), checked; ``need_jax_core``: refuse a family without one."""
     from multiadvisor.envs import parse_doors
     from multiadvisor.families import get_family
 
@@ -96,7 +97,7 @@ def _target(args: Args):
         member = family.check_member(args.member)
     else:
         raise ValueError("give the target task: --doors i,j (Five Rooms) or --member K")
-    if not family.has_jax_core:
+    if need_jax_core and not family.has_jax_core:
         raise ValueError(f"the {family.name} family has no JAX core; train it with multiadvisor.learn in Python")
     return family, member, family.describe(member)
 

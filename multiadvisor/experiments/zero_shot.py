@@ -2,7 +2,7 @@
 
 An advised agent's actor starts uniform, so Eq. 4 first executes the advice itself (Eq. 7
 of its advisors at its rho). This module runs that policy zero-shot, learning nothing
-(``multiadvisor.learner.evaluate``), for every done advised run of a store (figure studies,
+(``multiadvisor.learner.evaluation``), for every done advised run of a store (figure studies,
 rho maps, study files) and growing-pool run on its target, and each pool agent's own actor
 on its own task ("at home"):
 
@@ -49,7 +49,7 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
 
     from multiadvisor.families import get_family
     from multiadvisor.learner import equations
-    from multiadvisor.learner.evaluate import executed_policy, rollout
+    from multiadvisor.learner.evaluation import executed_policy, rollout
 
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")

@@ -17,7 +17,7 @@ _EXPORTS = {
     "best_advisor": "advice",
     "combine_advisors": "equations",
     "corrected_actor_target": "equations",
-    "evaluate": "evaluate",
+    "evaluate": "evaluation",
     "learn": "generic",
     "load_agent": "agent",
     "make_train": "train",

@@ -1,0 +1,96 @@
+"""``multiadvisor evaluate``: an agent, advice or both executed on one task, learning nothing.
+
+    multiadvisor evaluate --agent a.npz --doors 3,20                      # the agent at home
+    multiadvisor evaluate --advisors a.npz,b.npz --rho 1.0 --doors 4,20   # the advice alone (zero-shot)
+    multiadvisor evaluate --agent b.npz --advisors a.npz --doors 4,20 --greedy --log episodes.csv
+
+Executes Eq. 4 of the agent's actor and the advisors' Eq. 7 (either uniform when not given;
+``multiadvisor.evaluate``, docs/learner.md) and prints how many episodes reach the goal and
+their mean return, length and bumps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    agent: pathlib.Path | None = None
+    """the agent checkpoint whose actor acts (.npz); none: a uniform actor"""
+    doors: str | None = None
+    """Five Rooms: the task's configuration 'i,j', each in 0..25"""
+    family: str = "five_rooms"
+    """task family: five_rooms, offices, frozen_lake, or package.module:ClassName"""
+    member: int | None = None
+    """the task's member of the family (Five Rooms: 26 i + j; give --doors or --member)"""
+    advisors: str | None = None
+    """comma-separated advisor checkpoints, combined by Eq. 7; none: no advice"""
+    rho: float = 0.99
+    """Eq. 7's rho in [0, 1] (1: the advisors' plain average)"""
+    episodes: int = 10
+    """episodes to execute"""
+    seed: int = 0
+    """seed of the draws"""
+    greedy: bool = False
+    """take the most probable action of each state (ties drawn) instead of drawing from the policy"""
+    log: pathlib.Path | None = None
+    """where to write the per-episode CSV: episode,return,length,bumps,terminated"""
+
+
+def run(args: Args) -> int:
+    from multiadvisor.commands.train import _advisor_paths, _target
+    from multiadvisor.learner.config import check_rho, check_seed
+
+    family, member, label = _target(args, need_jax_core=False)
+    check_rho(args.rho, "--rho")
+    check_seed(args.seed, "--seed")
+    if isinstance(args.episodes, bool) or args.episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    paths = _advisor_paths(args.advisors, "evaluate")
+    inputs = ([] if args.agent is None else [("--agent", args.agent)]) + [(f"advisor {p}", p) for p in paths]
+    for what, path in inputs:
+        if not path.is_file():
+            raise ValueError(f"{what}: no such agent checkpoint: {path}")
+    if args.log is not None:
+        from multiadvisor._paths import check_output_files
+
+        check_output_files({"--log": args.log}, inputs={what: path for what, path in inputs})
+
+    import numpy as np
+
+    from multiadvisor.learner import evaluate, load_agent
+
+    agents = []
+    for what, path in inputs:
+        agent = load_agent(path)  # a ValueError naming the file
+        try:
+            agent.check_task(family)
+        except ValueError as error:
+            raise ValueError(f"{path}: {error}") from None
+        agents.append(agent)
+    agent = agents.pop(0) if args.agent is not None else None
+    env = family.make_env(member)
+    try:
+        log = evaluate(env, agent, agents or None, args.rho, args.episodes, args.seed, args.greedy)
+    finally:
+        env.close()
+    success = family.episode_success(log["return"], log["length"])
+    reached = log["terminated"] if success is None else success
+    optimal = family.optimal_return(member)
+    what = ("the agent" if agent is not None else "a uniform actor") + (
+        f" with {len(agents)} advisor{'s' if len(agents) != 1 else ''} (rho {args.rho})" if agents else "")
+    print(f"{what} on {label}, {args.episodes} episodes ({'greedy' if args.greedy else 'drawn'}): the goal in "
+          f"{int(np.sum(reached))}, mean return {float(np.mean(log['return'])):.1f}"
+          + (f" (optimal {optimal:.0f})" if optimal is not None else "")
+          + f", mean length {float(np.mean(log['length'])):.1f}, bumps {float(np.mean(log['bumps'])):.1f} an episode")
+    if args.log is not None:
+        from multiadvisor._paths import write_text
+
+        lines = ["episode,return,length,bumps,terminated"] + [
+            f"{k + 1},{float(log['return'][k]):g},{int(log['length'][k])},{int(log['bumps'][k])},{int(log['terminated'][k])}"
+            for k in range(args.episodes)]
+        write_text(args.log, "\n".join(lines) + "\n")
+        print(f"wrote {args.log}")
+    return 0
