@@ -90,6 +90,10 @@ def agent():
 
 
 def test_an_agent_at_home_and_elsewhere(agent):
+    away = evaluate(_env((3, 21)), agent, episodes=2, seed=4)  # one door a cell over
+    want = _rollout(executed_policy(agent.advice_table(), None), doors=(3, 21), seed=4, episodes=2)
+    for name in want:
+        np.testing.assert_array_equal(away[name], want[name], err_msg=name)
     home = evaluate(_env((3, 20)), agent, episodes=3, greedy=True)
     assert home["terminated"].all() and (home["length"] <= 2 * shortest_path_length((3, 20))).all()
     uniform = evaluate(_env((3, 20)), episodes=2)  # neither agent nor advice: the uniform random walk
@@ -99,6 +103,46 @@ def test_an_agent_at_home_and_elsewhere(agent):
     want = _rollout(executed_policy(agent.advice_table(), table), doors=(3, 20), seed=1, episodes=2)
     for name in want:
         np.testing.assert_array_equal(both[name], want[name], err_msg=name)
+
+
+def _by_hand(env, row, episodes, seed):
+    """The module's draws applied by hand: episode e's step t takes ``episode_draws``' number t."""
+    key = jax.random.split(jax.random.PRNGKey(seed))[0]
+    lengths = []
+    for episode in range(episodes):
+        env.reset(seed=seed if episode == 0 else None)
+        u, done, t = np.asarray(episode_draws(key, episode, 2 * DRAW_BLOCK)), False, 0
+        while not done:
+            action = int(np.sum(np.cumsum(row) < max(u[t] * np.sum(row), np.finfo(np.float32).tiny)))
+            _, _, terminated, truncated, _ = env.step(min(action, len(row) - 1))
+            done, t = terminated or truncated, t + 1
+        lengths.append(t)
+    return lengths
+
+
+def test_draws_past_one_block_and_on_vectors_follow_the_stream():
+    from multiadvisor.envs.five_rooms_gym import FiveRooms
+
+    long = FiveRooms(DOORS, max_episode_steps=DRAW_BLOCK + 100)  # a second block of draws
+    row = np.zeros(4, np.float32)
+    row[[five_rooms.UP, five_rooms.DOWN]] = 0.5  # up or down, at random
+    log = evaluate(long, advisors=[np.tile(row, (five_rooms.N_CELLS, 1))], rho=1.0, episodes=1, seed=6)
+    assert log["length"][0] == DRAW_BLOCK + 100
+    env, positions = FiveRooms(DOORS, max_episode_steps=DRAW_BLOCK + 100), []
+    key = jax.random.split(jax.random.PRNGKey(6))[0]
+    u = np.asarray(episode_draws(key, 0, DRAW_BLOCK + 100))
+    obs, _ = env.reset(seed=6)
+    bumps = 0
+    for t in range(DRAW_BLOCK + 100):
+        first, second = sorted((five_rooms.UP, five_rooms.DOWN))  # the cumulative sum's order
+        action = first if u[t] <= 0.5 else second  # invert_cumulative: the first with u < cumulative
+        nxt, _, terminated, _, _ = env.step(action)
+        bumps += int(nxt == obs and not terminated)
+        obs = nxt
+    assert log["bumps"][0] == bumps
+    coin = lambda obs: np.array([0.3, 0.7], np.float32)  # noqa: E731 (a stochastic advisor on vectors)
+    log = evaluate("CartPole-v1", advisors=[coin], rho=1.0, episodes=3, seed=5)
+    assert log["length"].tolist() == _by_hand(gymnasium.make("CartPole-v1"), np.array([0.3, 0.7], np.float32), 3, 5)
 
 
 def test_vector_observations_are_evaluated_at_every_step():
@@ -130,6 +174,16 @@ def test_bad_input_is_named():
         evaluate(_env(), advisors=[np.full((10, 4), 0.25)])
     with pytest.raises(ValueError, match="Discrete action space"):
         evaluate("Pendulum-v1")
+    with pytest.raises(TypeError, match="greedy must be True or False"):
+        evaluate(_env(), greedy="yes")
+
+
+def test_an_agent_of_other_spaces_and_an_unsupported_space_are_refused(agent):
+    with pytest.raises(ValueError, match="the agent takes indices of 812 and 4 actions; this environment gives "
+                                         "vectors of 4 and 2 actions"):
+        evaluate("CartPole-v1", agent)
+    with pytest.raises(ValueError, match="supports Discrete or 1-D Box observation spaces"):
+        evaluate("Blackjack-v1")  # a Tuple of Discrete spaces
 
 
 

@@ -1,11 +1,11 @@
-"""Advice executed alone: the rows of a smoke study against rollouts computed here from the
-advisors' checkpoints, the summary by hand, the command's files, and missing checkpoints."""
+"""Advice executed alone: the rows of a smoke study (Five Rooms, and FrozenLake without a JAX
+core) against the Gymnasium loop of ``evaluate`` on the advisors' checkpoints, drawn and
+greedy, the summary by hand, the command's files, and missing checkpoints."""
 
 from __future__ import annotations
 
 import json
 
-import jax
 import numpy as np
 import pytest
 
@@ -14,8 +14,8 @@ from multiadvisor.experiments import zero_shot
 from multiadvisor.experiments.runner import StudyRunner, seed_for
 from multiadvisor.experiments.store import ResultsStore
 from multiadvisor.families import get_family
-from multiadvisor.learner import equations, load_agent
-from multiadvisor.learner.evaluation import executed_policy, rollout
+from multiadvisor.experiments.stats import metric_window
+from multiadvisor.learner import evaluate, load_agent
 
 
 @pytest.fixture(scope="module")
@@ -27,32 +27,59 @@ def store_path(tmp_path_factory):
     return db
 
 
-def test_each_run_is_its_advice_executed_alone(store_path):
-    family = get_family("five_rooms")
+def _independently(store_path, rows, family_name="five_rooms", greedy=False):
+    """Each row's episodes again through ``evaluate`` on the family's Gymnasium environment,
+    from the checkpoints: the advisors (Eq. 7 at the run's rho), the pool agent at home, or
+    neither."""
+    family = get_family(family_name)
     with ResultsStore.open_existing(store_path) as store:
+        runs = {r["id"]: r for r in store.runs()}
+        paths = {a["run_id"]: store_path.parent / a["path"] for a in store.agents()}
+    for row in rows:
+        run = runs[row["run_id"]]
+        advisors = [load_agent(paths[i]) for i in run["advisor_ids_json"] or []]
+        agent = load_agent(paths[run["id"]]) if run["kind"] == "pool" else None
+        out = evaluate(family.make_env(row["member"]), agent, advisors or None, run["rho"] if advisors else 1.0,
+                       episodes=3, seed=seed_for(2, "zero-shot", row["study"], row["run_key"]), greedy=greedy)
+        reached = family.episode_success(out["return"], out["length"])
+        assert row["goal"] == float(np.mean(out["terminated"] if reached is None else reached)), row
+        assert (row["return"], row["bumps"]) == (float(np.mean(out["return"])), float(np.mean(out["bumps"]))), row
+        learned = store_returns(store_path, run["id"])
+        assert row["learned_first"] == float(learned[0])
+        assert row["learned_jumpstart"] == pytest.approx(float(np.mean(learned[:metric_window(len(learned))])))
+
+
+def store_returns(store_path, run_id):
+    with ResultsStore.open_existing(store_path) as store:
+        return store.episodes(run_id)["return"]
+
+
+def test_each_run_is_its_advice_executed_alone(store_path):
+    with ResultsStore.open_existing(store_path) as store:
+        runs = store.runs()
         rows = zero_shot.measure(store, episodes=3, seed=2, progress=False)
-        runs = {r["run_key"]: r for r in store.runs()}
-        agents = {a["run_id"]: store_path.parent / a["path"] for a in store.agents()}
-        first = {key: float(store.episodes(run["id"])["return"][0]) for key, run in runs.items()}
-    assert sorted(r["run_key"] for r in rows) == sorted(runs)  # every advised and pool run, once
+        greedy = zero_shot.measure(store, episodes=3, seed=2, greedy=True, progress=False)
+    assert sorted(r["run_id"] for r in rows) == sorted(r["id"] for r in runs)  # every advised and pool run, once
     assert {r["curve"] for r in rows if r["kind"] == "pool"} == {zero_shot.AT_HOME}
-    advised = next(r for r in rows if r["kind"] == "advised" and r["advisors"] == 4)
-    run = runs[advised["run_key"]]
-    ids = json.loads(run["advisor_ids_json"]) if isinstance(run["advisor_ids_json"], str) else run["advisor_ids_json"]
-    tables = np.stack([load_agent(agents[i]).advice_table() for i in ids])
-    policy = executed_policy(None, equations.combine_advisors(tables, run["rho"]))
-    key = jax.random.PRNGKey(seed_for(2, "zero-shot", "fig5", run["run_key"]))
-    out = rollout(family.jax_env(), policy, family.params(advised["member"]), key, 3)
-    reached = family.episode_success(np.asarray(out["return"]), np.asarray(out["length"]))
-    assert advised["goal"] == pytest.approx(float(np.mean(reached)))
-    assert advised["return"] == pytest.approx(float(np.mean(out["return"])))
-    assert advised["bumps"] == pytest.approx(float(np.mean(out["bumps"])))
-    assert all(r["learned_first"] == first[r["run_key"]] for r in rows)
     grown = [r for r in rows if r["kind"] == "growing"]  # advised by the earlier agents of their chain
     assert grown and max(r["advisors"] for r in grown) > 0 and min(r["advisors"] for r in grown) == 0
     home = next(r for r in rows if r["kind"] == "pool")
     assert home["advisors"] == 0 and home["rho"] is None
-    assert home["optimal"] == family.optimal_return(home["member"])
+    assert home["optimal"] == get_family("five_rooms").optimal_return(home["member"])
+    assert {r["advisors"] for r in rows} >= {0, 1, 4}  # uniform, single and averaged advice
+    _independently(store_path, rows)
+    _independently(store_path, greedy, greedy=True)
+    assert rows != greedy
+
+
+def test_a_family_without_a_jax_core_runs_through_its_environment(tmp_path):
+    db = tmp_path / "lake.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False, family="frozen_lake") as runner:
+        runner.run("fig5")
+    with ResultsStore.open_existing(db) as store:
+        rows = zero_shot.measure(store, episodes=3, seed=2, progress=False)
+        assert len(rows) == len(store.runs())
+    _independently(db, rows, "frozen_lake")
 
 
 def test_the_summary_by_hand():
@@ -91,3 +118,8 @@ def test_the_command_writes_its_table_and_a_missing_checkpoint_is_named(store_pa
         path.with_suffix(".away").rename(path)
     assert main(["zero-shot", "--db", str(tmp_path / "none.sqlite")]) == 2
     assert main(["zero-shot", "--db", str(store_path), "--episodes", "0"]) == 2
+    empty = tmp_path / "empty.sqlite"
+    ResultsStore(empty).close()
+    capsys.readouterr()
+    assert main(["zero-shot", "--db", str(empty), "--out", str(tmp_path / "none")]) == 0
+    assert "nothing written to --out" in capsys.readouterr().out

@@ -47,7 +47,8 @@ def run(args: Args) -> int:
     with ResultsStore.open_existing(args.db) as store:
         rows = zero_shot.measure(store, args.episodes, args.seed, args.greedy, args.progress)
     if not rows:
-        print(f"{args.db}: no done advised, growing-pool or pool runs")
+        print(f"{args.db}: no done advised, growing-pool or pool runs"
+              + ("; nothing written to --out" if args.out is not None else ""))
         return 0
     summary = zero_shot.summarise(rows)
     table = zero_shot.markdown(summary, args.episodes, args.seed, args.greedy, args.db.name)

@@ -1,7 +1,7 @@
 """Advice executed alone: what each run's advice does on its target before anything is learned.
 
-An advised agent's actor starts uniform, so Eq. 4 first executes the advice itself (Eq. 7
-of its advisors at its rho). This module runs that policy zero-shot, learning nothing
+An advised agent's actor starts uniform (tables) or nearly uniform (networks), so Eq. 4 first
+executes the advice itself (Eq. 7 of its advisors at its rho). This module runs that policy zero-shot, learning nothing
 (``multiadvisor.learner.evaluation``), for every done advised run of a store (figure studies,
 rho maps, study files) and growing-pool run on its target, and each pool agent's own actor
 on its own task ("at home"):
@@ -17,12 +17,14 @@ on its own task ("at home"):
   ``plot_summary``: its goal shares as a bar chart.
 
 Each run's episodes draw from a key of its own (``seed``, the study and the run key), so a
-run's numbers do not depend on the others measured beside it.
+run's numbers do not depend on the others measured beside it. Families with a JAX core run in
+batches (``evaluation.rollout``), the others through their Gymnasium environments
+(``evaluation.run_table``, the same draws). The goal share is read by the family
+(``episode_success``); where it cannot tell, it is the share of episodes the environment ended.
 """
 
 from __future__ import annotations
 
-import json
 from typing import Any, Sequence
 
 import numpy as np
@@ -49,10 +51,12 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
 
     from multiadvisor.families import get_family
     from multiadvisor.learner import equations
-    from multiadvisor.learner.evaluation import executed_policy, rollout
+    from multiadvisor.learner.config import check_positive, check_seed
+    from multiadvisor.learner.evaluation import executed_policy, rollout, run_table
 
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    episodes, seed = check_positive(episodes, "episodes"), check_seed(seed)
+    if not isinstance(greedy, (bool, np.bool_)):
+        raise TypeError(f"greedy must be True or False, got {greedy!r}")
     studies = {s["id"]: s for s in store.studies()}
     runs = [r for r in store.runs(status="done") if r["kind"] in KINDS]
     by_id = {r["id"]: r for r in store.runs(status="done")}
@@ -85,13 +89,12 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
         for family_name, members in groups.items():
             family = get_family(family_name)
             env = family.jax_env()
-            if env is None:
-                raise ValueError(f"the {family.name} family has no JAX core: its runs cannot be executed here")
-            run_batch = jax.jit(jax.vmap(lambda p, e, k: rollout(env, p, e, k, episodes)))
-            uniform = np.full((family.num_observations, env.num_actions), 1.0 / env.num_actions, np.float32)
+            if env is not None:
+                run_batch = jax.jit(jax.vmap(lambda p, e, k: rollout(env, p, e, k, episodes)))
+            uniform = np.full((family.num_observations, family.num_actions), 1.0 / family.num_actions, np.float32)
             for start in range(0, len(members), BATCH):
                 chunk = members[start:start + BATCH]
-                policies, params, keys = [], [], []
+                policies, params, seeds = [], [], []
                 for study, run in chunk:
                     if run["kind"] == "pool":
                         policy = executed_policy(table(run["id"], family), None, greedy)
@@ -102,12 +105,24 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
                     else:
                         policy = executed_policy(uniform, None, greedy)
                     policies.append(np.asarray(policy))
-                    params.append(family.params(run_member(run, family)))
-                    keys.append(jax.random.PRNGKey(seed_for(seed, "zero-shot", study["name"], run["run_key"])))
-                stacked = jax.tree_util.tree_map(lambda *leaves: np.stack(leaves), *params)
-                out = jax.device_get(run_batch(np.stack(policies), stacked, np.stack(keys)))
-                for k, (study, run) in enumerate(chunk):
-                    rows.append(_row(store, family, study, run, {name: value[k] for name, value in out.items()}))
+                    seeds.append(seed_for(seed, "zero-shot", study["name"], run["run_key"]))
+                    if env is not None:
+                        params.append(family.params(run_member(run, family)))
+                if env is not None:
+                    stacked = jax.tree_util.tree_map(lambda *leaves: np.stack(leaves), *params)
+                    keys = np.stack([jax.random.PRNGKey(s) for s in seeds])
+                    out = jax.device_get(run_batch(np.stack(policies), stacked, keys))
+                    outs = [{name: value[k] for name, value in out.items()} for k in range(len(chunk))]
+                else:  # no JAX core: the Gymnasium loop, the same draws
+                    outs = []
+                    for (study, run), policy, s in zip(chunk, policies, seeds):
+                        gym_env = family.make_env(run_member(run, family))
+                        try:
+                            outs.append(run_table(gym_env, policy, episodes, s))
+                        finally:
+                            gym_env.close()
+                for (study, run), out in zip(chunk, outs):
+                    rows.append(_row(store, family, study, run, out))
                 bar.update(len(chunk))
     finally:
         bar.close()
@@ -115,8 +130,7 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
 
 
 def _advisor_ids(run: dict[str, Any]) -> list[int]:
-    ids = run["advisor_ids_json"]
-    return [int(i) for i in (json.loads(ids) if isinstance(ids, str) else ids or [])]
+    return [int(i) for i in run["advisor_ids_json"] or []]  # decoded by the store
 
 
 def _row(store, family, study, run, episodes: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -166,7 +180,8 @@ def markdown(summary: Sequence[dict[str, Any]], episodes: int, seed: int, greedy
     drawn = "the most probable action of each state (ties drawn)" if greedy else "actions drawn from the policy"
     lines = [
         f"Advice executed alone, zero-shot, on each run's target (`{store}`): {episodes} episodes a run, "
-        f"{drawn}, seed {seed}. Goal: the share of episodes that reach the goal; return and bumps: "
+        f"{drawn}, seed {seed}. Goal: the share of episodes that reach the goal (where the family cannot "
+        "tell, that the environment ends); return and bumps: "
         "per episode; optimal: the return of a shortest episode; means over runs with 95 % bootstrap "
         "intervals. 'Learned': the run's recorded learning, its first episode's return and its "
         "jump-start (the first 10 % of its episodes).",

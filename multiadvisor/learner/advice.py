@@ -136,11 +136,16 @@ class AdviceSource:
         return np.asarray(_combine_advisors(stacked, rho=self.rho))
 
 
+def check_advisor_sequence(advisors) -> None:
+    """TypeError for one advisor given where a sequence of them (or None) is expected."""
+    if advisors is not None and (isinstance(advisors, (str, bytes, Agent)) or callable(advisors) or (
+            isinstance(advisors, np.ndarray) and advisors.ndim == 2)):
+        raise TypeError("advisors must be a sequence of advisors (Agents, callables obs -> probabilities, or "
+                        f"advice tables), got one {type(advisors).__name__}: wrap it in a list")
+
+
 def advice_source(advisors: Sequence[Advisor], rho: float, index_inputs: bool, num_observations: int,
                   num_actions: int) -> AdviceSource:
     """``AdviceSource`` of ``advisors`` (a sequence: a single Agent, callable or table is a TypeError)."""
-    if isinstance(advisors, (str, bytes, Agent)) or callable(advisors) or (
-            isinstance(advisors, np.ndarray) and advisors.ndim == 2):
-        raise TypeError("advisors must be a sequence of advisors (Agents, callables obs -> probabilities, or "
-                        f"advice tables), got one {type(advisors).__name__}: wrap it in a list")
+    check_advisor_sequence(advisors)
     return AdviceSource(advisors, rho, index_inputs, num_observations, num_actions)

@@ -28,6 +28,13 @@ def check_seed(seed, what: str = "seed") -> int:
     return int(seed)
 
 
+def check_positive(value, what: str) -> int:
+    """``value`` as an int >= 1 (a count: episodes, steps), or a ValueError naming ``what``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{what} must be a positive integer, got {value!r}")
+    return int(value)
+
+
 def check_rho(rho, what: str = "rho") -> float:
     """rho (Eq. 7) as a Python float: a Python, NumPy or JAX number in [0, 1]. TypeError for a
     bool, a string or anything that is not one number; ValueError outside [0, 1] (NaN included).
@@ -113,8 +120,9 @@ class BDPIConfig:
             raise ValueError(f"truncation must be one of {TRUNCATIONS}, got {self.truncation!r}")
         for name in ("num_critics", "critic_iterations", "buffer_size", "batch_size", "hidden_units", "gradient_steps"):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            if not isinstance(value, int):  # a NumPy integer would not serialise as the config's JSON
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+            check_positive(value, name)
             if value > INT32_MAX:  # sizes and indices are int32 on the device
                 raise ValueError(f"{name} must be at most 2**31 - 1, got {value!r}")
         for name in _REAL_FIELDS:  # a string or a bool is no rate (True would pass as 1.0)

@@ -1,44 +1,48 @@
-"""Executing a policy without learning: an agent's actor, advice, or both (Eq. 4).
+"""Executing a policy without learning: an agent's actor, advice or both (Eq. 4).
 
 What runs is the policy an advised agent executes, Eq. 4 of its actor pi_L and the advice
 pi_E, with nothing learned on the way:
 
 - an agent alone: Eq. 4 of its actor and uniform advice (as an agent without advice acts);
-- advice alone: Eq. 4 of a uniform actor and the advice (as an advised agent acts before it
-  has learned anything: the advice executed zero-shot);
+- advice alone: Eq. 4 of a uniform actor and the advice (as an advised tabular agent acts
+  before it has learned anything: the advice executed zero-shot);
 - both: Eq. 4 of the two; neither: the uniform random policy.
 
 ``greedy`` takes, in every state, the most probable action of that policy (ties drawn
 uniformly). Actions are drawn as training draws them (``train.invert_cumulative``: an
 action of probability 0 is never taken) from one uniform number a step: episode e's steps
-read blocks of ``DRAW_BLOCK`` numbers, block b drawn with ``fold_in(fold_in(key, e), b)``.
+read blocks of ``DRAW_BLOCK`` numbers, block b drawn with ``fold_in(fold_in(key, e), b)``
+(``draw_block``).
 
 ``rollout`` runs a policy table on a ``JaxEnv`` (jittable, vmappable over tables, task
-parameters and keys); ``evaluate`` runs any Gymnasium environment with Discrete actions.
-On a Five Rooms member the two give the same episodes for the same key.
+parameters and keys) for the env's ``max_episode_steps``; ``evaluate`` runs any Gymnasium
+environment with Discrete actions until it ends its episodes, and ``run_table`` a policy table
+on one with Discrete observations. On a Five Rooms member with its 500-step limit ``rollout``
+with ``PRNGKey(seed)`` and the other two with ``seed`` give the same episodes.
 """
 
 from __future__ import annotations
 
-import functools
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
-from gymnasium import spaces
 
 from . import equations
-from .advice import DEFAULT_RHO, Advisor, advice_source
+from .advice import DEFAULT_RHO, Advisor, advice_source, check_advisor_sequence
 from .agent import Agent
-from .config import check_seed
+from .config import check_positive, check_seed
+from .episodes import step_counts
+from .gym_spaces import action_layout, observation_layout, observation_reader, opened
 from .train import invert_cumulative
 
 #: uniform numbers per draw block (one block covers a 500-step Five Rooms episode)
 DRAW_BLOCK = 512
 
-#: the per-episode fields ``rollout`` and ``evaluate`` return
+#: the per-episode fields ``rollout`` and ``evaluate`` return; ``terminated``: the environment
+#: ended the episode (in Five Rooms: the goal), not its step limit
 FIELDS = ("return", "length", "bumps", "terminated")
 
 
@@ -57,19 +61,23 @@ def executed_policy(pi_learned: jax.Array | None, advice: jax.Array | None, gree
     return policy
 
 
+def draw_block(key: jax.Array, episode, block) -> jax.Array:
+    """The ``DRAW_BLOCK`` uniform numbers of block ``block`` of episode ``episode``."""
+    return jax.random.uniform(jax.random.fold_in(jax.random.fold_in(key, episode), block), (DRAW_BLOCK,))
+
+
 def episode_draws(key: jax.Array, episode, steps: int) -> jax.Array:
     """The uniform numbers of episode ``episode``'s first ``steps`` steps (the module's stream)."""
-    k = jax.random.fold_in(key, episode)
-    blocks = [jax.random.uniform(jax.random.fold_in(k, b), (DRAW_BLOCK,)) for b in range(-(-steps // DRAW_BLOCK))]
-    return jnp.concatenate(blocks)[:steps]
+    return jnp.concatenate([draw_block(key, episode, b) for b in range(-(-steps // DRAW_BLOCK))])[:steps]
 
 
 def rollout(env, policy: jax.Array, env_params: Any, key: jax.Array, episodes: int) -> dict[str, jax.Array]:
     """``episodes`` episodes of the (num_observations, A) ``policy`` table on a ``JaxEnv``.
 
     Returns ``FIELDS`` as arrays of length ``episodes``: the undiscounted return, the length,
-    the bumps (moves that left the observation unchanged without terminating) and whether
-    the episode terminated (reached its goal) rather than being cut off. Traceable.
+    the bumps (``episodes.step_counts``: moves that left the observation unchanged without
+    terminating) and whether the environment ended the episode rather than its step limit
+    (``env.max_episode_steps``). Traceable.
     """
     steps = int(env.max_episode_steps)
     draw_key, env_key = jax.random.split(key)
@@ -87,7 +95,7 @@ def rollout(env, policy: jax.Array, env_params: Any, key: jax.Array, episodes: i
             live = ~done
             total = total + jnp.where(live, reward, 0.0)
             length = length + live.astype(jnp.int32)
-            bumps = bumps + (live & (next_obs == obs) & ~terminated).astype(jnp.int32)
+            bumps = bumps + jnp.where(live, step_counts(obs, next_obs, terminated, False).bumps, 0)
             ended = ended | (live & terminated)
             state = jax.tree_util.tree_map(lambda new, old: jnp.where(live, new, old), next_state, state)
             obs = jnp.where(live, next_obs, obs)
@@ -121,37 +129,25 @@ def evaluate(
     """Run ``agent`` (its actor), ``advisors`` (Eq. 7 with ``rho``) or both (Eq. 4) on
     ``env`` for ``episodes`` episodes, learning nothing. Neither: the uniform random policy.
 
-    ``env``: an instance or a Gymnasium id. ``advisors`` as for ``learn``. Index
-    observations (Discrete) evaluate the actor and the advice once on every state, vectors
-    (1-D Box) at every step. Returns ``FIELDS`` as NumPy arrays, one entry per episode.
+    ``env``: an instance or a Gymnasium id; it must end its episodes (a time limit).
+    ``advisors`` as for ``learn``. Index observations (Discrete) evaluate the actor and the
+    advice once on every state, vectors (1-D Box) at every step. Returns ``FIELDS`` as NumPy
+    arrays, one entry per episode.
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    episodes = check_positive(episodes, "episodes")
     if agent is not None and not isinstance(agent, Agent):
         raise TypeError(f"agent must be an Agent (multiadvisor.load_agent) or None, got {type(agent).__name__}")
-    seed = check_seed(seed)
-    rho = equations.check_rho(rho)
-    owned = isinstance(env, str)
-    if owned:
-        env = gymnasium.make(env)
-    try:
-        return _evaluate(env, agent, advisors, rho, int(episodes), seed, bool(greedy))
-    finally:
-        if owned:
-            env.close()
+    if not isinstance(greedy, (bool, np.bool_)):
+        raise TypeError(f"greedy must be True or False, got {greedy!r}")
+    seed, rho = check_seed(seed), equations.check_rho(rho)
+    check_advisor_sequence(advisors)
+    with opened(env) as env:
+        return _evaluate(env, agent, advisors, rho, episodes, seed, bool(greedy))
 
 
 def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
-    if not isinstance(env.action_space, spaces.Discrete):
-        raise ValueError(f"evaluate needs a Discrete action space; this environment's is {env.action_space}")
-    num_actions, action_start = int(env.action_space.n), int(env.action_space.start)
-    space = env.observation_space
-    if isinstance(space, spaces.Discrete):
-        index_inputs, num_observations, obs_start = True, int(space.n), int(space.start)
-    elif isinstance(space, spaces.Box) and len(space.shape) == 1:
-        index_inputs, num_observations, obs_start = False, int(space.shape[0]), 0
-    else:
-        raise ValueError(f"evaluate supports Discrete or 1-D Box observation spaces; this environment's is {space}")
+    num_actions, _ = action_layout(env.action_space, "evaluate")
+    index_inputs, num_observations, _ = observation_layout(env.observation_space, "evaluate")
     if agent is not None and (agent.index_inputs, agent.num_observations, agent.num_actions) != (
             index_inputs, num_observations, num_actions):
         raise ValueError(
@@ -159,41 +155,49 @@ def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
             f"{agent.num_actions} actions; this environment gives {'indices' if index_inputs else 'vectors'} "
             f"of {num_observations} and {num_actions} actions")
     advice_at = None if advisors is None else advice_source(advisors, rho, index_inputs, num_observations, num_actions)
-
     if index_inputs:  # one table of executed rows
-        table = np.asarray(_executed(None if agent is None else agent.advice_table(),
-                                     None if advice_at is None else advice_at.table, greedy=greedy)) \
-            if (agent is not None or advice_at is not None) else np.full((num_observations, num_actions),
-                                                                          1.0 / num_actions, np.float32)
-        row_at = lambda obs: table[obs]  # noqa: E731
-        to_obs = lambda raw: int(raw) - obs_start  # noqa: E731
-    else:
-        uniform = np.full(num_actions, 1.0 / num_actions, np.float32)
+        actor = None if agent is None else agent.advice_table()
+        advice = None if advice_at is None else advice_at.table
+        if actor is None and advice is None:
+            table = np.full((num_observations, num_actions), 1.0 / num_actions, np.float32)
+        else:
+            table = np.asarray(_executed(actor, advice, greedy=greedy))
+        return run_table(env, table, episodes, seed)
+    uniform = np.full(num_actions, 1.0 / num_actions, np.float32)
 
-        def row_at(obs):
-            pi = None if agent is None else agent.action_probabilities(obs)
-            advice = None if advice_at is None else advice_at(obs)
-            return uniform if pi is None and advice is None else np.asarray(_executed(pi, advice, greedy=greedy))
+    def row_at(obs):
+        pi = None if agent is None else agent.action_probabilities(obs)
+        advice = None if advice_at is None else advice_at(obs)
+        return uniform if pi is None and advice is None else np.asarray(_executed(pi, advice, greedy=greedy))
 
-        to_obs = lambda raw: np.asarray(raw, np.float32).reshape(num_observations)  # noqa: E731
+    return _run(env, row_at, episodes, seed)
 
+
+def run_table(env: gymnasium.Env, policy: np.ndarray, episodes: int, seed: int) -> dict[str, np.ndarray]:
+    """``episodes`` episodes of the (num_observations, A) ``policy`` table on a Gymnasium
+    environment with Discrete observations: ``rollout`` for an environment without a JAX core."""
+    return _run(env, lambda obs: policy[obs], episodes, seed)
+
+
+def _run(env, row_at: Callable, episodes: int, seed: int) -> dict[str, np.ndarray]:
+    """The Gymnasium loop: ``row_at(obs)`` gives the executed row of an observation."""
+    _, action_start = action_layout(env.action_space, "evaluate")
+    to_obs = observation_reader(*observation_layout(env.observation_space, "evaluate"))
     draw_key = jax.random.split(jax.random.PRNGKey(seed))[0]  # rollout's stream for the same key
     log = {name: np.zeros(episodes, np.float32 if name == "return" else bool if name == "terminated" else np.int32)
            for name in FIELDS}
     for episode in range(episodes):
         raw, _ = env.reset(seed=seed if episode == 0 else None)
-        obs, done, t, blocks = to_obs(raw), False, 0, {}
+        obs, done, t, block = to_obs(raw), False, 0, (None, None)
         while not done:
-            b = t // DRAW_BLOCK
-            if b not in blocks:
-                k = jax.random.fold_in(jax.random.fold_in(draw_key, episode), b)
-                blocks = {b: np.asarray(jax.random.uniform(k, (DRAW_BLOCK,)))}
-            action = int(_draw(blocks[b][t % DRAW_BLOCK], row_at(obs)))
+            if block[0] != t // DRAW_BLOCK:
+                block = (t // DRAW_BLOCK, np.asarray(draw_block(draw_key, episode, t // DRAW_BLOCK)))
+            action = int(_draw(block[1][t % DRAW_BLOCK], row_at(obs)))
             raw, reward, terminated, truncated, _ = env.step(action + action_start)
             next_obs = to_obs(raw)
             log["return"][episode] += np.float32(reward)
             log["length"][episode] += 1
-            log["bumps"][episode] += int(bool(np.all(np.asarray(next_obs) == np.asarray(obs))) and not terminated)
+            log["bumps"][episode] += int(step_counts(obs, next_obs, terminated, False).bumps)
             log["terminated"][episode] |= bool(terminated)
             obs, done, t = next_obs, bool(terminated or truncated), t + 1
     return log

@@ -21,15 +21,15 @@ import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
-from gymnasium import spaces
 
 from . import equations
-from .advice import DEFAULT_RHO, Advisor, advice_source
+from .advice import DEFAULT_RHO, Advisor, advice_source, check_advisor_sequence
 from .agent import Agent
 from .bdpi import Learner, init_agent, learn_step, make_learner
 from .buffer import Transitions, buffer_add, buffer_init
-from .config import BDPIConfig, check_seed
+from .config import BDPIConfig, check_positive, check_seed
 from .episodes import DTYPES, EPISODE_FIELDS, step_counts
+from .gym_spaces import action_layout, observation_layout, observation_reader, opened
 from .train import sample_action
 
 _KEY_BLOCK = 4096  # per-step keys are drawn in blocks: one dispatch per block, not per step
@@ -71,17 +71,14 @@ def _describe(env) -> tuple[Any, str, int | None]:
 
 
 def _observation_layout(space, config: BDPIConfig) -> tuple[bool, int, int]:
-    """(index_inputs, num_observations or vector length, index offset) of a space."""
-    if isinstance(space, spaces.Discrete):
-        return True, int(space.n), int(space.start)
-    if isinstance(space, spaces.Box) and len(space.shape) == 1:
-        if config.backend == "tabular":
-            raise ValueError(
-                f"the tabular backend needs a Discrete observation space; this environment's is {space}: "
-                "use BDPIConfig(backend='neural')"
-            )
-        return False, int(space.shape[0]), 0
-    raise ValueError(f"learn supports Discrete or 1-D Box observation spaces; this environment's is {space}")
+    """``gym_spaces.observation_layout``, with the tabular backend's need of indices."""
+    layout = observation_layout(space, "learn")
+    if not layout[0] and config.backend == "tabular":
+        raise ValueError(
+            f"the tabular backend needs a Discrete observation space; this environment's is {space}: "
+            "use BDPIConfig(backend='neural')"
+        )
+    return layout
 
 
 def learn(
@@ -106,31 +103,24 @@ def learn(
     acted on the advice alone) and ``correction_fallbacks`` (actor rows where Eq. 6 fell
     back to Gamma(Q)).
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    episodes = check_positive(episodes, "episodes")
     if config is not None and not isinstance(config, BDPIConfig):
         raise TypeError(f"config must be a BDPIConfig, got {type(config).__name__}")
     seed = check_seed(seed)
     rho = equations.check_rho(rho)  # a Python float: Eq. 7 per step takes it as a static argument
     if not isinstance(correction, (bool, np.bool_)):
         raise TypeError(f"correction must be True or False, got {correction!r}")
-    owned = isinstance(env, str)
-    if owned:
-        env = gymnasium.make(env)
-    try:
-        return _learn(env, config or BDPIConfig(), int(episodes), seed, advisors, rho, correction, progress)
-    finally:
-        if owned:
-            env.close()
+    check_advisor_sequence(advisors)
+    with opened(env) as env:
+        return _learn(env, config or BDPIConfig(), episodes, seed, advisors, rho, correction, progress)
 
 
 def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     from tqdm.auto import tqdm
 
-    if not isinstance(env.action_space, spaces.Discrete):
-        raise ValueError(f"learn needs a Discrete action space; this environment's is {env.action_space}")
-    num_actions, action_start = int(env.action_space.n), int(env.action_space.start)
+    num_actions, action_start = action_layout(env.action_space, "learn")
     index_inputs, num_observations, obs_start = _observation_layout(env.observation_space, config)
+    to_obs = observation_reader(index_inputs, num_observations, obs_start)
 
     learner = make_learner(config, num_observations, num_actions, index_inputs)
     act, observe_and_learn = _act_function(learner), _learn_function(learner, bool(correction))
@@ -138,10 +128,8 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     agent = init_agent(learner, key_init)
     if index_inputs:
         buffer = buffer_init(config.buffer_size, num_actions)
-        to_obs = lambda raw: np.int32(int(raw) - obs_start)  # noqa: E731
     else:
         buffer = buffer_init(config.buffer_size, num_actions, (num_observations,), np.float32)
-        to_obs = lambda raw: np.asarray(raw, np.float32).reshape(num_observations)  # noqa: E731
 
     # Advice: one table for index observations, per-step Eq. 7 for vectors, uniform without.
     uniform = np.full(num_actions, 1.0 / num_actions, np.float32)

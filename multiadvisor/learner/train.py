@@ -17,7 +17,6 @@ same results in any batch computed at the fixed shape (``Trainer.run_chunk_batch
 from __future__ import annotations
 
 import dataclasses
-import numbers
 import os
 import warnings
 from typing import Any, Callable, NamedTuple
@@ -31,7 +30,7 @@ from multiadvisor.envs.jax_env import JaxEnv  # noqa: F401 (also re-exported her
 from . import equations
 from .bdpi import AgentState, Learner, init_agent, learn_step, make_learner
 from .buffer import ReplayBuffer, Transitions, buffer_add, buffer_init, buffer_init_indexed, packable
-from .config import BDPIConfig
+from .config import BDPIConfig, check_positive
 from .episodes import EpisodeLog, empty_log, step_counts
 
 
@@ -431,9 +430,7 @@ def make_trainer(
 ) -> Trainer:
     if not isinstance(config, BDPIConfig):
         raise TypeError(f"config must be a BDPIConfig, got {type(config).__name__}")
-    for name, value in (("num_episodes", num_episodes), ("chunk_steps", chunk_steps)):
-        if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    num_episodes, chunk_steps = check_positive(num_episodes, "num_episodes"), check_positive(chunk_steps, "chunk_steps")
     env = env or five_rooms_env()
     learner = make_learner(config, env.num_observations, env.num_actions)
     return Trainer(learner, env, int(num_episodes), correction, int(chunk_steps))
