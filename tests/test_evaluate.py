@@ -210,6 +210,12 @@ def test_the_command_prints_and_logs_the_episodes(agent, tmp_path, capsys):
     out = capsys.readouterr()
     assert f"the goal in {int(want['terminated'].sum())}, mean return {want['return'].mean():.1f}" in out.out
     assert "given more than once" in out.err
+    store = tmp_path / "results.sqlite"
+    store.write_bytes(b"SQLite format 3\x00 not an episode CSV")
+    assert main(["evaluate", "--agent", str(path), "--doors", "4,20", "--log", str(store)]) == 2
+    assert store.read_bytes().startswith(b"SQLite format 3")  # refused, not replaced
+    assert "is not an episode CSV" in capsys.readouterr().err
+    assert main(["evaluate", "--agent", str(path), "--doors", "4,20", "--log", str(log)]) == 0  # its own: replaced
     assert main(["evaluate", "--agent", str(path)]) == 2  # no task
     assert main(["evaluate", "--agent", str(tmp_path / "none.npz"), "--doors", "1,1"]) == 2
     assert main(["evaluate", "--agent", str(path), "--family", "offices", "--member", "3"]) == 2  # another family's

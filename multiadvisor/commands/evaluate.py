@@ -15,6 +15,10 @@ import dataclasses
 import pathlib
 
 
+#: the per-episode CSV's header
+LOG_COLUMNS = ("episode", "return", "length", "bumps", "terminated")
+
+
 @dataclasses.dataclass(frozen=True)
 class Args:
     agent: pathlib.Path | None = None
@@ -40,7 +44,7 @@ class Args:
 
 
 def run(args: Args) -> int:
-    from multiadvisor.commands.train import _advisor_paths, _target
+    from multiadvisor.commands.train import _advisor_paths, _target, check_csv_replaceable
     from multiadvisor.learner.config import check_rho, check_seed
 
     family, member, label = _target(args, need_jax_core=False)
@@ -57,6 +61,7 @@ def run(args: Args) -> int:
         from multiadvisor._paths import check_output_files
 
         check_output_files({"--log": args.log}, inputs={what: path for what, path in inputs})
+        check_csv_replaceable(args.log, LOG_COLUMNS, "evaluate")
 
     import numpy as np
 
@@ -88,7 +93,7 @@ def run(args: Args) -> int:
     if args.log is not None:
         from multiadvisor._paths import write_text
 
-        lines = ["episode,return,length,bumps,terminated"] + [
+        lines = [",".join(LOG_COLUMNS)] + [
             f"{k + 1},{float(log['return'][k]):g},{int(log['length'][k])},{int(log['bumps'][k])},{int(log['terminated'][k])}"
             for k in range(args.episodes)]
         write_text(args.log, "\n".join(lines) + "\n")

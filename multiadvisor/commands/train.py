@@ -227,15 +227,21 @@ def _check_replaceable(out: pathlib.Path, log: pathlib.Path | None) -> None:
             why = str(error).removeprefix(f"{out}: ")
             raise ValueError(f"--out {out} exists and cannot be read as an agent checkpoint ({why}); train would "
                              "replace it: give another --out or remove it") from None
-    if log is not None and log.is_file() and log.stat().st_size > 0:
+    if log is not None:
+        check_csv_replaceable(log, CSV_COLUMNS, "train")
+
+
+def check_csv_replaceable(log: pathlib.Path, columns, command: str) -> None:
+    """An existing, non-empty --log is replaced only if its first line is ``columns``."""
+    if log.is_file() and log.stat().st_size > 0:
         try:
             with open(log, newline="", encoding="utf-8") as handle:
                 first = next(csv.reader(handle), None)
         except (OSError, UnicodeDecodeError, csv.Error):
             first = None
-        if first != list(CSV_COLUMNS):
+        if first != list(columns):
             raise ValueError(f"--log {log} exists and is not an episode CSV (its first line is not "
-                             f"{','.join(CSV_COLUMNS)}); train would replace it: give another --log or remove it")
+                             f"{','.join(columns)}); {command} would replace it: give another --log or remove it")
 
 
 def _write_csv(path: pathlib.Path, log) -> None:
