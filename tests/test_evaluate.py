@@ -204,7 +204,8 @@ def test_the_command_prints_and_logs_the_episodes(agent, tmp_path, capsys):
                  "--episodes", "3", "--seed", "2", "--log", str(log)]) == 0
     want = evaluate(_env((4, 20)), agent, [agent, agent], rho=0.8, episodes=3, seed=2)
     rows = [line.split(",") for line in log.read_text().splitlines()]
-    assert rows[0] == ["episode", "return", "length", "bumps", "terminated"] and len(rows) == 4
+    assert rows[0] == ["episode", "return", "length", "bumps", "terminated", "goal"] and len(rows) == 4
+    assert [r[4] for r in rows[1:]] == [r[5] for r in rows[1:]] == [str(int(t)) for t in want["terminated"]]
     assert [float(r[1]) for r in rows[1:]] == want["return"].tolist()
     assert [int(r[3]) for r in rows[1:]] == want["bumps"].tolist()
     out = capsys.readouterr()

@@ -101,7 +101,7 @@ def test_help_lists_the_flags(capsys):
         (["--doors", "3,40"], "doors must be a pair"),
         (["--doors", "three"], "doors must be written 'i,j'"),
         (["--rho", "1.5"], r"--rho must lie in \[0, 1\]"),
-        (["--episodes", "0"], "--episodes must be at least 1"),
+        (["--episodes", "0"], "--episodes must be a positive integer"),
         (["--backend", "forest"], "backend must be one of"),
         (["--truncation", "end"], "truncation must be one of"),
         (["--init", "zeros"], "init must be one of"),

@@ -13,10 +13,19 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import sys
 
+from multiadvisor.commands._common import (
+    advisor_paths,
+    check_checkpoint_files,
+    check_csv_replaceable,
+    load_checked,
+    target_task,
+)
 
-#: the per-episode CSV's header
-LOG_COLUMNS = ("episode", "return", "length", "bumps", "terminated")
+#: the per-episode CSV's header; goal: the episode reached the goal (read by the family; where
+#: it cannot tell, the environment ended the episode)
+LOG_COLUMNS = ("episode", "return", "length", "bumps", "terminated", "goal")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,41 +49,32 @@ class Args:
     greedy: bool = False
     """take the most probable action of each state (ties drawn) instead of drawing from the policy"""
     log: pathlib.Path | None = None
-    """where to write the per-episode CSV: episode,return,length,bumps,terminated"""
+    """where to write the per-episode CSV: episode,return,length,bumps,terminated,goal"""
 
 
 def run(args: Args) -> int:
-    from multiadvisor.commands.train import _advisor_paths, _target, check_csv_replaceable
-    from multiadvisor.learner.config import check_rho, check_seed
+    from multiadvisor.learner.config import check_positive, check_rho, check_seed
 
-    family, member, label = _target(args, need_jax_core=False)
+    family, member, label = target_task(args, need_jax_core=False)
     check_rho(args.rho, "--rho")
     check_seed(args.seed, "--seed")
-    if isinstance(args.episodes, bool) or args.episodes < 1:
-        raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
-    paths = _advisor_paths(args.advisors, "evaluate")
-    inputs = ([] if args.agent is None else [("--agent", args.agent)]) + [(f"advisor {p}", p) for p in paths]
-    for what, path in inputs:
-        if not path.is_file():
-            raise ValueError(f"{what}: no such agent checkpoint: {path}")
+    check_positive(args.episodes, "--episodes")
+    paths = advisor_paths(args.advisors, "evaluate")
+    if not paths and args.rho != Args.rho:
+        print(f"multiadvisor evaluate: warning: --rho {args.rho} has no effect without --advisors", file=sys.stderr)
+    inputs = ([] if args.agent is None else [("--agent", args.agent)]) + [("advisor", p) for p in paths]
+    check_checkpoint_files(inputs)
     if args.log is not None:
         from multiadvisor._paths import check_output_files
 
-        check_output_files({"--log": args.log}, inputs={what: path for what, path in inputs})
+        check_output_files({"--log": args.log}, inputs={f"{what} {path}": path for what, path in inputs})
         check_csv_replaceable(args.log, LOG_COLUMNS, "evaluate")
 
     import numpy as np
 
-    from multiadvisor.learner import evaluate, load_agent
+    from multiadvisor.learner import evaluate
 
-    agents = []
-    for what, path in inputs:
-        agent = load_agent(path)  # a ValueError naming the file
-        try:
-            agent.check_task(family)
-        except ValueError as error:
-            raise ValueError(f"{path}: {error}") from None
-        agents.append(agent)
+    agents = load_checked([path for _, path in inputs], family)
     agent = agents.pop(0) if args.agent is not None else None
     env = family.make_env(member)
     try:
@@ -82,11 +82,12 @@ def run(args: Args) -> int:
     finally:
         env.close()
     success = family.episode_success(log["return"], log["length"])
-    reached = log["terminated"] if success is None else success
+    reached = log["terminated"] if success is None else np.asarray(success)
     optimal = family.optimal_return(member)
     what = ("the agent" if agent is not None else "a uniform actor") + (
         f" with {len(agents)} advisor{'s' if len(agents) != 1 else ''} (rho {args.rho})" if agents else "")
-    print(f"{what} on {label}, {args.episodes} episodes ({'greedy' if args.greedy else 'drawn'}): the goal in "
+    plural = "s" if args.episodes != 1 else ""
+    print(f"{what} on {label}, {args.episodes} episode{plural} ({'greedy' if args.greedy else 'drawn'}): the goal in "
           f"{int(np.sum(reached))}, mean return {float(np.mean(log['return'])):.1f}"
           + (f" (optimal {optimal:.0f})" if optimal is not None else "")
           + f", mean length {float(np.mean(log['length'])):.1f}, bumps {float(np.mean(log['bumps'])):.1f} an episode")
@@ -94,8 +95,8 @@ def run(args: Args) -> int:
         from multiadvisor._paths import write_text
 
         lines = [",".join(LOG_COLUMNS)] + [
-            f"{k + 1},{float(log['return'][k]):g},{int(log['length'][k])},{int(log['bumps'][k])},{int(log['terminated'][k])}"
-            for k in range(args.episodes)]
+            f"{k + 1},{float(log['return'][k]):g},{int(log['length'][k])},{int(log['bumps'][k])},"
+            f"{int(log['terminated'][k])},{int(reached[k])}" for k in range(args.episodes)]
         write_text(args.log, "\n".join(lines) + "\n")
         print(f"wrote {args.log}")
     return 0

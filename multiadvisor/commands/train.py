@@ -20,6 +20,14 @@ import pathlib
 import sys
 import time
 
+from multiadvisor.commands._common import (
+    advisor_paths,
+    check_checkpoint_files,
+    check_csv_replaceable,
+    load_checked,
+    target_task,
+)
+
 
 @dataclasses.dataclass(frozen=True)
 class Args:
@@ -64,54 +72,16 @@ class Args:
     """save the training state and resume from it (--no-resume: neither)"""
 
 
-def _advisor_paths(text: str | None, command: str = "train") -> list[pathlib.Path]:
-    if text is None:
-        return []
-    paths = [pathlib.Path(p.strip()) for p in text.split(",") if p.strip()]
-    if not paths:
-        raise ValueError(f"--advisors names no files: {text!r}")
-    seen: set[pathlib.Path] = set()
-    for path in paths:
-        if path.resolve() in seen:
-            print(f"multiadvisor {command}: warning: advisor {path} is given more than once; each time counts as one "
-                  "more advisor in Eq. 7's average", file=sys.stderr)
-        seen.add(path.resolve())
-    return paths
-
-
-def _target(args, need_jax_core: bool = True):
-    """(family, member, label) of the target task of ``args`` (its ``family``, ``doors`` and
-    ``member``), checked; ``need_jax_core``: refuse a family without one."""
-    from multiadvisor.envs import parse_doors
-    from multiadvisor.families import get_family
-
-    family = get_family(args.family)
-    if args.doors is not None:
-        if args.member is not None:
-            raise ValueError("give --doors or --member, not both")
-        try:
-            member = family.member_from_doors(parse_doors(args.doors))
-        except NotImplementedError:
-            raise ValueError(f"--doors is for Five Rooms; give --member for the {family.name} family") from None
-    elif args.member is not None:
-        member = family.check_member(args.member)
-    else:
-        raise ValueError("give the target task: --doors i,j (Five Rooms) or --member K")
-    if need_jax_core and not family.has_jax_core:
-        raise ValueError(f"the {family.name} family has no JAX core; train it with multiadvisor.learn in Python")
-    return family, member, family.describe(member)
-
-
 def run(args: Args) -> int:
-    family, member, label = _target(args)
+    from multiadvisor.learner.config import check_positive, check_rho, check_seed
+
+    family, member, label = target_task(args)
     doors = family.door_pair(member)
-    if isinstance(args.episodes, bool) or args.episodes < 1:
-        raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    check_positive(args.episodes, "--episodes")
     if not args.checkpoint_every >= 0:
         raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
     from multiadvisor._paths import check_output_files
     from multiadvisor.learner import BDPIConfig
-    from multiadvisor.learner.config import check_rho, check_seed
 
     check_rho(args.rho, "--rho")
     check_seed(args.seed, "--seed")
@@ -119,7 +89,7 @@ def run(args: Args) -> int:
     state_path = checkpoint_path(args)
     resume_label = ("--checkpoint" if args.checkpoint is not None
                     else "the resume checkpoint beside --out (set --checkpoint or --no-resume)")
-    paths = _advisor_paths(args.advisors)
+    paths = advisor_paths(args.advisors)
     if not paths and args.rho != Args.rho:
         print(f"multiadvisor train: warning: --rho {args.rho} has no effect without --advisors (plain BDPI)",
               file=sys.stderr)
@@ -129,30 +99,22 @@ def run(args: Args) -> int:
 
     config = BDPIConfig(backend=args.backend, init=args.init, truncation=args.truncation,
                         actor_adam_scale=args.actor_adam_scale)  # a ValueError naming the field
-    for path in paths:
-        if path.is_dir():
-            raise ValueError(f"advisor {path} is a directory, not an agent checkpoint")
-        if not path.is_file():
-            raise ValueError(f"advisor file not found: {path}")
+    check_checkpoint_files([("advisor", path) for path in paths])
 
     import jax
     import jax.numpy as jnp
     import numpy as np
     from tqdm.auto import tqdm
 
-    from multiadvisor.learner import Agent, advice_table, load_agent, make_trainer
+    from multiadvisor.learner import Agent, advice_table, make_trainer
     from multiadvisor.learner.drive import Checkpoints, drive
     from multiadvisor.experiments.provenance import carry_numerics
     from multiadvisor.learner.resume import NUMERICS_KEY, digest
     from multiadvisor.learner.train import uniform_advice
 
-    advisors = [load_agent(path) for path in paths]  # ValueError names the file
+    advisors = load_checked(paths, family)
     shape = (family.num_observations, family.num_actions)
     for path, advisor in zip(paths, advisors):
-        try:
-            advisor.check_task(family)
-        except ValueError as error:
-            raise ValueError(f"{path}: {error}") from None
         if (advisor.member is not None and advisor.member == member) or (doors is not None and advisor.doors == doors):
             print(f"multiadvisor train: warning: advisor {path} was trained on the target task ({label})", file=sys.stderr)
     # NaN, inf or negative actor values are refused naming the file
@@ -229,19 +191,6 @@ def _check_replaceable(out: pathlib.Path, log: pathlib.Path | None) -> None:
                              "replace it: give another --out or remove it") from None
     if log is not None:
         check_csv_replaceable(log, CSV_COLUMNS, "train")
-
-
-def check_csv_replaceable(log: pathlib.Path, columns, command: str) -> None:
-    """An existing, non-empty --log is replaced only if its first line is ``columns``."""
-    if log.is_file() and log.stat().st_size > 0:
-        try:
-            with open(log, newline="", encoding="utf-8") as handle:
-                first = next(csv.reader(handle), None)
-        except (OSError, UnicodeDecodeError, csv.Error):
-            first = None
-        if first != list(columns):
-            raise ValueError(f"--log {log} exists and is not an episode CSV (its first line is not "
-                             f"{','.join(columns)}); {command} would replace it: give another --log or remove it")
 
 
 def _write_csv(path: pathlib.Path, log) -> None:

@@ -62,6 +62,6 @@ def run(args: Args) -> int:
                                                             indent=1) + "\n")
         drawn = "greedy" if args.greedy else "drawn"
         zero_shot.plot_summary(summary, args.out / "zero-shot.png",
-                               f"{args.db.name}: the advice alone, {args.episodes} episodes a run ({drawn})")
+                               f"{args.db.name}: executed alone, {args.episodes} episodes a run ({drawn})")
         print(f"wrote {args.out / 'zero-shot.md'}, {args.out / 'zero-shot.json'} and {args.out / 'zero-shot.png'}")
     return 0

@@ -51,12 +51,11 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
 
     from multiadvisor.families import get_family
     from multiadvisor.learner import equations
-    from multiadvisor.learner.config import check_positive, check_seed
+    from multiadvisor.learner.config import check_flag, check_positive, check_seed
     from multiadvisor.learner.evaluation import executed_policy, rollout, run_table
+    from multiadvisor.learner.train import uniform_advice
 
-    episodes, seed = check_positive(episodes, "episodes"), check_seed(seed)
-    if not isinstance(greedy, (bool, np.bool_)):
-        raise TypeError(f"greedy must be True or False, got {greedy!r}")
+    episodes, seed, greedy = check_positive(episodes, "episodes"), check_seed(seed), check_flag(greedy, "greedy")
     studies = {s["id"]: s for s in store.studies()}
     runs = [r for r in store.runs(status="done") if r["kind"] in KINDS]
     by_id = {r["id"]: r for r in store.runs(status="done")}
@@ -91,7 +90,7 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
             env = family.jax_env()
             if env is not None:
                 run_batch = jax.jit(jax.vmap(lambda p, e, k: rollout(env, p, e, k, episodes)))
-            uniform = np.full((family.num_observations, family.num_actions), 1.0 / family.num_actions, np.float32)
+            uniform = np.asarray(uniform_advice(family.num_observations, family.num_actions))
             for start in range(0, len(members), BATCH):
                 chunk = members[start:start + BATCH]
                 policies, params, seeds = [], [], []
@@ -215,7 +214,7 @@ def plot_summary(summary: Sequence[dict[str, Any]], path, title: str):
             xerr=np.abs(goal[:, 1:].T - goal[:, 0]), error_kw={"lw": 0.8, "capsize": 2})
     ax.set_yticks(rows, labels, fontsize=7)
     ax.set_xlim(0, 100)
-    ax.set_xlabel("episodes that reach the goal, advice executed alone (%)")
+    ax.set_xlabel("episodes that reach the goal, executed alone: the advice, or an agent at home (%)")
     ax.set_title(title, fontsize=9)
     ax.grid(axis="x", color="0.9")
     fig.tight_layout()

@@ -139,7 +139,7 @@ class AdviceSource:
 def check_advisor_sequence(advisors) -> None:
     """TypeError for one advisor given where a sequence of them (or None) is expected."""
     if advisors is not None and (isinstance(advisors, (str, bytes, Agent)) or callable(advisors) or (
-            isinstance(advisors, np.ndarray) and advisors.ndim == 2)):
+            len(getattr(advisors, "shape", ())) == 2)):  # one (S, A) table, NumPy or JAX
         raise TypeError("advisors must be a sequence of advisors (Agents, callables obs -> probabilities, or "
                         f"advice tables), got one {type(advisors).__name__}: wrap it in a list")
 

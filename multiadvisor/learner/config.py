@@ -8,6 +8,8 @@ import math
 import numbers
 from typing import Literal
 
+import numpy as np
+
 BACKENDS = ("tabular", "neural")
 INITS = ("glorot", "torch")
 TRUNCATIONS = ("bootstrap", "terminal")
@@ -33,6 +35,13 @@ def check_positive(value, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
         raise ValueError(f"{what} must be a positive integer, got {value!r}")
     return int(value)
+
+
+def check_flag(value, what: str) -> bool:
+    """``value`` as a bool: True or False (NumPy's too), or a TypeError naming ``what``."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{what} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def check_rho(rho, what: str = "rho") -> float:

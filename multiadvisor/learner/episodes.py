@@ -70,11 +70,13 @@ class StepCounts(NamedTuple):
     fallbacks: Any  # int32: 1 where Eq. 4's product was 0 and the agent acted on the advice alone
 
 
-def step_counts(obs: Any, next_obs: Any, terminated: Any, fell_back: Any) -> StepCounts:
+def step_counts(obs: Any, next_obs: Any, terminated: Any, fell_back: Any, xp: Any = None) -> StepCounts:
     """A step's bump (the observation did not change and the episode did not terminate: a
     wall or the grid's edge) and fallback (``equations.shape_policy_safe``'s flag), as int32.
-    Traceable: ``obs`` is an index or a vector."""
-    import jax.numpy as jnp
+    Traceable with ``xp`` = ``jax.numpy`` (the default); NumPy for a step on the host (no JAX
+    call). ``obs`` is an index or a vector."""
+    if xp is None:
+        import jax.numpy as xp
 
-    bump = jnp.all(jnp.asarray(next_obs) == jnp.asarray(obs)) & ~jnp.asarray(terminated)
-    return StepCounts(bump.astype(jnp.int32), jnp.asarray(fell_back).astype(jnp.int32))
+    bump = xp.all(xp.asarray(next_obs) == xp.asarray(obs)) & ~xp.asarray(terminated)
+    return StepCounts(bump.astype(xp.int32), xp.asarray(fell_back).astype(xp.int32))

@@ -33,10 +33,10 @@ import numpy as np
 from . import equations
 from .advice import DEFAULT_RHO, Advisor, advice_source, check_advisor_sequence
 from .agent import Agent
-from .config import check_positive, check_seed
+from .config import check_flag, check_positive, check_seed
 from .episodes import step_counts
 from .gym_spaces import action_layout, observation_layout, observation_reader, opened
-from .train import invert_cumulative
+from .train import invert_cumulative, uniform_advice
 
 #: uniform numbers per draw block (one block covers a 500-step Five Rooms episode)
 DRAW_BLOCK = 512
@@ -137,12 +137,10 @@ def evaluate(
     episodes = check_positive(episodes, "episodes")
     if agent is not None and not isinstance(agent, Agent):
         raise TypeError(f"agent must be an Agent (multiadvisor.load_agent) or None, got {type(agent).__name__}")
-    if not isinstance(greedy, (bool, np.bool_)):
-        raise TypeError(f"greedy must be True or False, got {greedy!r}")
-    seed, rho = check_seed(seed), equations.check_rho(rho)
+    greedy, seed, rho = check_flag(greedy, "greedy"), check_seed(seed), equations.check_rho(rho)
     check_advisor_sequence(advisors)
     with opened(env) as env:
-        return _evaluate(env, agent, advisors, rho, episodes, seed, bool(greedy))
+        return _evaluate(env, agent, advisors, rho, episodes, seed, greedy)
 
 
 def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
@@ -159,11 +157,11 @@ def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
         actor = None if agent is None else agent.advice_table()
         advice = None if advice_at is None else advice_at.table
         if actor is None and advice is None:
-            table = np.full((num_observations, num_actions), 1.0 / num_actions, np.float32)
+            table = np.asarray(uniform_advice(num_observations, num_actions))
         else:
             table = np.asarray(_executed(actor, advice, greedy=greedy))
         return run_table(env, table, episodes, seed)
-    uniform = np.full(num_actions, 1.0 / num_actions, np.float32)
+    uniform = np.asarray(uniform_advice(1, num_actions))[0]
 
     def row_at(obs):
         pi = None if agent is None else agent.action_probabilities(obs)
@@ -197,7 +195,7 @@ def _run(env, row_at: Callable, episodes: int, seed: int) -> dict[str, np.ndarra
             next_obs = to_obs(raw)
             log["return"][episode] += np.float32(reward)
             log["length"][episode] += 1
-            log["bumps"][episode] += int(step_counts(obs, next_obs, terminated, False).bumps)
+            log["bumps"][episode] += int(step_counts(obs, next_obs, terminated, False, np).bumps)
             log["terminated"][episode] |= bool(terminated)
             obs, done, t = next_obs, bool(terminated or truncated), t + 1
     return log

@@ -27,7 +27,7 @@ from .advice import DEFAULT_RHO, Advisor, advice_source, check_advisor_sequence
 from .agent import Agent
 from .bdpi import Learner, init_agent, learn_step, make_learner
 from .buffer import Transitions, buffer_add, buffer_init
-from .config import BDPIConfig, check_positive, check_seed
+from .config import BDPIConfig, check_flag, check_positive, check_seed
 from .episodes import DTYPES, EPISODE_FIELDS, step_counts
 from .gym_spaces import action_layout, observation_layout, observation_reader, opened
 from .train import sample_action
@@ -108,8 +108,7 @@ def learn(
         raise TypeError(f"config must be a BDPIConfig, got {type(config).__name__}")
     seed = check_seed(seed)
     rho = equations.check_rho(rho)  # a Python float: Eq. 7 per step takes it as a static argument
-    if not isinstance(correction, (bool, np.bool_)):
-        raise TypeError(f"correction must be True or False, got {correction!r}")
+    correction = check_flag(correction, "correction")
     check_advisor_sequence(advisors)
     with opened(env) as env:
         return _learn(env, config or BDPIConfig(), episodes, seed, advisors, rho, correction, progress)

@@ -1,0 +1,86 @@
+"""What the commands that take a task and advisors share: the target task of --family,
+--doors and --member, the --advisors files, loading agent checkpoints checked against a
+family, and refusing to replace a --log that is not one of the command's own."""
+
+from __future__ import annotations
+
+import csv
+import pathlib
+import sys
+
+
+def advisor_paths(text: str | None, command: str = "train") -> list[pathlib.Path]:
+    """The files of a comma-separated --advisors (none: []); warns of a file given twice."""
+    if text is None:
+        return []
+    paths = [pathlib.Path(p.strip()) for p in text.split(",") if p.strip()]
+    if not paths:
+        raise ValueError(f"--advisors names no files: {text!r}")
+    seen: set[pathlib.Path] = set()
+    for path in paths:
+        if path.resolve() in seen:
+            print(f"multiadvisor {command}: warning: advisor {path} is given more than once; each time counts as one "
+                  "more advisor in Eq. 7's average", file=sys.stderr)
+        seen.add(path.resolve())
+    return paths
+
+
+def target_task(args, need_jax_core: bool = True):
+    """(family, member, label) of the target task of ``args`` (its ``family``, ``doors`` and
+    ``member``), checked; ``need_jax_core``: refuse a family without one."""
+    from multiadvisor.envs import parse_doors
+    from multiadvisor.families import get_family
+
+    family = get_family(args.family)
+    if args.doors is not None:
+        if args.member is not None:
+            raise ValueError("give --doors or --member, not both")
+        try:
+            member = family.member_from_doors(parse_doors(args.doors))
+        except NotImplementedError:
+            raise ValueError(f"--doors is for Five Rooms; give --member for the {family.name} family") from None
+    elif args.member is not None:
+        member = family.check_member(args.member)
+    else:
+        raise ValueError("give the target task: --doors i,j (Five Rooms) or --member K")
+    if need_jax_core and not family.has_jax_core:
+        raise ValueError(f"the {family.name} family has no JAX core; train it with multiadvisor.learn in Python")
+    return family, member, family.describe(member)
+
+
+def check_checkpoint_files(files) -> None:
+    """ValueError naming the first of ``files`` ((what, path) pairs: "advisor", "--agent") that
+    is a directory or missing."""
+    for what, path in files:
+        if path.is_dir():
+            raise ValueError(f"{what} {path} is a directory, not an agent checkpoint")
+        if not path.is_file():
+            raise ValueError(f"{what} file not found: {path}")
+
+
+def load_checked(paths, family) -> list:
+    """The agents at ``paths``, each checked to be one of ``family``'s (a ValueError naming the file)."""
+    from multiadvisor.learner import load_agent
+
+    agents = []
+    for path in paths:
+        agent = load_agent(path)  # a ValueError names the file
+        try:
+            agent.check_task(family)
+        except ValueError as error:
+            raise ValueError(f"{path}: {error}") from None
+        agents.append(agent)
+    return agents
+
+
+def check_csv_replaceable(log: pathlib.Path, columns, command: str) -> None:
+    """An existing, non-empty --log is replaced only if its first line is ``columns``."""
+    if log.is_file() and log.stat().st_size > 0:
+        try:
+            with open(log, newline="", encoding="utf-8") as handle:
+                first = next(csv.reader(handle), None)
+        except (OSError, UnicodeDecodeError, csv.Error):
+            first = None
+        if first != list(columns):
+            raise ValueError(f"--log {log} exists and is not an episode CSV (its first line is not "
+                             f"{','.join(columns)}); {command} would replace it: give another --log or remove it")
