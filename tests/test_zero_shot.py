@@ -123,3 +123,27 @@ def test_the_command_writes_its_table_and_a_missing_checkpoint_is_named(store_pa
     capsys.readouterr()
     assert main(["zero-shot", "--db", str(empty), "--out", str(tmp_path / "none")]) == 0
     assert "nothing written to --out" in capsys.readouterr().out
+
+
+def test_a_study_report_carries_the_table_of_its_own_store(tmp_path, capsys):
+    db, out = tmp_path / "r.sqlite", tmp_path / "out"
+    assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(out), "--no-progress"]) == 0
+    report = (out / "report.md").read_text()
+    section = report[report.index("## Advice executed alone"):]
+    assert (out / "zero-shot.md").read_text().strip() in section and "![zero-shot.png](zero-shot.png)" in section
+    with ResultsStore.open_existing(db) as store:
+        assert len(json.loads((out / "zero-shot.json").read_text())["runs"]) == len(store.runs())
+        path = db.parent / store.agents()[0]["path"]
+    assert main(["report", "--db", str(db), "--out", str(tmp_path / "elsewhere")]) == 0  # no table there: none
+    assert "## Advice executed alone" not in (tmp_path / "elsewhere" / "report.md").read_text()
+    other = tmp_path / "other.sqlite"
+    with StudyRunner(other, "smoke", seed=1, progress=False) as runner:
+        runner.run_pool(size=2, episodes=1)
+    assert main(["report", "--db", str(other), "--out", str(out)]) == 0  # the folder's table is another store's
+    assert "## Advice executed alone" not in (out / "report.md").read_text()
+    path.rename(path.with_suffix(".away"))  # a store without its agents: the report goes on without the table
+    capsys.readouterr()
+    assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(tmp_path / "again"),
+                 "--no-progress"]) == 0
+    assert "the advice executed alone is not measured" in capsys.readouterr().err
+    assert "## Advice executed alone" not in (tmp_path / "again" / "report.md").read_text()

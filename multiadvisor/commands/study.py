@@ -161,6 +161,9 @@ def study_setup(args: Args) -> dict:
 
 
 def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:
+    import sys
+
+    from multiadvisor.experiments import zero_shot
     from multiadvisor.experiments.advice_map import draw_advice_maps
     from multiadvisor.experiments.report import write_report
     from multiadvisor.experiments.study_lock import StoreLock
@@ -170,4 +173,9 @@ def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:
     with StoreLock(runner.db, "report", f"the report of {runner.db}", quiet=True):
         runner.store_comparisons(name)  # this process's [[compare]] tables, whatever another stored since
         draw_advice_maps(runner, name, out)
+        try:  # drawn from the agents' checkpoints, as the advice maps (report cannot recompute it)
+            zero_shot.write_outputs(runner.store, out, progress=runner.progress,
+                                    families={runner.family.name: runner.family})
+        except zero_shot.CannotMeasure as error:  # a store copied without its agents: the report goes on
+            print(f"multiadvisor: the advice executed alone is not measured: {error}", file=sys.stderr)
         return write_report(runner.db, out)  # optimal returns from each study's family

@@ -32,36 +32,28 @@ class Args:
 
 
 def run(args: Args) -> int:
-    from multiadvisor._paths import check_output_folder, write_text
+    from multiadvisor._paths import check_output_folder
     from multiadvisor.experiments import zero_shot
     from multiadvisor.experiments.store import ResultsStore
-    from multiadvisor.learner.config import check_seed
+    from multiadvisor.learner.config import check_positive, check_seed
 
     check_seed(args.seed, "--seed")
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    check_positive(args.episodes, "--episodes")
     if args.out is not None:
         check_output_folder(args.out, "--out")
     if not args.db.is_file():
         raise ValueError(f"{args.db}: no such results database")
     with ResultsStore.open_existing(args.db) as store:
-        rows = zero_shot.measure(store, args.episodes, args.seed, args.greedy, args.progress)
-    if not rows:
+        if args.out is not None:
+            summary = zero_shot.write_outputs(store, args.out, args.episodes, args.seed, args.greedy, args.progress)
+        else:
+            rows = zero_shot.measure(store, args.episodes, args.seed, args.greedy, args.progress)
+            summary = zero_shot.summarise(rows) if rows else []
+    if not summary:
         print(f"{args.db}: no done advised, growing-pool or pool runs"
               + ("; nothing written to --out" if args.out is not None else ""))
         return 0
-    summary = zero_shot.summarise(rows)
-    table = zero_shot.markdown(summary, args.episodes, args.seed, args.greedy, args.db.name)
-    print(table)
+    print(zero_shot.markdown(summary, args.episodes, args.seed, args.greedy, args.db.name))
     if args.out is not None:
-        import json
-
-        write_text(args.out / "zero-shot.md", table)
-        settings = {"db": str(args.db), "episodes": args.episodes, "seed": args.seed, "greedy": args.greedy}
-        write_text(args.out / "zero-shot.json", json.dumps({"settings": settings, "summary": summary, "runs": rows},
-                                                            indent=1) + "\n")
-        drawn = "greedy" if args.greedy else "drawn"
-        zero_shot.plot_summary(summary, args.out / "zero-shot.png",
-                               f"{args.db.name}: executed alone, {args.episodes} episodes a run ({drawn})")
-        print(f"wrote {args.out / 'zero-shot.md'}, {args.out / 'zero-shot.json'} and {args.out / 'zero-shot.png'}")
+        print("wrote " + ", ".join(str(args.out / name) for name in zero_shot.FILES))
     return 0

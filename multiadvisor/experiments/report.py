@@ -333,6 +333,9 @@ def _other_sections(data: dict, out: Path) -> list[str]:
                 lines.append(f"- {label}: {ends} ({sum(g['runs'])} runs)")
             lines.append("")
         lines += _embed(study["figures"], out) + [""]
+    # measured by ``study`` from the agents' checkpoints (report cannot recompute it): the
+    # folder's, where it is this store's
+    lines += _zero_shot_lines(data, out)
     # drawn by ``study`` from the agents' checkpoints (report cannot redraw them): those of
     # this store's studies that the folder holds
     prefixes = tuple(f"{s['name']}_advice_map_" for s in data["studies"])
@@ -343,3 +346,24 @@ def _other_sections(data: dict, out: Path) -> list[str]:
                   "outlined (Five Rooms: its doors) and the advisors' as dots.", ""]
         lines += _embed(maps, out) + [""]
     return lines
+
+
+def _zero_shot_lines(data: dict, out: Path) -> list[str]:
+    """The folder's zero-shot table (``multiadvisor zero-shot``, written by ``study``) when it
+    measured this report's store."""
+    import json
+
+    from .zero_shot import FILES
+
+    table, numbers, figure = (out / name for name in FILES)
+    try:
+        measured = json.loads(numbers.read_text(encoding="utf-8"))["settings"]["db"]
+        same = Path(measured).resolve() == Path(data["store"]).resolve()
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    if not same or not table.is_file():
+        return []
+    lines = ["## Advice executed alone", "", table.read_text(encoding="utf-8").strip(), "",
+             "Measured by `study` from the agents' checkpoints (docs/experiments.md, \"Advice executed alone\"); "
+             "`multiadvisor zero-shot --db STORE --out DIR` measures it again.", ""]
+    return lines + (_embed([figure.name], out) + [""] if figure.is_file() else [])

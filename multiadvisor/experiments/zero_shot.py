@@ -39,13 +39,26 @@ KINDS = ("advised", "growing", "pool")
 AT_HOME = "at home: its own actor on its own task"
 #: the order of the summary's studies (any other after them, by name)
 STUDY_ORDER = ("pool", "fig3", "fig5", "fig7", "fig9", "growing", "rho-map")
-#: runs computed in one compiled call
+#: runs computed in one compiled call (a shorter last chunk is padded: one shape, compiled once)
 BATCH = 64
+#: the files ``write_outputs`` writes into its folder
+FILES = ("zero-shot.md", "zero-shot.json", "zero-shot.png")
+
+
+class CannotMeasure(ValueError):
+    """A store whose runs cannot be executed here: an advisor checkpoint is missing, or a
+    study's family is unknown to this process."""
+
+
+class MissingCheckpoints(CannotMeasure):
+    """Advisor checkpoints a store names are not where it says (agents are not committed)."""
 
 
 def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool = False,
-            progress: bool = True) -> list[dict[str, Any]]:
-    """One row per done advised, growing-pool and pool run of ``store`` (see the module docstring)."""
+            progress: bool = True, families=None) -> list[dict[str, Any]]:
+    """One row per done advised, growing-pool and pool run of ``store`` (see the module
+    docstring). ``families``: name -> ``TaskFamily`` for families not registered by name (a
+    runner's own); the others come from ``get_family``."""
     import jax
     from tqdm.auto import tqdm
 
@@ -59,13 +72,25 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
     studies = {s["id"]: s for s in store.studies()}
     runs = [r for r in store.runs(status="done") if r["kind"] in KINDS]
     by_id = {r["id"]: r for r in store.runs(status="done")}
+    groups: dict[str, list] = {}
+    for run in runs:
+        study = studies[run["study_id"]]
+        groups.setdefault(study["family"], []).append((study, run))
+    known = dict(families or {})
+    for name in groups:
+        if name not in known:
+            try:
+                known[name] = get_family(name)
+            except ValueError as error:
+                raise CannotMeasure(f"{store.path}: {error}") from None
+
     paths = checkpoint_paths(store)
     needed = sorted({a for r in runs if r["kind"] != "pool" for a in _advisor_ids(r)}
                     | {r["id"] for r in runs if r["kind"] == "pool"})
     missing = [i for i in needed if i not in paths or not paths[i].is_file()]
     if missing:
         first = paths.get(missing[0], f"run {missing[0]}: no checkpoint recorded")
-        raise ValueError(
+        raise MissingCheckpoints(
             f"{store.path}: {len(missing)} of the {len(needed)} advisor checkpoints are missing (first: {first}); "
             "agents are not committed with stores: train the pool again into a copy of the store "
             "(docs/experiments.md, 'Advice executed alone')")
@@ -77,16 +102,11 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
             tables[run_id] = load_run_agent(store, by_id[run_id], paths[run_id], family).advice_table()
         return tables[run_id]
 
-    groups: dict[str, list] = {}
-    for run in runs:
-        study = studies[run["study_id"]]
-        groups.setdefault(study["family"], []).append((study, run))
-
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(runs), disable=not progress, unit="run", desc="zero-shot")
     try:
         for family_name, members in groups.items():
-            family = get_family(family_name)
+            family = known[family_name]
             env = family.jax_env()
             if env is not None:
                 run_batch = jax.jit(jax.vmap(lambda p, e, k: rollout(env, p, e, k, episodes)))
@@ -108,9 +128,10 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
                     if env is not None:
                         params.append(family.params(run_member(run, family)))
                 if env is not None:
-                    stacked = jax.tree_util.tree_map(lambda *leaves: np.stack(leaves), *params)
-                    keys = np.stack([jax.random.PRNGKey(s) for s in seeds])
-                    out = jax.device_get(run_batch(np.stack(policies), stacked, keys))
+                    pad = BATCH - len(chunk)  # copies of the last run, dropped below
+                    stacked = jax.tree_util.tree_map(lambda *leaves: np.stack(leaves), *params, *[params[-1]] * pad)
+                    keys = np.stack([jax.random.PRNGKey(s) for s in seeds + [seeds[-1]] * pad])
+                    out = jax.device_get(run_batch(np.stack(policies + [policies[-1]] * pad), stacked, keys))
                     outs = [{name: value[k] for name, value in out.items()} for k in range(len(chunk))]
                 else:  # no JAX core: the Gymnasium loop, the same draws
                     outs = []
@@ -219,3 +240,26 @@ def plot_summary(summary: Sequence[dict[str, Any]], path, title: str):
     ax.grid(axis="x", color="0.9")
     fig.tight_layout()
     return save_figure(fig, path, dpi=120)
+
+
+def write_outputs(store: ResultsStore, out, episodes: int = 20, seed: int = 0, greedy: bool = False,
+                  progress: bool = True, families=None) -> list[dict[str, Any]]:
+    """``measure`` the store and write ``FILES`` into the folder ``out`` (nothing when the store
+    has no run to measure); returns the summary."""
+    import json
+    import pathlib
+
+    from multiadvisor._paths import write_text
+
+    rows = measure(store, episodes, seed, greedy, progress, families)
+    if not rows:
+        return []
+    out = pathlib.Path(out)
+    summary = summarise(rows)
+    name = store.path.name
+    write_text(out / FILES[0], markdown(summary, episodes, seed, greedy, name))
+    settings = {"db": str(store.path), "episodes": episodes, "seed": seed, "greedy": greedy}
+    write_text(out / FILES[1], json.dumps({"settings": settings, "summary": summary, "runs": rows}, indent=1) + "\n")
+    drawn = "greedy" if greedy else "drawn"
+    plot_summary(summary, out / FILES[2], f"{name}: executed alone, {episodes} episodes a run ({drawn})")
+    return summary
