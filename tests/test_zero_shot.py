@@ -141,6 +141,9 @@ def test_a_study_report_carries_the_table_of_its_own_store(tmp_path, capsys):
         runner.run_pool(size=2, episodes=1)
     assert main(["report", "--db", str(other), "--out", str(out)]) == 0  # the folder's table is another store's
     assert "## Advice executed alone" not in (out / "report.md").read_text()
+    assert main(["study", "fig3", "--profile", "smoke", "--db", str(db), "--no-report", "--no-progress"]) == 0
+    assert main(["report", "--db", str(db), "--out", str(out)]) == 0  # the store has runs the table has not
+    assert "`zero-shot.md` is out of date: it measured" in (out / "report.md").read_text()
     path.rename(path.with_suffix(".away"))  # a store without its agents: the report goes on without the table
     capsys.readouterr()
     assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(tmp_path / "again"),

@@ -350,19 +350,28 @@ def _other_sections(data: dict, out: Path) -> list[str]:
 
 def _zero_shot_lines(data: dict, out: Path) -> list[str]:
     """The folder's zero-shot table (``multiadvisor zero-shot``, written by ``study``) when it
-    measured this report's store."""
+    measured this report's store as it is now (the same done runs); a line saying it is out
+    of date when the store has changed since."""
     import json
 
-    from .zero_shot import FILES
+    from .store import ResultsStore
+    from .zero_shot import FILES, KINDS
 
     table, numbers, figure = (out / name for name in FILES)
     try:
-        measured = json.loads(numbers.read_text(encoding="utf-8"))["settings"]["db"]
-        same = Path(measured).resolve() == Path(data["store"]).resolve()
+        measured = json.loads(numbers.read_text(encoding="utf-8"))
+        same = Path(measured["settings"]["db"]).resolve() == Path(data["store"]).resolve()
+        measured_runs = {int(r["run_id"]) for r in measured["runs"]}
     except (OSError, ValueError, KeyError, TypeError):
         return []
     if not same or not table.is_file():
         return []
+    with ResultsStore.open_existing(data["store"]) as store:
+        runs = {r["id"] for r in store.runs(status="done") if r["kind"] in KINDS}
+    if runs != measured_runs:
+        return ["## Advice executed alone", "", f"The folder's `{table.name}` is out of date: it measured "
+                f"{len(measured_runs)} runs of this store, which now has {len(runs)} done advised, growing-pool and "
+                "pool runs; `multiadvisor zero-shot --db STORE --out DIR` measures them again.", ""]
     lines = ["## Advice executed alone", "", table.read_text(encoding="utf-8").strip(), "",
              "Measured by `study` from the agents' checkpoints (docs/experiments.md, \"Advice executed alone\"); "
              "`multiadvisor zero-shot --db STORE --out DIR` measures it again.", ""]
