@@ -5,6 +5,7 @@ greedy, the summary by hand, the command's files, and missing checkpoints."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -143,10 +144,42 @@ def test_a_study_report_carries_the_table_of_its_own_store(tmp_path, capsys):
     assert "## Advice executed alone" not in (out / "report.md").read_text()
     assert main(["study", "fig3", "--profile", "smoke", "--db", str(db), "--no-report", "--no-progress"]) == 0
     assert main(["report", "--db", str(db), "--out", str(out)]) == 0  # the store has runs the table has not
-    assert "`zero-shot.md` is out of date: it measured" in (out / "report.md").read_text()
+    assert "`zero-shot.json` is out of date" in (out / "report.md").read_text()
     path.rename(path.with_suffix(".away"))  # a store without its agents: the report goes on without the table
     capsys.readouterr()
     assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(tmp_path / "again"),
                  "--no-progress"]) == 0
     assert "the advice executed alone is not measured" in capsys.readouterr().err
     assert "## Advice executed alone" not in (tmp_path / "again" / "report.md").read_text()
+    path.with_suffix(".away").rename(path)
+    saved = path.read_bytes()
+    path.write_bytes(b"not a checkpoint")  # unreadable: the study's report goes on, the table is left out
+    assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(out), "--no-progress"]) == 0
+    assert "the advice executed alone is not measured" in capsys.readouterr().err
+    assert "## Advice executed alone" not in (out / "report.md").read_text()
+    assert not (out / "zero-shot.json").exists()  # the earlier table is not left beside it
+    path.write_bytes(saved)
+    assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(tmp_path / "none"),
+                 "--no-zero-shot", "--no-progress"]) == 0
+    assert not (tmp_path / "none" / "zero-shot.json").exists()
+
+
+def test_a_store_made_again_at_the_same_path_does_not_take_the_old_table(tmp_path):
+    db, out = tmp_path / "r.sqlite", tmp_path / "out"
+    assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(out), "--no-progress"]) == 0
+    for leftover in tmp_path.glob("r.sqlite*"):
+        shutil.rmtree(leftover) if leftover.is_dir() else leftover.unlink()
+    with StudyRunner(db, "smoke", seed=7, progress=False) as runner:  # the same run ids, other runs
+        runner.run("fig5")
+    assert main(["report", "--db", str(db), "--out", str(out)]) == 0
+    assert "`zero-shot.json` is out of date" in (out / "report.md").read_text()
+
+
+def test_studies_of_one_name_are_told_apart():
+    rows = [{"study": label, "study_name": "pool", "curve": zero_shot.AT_HOME, "goal": 1.0, "return": 0.0,
+             "bumps": 0.0, "optimal": None, "learned_first": None, "learned_jumpstart": None}
+            for label in zero_shot._study_labels([
+                {"id": 1, "name": "pool", "profile": "paper", "family": "five_rooms", "seed": 0},
+                {"id": 2, "name": "pool", "profile": "quick", "family": "five_rooms", "seed": 0}]).values()]
+    assert [e["study"] for e in zero_shot.summarise(rows)] == ["pool (paper, five_rooms, seed 0)",
+                                                               "pool (quick, five_rooms, seed 0)"]

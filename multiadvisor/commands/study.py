@@ -25,7 +25,7 @@ class Args:
     db: pathlib.Path = pathlib.Path("out/results.sqlite")
     """The SQLite results store (created if missing; a study already in it resumes)."""
     out: pathlib.Path = pathlib.Path("out/study")
-    """Folder for the figures and report.md."""
+    """Folder for the figures, report.md and the advice executed alone (zero-shot.md, .json, .png)."""
     seed: int | None = None
     """Seed of the study: pool, targets, advisor subsets and agents' keys derive from it
     (default: the study file's, else 0)."""
@@ -36,6 +36,9 @@ class Args:
     """Show progress bars (--no-progress to hide)."""
     report: bool = True
     """Write report.md and the figures when the study is done (--no-report to skip)."""
+    zero_shot: bool = True
+    """With the report: execute each run's advice alone and write zero-shot.md/.json/.png
+    (multiadvisor zero-shot's defaults: 20 episodes a run, seed 0, drawn; --no-zero-shot to skip)."""
     pool_size: int | None = None
     """Advisors in the pool (default: the profile's: 100 for paper, 30 for quick and neural, 6 for smoke)."""
     family: str | None = None
@@ -93,7 +96,7 @@ def run(args: Args) -> int:
                 runner.discard_failed(setup["name"])
             runner.run(setup["name"])
             if args.report:
-                write_study_report(runner, setup["name"], args.out)
+                write_study_report(runner, setup["name"], args.out, zero_shot=args.zero_shot)
     finally:
         executor.close()
     print(f"study {setup['name']} ({runner.profile.name}, {setup['family']}) done in "
@@ -160,10 +163,10 @@ def study_setup(args: Args) -> dict:
             "comparisons": {study.name: study.comparisons}}
 
 
-def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:
+def write_study_report(runner, name: str, out: pathlib.Path, zero_shot: bool = True) -> pathlib.Path:
     import sys
 
-    from multiadvisor.experiments import zero_shot
+    from multiadvisor.experiments import zero_shot as advice_alone
     from multiadvisor.experiments.advice_map import draw_advice_maps
     from multiadvisor.experiments.report import write_report
     from multiadvisor.experiments.study_lock import StoreLock
@@ -173,9 +176,10 @@ def write_study_report(runner, name: str, out: pathlib.Path) -> pathlib.Path:
     with StoreLock(runner.db, "report", f"the report of {runner.db}", quiet=True):
         runner.store_comparisons(name)  # this process's [[compare]] tables, whatever another stored since
         draw_advice_maps(runner, name, out)
-        try:  # drawn from the agents' checkpoints, as the advice maps (report cannot recompute it)
-            zero_shot.write_outputs(runner.store, out, progress=runner.progress,
-                                    families={runner.family.name: runner.family})
-        except zero_shot.CannotMeasure as error:  # a store copied without its agents: the report goes on
+        try:  # from the agents' checkpoints, as the advice maps (report cannot recompute it)
+            if zero_shot:
+                advice_alone.write_outputs(runner.store, out, progress=runner.progress,
+                                           families={runner.family.name: runner.family})
+        except advice_alone.CannotMeasure as error:  # agents missing, unreadable or unknown: the report goes on
             print(f"multiadvisor: the advice executed alone is not measured: {error}", file=sys.stderr)
         return write_report(runner.db, out)  # optimal returns from each study's family

@@ -15,8 +15,6 @@ from .definitions import expand_studies
 
 
 def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]:
-    from multiadvisor.learner.checkpoint import MissingCheckpoint
-
     from .figures import plot_advice_map
 
     family = runner.family
@@ -40,7 +38,8 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
             path = out / f"{study}_advice_map_{tag}.png"
             try:
                 advice = runner.advice_for(spec)
-            except MissingCheckpoint as error:  # a store copied without its agents: the report goes on
+            except ValueError as error:  # a store copied without its agents (MissingCheckpoint), or one
+                # unreadable or of another task: the report goes on without this map
                 print(f"multiadvisor: {study}: advice map '{tag}' not drawn: {error}", file=sys.stderr)
                 continue
             plot_advice_map(

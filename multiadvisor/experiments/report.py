@@ -349,30 +349,33 @@ def _other_sections(data: dict, out: Path) -> list[str]:
 
 
 def _zero_shot_lines(data: dict, out: Path) -> list[str]:
-    """The folder's zero-shot table (``multiadvisor zero-shot``, written by ``study``) when it
-    measured this report's store as it is now (the same done runs); a line saying it is out
-    of date when the store has changed since."""
+    """The folder's zero-shot table (``multiadvisor zero-shot``, written by ``study``), from its
+    ``zero-shot.json``, when that measured this report's store as it is now (the same path and
+    ``zero_shot.fingerprint``); a line saying it is out of date when the store has changed."""
     import json
 
     from .store import ResultsStore
-    from .zero_shot import FILES, KINDS
+    from .zero_shot import FILES, fingerprint
+    from .zero_shot import markdown as zero_shot_markdown
 
-    table, numbers, figure = (out / name for name in FILES)
+    figure, numbers = out / FILES[2], out / FILES[1]
     try:
         measured = json.loads(numbers.read_text(encoding="utf-8"))
-        same = Path(measured["settings"]["db"]).resolve() == Path(data["store"]).resolve()
-        measured_runs = {int(r["run_id"]) for r in measured["runs"]}
+        settings, summary = measured["settings"], measured["summary"]
+        same = Path(settings["db"]).resolve() == Path(data["store"]).resolve()
     except (OSError, ValueError, KeyError, TypeError):
         return []
-    if not same or not table.is_file():
+    if not same:
         return []
     with ResultsStore.open_existing(data["store"]) as store:
-        runs = {r["id"] for r in store.runs(status="done") if r["kind"] in KINDS}
-    if runs != measured_runs:
-        return ["## Advice executed alone", "", f"The folder's `{table.name}` is out of date: it measured "
-                f"{len(measured_runs)} runs of this store, which now has {len(runs)} done advised, growing-pool and "
-                "pool runs; `multiadvisor zero-shot --db STORE --out DIR` measures them again.", ""]
-    lines = ["## Advice executed alone", "", table.read_text(encoding="utf-8").strip(), "",
+        current = fingerprint(store)
+    if settings.get("fingerprint") != current:
+        return ["## Advice executed alone", "", f"The folder's `{numbers.name}` is out of date: the store's runs "
+                "have changed since it was measured; `multiadvisor zero-shot --db STORE --out DIR` measures "
+                "them again.", ""]
+    table = zero_shot_markdown(summary, settings["episodes"], settings["seed"], settings["greedy"],
+                               Path(settings["db"]).name)
+    lines = ["## Advice executed alone", "", table.strip(), "",
              "Measured by `study` from the agents' checkpoints (docs/experiments.md, \"Advice executed alone\"); "
              "`multiadvisor zero-shot --db STORE --out DIR` measures it again.", ""]
     return lines + (_embed([figure.name], out) + [""] if figure.is_file() else [])

@@ -54,6 +54,21 @@ class MissingCheckpoints(CannotMeasure):
     """Advisor checkpoints a store names are not where it says (agents are not committed)."""
 
 
+class BadCheckpoint(CannotMeasure):
+    """A checkpoint that cannot be read, or is not an agent of its run's task."""
+
+
+def fingerprint(store: ResultsStore) -> str:
+    """A digest of the store's measured runs (their ids, studies, keys and creation times):
+    equal only while the store holds the runs a table measured."""
+    import hashlib
+    import json
+
+    runs = sorted((r["id"], r["study_id"], r["run_key"], r["created_at"])
+                  for r in store.runs(status="done") if r["kind"] in KINDS)
+    return hashlib.sha256(json.dumps(runs).encode()).hexdigest()
+
+
 def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool = False,
             progress: bool = True, families=None) -> list[dict[str, Any]]:
     """One row per done advised, growing-pool and pool run of ``store`` (see the module
@@ -72,10 +87,11 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
     studies = {s["id"]: s for s in store.studies()}
     runs = [r for r in store.runs(status="done") if r["kind"] in KINDS]
     by_id = {r["id"]: r for r in store.runs(status="done")}
+    labels = _study_labels(studies.values())
     groups: dict[str, list] = {}
     for run in runs:
         study = studies[run["study_id"]]
-        groups.setdefault(study["family"], []).append((study, run))
+        groups.setdefault(study["family"], []).append(({**study, "label": labels[study["id"]]}, run))
     known = dict(families or {})
     for name in groups:
         if name not in known:
@@ -99,7 +115,10 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
 
     def table(run_id: int, family) -> np.ndarray:
         if run_id not in tables:
-            tables[run_id] = load_run_agent(store, by_id[run_id], paths[run_id], family).advice_table()
+            try:
+                tables[run_id] = load_run_agent(store, by_id[run_id], paths[run_id], family).advice_table()
+            except ValueError as error:  # unreadable, or another task's agent: named
+                raise BadCheckpoint(str(error)) from None
         return tables[run_id]
 
     rows: list[dict[str, Any]] = []
@@ -149,6 +168,15 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
     return rows
 
 
+def _study_labels(studies) -> dict[int, str]:
+    """Study id -> its name, or, where the store holds several studies of that name (profiles,
+    families or seeds), the name with its profile, family and seed."""
+    studies = list(studies)
+    names = [s["name"] for s in studies]
+    return {s["id"]: s["name"] if names.count(s["name"]) == 1 else
+            f"{s['name']} ({s['profile']}, {s['family']}, seed {s['seed']})" for s in studies}
+
+
 def _advisor_ids(run: dict[str, Any]) -> list[int]:
     return [int(i) for i in run["advisor_ids_json"] or []]  # decoded by the store
 
@@ -159,7 +187,7 @@ def _row(store, family, study, run, episodes: dict[str, np.ndarray]) -> dict[str
     learned = store.episodes(run["id"])["return"]
     optimal = family.optimal_return(run_member(run, family))
     return {
-        "study": study["name"], "curve": AT_HOME if run["kind"] == "pool" else run["curve"], "kind": run["kind"],
+        "study": study["label"], "study_name": study["name"], "curve": AT_HOME if run["kind"] == "pool" else run["curve"], "kind": run["kind"],
         "run_id": run["id"], "run_key": run["run_key"], "member": run_member(run, family), "advisors": len(_advisor_ids(run)),
         "rho": run["rho"], "goal": float(np.mean(reached)), "return": float(np.mean(episodes["return"])),
         "bumps": float(np.mean(episodes["bumps"])), "optimal": None if optimal is None else float(optimal),
@@ -176,7 +204,8 @@ def summarise(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     for row in rows:
         keyed.setdefault((row["study"], row["curve"]), []).append(row)
     rank = {name: k for k, name in enumerate(STUDY_ORDER)}
-    keyed = dict(sorted(keyed.items(), key=lambda item: (rank.get(item[0][0], len(rank)), item[0][0])))
+    name_of = {row["study"]: row.get("study_name", row["study"]) for row in rows}
+    keyed = dict(sorted(keyed.items(), key=lambda item: (rank.get(name_of[item[0][0]], len(rank)), item[0][0])))
     summary = []
     for (study, curve), group in keyed.items():
         entry = {"study": study, "curve": curve, "runs": len(group)}
@@ -245,20 +274,25 @@ def plot_summary(summary: Sequence[dict[str, Any]], path, title: str):
 def write_outputs(store: ResultsStore, out, episodes: int = 20, seed: int = 0, greedy: bool = False,
                   progress: bool = True, families=None) -> list[dict[str, Any]]:
     """``measure`` the store and write ``FILES`` into the folder ``out`` (nothing when the store
-    has no run to measure); returns the summary."""
+    has no run to measure), removing the folder's earlier ones first; returns the summary.
+    ``zero-shot.json``'s settings name the store (its resolved path) and its runs
+    (``fingerprint``), so that a report embeds only a table of the store as it is."""
     import json
     import pathlib
 
     from multiadvisor._paths import write_text
 
+    out = pathlib.Path(out)
+    for name in FILES:  # an earlier table of the folder is never left beside a failed measurement
+        (out / name).unlink(missing_ok=True)
     rows = measure(store, episodes, seed, greedy, progress, families)
     if not rows:
         return []
-    out = pathlib.Path(out)
     summary = summarise(rows)
     name = store.path.name
     write_text(out / FILES[0], markdown(summary, episodes, seed, greedy, name))
-    settings = {"db": str(store.path), "episodes": episodes, "seed": seed, "greedy": greedy}
+    settings = {"db": str(store.path.resolve()), "episodes": episodes, "seed": seed, "greedy": greedy,
+                "fingerprint": fingerprint(store)}
     write_text(out / FILES[1], json.dumps({"settings": settings, "summary": summary, "runs": rows}, indent=1) + "\n")
     drawn = "greedy" if greedy else "drawn"
     plot_summary(summary, out / FILES[2], f"{name}: executed alone, {episodes} episodes a run ({drawn})")
