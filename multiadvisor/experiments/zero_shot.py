@@ -1,10 +1,10 @@
 """Advice executed alone: what each run's advice does on its target before anything is learned.
 
 An advised agent's actor starts uniform (tables) or nearly uniform (networks), so Eq. 4 first
-executes the advice itself (Eq. 7 of its advisors at its rho). This module runs that policy zero-shot, learning nothing
-(``multiadvisor.learner.evaluation``), for every done advised run of a store (figure studies,
-rho maps, study files) and growing-pool run on its target, and each pool agent's own actor
-on its own task ("at home"):
+executes the advice itself (Eq. 7 of its advisors at its rho). This module runs that policy
+zero-shot, learning nothing (``multiadvisor.learner.evaluation``), for every done advised run
+of a store (figure studies, rho maps, study files) and growing-pool run on its target, and
+each pool agent's own actor on its own task ("at home"):
 
 - ``measure(store, episodes, seed, greedy)``: one row a run: the share of its episodes
   that reach the goal, their mean return and bumps, beside what the store recorded of the
@@ -46,8 +46,8 @@ FILES = ("zero-shot.md", "zero-shot.json", "zero-shot.png")
 
 
 class CannotMeasure(ValueError):
-    """A store whose runs cannot be executed here: an advisor checkpoint is missing, or a
-    study's family is unknown to this process."""
+    """A store whose runs cannot be executed here: an advisor checkpoint is missing,
+    unreadable or another task's, or a study's family is unknown to this process."""
 
 
 class MissingCheckpoints(CannotMeasure):
@@ -285,6 +285,9 @@ def write_outputs(store: ResultsStore, out, episodes: int = 20, seed: int = 0, g
     out = pathlib.Path(out)
     for name in FILES:  # an earlier table of the folder is never left beside a failed measurement
         (out / name).unlink(missing_ok=True)
+    # before the runs are read: a run recorded meanwhile (another process) makes the table out of
+    # date rather than a table that seems to hold it
+    runs_measured = fingerprint(store)
     rows = measure(store, episodes, seed, greedy, progress, families)
     if not rows:
         return []
@@ -292,7 +295,7 @@ def write_outputs(store: ResultsStore, out, episodes: int = 20, seed: int = 0, g
     name = store.path.name
     write_text(out / FILES[0], markdown(summary, episodes, seed, greedy, name))
     settings = {"db": str(store.path.resolve()), "episodes": episodes, "seed": seed, "greedy": greedy,
-                "fingerprint": fingerprint(store)}
+                "fingerprint": runs_measured}
     write_text(out / FILES[1], json.dumps({"settings": settings, "summary": summary, "runs": rows}, indent=1) + "\n")
     drawn = "greedy" if greedy else "drawn"
     plot_summary(summary, out / FILES[2], f"{name}: executed alone, {episodes} episodes a run ({drawn})")
