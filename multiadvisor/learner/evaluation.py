@@ -174,6 +174,7 @@ def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
 def run_table(env: gymnasium.Env, policy: np.ndarray, episodes: int, seed: int) -> dict[str, np.ndarray]:
     """``episodes`` episodes of the (num_observations, A) ``policy`` table on a Gymnasium
     environment with Discrete observations: ``rollout`` for an environment without a JAX core."""
+    episodes, seed = check_positive(episodes, "episodes"), check_seed(seed)
     return _run(env, lambda obs: policy[obs], episodes, seed)
 
 
