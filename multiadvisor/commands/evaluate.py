@@ -81,8 +81,7 @@ def run(args: Args) -> int:
         log = evaluate(env, agent, agents or None, args.rho, args.episodes, args.seed, args.greedy)
     finally:
         env.close()
-    success = family.episode_success(log["return"], log["length"])
-    reached = log["terminated"] if success is None else np.asarray(success)
+    reached = family.goal_reached(log)
     optimal = family.optimal_return(member)
     what = ("the agent" if agent is not None else "a uniform actor") + (
         f" with {len(agents)} advisor{'s' if len(agents) != 1 else ''} (rho {args.rho})" if agents else "")

@@ -85,8 +85,9 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
 
     episodes, seed, greedy = check_positive(episodes, "episodes"), check_seed(seed), check_flag(greedy, "greedy")
     studies = {s["id"]: s for s in store.studies()}
-    runs = [r for r in store.runs(status="done") if r["kind"] in KINDS]
-    by_id = {r["id"]: r for r in store.runs(status="done")}
+    done = store.runs(status="done")
+    runs = [r for r in done if r["kind"] in KINDS]
+    by_id = {r["id"]: r for r in done}
     labels = _study_labels(studies.values())
     groups: dict[str, list] = {}
     for run in runs:
@@ -182,14 +183,13 @@ def _advisor_ids(run: dict[str, Any]) -> list[int]:
 
 
 def _row(store, family, study, run, episodes: dict[str, np.ndarray]) -> dict[str, Any]:
-    success = family.episode_success(episodes["return"], episodes["length"])
-    reached = episodes["terminated"] if success is None else success
     learned = store.episodes(run["id"])["return"]
-    optimal = family.optimal_return(run_member(run, family))
+    member = run_member(run, family)
+    optimal = family.optimal_return(member)
     return {
-        "study": study["label"], "study_name": study["name"], "curve": AT_HOME if run["kind"] == "pool" else run["curve"], "kind": run["kind"],
-        "run_id": run["id"], "run_key": run["run_key"], "member": run_member(run, family), "advisors": len(_advisor_ids(run)),
-        "rho": run["rho"], "goal": float(np.mean(reached)), "return": float(np.mean(episodes["return"])),
+        "study": study["label"], "study_name": study["name"], "curve": AT_HOME if run["kind"] == "pool" else run["curve"],
+        "kind": run["kind"], "run_id": run["id"], "run_key": run["run_key"], "member": member,
+        "advisors": len(_advisor_ids(run)), "rho": run["rho"], "goal": float(np.mean(family.goal_reached(episodes))), "return": float(np.mean(episodes["return"])),
         "bumps": float(np.mean(episodes["bumps"])), "optimal": None if optimal is None else float(optimal),
         "learned_first": float(learned[0]) if len(learned) else None,
         "learned_jumpstart": float(stats.jumpstart(learned[None])[0]) if len(learned) else None,

@@ -27,7 +27,8 @@ class TaskFamily(abc.ABC):
 
     - ``jax_env()`` and ``params(member)``: the functional core, for the fused loop;
     - ``episode_success(returns, lengths)``: which episodes reached the goal, read from the
-      stored returns and lengths (the report's goal-reached share);
+      stored returns and lengths (the report's goal-reached share; ``goal_reached`` reads an
+      executed log with it);
     - ``optimal_return(member)`` and ``worst_return``: the best return of a member and the
       return of an episode that fails (normalised scores);
     - ``distance(a, b)``: how far apart two members' dynamics are (the "best advisor" curve);
@@ -96,6 +97,12 @@ class TaskFamily(abc.ABC):
         ``returns`` and ``lengths`` are the stored per-episode fields (any equal shapes). None
         when the family cannot tell from them (the report then shows no goal-reached share)."""
         return None
+
+    def goal_reached(self, log) -> np.ndarray:
+        """Bool array: which episodes of an executed ``log`` (``evaluate``'s fields) reached the
+        goal, by ``episode_success``; where the family cannot tell, those the environment ended."""
+        success = self.episode_success(log["return"], log["length"])
+        return np.asarray(log["terminated"] if success is None else success, bool)
 
     def optimal_return(self, member: int) -> float | None:
         return None

@@ -433,7 +433,7 @@ def make_trainer(
     num_episodes, chunk_steps = check_positive(num_episodes, "num_episodes"), check_positive(chunk_steps, "chunk_steps")
     env = env or five_rooms_env()
     learner = make_learner(config, env.num_observations, env.num_actions)
-    return Trainer(learner, env, int(num_episodes), correction, int(chunk_steps))
+    return Trainer(learner, env, num_episodes, correction, chunk_steps)  # ints: check_positive
 
 
 def make_train(
