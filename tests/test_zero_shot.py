@@ -115,8 +115,32 @@ def test_the_command_writes_its_table_and_a_missing_checkpoint_is_named(store_pa
         capsys.readouterr()
         assert main(["zero-shot", "--db", str(store_path), "--no-progress"]) == 2
         assert "advisor checkpoints are missing (first: " in capsys.readouterr().err
+        with ResultsStore.open_existing(store_path) as store:  # the runs that need it: its own and those it advised
+            gone = zero_shot.unmeasurable(store)
+            needing = {r["id"] for r in store.runs() if store.agents()[0]["run_id"] in
+                       ([r["id"]] if r["kind"] == "pool" else r["advisor_ids_json"] or [])}
+        assert {g["run_id"] for g in gone} == needing and gone[0]["missing"] == str(path)
+        partial = tmp_path / "partial"
+        assert main(["zero-shot", "--db", str(store_path), "--episodes", "2", "--out", str(partial),
+                     "--skip-missing", "--no-progress"]) == 0
+        kept = json.loads((partial / "zero-shot.json").read_text())
+        assert len(kept["runs"]) == len(data["runs"]) - len(needing) and kept["skipped"] == gone
+        assert {r["run_id"] for r in kept["runs"]} == {r["run_id"] for r in data["runs"]} - needing
+        by_id = {r["run_id"]: r for r in data["runs"]}
+        assert all(r == by_id[r["run_id"]] for r in kept["runs"])  # the others measured as before
+        line = f"Not measured: {len(needing)} runs, whose checkpoints"
+        assert line in (partial / "zero-shot.md").read_text() and line in capsys.readouterr().out
     finally:
         path.with_suffix(".away").rename(path)
+    hidden = [store_path.parent / a["path"] for a in ResultsStore.open_existing(store_path).agents()]
+    for p in hidden:  # no checkpoint at all: nothing to measure, so --skip-missing stops too
+        p.rename(p.with_suffix(".away"))
+    try:
+        assert main(["zero-shot", "--db", str(store_path), "--skip-missing", "--no-progress"]) == 2
+        assert "advisor checkpoints are missing" in capsys.readouterr().err
+    finally:
+        for p in hidden:
+            p.with_suffix(".away").rename(p)
     assert main(["zero-shot", "--db", str(tmp_path / "none.sqlite")]) == 2
     assert main(["zero-shot", "--db", str(store_path), "--episodes", "0"]) == 2
     empty = tmp_path / "empty.sqlite"
@@ -145,13 +169,22 @@ def test_a_study_report_carries_the_table_of_its_own_store(tmp_path, capsys):
     assert main(["study", "fig3", "--profile", "smoke", "--db", str(db), "--no-report", "--no-progress"]) == 0
     assert main(["report", "--db", str(db), "--out", str(out)]) == 0  # the store has runs the table has not
     assert "`zero-shot.json` is out of date" in (out / "report.md").read_text()
-    path.rename(path.with_suffix(".away"))  # a store without its agents: the report goes on without the table
+    path.rename(path.with_suffix(".away"))  # one agent missing: the others measured, the missing ones said
+    assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(tmp_path / "again"),
+                 "--no-progress"]) == 0
+    section = (tmp_path / "again" / "report.md").read_text().split("## Advice executed alone")[1]
+    assert "Not measured: " in section and str(path) in section
+    with ResultsStore.open_existing(db) as store:
+        hidden = [db.parent / a["path"] for a in store.agents() if db.parent / a["path"] != path]
+    for p in hidden:  # a store without its agents: the report goes on without the table
+        p.rename(p.with_suffix(".away"))
     capsys.readouterr()
     assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(tmp_path / "again"),
                  "--no-progress"]) == 0
     assert "the advice executed alone is not measured" in capsys.readouterr().err
     assert "## Advice executed alone" not in (tmp_path / "again" / "report.md").read_text()
-    path.with_suffix(".away").rename(path)
+    for p in hidden + [path]:
+        p.with_suffix(".away").rename(p)
     saved = path.read_bytes()
     path.write_bytes(b"not a checkpoint")  # unreadable: the study's report goes on, the table is left out
     assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(out), "--no-progress"]) == 0

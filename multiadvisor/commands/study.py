@@ -179,7 +179,7 @@ def write_study_report(runner, name: str, out: pathlib.Path, zero_shot: bool = T
         try:  # from the agents' checkpoints, as the advice maps (report cannot recompute it)
             if zero_shot:
                 advice_alone.write_outputs(runner.store, out, progress=runner.progress,
-                                           families={runner.family.name: runner.family})
-        except advice_alone.CannotMeasure as error:  # agents missing, unreadable or unknown: the report goes on
+                                           families={runner.family.name: runner.family}, skip_missing=True)
+        except advice_alone.CannotMeasure as error:  # no agent there, one unreadable, or a family unknown: the report goes on
             print(f"multiadvisor: the advice executed alone is not measured: {error}", file=sys.stderr)
         return write_report(runner.db, out)  # optimal returns from each study's family

@@ -27,6 +27,9 @@ class Args:
     """Execute the most probable action of each state instead of drawing from the policy."""
     out: pathlib.Path | None = None
     """Folder for zero-shot.md, zero-shot.json and zero-shot.png (none: print the table only)."""
+    skip_missing: bool = False
+    """Leave out the runs whose checkpoints are missing (their own, or their advisors'), and
+    say how many, instead of stopping; a store with no checkpoint there still stops."""
     progress: bool = True
     """Show a progress bar (--no-progress to hide)."""
 
@@ -45,15 +48,18 @@ def run(args: Args) -> int:
         raise ValueError(f"{args.db}: no such results database")
     with ResultsStore.open_existing(args.db) as store:
         if args.out is not None:
-            summary = zero_shot.write_outputs(store, args.out, args.episodes, args.seed, args.greedy, args.progress)
+            summary = zero_shot.write_outputs(store, args.out, args.episodes, args.seed, args.greedy, args.progress,
+                                              skip_missing=args.skip_missing)
         else:
-            rows = zero_shot.measure(store, args.episodes, args.seed, args.greedy, args.progress)
+            rows = zero_shot.measure(store, args.episodes, args.seed, args.greedy, args.progress,
+                                     skip_missing=args.skip_missing)
             summary = zero_shot.summarise(rows) if rows else []
+        skipped = zero_shot.unmeasurable(store) if args.skip_missing and summary else []
     if not summary:
         print(f"{args.db}: no done advised, growing-pool or pool runs"
               + ("; nothing written to --out" if args.out is not None else ""))
         return 0
-    print(zero_shot.markdown(summary, args.episodes, args.seed, args.greedy, args.db.name))
+    print(zero_shot.markdown(summary, args.episodes, args.seed, args.greedy, args.db.name, skipped))
     if args.out is not None:
         print("wrote " + ", ".join(str(args.out / name) for name in zero_shot.FILES))
     return 0

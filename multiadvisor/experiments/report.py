@@ -374,7 +374,7 @@ def _zero_shot_lines(data: dict, out: Path) -> list[str]:
                 "have changed since it was measured; `multiadvisor zero-shot --db STORE --out DIR` measures "
                 "them again.", ""]
     table = zero_shot_markdown(summary, settings["episodes"], settings["seed"], settings["greedy"],
-                               Path(settings["db"]).name)
+                               Path(settings["db"]).name, measured.get("skipped") or ())
     lines = ["## Advice executed alone", "", table.strip(), "",
              "Measured by `study` from the agents' checkpoints (docs/experiments.md, \"Advice executed alone\"); "
              "`multiadvisor zero-shot --db STORE --out DIR` measures it again.", ""]

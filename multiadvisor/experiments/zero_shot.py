@@ -70,10 +70,12 @@ def fingerprint(store: ResultsStore) -> str:
 
 
 def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool = False,
-            progress: bool = True, families=None) -> list[dict[str, Any]]:
+            progress: bool = True, families=None, skip_missing: bool = False) -> list[dict[str, Any]]:
     """One row per done advised, growing-pool and pool run of ``store`` (see the module
     docstring). ``families``: name -> ``TaskFamily`` for families not registered by name (a
-    runner's own); the others come from ``get_family``."""
+    runner's own); the others come from ``get_family``. A missing checkpoint raises
+    ``MissingCheckpoints``; with ``skip_missing`` the runs that need one are left out
+    (``unmeasurable`` lists them), unless none of the checkpoints needed is there."""
     import jax
     from tqdm.auto import tqdm
 
@@ -88,6 +90,17 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
     done = store.runs(status="done")
     runs = [r for r in done if r["kind"] in KINDS]
     by_id = {r["id"]: r for r in done}
+    paths = checkpoint_paths(store)
+    needed = sorted({i for r in runs for i in _needed(r)})
+    missing = [i for i in needed if not _present(paths, i)]
+    skipped = {r["run_id"] for r in unmeasurable(store, runs, paths)}
+    if missing and not (skip_missing and len(missing) < len(needed)):  # none there: a store without its agents
+        first = paths.get(missing[0], f"run {missing[0]}: no checkpoint recorded")
+        raise MissingCheckpoints(
+            f"{store.path}: {len(missing)} of the {len(needed)} advisor checkpoints are missing (first: {first}); "
+            "agents are not committed with stores: train the pool again into a copy of the store "
+            "(docs/experiments.md, 'Advice executed alone')")
+    runs = [r for r in runs if r["id"] not in skipped]
     labels = _study_labels(studies.values())
     groups: dict[str, list] = {}
     for run in runs:
@@ -100,17 +113,6 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
                 known[name] = get_family(name)
             except ValueError as error:
                 raise CannotMeasure(f"{store.path}: {error}") from None
-
-    paths = checkpoint_paths(store)
-    needed = sorted({a for r in runs if r["kind"] != "pool" for a in _advisor_ids(r)}
-                    | {r["id"] for r in runs if r["kind"] == "pool"})
-    missing = [i for i in needed if i not in paths or not paths[i].is_file()]
-    if missing:
-        first = paths.get(missing[0], f"run {missing[0]}: no checkpoint recorded")
-        raise MissingCheckpoints(
-            f"{store.path}: {len(missing)} of the {len(needed)} advisor checkpoints are missing (first: {first}); "
-            "agents are not committed with stores: train the pool again into a copy of the store "
-            "(docs/experiments.md, 'Advice executed alone')")
 
     tables: dict[int, np.ndarray] = {}
 
@@ -169,6 +171,30 @@ def measure(store: ResultsStore, episodes: int = 20, seed: int = 0, greedy: bool
     return rows
 
 
+def unmeasurable(store: ResultsStore, runs=None, paths=None) -> list[dict[str, Any]]:
+    """The done runs of ``KINDS`` (or ``runs``) that need a checkpoint that is missing: a pool
+    run its own, an advised or growing run its advisors'. One entry a run: its id, study id,
+    run key and the first missing checkpoint's path."""
+    runs = [r for r in store.runs(status="done") if r["kind"] in KINDS] if runs is None else runs
+    paths = checkpoint_paths(store) if paths is None else paths
+    out = []
+    for run in runs:
+        missing = [i for i in _needed(run) if not _present(paths, i)]
+        if missing:
+            out.append({"run_id": run["id"], "study_id": run["study_id"], "run_key": run["run_key"],
+                        "missing": str(paths.get(missing[0], f"run {missing[0]}: no checkpoint recorded"))})
+    return out
+
+
+def _needed(run: dict[str, Any]) -> list[int]:
+    """The runs whose checkpoints executing ``run`` needs: its own (a pool agent at home) or its advisors'."""
+    return [run["id"]] if run["kind"] == "pool" else _advisor_ids(run)
+
+
+def _present(paths, run_id: int) -> bool:
+    return run_id in paths and paths[run_id].is_file()
+
+
 def _study_labels(studies) -> dict[int, str]:
     """Study id -> its name, or, where the store holds several studies of that name (profiles,
     families or seeds), the name with its profile, family and seed."""
@@ -224,8 +250,10 @@ def _interval(point_low_high, digits: int, scale: float = 1.0) -> str:
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def markdown(summary: Sequence[dict[str, Any]], episodes: int, seed: int, greedy: bool, store: str) -> str:
-    """The summary as a markdown table with a header that says what was run."""
+def markdown(summary: Sequence[dict[str, Any]], episodes: int, seed: int, greedy: bool, store: str,
+             skipped: Sequence[dict[str, Any]] = ()) -> str:
+    """The summary as a markdown table with a header that says what was run, and a line on
+    the runs left out (``unmeasurable``'s entries) when there are some."""
     drawn = "the most probable action of each state (ties drawn)" if greedy else "actions drawn from the policy"
     lines = [
         f"Advice executed alone, zero-shot, on each run's target (`{store}`): {episodes} episodes a run, "
@@ -242,6 +270,9 @@ def markdown(summary: Sequence[dict[str, Any]], episodes: int, seed: int, greedy
         known = [f"{e[n]:.1f}" if e[n] is not None else "" for n in ("optimal", "learned_first", "learned_jumpstart")]
         lines.append(f"| {e['study']} | {e['curve']} | {e['runs']} | {_interval(e['goal'], 1, 100.0)} % | "
                      f"{_interval(e['return'], 1)} | {e['bumps']:.1f} | {' | '.join(known)} |")
+    if skipped:
+        lines += ["", f"Not measured: {len(skipped)} run{'s' if len(skipped) > 1 else ''}, whose checkpoints "
+                  f"(a pool agent's own, an advised run's advisors') are missing (first: `{skipped[0]['missing']}`)."]
     return "\n".join(lines) + "\n"
 
 
@@ -272,11 +303,12 @@ def plot_summary(summary: Sequence[dict[str, Any]], path, title: str):
 
 
 def write_outputs(store: ResultsStore, out, episodes: int = 20, seed: int = 0, greedy: bool = False,
-                  progress: bool = True, families=None) -> list[dict[str, Any]]:
+                  progress: bool = True, families=None, skip_missing: bool = False) -> list[dict[str, Any]]:
     """``measure`` the store and write ``FILES`` into the folder ``out`` (nothing when the store
     has no run to measure), removing the folder's earlier ones first; returns the summary.
     ``zero-shot.json``'s settings name the store (its resolved path) and its runs
-    (``fingerprint``), so that a report embeds only a table of the store as it is."""
+    (``fingerprint``), so that a report embeds only a table of the store as it is; its
+    ``skipped`` lists the runs ``skip_missing`` left out."""
     import json
     import pathlib
 
@@ -288,15 +320,17 @@ def write_outputs(store: ResultsStore, out, episodes: int = 20, seed: int = 0, g
     # before the runs are read: a run recorded meanwhile (another process) makes the table out of
     # date rather than a table that seems to hold it
     runs_measured = fingerprint(store)
-    rows = measure(store, episodes, seed, greedy, progress, families)
+    rows = measure(store, episodes, seed, greedy, progress, families, skip_missing)
     if not rows:
         return []
+    skipped = unmeasurable(store) if skip_missing else []
     summary = summarise(rows)
     name = store.path.name
-    write_text(out / FILES[0], markdown(summary, episodes, seed, greedy, name))
+    write_text(out / FILES[0], markdown(summary, episodes, seed, greedy, name, skipped))
     settings = {"db": str(store.path.resolve()), "episodes": episodes, "seed": seed, "greedy": greedy,
                 "fingerprint": runs_measured}
-    write_text(out / FILES[1], json.dumps({"settings": settings, "summary": summary, "runs": rows}, indent=1) + "\n")
+    write_text(out / FILES[1], json.dumps({"settings": settings, "summary": summary, "runs": rows,
+                                           "skipped": skipped}, indent=1) + "\n")
     drawn = "greedy" if greedy else "drawn"
     plot_summary(summary, out / FILES[2], f"{name}: executed alone, {episodes} episodes a run ({drawn})")
     return summary
