@@ -186,6 +186,28 @@ def test_every_store_is_checked_before_any_is_backfilled(tmp_path, capsys):
     assert empty.stat().st_size == 0  # not made into a store
 
 
+def test_a_store_without_its_checkpoints_is_not_written(tmp_path, capsys):
+    import hashlib
+    import shutil
+
+    db = _pool(tmp_path)
+    conn = sqlite3.connect(db, isolation_level=None)  # an older store: opening it for writing would migrate it
+    conn.execute("DROP TABLE advisor_entropy")
+    conn.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
+    conn.execute("PRAGMA journal_mode = DELETE")  # one file, its bytes the whole store
+    conn.close()
+    shutil.rmtree(tmp_path / "r-agents")
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    capsys.readouterr()
+    assert main(["entropy", "--db", str(db)]) == 0
+    out = capsys.readouterr().out
+    assert "0 advisor-entropy rows computed" in out and "2 advisor checkpoints not found" in out
+    assert "their 2 pool and growing-pool checkpoints are missing" in out
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == before  # neither migrated nor written
+    with ResultsStore.open_existing(db) as store:
+        assert store.schema_version == 1
+
+
 def test_a_failed_write_of_the_out_files_leaves_the_earlier_ones_whole(tmp_path, capsys, monkeypatch):
     import matplotlib.figure
 

@@ -142,6 +142,9 @@ def test_the_command_writes_its_table_and_a_missing_checkpoint_is_named(store_pa
         for p in hidden:
             p.with_suffix(".away").rename(p)
     assert main(["zero-shot", "--db", str(tmp_path / "none.sqlite")]) == 2
+    assert "none.sqlite: no such results database" in capsys.readouterr().err
+    assert main(["zero-shot", "--db", str(tmp_path)]) == 2
+    assert "is a directory, not a results database" in capsys.readouterr().err
     assert main(["zero-shot", "--db", str(store_path), "--episodes", "0"]) == 2
     empty = tmp_path / "empty.sqlite"
     ResultsStore(empty).close()

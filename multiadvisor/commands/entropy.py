@@ -39,21 +39,28 @@ def run(args: Args) -> int:
     for path in args.db:  # a store named twice counts once
         unique.setdefault(path.resolve(), path)
     stores = tuple(unique.values())
+    todo = {}
     for path in stores:  # every store checked before any is written: an empty or foreign file is refused
-        if not path.is_file():
-            raise ValueError(f"{path}: no such results database")
-        ResultsStore.open_existing(path).close()
+        with ResultsStore.open_existing(path) as store:  # missing, a directory, empty or foreign: named
+            todo[path] = entropy.pending(store, force=args.force) if args.backfill else ([], [])
+    not_found = 0
     for path in stores:
-        if args.backfill:
+        if not args.backfill:
+            continue
+        written, missing = 0, todo[path][1]
+        if todo[path][0]:  # opened for writing (which migrates an older store) only when there is a row to write
             with ResultsStore(path) as store:
                 written, missing = entropy.backfill(store, force=args.force)
-            print(f"{path}: {written} advisor-entropy row{'s' if written != 1 else ''} computed from checkpoints")
-            if missing:
-                print(f"{path}: {len(missing)} advisor checkpoint{'s' if len(missing) != 1 else ''} not found "
-                      f"(first: {missing[0]}); their rows stay missing")
+        print(f"{path}: {written} advisor-entropy row{'s' if written != 1 else ''} computed from checkpoints")
+        if missing:
+            not_found += len(missing)
+            print(f"{path}: {len(missing)} advisor checkpoint{'s' if len(missing) != 1 else ''} not found "
+                  f"(first: {missing[0]}); their rows stay missing")
     groups = entropy.load_groups(stores)
     if not groups:
-        print("no advisor-entropy rows in these stores (no pool or growing-pool agents?)")
+        why = (f"their {not_found} pool and growing-pool checkpoints are missing (agents are not committed "
+               "with stores)" if not_found else "no pool or growing-pool agents")
+        print(f"no advisor-entropy rows in these stores: {why}")
         return 0
     table = entropy.entropy_table(groups)
     print(table)

@@ -44,8 +44,6 @@ def run(args: Args) -> int:
     check_positive(args.episodes, "--episodes")
     if args.out is not None:
         check_output_folder(args.out, "--out")
-    if not args.db.is_file():
-        raise ValueError(f"{args.db}: no such results database")
     with ResultsStore.open_existing(args.db) as store:
         if args.out is not None:
             summary = zero_shot.write_outputs(store, args.out, args.episodes, args.seed, args.greedy, args.progress,

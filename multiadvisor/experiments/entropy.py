@@ -118,6 +118,26 @@ def record_entropy(store: ResultsStore, run_id: int, family, member: int, table:
     return stats
 
 
+def pending(store: ResultsStore, force: bool = False) -> tuple[list[tuple[dict, pathlib.Path]], list[str]]:
+    """The done pool and growing-pool runs that ``backfill`` would give a row (those with no
+    row yet, or all with ``force``), as (run, checkpoint path) where the checkpoint is there,
+    and the paths of the checkpoints not found. Reads only: a store opened read-only will do."""
+    from .checkpoints import checkpoint_paths
+
+    have = set() if force else {r["run_id"] for r in store.advisor_entropy()}
+    runs = {r["id"]: r for r in store.runs(status="done")}
+    todo, missing = [], []
+    for run_id, path in checkpoint_paths(store).items():
+        run = runs.get(run_id)
+        if run is None or run["kind"] not in ADVISOR_KINDS or run["id"] in have:
+            continue
+        if path.is_file():
+            todo.append((run, path))
+        else:
+            missing.append(str(path))
+    return todo, missing
+
+
 def backfill(store: ResultsStore, force: bool = False) -> tuple[int, list[str]]:
     """Rows for every done pool and growing-pool run with an agent checkpoint and no row yet
     (``force``: every such run again). Returns (rows written, checkpoint paths not found:
@@ -125,24 +145,15 @@ def backfill(store: ResultsStore, force: bool = False) -> tuple[int, list[str]]:
     family and member is a ValueError naming it and the run; that run gets no row."""
     from multiadvisor.families import get_family
 
-    from .checkpoints import checkpoint_paths, load_run_agent, run_member
+    from .checkpoints import load_run_agent, run_member
 
-    have = set() if force else {r["run_id"] for r in store.advisor_entropy()}
     studies = {s["id"]: s for s in store.studies()}
-    runs = {r["id"]: r for r in store.runs(status="done")}
-    written, missing = 0, []
-    for run_id, path in checkpoint_paths(store).items():
-        run = runs.get(run_id)
-        if run is None or run["kind"] not in ADVISOR_KINDS or run["id"] in have:
-            continue
-        if not path.is_file():
-            missing.append(str(path))
-            continue
+    todo, missing = pending(store, force)
+    for run, path in todo:
         family = get_family(studies[run["study_id"]]["family"])
         agent = load_run_agent(store, run, path, family)
         record_entropy(store, run["id"], family, run_member(run, family), agent.advice_table())
-        written += 1
-    return written, missing
+    return len(todo), missing
 
 
 # -- rendering -------------------------------------------------------------------------------
