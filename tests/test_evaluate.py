@@ -187,6 +187,29 @@ def test_an_agent_of_other_spaces_and_an_unsupported_space_are_refused(agent):
 
 
 
+def _corrupt(path, out, actor):
+    """A copy of the checkpoint at ``path`` with its actor table replaced (a damaged file)."""
+    saved = dict(np.load(path, allow_pickle=False))
+    np.savez(out, **{**saved, "actor": np.asarray(actor, np.float32)})
+    return out
+
+
+def test_an_actor_that_is_not_probabilities_is_refused(agent, tmp_path, capsys):
+    from multiadvisor.cli import main
+    from multiadvisor.learner import load_agent
+
+    path = agent.save(tmp_path / "a.npz")
+    table = np.asarray(agent.advice_table())
+    for name, actor in (("nan", np.where(np.arange(812)[:, None] == 5, np.nan, table)), ("negative", -table)):
+        bad = _corrupt(path, tmp_path / f"{name}.npz", actor)
+        with pytest.raises(ValueError, match="the agent's actor must hold finite, non-negative probabilities"):
+            evaluate(_env(), load_agent(bad))
+        for command in (["evaluate", "--agent", str(bad)], ["evaluate", "--agent", str(path), "--advisors", str(bad)],
+                        ["train", "--advisors", str(bad), "--episodes", "1", "--out", str(tmp_path / "t.npz")]):
+            assert main(command + ["--doors", "4,20"]) == 2, command
+            assert f"{bad}: its actor must hold finite, non-negative probabilities" in capsys.readouterr().err
+
+
 def test_the_package_gives_the_function_after_the_module_is_imported():
     import multiadvisor.learner
     import multiadvisor.learner.evaluation  # noqa: F401 (a submodule named like the function would shadow it)

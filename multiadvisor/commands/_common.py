@@ -59,14 +59,18 @@ def check_checkpoint_files(files) -> None:
 
 
 def load_checked(paths, family) -> list:
-    """The agents at ``paths``, each checked to be one of ``family``'s (a ValueError naming the file)."""
+    """The agents at ``paths``, each checked to be one of ``family``'s and, where its actor is a
+    table over indices, to hold probabilities (a ValueError naming the file)."""
     from multiadvisor.learner import load_agent
+    from multiadvisor.learner.advice import check_advice
 
     agents = []
     for path in paths:
         agent = load_agent(path)  # a ValueError names the file
         try:
             agent.check_task(family)
+            if agent.index_inputs:  # a NaN or negative actor executes nothing meaningful, as agent or advisor
+                check_advice(agent.advice_table(), "its actor", (agent.num_observations, agent.num_actions))
         except ValueError as error:
             raise ValueError(f"{path}: {error}") from None
         agents.append(agent)

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import equations
-from .advice import DEFAULT_RHO, Advisor, advice_source, check_advisor_sequence
+from .advice import DEFAULT_RHO, Advisor, advice_source, check_advice, check_advisor_sequence
 from .agent import Agent
 from .config import check_flag, check_positive, check_seed
 from .episodes import step_counts
@@ -154,7 +154,8 @@ def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
             f"of {num_observations} and {num_actions} actions")
     advice_at = None if advisors is None else advice_source(advisors, rho, index_inputs, num_observations, num_actions)
     if index_inputs:  # one table of executed rows
-        actor = None if agent is None else agent.advice_table()
+        actor = None if agent is None else check_advice(agent.advice_table(), "the agent's actor",
+                                                         (num_observations, num_actions))
         advice = None if advice_at is None else advice_at.table
         if actor is None and advice is None:
             table = np.asarray(uniform_advice(num_observations, num_actions))
@@ -164,7 +165,8 @@ def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
     uniform = np.asarray(uniform_advice(1, num_actions))[0]
 
     def row_at(obs):
-        pi = None if agent is None else agent.action_probabilities(obs)
+        pi = None if agent is None else check_advice(agent.action_probabilities(obs)[None], "the agent's actor",
+                                                      (1, num_actions))[0]
         advice = None if advice_at is None else advice_at(obs)
         return uniform if pi is None and advice is None else np.asarray(_executed(pi, advice, greedy=greedy))
 
