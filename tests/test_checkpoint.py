@@ -145,6 +145,7 @@ def test_truncated_and_random_files_raise(saved, tmp_path):
     zip_noise.write_bytes(b"PK\x03\x04" + np.random.default_rng(1).bytes(4096))
     _expect_error(zip_noise, "truncated or corrupt")
     _expect_error(tmp_path / "missing.npz", "no such checkpoint")
+    _expect_error(tmp_path, "is a directory, not an agent checkpoint")
     bare = tmp_path / "bare.npy"
     np.save(bare, np.zeros(3))
     _expect_error(bare, "not an .npz archive")

@@ -109,7 +109,7 @@ def test_cli_writes_an_office_and_rejects_a_bad_one(tmp_path, capsys):
     assert cli.main(["render", "--office", "24", "--path", "--out", str(out)]) == 0
     assert out.read_bytes().startswith(PNG_MAGIC) and out.stat().st_size > 5_000
     assert cli.main(["render", "--office", "1000", "--out", str(tmp_path / "bad.png")]) == 2
-    assert "member must be an integer in 0..999" in capsys.readouterr().err
+    assert "--office must be an integer in 0..999" in capsys.readouterr().err
     assert not (tmp_path / "bad.png").exists()
 
 

@@ -21,8 +21,9 @@ class Args:
     """The SQLite results store."""
     profile: str = "paper"
     """Profile whose learner settings and parallel agents are used (smoke changes the learner)."""
-    backend: str = "tabular"
-    """Function approximator: tabular or neural."""
+    backend: str | None = None
+    """Function approximator: tabular or neural (default: the profile's: neural for the
+    neural profile, tabular for the others)."""
     progress: bool = True
     """Show a progress bar (--no-progress to hide)."""
     family: str = "five_rooms"
@@ -33,9 +34,10 @@ class Args:
 
 
 def run(args: Args) -> int:
-    from multiadvisor.experiments.definitions import get_profile
+    from multiadvisor.experiments.definitions import get_profile, profile_backend
 
     get_profile(args.profile)
+    backend = profile_backend(args.profile, args.backend)
     check_seed(args.seed, "--seed")
     if args.episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {args.episodes}")
@@ -48,7 +50,7 @@ def run(args: Args) -> int:
     if args.size > family.num_members:  # a pool is drawn without replacement; before the store is made
         raise ValueError(f"--size must be at most {family.num_members} (the {family.name} family's members), got {args.size}")
 
-    with StudyRunner(args.db, args.profile, args.seed, args.backend, args.progress, family=args.family,
+    with StudyRunner(args.db, args.profile, args.seed, backend, args.progress, family=args.family,
                      allow_mixed=args.allow_mixed) as runner:
         study_id, specs = runner.run_pool(args.size, args.episodes)
     print(f"pool of {len(specs)} agents ({args.episodes} episodes each) recorded in {args.db} as study {study_id}")

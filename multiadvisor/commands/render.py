@@ -36,9 +36,15 @@ def run(args: Args) -> int:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     from multiadvisor._paths import check_output_file
 
+    if args.out.name and args.out.is_dir():  # png_path would give the folder's name a suffix and write beside it
+        raise ValueError(f"--out {args.out} is a directory; give a file name")
     check_output_file(render.png_path(args.out), "--out")
     if args.office is not None:
+        from multiadvisor.envs import grid
+        from multiadvisor.envs.offices import N_MEMBERS
         from multiadvisor.envs.offices_render import plot_office
+
+        grid.as_index(args.office, "--office", N_MEMBERS)
 
         out = plot_office(args.office, args.out, show_path=args.path)
     elif args.sheet is not None:

@@ -84,6 +84,12 @@ def run(args: Args) -> int:
         check_output_folder(args.out, "--out")  # before the study, not after it
     parallel = parallel_agents(args)
     started = time.perf_counter()  # Ray's start-up counts
+    ray_options = {"--ray-address": args.ray_address, "--max-retries": args.max_retries,
+                   "--num-cpus": args.num_cpus, "--num-gpus": args.num_gpus}
+    if args.executor == "local" and any(v is not None for v in ray_options.values()):
+        given = ", ".join(k for k, v in ray_options.items() if v is not None)
+        raise ValueError(f"{given} {'is' if ',' not in given else 'are'} for --executor ray; "
+                         "the local executor takes no options")
     executor = make_executor(args.executor, address=args.ray_address, max_retries=args.max_retries,
                              num_cpus=args.num_cpus, num_gpus=args.num_gpus)
     try:
@@ -135,15 +141,12 @@ def study_setup(args: Args) -> dict:
         raise ValueError(f"name {builtin} or give --file, not both" if args.name is not None
                          else f"no study given: name {builtin} or give --file PATH.toml")
     if args.file is None:
-        from multiadvisor.experiments.definitions import PROFILE_BACKENDS
+        from multiadvisor.experiments.definitions import profile_backend
 
         family = args.family or "five_rooms"
         profile = resolve_profile(args.profile or "quick", args.pool_size, family)
         check_study(args.name, profile, family)
-        made_for = PROFILE_BACKENDS.get(profile.name)
-        backend = args.backend or made_for or "tabular"
-        if made_for is not None and backend != made_for:
-            raise ValueError(f"the {profile.name} profile is made for the {made_for} backend, not {backend}")
+        backend = profile_backend(profile.name, args.backend)
         BDPIConfig(backend=backend)
         return {"name": args.name, "profile": profile, "seed": 0 if args.seed is None else args.seed,
                 "backend": backend, "family": family, "studies": None, "comparisons": None}

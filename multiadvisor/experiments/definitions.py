@@ -48,6 +48,15 @@ PROFILES: dict[str, Profile] = {
 PROFILE_BACKENDS = {"neural": "neural"}
 
 
+def profile_backend(profile: str, backend: str | None) -> str:
+    """The backend a profile's runs use: ``backend``, else the one the profile is made for,
+    else tabular; a ValueError where ``backend`` is not the one the profile is made for."""
+    made_for = PROFILE_BACKENDS.get(profile)
+    if made_for is not None and backend not in (None, made_for):
+        raise ValueError(f"the {profile} profile is made for the {made_for} backend, not {backend}")
+    return backend or made_for or "tabular"
+
+
 def get_profile(name: str) -> Profile:
     if name not in PROFILES:
         raise ValueError(f"unknown profile {name!r}; choose one of {', '.join(PROFILES)}")

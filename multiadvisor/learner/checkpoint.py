@@ -142,6 +142,8 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[BDPIConfig, dict[str, Any]
     header that does not parse.
     """
     path = pathlib.Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory, not an agent checkpoint")
     if not path.is_file():
         raise MissingCheckpoint(f"{path}: no such checkpoint file")
     try:
