@@ -44,8 +44,7 @@ def run(args: Args) -> int:
         from multiadvisor.envs.offices import N_MEMBERS
         from multiadvisor.envs.offices_render import plot_office
 
-        grid.as_index(args.office, "--office", N_MEMBERS)
-
+        grid.as_index(args.office, "--office", N_MEMBERS)  # named by its flag, before anything is drawn
         out = plot_office(args.office, args.out, show_path=args.path)
     elif args.sheet is not None:
         out = render.plot_sheet(args.sheet, args.out, seed=args.seed)
