@@ -167,7 +167,7 @@ def test_an_advisor_whose_actor_is_not_probabilities_is_named(first_run, tmp_pat
     dataclasses.replace(agent, state=agent.state._replace(actor=actor)).save(path)
     assert _train("--doors", "5,5", "--advisors", f"{first_run[0]},{path}", "--out", str(tmp_path / "b.npz")) == 2
     err = capsys.readouterr().err
-    assert f"advisor {path}'s advice must hold finite, non-negative probabilities" in err, err
+    assert f"{path}: its actor must hold finite, non-negative probabilities" in err, err
     assert not (tmp_path / "b.npz").exists()
 
 
