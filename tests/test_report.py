@@ -443,3 +443,39 @@ def test_a_report_that_fails_while_writing_leaves_the_earlier_one_whole(tmp_path
     assert after["report.json"] != before["report.json"]  # seed 1's, written whole before the markdown failed
     json.loads(after["report.json"])
     assert all(v.endswith(b"IEND\xaeB`\x82") for k, v in after.items() if k.endswith(".png"))
+
+
+def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
+    """A map study (advisor counts x three rho, with and without the correction): each cell's
+    AUC minus no advice's over the paired runs, judged as the claims are, in the JSON and in a
+    table per half of the map. Runs share their noise by index, so each paired difference is
+    exact: +200 holds, -150 is contradicted, 0 is not shown."""
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0, 20, size=(8, N_EPISODES))
+    shift = {(4, 0.9, True): 200.0, (1, 1.0, True): -150.0, (1, 0.8, False): -150.0}
+    curves = [{"n_advisors": 0, "rho": None, "correction": True}] + [
+        {"n_advisors": n, "rho": rho, "correction": c} for c in (True, False) for n in (1, 4) for rho in (1.0, 0.9, 0.8)]
+    db = tmp_path / "map.db"
+    with ResultsStore(db) as store:
+        sid = store.ensure_study("my-map", "smoke", "five_rooms", 0, {"episodes": N_EPISODES, "curves": curves})
+        for c in curves:
+            label = curve_label(c["n_advisors"], c["rho"], c["correction"])
+            add_curve(store, sid, label, -300.0 + shift.get((c["n_advisors"], c["rho"], c["correction"]), 0.0) + noise,
+                      rho=c["rho"], correction=c["correction"], n_advisors=c["n_advisors"])
+    md = write_report(db, tmp_path / "out", n_boot=400).read_text()
+    (data,) = json.loads((tmp_path / "out" / "report.json").read_text())["maps"]
+    against = data["against_none"]
+    assert [p["rho"] for p in against["per_rho"]] == [1.0, 0.9, 0.8]
+    found = {(c["a"], p["rho"]): c for p in against["per_rho"] for c in p["comparisons"]}
+    assert len(found) == 12 and all(c["b"] == "no advice" and c["paired"] and c["pairs"] == 8 for c in found.values())
+    for (n, rho, correction), value in shift.items():
+        compared = found[(curve_label(n, rho, correction), rho)]
+        assert compared["diff"]["value"] == pytest.approx(value)
+        assert compared["outcome"] == ("holds" if value > 0 else "contradicted")
+    quiet = [c for key, c in found.items() if key not in {(curve_label(*k), k[1]) for k in shift}]
+    assert len(quiet) == 9 and all(c["outcome"] == "not shown" and c["diff"]["value"] == pytest.approx(0.0, abs=1e-9)
+                                   for c in quiet)
+    section = md[md.index("### Advice against no advice"):md.index("### The claims over the map")]
+    assert "higher at 1 of the 12 cells, lower at 2" in section
+    assert "| 4 | 0 [0, 0] | 200 [200, 200] higher | 0 [0, 0] |" in section
+    assert "| 1 | 0 [0, 0] | 0 [0, 0] | -150 [-150, -150] lower |" in section.split("Without the correction")[1]

@@ -162,6 +162,13 @@ def test_a_study_report_carries_the_table_of_its_own_store(tmp_path, capsys):
     with ResultsStore.open_existing(db) as store:
         assert len(json.loads((out / "zero-shot.json").read_text())["runs"]) == len(store.runs())
         path = db.parent / store.agents()[0]["path"]
+    assert json.loads((out / "zero-shot.json").read_text())["settings"]["db"] == "../r.sqlite"
+    moved = tmp_path / "moved"  # the store and its folder moved together (a clone elsewhere): still its table
+    moved.mkdir()
+    shutil.copy(db, moved / db.name)
+    shutil.copytree(out, moved / "out")
+    assert main(["report", "--db", str(moved / db.name), "--out", str(moved / "out")]) == 0
+    assert (out / "zero-shot.md").read_text().strip() in (moved / "out" / "report.md").read_text()
     assert main(["report", "--db", str(db), "--out", str(tmp_path / "elsewhere")]) == 0  # no table there: none
     assert "## Advice executed alone" not in (tmp_path / "elsewhere" / "report.md").read_text()
     other = tmp_path / "other.sqlite"

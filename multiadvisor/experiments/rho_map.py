@@ -89,7 +89,15 @@ def analyse(study, boot: dict) -> dict:
         "cells": cells,
         "claims": [_map_claim(claim, rhos, curves, boot) for claim in MAP_CLAIMS],
         "not_in_map": NOT_IN_MAP,
+        "against_none": _map_claim(_against_none(counts), rhos, curves, boot) if NO_ADVICE in curves else None,
     }
+
+
+def _against_none(counts: list) -> MapClaim:
+    """Every advised cell against no advice in sample efficiency: whether the advice helps at
+    all, the question a transfer method answers first (not one of the paper's five claims)."""
+    pairs = tuple((_advised(n, correction), lambda rho: NO_ADVICE) for correction in (True, False) for n in counts)
+    return MapClaim(0, "advice beats no advice in sample efficiency", "auc", pairs)
 
 
 def _cell(curve, success, boot: dict) -> dict:

@@ -1,6 +1,6 @@
 """Figures and markdown of a rho map (``rho_map.analyse``'s data): heatmaps over rho x
 advisors of each cell metric with and without the correction, AUC against 1 - rho on a log
-axis with bootstrap bands, and the claims over the map. Formatting only: every number drawn or
+axis with bootstrap bands, every cell against no advice, and the claims over the map. Formatting only: every number drawn or
 written is in the data."""
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import numpy as np
 
 from multiadvisor._paths import save_figure
 
+from .claims import CONTRADICTED, HOLDS, curve_label
 from .rho_map import CELL_METRICS, cell
 
 TITLES = {
@@ -149,6 +150,7 @@ def markdown(data: dict) -> list[str]:
                    and c["never_reached"] else "" for rho in data["rhos"]]
             lines.append(f"| {n} | " + " | ".join(row) + " |")
         lines.append("")
+    lines += _against_none_lines(data)
     lines += ["### The claims over the map", "",
               "Each claim as a comparison at every rho of the map: the difference of means A - B with its "
               f"{_pct(data)} % bootstrap interval over the paired runs (run r of both curves: the same target, key and, "
@@ -171,4 +173,34 @@ def markdown(data: dict) -> list[str]:
         lines.append("")
     for number, why in data["not_in_map"].items():
         lines += [f"**Claim {number}**: not evaluated over the map ({why}).", ""]
+    return lines
+
+
+def _against_none_lines(data: dict) -> list[str]:
+    """Every cell's AUC against no advice (``rho_map.analyse``'s ``against_none``): a table per
+    half of the map, the paired difference in each cell and its outcome where it has one."""
+    against = data.get("against_none")
+    if not against or not against["per_rho"]:
+        return []
+    by_cell = {(c["a"], entry["rho"]): c for entry in against["per_rho"] for c in entry["comparisons"]}
+    counted = [c for c in by_cell.values() if "diff" in c]
+    holds = sum(c["outcome"] == HOLDS for c in counted)
+    worse = sum(c["outcome"] == CONTRADICTED for c in counted)
+    lines = ["### Advice against no advice", "",
+             f"AUC of each cell minus that of no advice (paired difference, {_pct(data)} % interval): higher "
+             f"at {holds} of the {len(counted)} cells, lower at {worse}, neither shown at the rest "
+             "(the claims' test, below).", ""]
+    for correction in (True, False):
+        rows = []
+        for n in data["advisors"]:
+            entries = [by_cell.get((curve_label(n, rho, correction), rho)) for rho in data["rhos"]]
+            if not any(e and "diff" in e for e in entries):
+                continue
+            row = [(_fmt(e["diff"], 0) + {HOLDS: " higher", CONTRADICTED: " lower"}.get(e["outcome"], ""))
+                   if e and "diff" in e else "" for e in entries]
+            rows.append(f"| {n} | " + " | ".join(row) + " |")
+        if rows:
+            lines += [f"{'With' if correction else 'Without'} the correction:", "",
+                      "| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |",
+                      "|---" * (len(data["rhos"]) + 1) + "|", *rows, ""]
     return lines

@@ -306,10 +306,12 @@ def write_outputs(store: ResultsStore, out, episodes: int = 20, seed: int = 0, g
                   progress: bool = True, families=None, skip_missing: bool = False) -> list[dict[str, Any]]:
     """``measure`` the store and write ``FILES`` into the folder ``out`` (nothing when the store
     has no run to measure), removing the folder's earlier ones first; returns the summary.
-    ``zero-shot.json``'s settings name the store (its resolved path) and its runs
-    (``fingerprint``), so that a report embeds only a table of the store as it is; its
-    ``skipped`` lists the runs ``skip_missing`` left out."""
+    ``zero-shot.json``'s settings name the store (its path relative to ``out``, so a folder
+    moved with its store still names it) and its runs (``fingerprint``), so that a report
+    embeds only a table of the store as it is; its ``skipped`` lists the runs ``skip_missing``
+    left out."""
     import json
+    import os
     import pathlib
 
     from multiadvisor._paths import write_text
@@ -327,7 +329,7 @@ def write_outputs(store: ResultsStore, out, episodes: int = 20, seed: int = 0, g
     summary = summarise(rows)
     name = store.path.name
     write_text(out / FILES[0], markdown(summary, episodes, seed, greedy, name, skipped))
-    settings = {"db": str(store.path.resolve()), "episodes": episodes, "seed": seed, "greedy": greedy,
+    settings = {"db": os.path.relpath(store.path.resolve(), out.resolve()), "episodes": episodes, "seed": seed, "greedy": greedy,
                 "fingerprint": runs_measured}
     write_text(out / FILES[1], json.dumps({"settings": settings, "summary": summary, "runs": rows,
                                            "skipped": skipped}, indent=1) + "\n")
