@@ -477,5 +477,6 @@ def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
                                    for c in quiet)
     section = md[md.index("### Advice against no advice"):md.index("### The claims over the map")]
     assert "higher at 1 of the 12 cells, lower at 2" in section
+    assert "about 0.6 of these 12 comparisons would come out higher or lower by chance" in section
     assert "| 4 | 0 [0, 0] | 200 [200, 200] higher | 0 [0, 0] |" in section
     assert "| 1 | 0 [0, 0] | 0 [0, 0] | -150 [-150, -150] lower |" in section.split("Without the correction")[1]

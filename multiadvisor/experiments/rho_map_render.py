@@ -155,7 +155,9 @@ def markdown(data: dict) -> list[str]:
               "Each claim as a comparison at every rho of the map: the difference of means A - B with its "
               f"{_pct(data)} % bootstrap interval over the paired runs (run r of both curves: the same target, key and, "
               "for equal advisor counts, advisors); it holds where the interval lies above 0 and its bound "
-              "clears 0 by its resampling error.", ""]
+              "clears 0 by its resampling error." + _by_chance(data, [c for claim in data["claims"]
+                                                                   for entry in claim["per_rho"]
+                                                                   for c in entry["comparisons"]]), ""]
     for claim in data["claims"]:
         holds = ", ".join(f"{r:g}" for r in claim["holds_for"]) or "none"
         against = ", ".join(f"{r:g}" for r in claim["contradicted_for"]) or "none"
@@ -189,7 +191,7 @@ def _against_none_lines(data: dict) -> list[str]:
     lines = ["### Advice against no advice", "",
              f"AUC of each cell minus that of no advice (paired difference, {_pct(data)} % interval): higher "
              f"at {holds} of the {len(counted)} cells, lower at {worse}, neither shown at the rest "
-             "(the claims' test, below).", ""]
+             "(the claims' test, below)." + _by_chance(data, counted), ""]
     for correction in (True, False):
         rows = []
         for n in data["advisors"]:
@@ -204,3 +206,13 @@ def _against_none_lines(data: dict) -> list[str]:
                       "| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |",
                       "|---" * (len(data["rhos"]) + 1) + "|", *rows, ""]
     return lines
+
+
+def _by_chance(data: dict, comparisons: list[dict]) -> str:
+    """How many of ``comparisons`` would be shown either way with no effect anywhere: each
+    interval misses 0 with probability 1 - ci, so a map's many comparisons are read as a set."""
+    compared = sum("diff" in c for c in comparisons)
+    if not compared:
+        return ""
+    return (f" With no effect anywhere, about {(1 - data['ci']) * compared:.1f} of these {compared} comparisons "
+            f"would come out higher or lower by chance ({_pct(data)} % intervals).")
