@@ -306,3 +306,63 @@ def test_an_agents_folder_of_another_store_or_study_is_refused(tmp_path):
         assert runner._claim(folder, "pool") == folder  # its own checkpoints: claimed again
     assert (folder / ".owner.json").read_text() == owner
     assert [p.name for p in folder.iterdir() if p.name.endswith(".tmp")] == []
+
+
+def test_curves_made_alike_by_capped_counts_are_computed_once(tmp_path, monkeypatch):
+    """The smoke pool of 6 caps 16 and 50 advisors at 6: the two curves' runs have the same
+    target, advisors and seed, so each is computed once and recorded for both, its twin at no
+    wall time, with the rows a study of the 50-advisor curve alone computes."""
+    from multiadvisor.experiments import runner as runner_module
+    from multiadvisor.experiments.executors import LocalExecutor
+    from multiadvisor.experiments.study_file import Curve
+    from multiadvisor.learner.agent import load_agent
+
+    computed = []
+
+    class Counting(LocalExecutor):
+        def run(self, jobs, on_progress=None):
+            computed.extend(spec.run_key for job in jobs for spec in job.specs)
+            yield from super().run(jobs, on_progress)
+
+    class Bar:
+        def __init__(self, total):
+            self.total, self.n = total, 0
+
+        def update(self, n):
+            self.n += n
+
+        def refresh(self):
+            pass
+
+        def close(self):
+            pass
+
+    bars = []
+    monkeypatch.setattr(runner_module, "_progress_bar", lambda enabled, total, desc: bars.append(Bar(total)) or bars[-1])
+    curves = (Curve(0, None), Curve(4, 0.9), Curve(16, 0.9), Curve(50, 0.9))
+    db = tmp_path / "twins.sqlite"
+    with StudyRunner(db, "smoke", seed=3, executor=Counting(), studies={"twins": curves}) as runner:
+        runner.run("twins")
+    assert all(bar.n == bar.total for bar in bars) and bars[-1].total == 4 * 2 * SMOKE.episodes
+    assert sorted(k for k in computed if not k.startswith("pool")) == [
+        "16-advisors--rho=0.9-000", "16-advisors--rho=0.9-001", "4-advisors--rho=0.9-000", "4-advisors--rho=0.9-001",
+        "no-advice-000", "no-advice-001"]
+    with sqlite3.connect(db) as conn:
+        runs = {key: (curve, wall, status, path) for key, curve, wall, status, path in conn.execute(
+            "SELECT r.run_key, r.curve, r.wall_s, r.status, a.path FROM runs r JOIN studies s ON s.id = r.study_id "
+            "LEFT JOIN agents a ON a.run_id = r.id WHERE s.name = 'twins'")}
+    assert len(runs) == 8 and {r[2] for r in runs.values()} == {"done"}
+    for r in range(2):
+        first, twin = runs[f"16-advisors--rho=0.9-{r:03d}"], runs[f"50-advisors--rho=0.9-{r:03d}"]
+        assert (first[0], twin[0]) == ("6 advisors, rho=0.9 (as 16 advisors, rho=0.9)",
+                                       "6 advisors, rho=0.9 (as 50 advisors, rho=0.9)")
+        assert first[1] > 0 and twin[1] == 0.0 and first[3] != twin[3]
+        np.testing.assert_array_equal(load_agent(db.parent / first[3]).advice_table(),
+                                      load_agent(db.parent / twin[3]).advice_table())
+    alone = tmp_path / "alone.sqlite"
+    with StudyRunner(alone, "smoke", seed=3, progress=False, studies={"twins": (Curve(50, 0.9),)}) as runner:
+        runner.run("twins")
+    rows = {(s, k, i): row for s, k, i, *row in _episode_rows(db)}
+    alone_rows = [((s, k, i), row) for s, k, i, *row in _episode_rows(alone) if s == "twins"]
+    assert len(alone_rows) == 2 * SMOKE.episodes
+    assert all(rows[key] == row for key, row in alone_rows)

@@ -513,6 +513,7 @@ class StudyRunner:
                                           _no_episodes(), provenance=self.provenance())
                     bar.update(spec.episodes)
                 missing = [s for s in missing if s.run_key not in blocked]
+            missing, twins = _twins(missing)
             jobs = self._jobs(missing)
             # Both executors report a job's episodes after the previous outcome and before its
             # own, so what arrives between two outcomes belongs to the second.
@@ -534,7 +535,8 @@ class StudyRunner:
                         continue
                     if outcome.error is not None:
                         bar.update(job.episodes - done_for_job)  # a failed run is finished too
-                    self._record(study, study_id, job, outcome)
+                    self._record(study, study_id, job, outcome, twins)
+                    bar.update(sum(t.episodes for spec in job.specs for t in twins[spec.run_key]))
                 jobs = retry
         finally:
             if own_bar:
@@ -641,8 +643,9 @@ class StudyRunner:
                     + "; --retry-failed on this run's study computes the advisor, if it is still failed, then this run")
         return blocked
 
-    def _record(self, study: str, study_id: int, job, outcome) -> None:
-        """Write a finished job's runs (done, or failed with the error), each in one transaction."""
+    def _record(self, study: str, study_id: int, job, outcome, twins: dict[str, list[RunSpec]] | None = None) -> None:
+        """Write a finished job's runs (done, or failed with the error), each in one transaction,
+        and each run's ``twins`` (``_twins``) with the same outcome, at no wall time of their own."""
         from multiadvisor.learner.agent import Agent
 
         from .executors import learner_for
@@ -662,22 +665,47 @@ class StudyRunner:
                                  f"study's ({'; '.join(different)}); nothing of it is recorded. Give every worker "
                                  "the same software and devices, or pass --allow-mixed")
         for k, spec in enumerate(job.specs):
-            run = self._run_row(spec, advisor_ids, wall)
+            same = [spec, *(twins or {}).get(spec.run_key, ())]
             if outcome.error is not None:
-                self.store.record_run(study_id, {**run, "status": "failed", "error": outcome.error, "env_steps": 0},
-                                      _no_episodes(), provenance=provenance)
+                for target in same:
+                    run = self._run_row(target, advisor_ids, wall if target is spec else 0.0)
+                    self.store.record_run(study_id, {**run, "status": "failed", "error": outcome.error,
+                                                     "env_steps": 0}, _no_episodes(), provenance=provenance)
                 continue
             state, log = outcome.states[k], outcome.logs[k]
-            path = out_dir / f"{spec.run_key}.npz"
             agent = Agent.from_training(learner, state, doors=self.family.door_pair(spec.member), seed=spec.seed,
                                         episodes=spec.episodes, family=self.family.name, member=spec.member)
-            agent.save(path)
             # an advisor: its entropy lives in the store (experiments/entropy.py), written with the run
             entropy = (measure(self.family, spec.member, agent.advice_table()).as_row()
                        if spec.kind in ADVISOR_KINDS else None)
-            self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])},
-                                  log, agent_path=os.path.relpath(path, self.db.parent), provenance=provenance,
-                                  advisor_entropy=entropy)
+            for target in same:
+                path = out_dir / f"{target.run_key}.npz"
+                agent.save(path)
+                run = self._run_row(target, advisor_ids, wall if target is spec else 0.0)
+                self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])},
+                                      log, agent_path=os.path.relpath(path, self.db.parent), provenance=provenance,
+                                      advisor_entropy=entropy)
+
+
+def _twins(specs: Sequence[RunSpec]) -> tuple[list[RunSpec], dict[str, list[RunSpec]]]:
+    """The runs of ``specs`` to compute, and for each (by run key) the later runs that would
+    compute it again: the same kind, target, advisors, rho, correction, episodes and seed (two
+    curves made alike by an advisor count capped at the pool: "30 advisors (as 50 advisors)" and
+    "(as 100 advisors)"). A run's numbers do not depend on its batch, so a twin takes its
+    run's outcome as it is."""
+    first: dict[tuple, str] = {}
+    twins: dict[str, list[RunSpec]] = {}
+    unique = []
+    for spec in specs:
+        identity = (spec.kind, spec.member, spec.advisors, spec.rho, spec.correction, spec.episodes, spec.seed,
+                    spec.advisor_study)
+        if identity in first:
+            twins[first[identity]].append(spec)
+        else:
+            first[identity] = spec.run_key
+            twins[spec.run_key] = []
+            unique.append(spec)
+    return unique, twins
 
 
 def _no_episodes() -> dict[str, np.ndarray]:
