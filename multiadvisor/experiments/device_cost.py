@@ -50,7 +50,7 @@ def paper_batches(profile_name: str = "paper", seed: int = 0, studies: Sequence[
     """The batches a profile's pool and studies (default: the paper's, ``definitions.STUDIES``)
     are run in on Five Rooms, planned as the runner plans them (no training)."""
     from .definitions import BUILTIN_STUDIES, STUDIES, get_profile
-    from .runner import plan_figure, plan_growing, plan_pool
+    from .runner import plan_figure, plan_growing, plan_pool, split_twins
 
     profile = get_profile(profile_name)
     width = profile.parallel_agents
@@ -61,7 +61,8 @@ def paper_batches(profile_name: str = "paper", seed: int = 0, studies: Sequence[
             for stage in plan_growing(profile, seed, study=study):  # one stage after another
                 batches += _group_batches(study, stage, width)
         else:
-            batches += _group_batches(study, plan_figure(study, profile, seed, pool), width)
+            # runs recorded from a twin's outcome are not computed
+            batches += _group_batches(study, split_twins(plan_figure(study, profile, seed, pool))[0], width)
     return batches
 
 

@@ -513,7 +513,7 @@ class StudyRunner:
                                           _no_episodes(), provenance=self.provenance())
                     bar.update(spec.episodes)
                 missing = [s for s in missing if s.run_key not in blocked]
-            missing, twins = _twins(missing)
+            missing, twins = split_twins(missing)
             jobs = self._jobs(missing)
             # Both executors report a job's episodes after the previous outcome and before its
             # own, so what arrives between two outcomes belongs to the second.
@@ -645,7 +645,7 @@ class StudyRunner:
 
     def _record(self, study: str, study_id: int, job, outcome, twins: dict[str, list[RunSpec]] | None = None) -> None:
         """Write a finished job's runs (done, or failed with the error), each in one transaction,
-        and each run's ``twins`` (``_twins``) with the same outcome, at no wall time of their own."""
+        and each run's ``twins`` (``split_twins``) with the same outcome, at no wall time of their own."""
         from multiadvisor.learner.agent import Agent
 
         from .executors import learner_for
@@ -687,7 +687,7 @@ class StudyRunner:
                                       advisor_entropy=entropy)
 
 
-def _twins(specs: Sequence[RunSpec]) -> tuple[list[RunSpec], dict[str, list[RunSpec]]]:
+def split_twins(specs: Sequence[RunSpec]) -> tuple[list[RunSpec], dict[str, list[RunSpec]]]:
     """The runs of ``specs`` to compute, and for each (by run key) the later runs that would
     compute it again: the same kind, target, advisors, rho, correction, episodes and seed (two
     curves made alike by an advisor count capped at the pool: "30 advisors (as 50 advisors)" and
