@@ -350,8 +350,9 @@ def _other_sections(data: dict, out: Path) -> list[str]:
 
 def _zero_shot_lines(data: dict, out: Path) -> list[str]:
     """The folder's zero-shot table (``multiadvisor zero-shot``, written by ``study``), from its
-    ``zero-shot.json``, when that measured this report's store as it is now (the same path, relative
-    to the folder or absolute, and ``zero_shot.fingerprint``); a line saying it is out of date when the store has changed."""
+    ``zero-shot.json``, when that measured this report's store as it is now (the same path,
+    relative to the folder or absolute, and ``zero_shot.fingerprint``); a line saying it is out
+    of date when the store has changed."""
     import json
 
     from .store import ResultsStore

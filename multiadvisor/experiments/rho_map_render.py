@@ -1,7 +1,7 @@
 """Figures and markdown of a rho map (``rho_map.analyse``'s data): heatmaps over rho x
 advisors of each cell metric with and without the correction, AUC against 1 - rho on a log
-axis with bootstrap bands, every cell against no advice, and the claims over the map. Formatting only: every number drawn or
-written is in the data."""
+axis with bootstrap bands, every cell against no advice, and the claims over the map.
+Formatting only: every number drawn or written is in the data."""
 
 from __future__ import annotations
 

@@ -329,8 +329,8 @@ def write_outputs(store: ResultsStore, out, episodes: int = 20, seed: int = 0, g
     summary = summarise(rows)
     name = store.path.name
     write_text(out / FILES[0], markdown(summary, episodes, seed, greedy, name, skipped))
-    settings = {"db": os.path.relpath(store.path.resolve(), out.resolve()), "episodes": episodes, "seed": seed, "greedy": greedy,
-                "fingerprint": runs_measured}
+    settings = {"db": os.path.relpath(store.path.resolve(), out.resolve()), "episodes": episodes, "seed": seed,
+                "greedy": greedy, "fingerprint": runs_measured}
     write_text(out / FILES[1], json.dumps({"settings": settings, "summary": summary, "runs": rows,
                                            "skipped": skipped}, indent=1) + "\n")
     drawn = "greedy" if greedy else "drawn"
