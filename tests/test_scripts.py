@@ -83,3 +83,24 @@ def test_compare_stores_on_the_committed_neural_claims_stores():
     assert got["30 advisors, rho=1.0"]["goal_a"] == pytest.approx(0.148, abs=1e-3)
     with pytest.raises(SystemExit, match="0 studies named 'fig3'"):
         script.load(str(results / "neural-claims/claims.sqlite"), "fig3")
+
+
+def test_growing_baseline_on_the_committed_paper_store(capsys):
+    """docs/results/neural-growing/README.md's comparison, on the tabular store: each curve's
+    AUC is the report's mean return over its 60 episodes, the baseline the pool's first 60."""
+    import sqlite3
+
+    script = _script("growing_baseline")
+    store = pathlib.Path(__file__).parents[1] / "docs/results/paper.sqlite"
+    assert script.main([str(store), "--baseline", str(store), "--n-boot", "2000"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as conn:
+        pool = conn.execute('SELECT AVG(e."return") FROM episodes e JOIN runs r ON r.id = e.run_id JOIN studies s '
+                            "ON s.id = r.study_id WHERE s.name = 'pool' AND e.idx < 60").fetchone()[0]
+    assert out[0].startswith(f"baseline (pool: pool (no advice), first 60 episodes): 100 runs, AUC over 60 "
+                             f"episodes {pool:.1f} [")
+    assert any(line.startswith("growing pool, rho=0.8: 25 runs, AUC over 60 episodes -58.5 [") for line in out)
+    assert any(line.startswith("growing pool, rho=1.0 minus growing pool, rho=0.8 (paired by agent: the same "
+                               "target): -38.0 [") and line.endswith("25 pairs") for line in out)
+    with pytest.raises(SystemExit, match="several curves"):
+        script.main([str(store), "--baseline", str(store), "--baseline-study", "fig3"])

@@ -1,0 +1,86 @@
+"""A growing pool's chains against agents from scratch of another store, over the first episodes.
+
+    .venv/bin/python scripts/growing_baseline.py docs/results/neural-growing/neural-growing.sqlite \
+        --baseline docs/results/neural-rho-map/neural-rho-map.sqlite --baseline-study pool
+
+A growing pool has few agents from scratch (its first `start`); a pool of the same learner
+from scratch, on other targets, is a larger baseline. Prints, for each curve of the growing
+study and for the baseline study's agents cut to the growing study's episode count, the mean
+return over those episodes (AUC) with its percentile-bootstrap interval (20 000 resamples,
+95 %, seed 0, as the report's), each chain minus the baseline (unpaired: other targets), and
+one chain minus another, paired by agent (agent k of every chain has the same target and seed).
+Both stores are opened read-only.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from multiadvisor.experiments import stats
+from multiadvisor.experiments.store import ResultsStore
+
+
+def _curves(path: str, study: str) -> dict[str, list[dict]]:
+    with ResultsStore.open_existing(path) as store:
+        rows = [r for r in store.studies() if r["name"] == study]
+        if len(rows) != 1:
+            raise SystemExit(f"{path}: {len(rows)} studies named {study!r}; need one")
+        curves: dict[str, list[dict]] = {}
+        for run in store.runs(study_id=int(rows[0]["id"])):
+            curves.setdefault(run["curve"], []).append(run)
+    return curves
+
+
+def _auc(path: str, runs: list[dict], episodes: int) -> np.ndarray:
+    with ResultsStore.open_existing(path) as store:
+        return store.episode_table([r["id"] for r in runs], episodes)["return"].mean(axis=1)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("store", help="the store of the growing study")
+    parser.add_argument("--study", default="growing", help="the growing study's name (default growing)")
+    parser.add_argument("--baseline", required=True, help="a store with agents from scratch of the same learner")
+    parser.add_argument("--baseline-study", default="pool", help="their study's name (default pool)")
+    parser.add_argument("--n-boot", type=int, default=20_000)
+    args = parser.parse_args(argv)
+
+    growing = _curves(args.store, args.study)
+    episodes = min(int(r["episodes"]) for runs in growing.values() for r in runs)
+    (base_label, base_runs), *more = _curves(args.baseline, args.baseline_study).items()
+    if more:
+        raise SystemExit(f"{args.baseline}: study {args.baseline_study!r} has several curves; give one of agents "
+                         "from scratch")
+    if min(int(r["episodes"]) for r in base_runs) < episodes:
+        raise SystemExit(f"{args.baseline}: its runs are shorter than the growing study's {episodes} episodes")
+    base = _auc(args.baseline, base_runs, episodes)
+    boot = dict(n_boot=args.n_boot, ci=0.95, seed=0)
+
+    def show(label: str, values: np.ndarray) -> None:
+        mean, low, high = stats.bootstrap_ci(values, **boot)
+        print(f"{label}: {values.size} runs, AUC over {episodes} episodes {mean:.1f} [{low:.1f}, {high:.1f}]")
+
+    show(f"baseline ({args.baseline_study}: {base_label}, first {episodes} episodes)", base)
+    chains = {}
+    for label, runs in growing.items():
+        values = _auc(args.store, runs, episodes)
+        show(label, values)
+        diff, low, high = stats.bootstrap_difference(values, base, **boot)
+        print(f"  minus the baseline (unpaired): {diff:.1f} [{low:.1f}, {high:.1f}]")
+        if len(runs) > 1 and runs[0]["advisor_ids_json"]:
+            chains[label] = {r["run_key"].rsplit("-", 1)[-1]: v for r, v in zip(runs, values)}
+    labels = list(chains)
+    for k, a in enumerate(labels):  # the chains' agent k shares its target and seed
+        for b in labels[k + 1:]:
+            keys = sorted(set(chains[a]) & set(chains[b]))
+            diff, low, high = stats.paired_bootstrap_difference([chains[a][i] for i in keys],
+                                                                [chains[b][i] for i in keys], **boot)
+            print(f"{a} minus {b} (paired by agent: the same target): {diff:.1f} [{low:.1f}, {high:.1f}], "
+                  f"{len(keys)} pairs")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
