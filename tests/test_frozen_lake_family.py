@@ -152,6 +152,12 @@ def test_tabular_learns_a_family_member():
     agent, log = learn(family.make_env(0), episodes=100, seed=0)
     assert log["return"][-10:].sum() >= 8, log["return"]
     assert agent.advice_table().shape == (16, 4)
+    assert (agent.family, agent.member) == ("frozen_lake", 0)  # the family's agent: the commands take it
+    agent.check_task(family, 0)
+    with pytest.raises(ValueError, match="member 1"):
+        agent.check_task(family, 1)
+    with pytest.raises(ValueError, match="its family is 'frozen_lake', not 'offices'"):
+        agent.check_task(get_family("offices"))
 
 
 def test_episode_success_is_a_return_of_one():

@@ -97,6 +97,8 @@ BAD = [
     ("[[curve]]\nadvisors = 1\nrho = \"0.9\"\nruns = 2\n", "curve[2].rho"),
     ("[[curve]]\nadvisors = 0\nrho = 0.9\nruns = 2\n", "curve[2].rho"),
     ("[[curve]]\nadvisors = 0\nruns = 2\n", "curve[2]"),  # repeats curve[1]
+    ("[[curve]]\nadvisors = 1\nrho = 0.9\nruns = [2, 3]\n", "curve[2].runs"),
+    ("[[curve]]\nadvisors = [1, 1]\nrho = 0.9\nruns = 2\n", "curve[2]"),  # the same curve twice
 ]
 
 
@@ -312,3 +314,23 @@ def test_study_files_and_claims_are_read_without_jax():
               "print(sorted(m for m in sys.modules if m == 'jax' or m.startswith('jax.')))\n")
     found = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     assert found.stdout.strip() == "[]"
+
+
+def test_a_file_resumes_with_another_parallel_agents(tmp_path, capsys):
+    """How many agents are vmapped together changes no number: a file run again with another
+    ``parallel_agents`` computes nothing new; another episode count is still refused."""
+    db = tmp_path / "results.sqlite"
+    args = ["study", "--file", str(_write(tmp_path, TINY)), "--db", str(db), "--no-report", "--no-progress"]
+    assert main(args) == 0
+    with sqlite3.connect(db) as conn:
+        before = conn.execute("SELECT COUNT(*), MAX(id) FROM runs").fetchone()
+    wider = _write(tmp_path, "parallel_agents = 3\n" + TINY, "wider.toml")
+    assert main(["study", "--file", str(wider), "--db", str(db), "--no-report", "--no-progress"]) == 0
+    with sqlite3.connect(db) as conn:
+        assert conn.execute("SELECT COUNT(*), MAX(id) FROM runs").fetchone() == before
+        (definition,) = conn.execute("SELECT definition_json FROM studies WHERE name = 'tiny'").fetchone()
+    assert json.loads(definition)["profile"]["batch_size"] == 3  # the latest is kept
+    longer = _write(tmp_path, TINY.replace("episodes = 3\nseed", "episodes = 4\nseed"), "longer.toml")
+    capsys.readouterr()
+    assert main(["study", "--file", str(longer), "--db", str(db), "--no-report", "--no-progress"]) == 2
+    assert "profile.episodes: stored 3, given 4" in capsys.readouterr().err

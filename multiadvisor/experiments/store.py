@@ -40,6 +40,9 @@ RUN_STATUSES = ("done", "failed")
 #: definition fields that say what a study's report checks, not what its runs compute: a
 #: resume with other values keeps the runs and stores the new values (a study file's [[compare]])
 REPORT_ONLY_KEYS = ("comparisons",)
+#: profile fields that say how runs are batched, not what they compute (no number depends on
+#: them): a resume with another value computes the same runs (a study file's parallel_agents)
+BATCHING_PROFILE_KEYS = ("batch_size",)
 #: fields a caller may leave out of ``record_run``'s episodes (stored as zeros)
 OPTIONAL_EPISODE_FIELDS = ("correction_fallbacks",)
 _EPISODE_COLUMNS = ", ".join(f'"{f}"' for f in EPISODE_FIELDS)
@@ -418,7 +421,8 @@ class ResultsStore:
     def ensure_study(self, name: str, profile: str, family: str, seed: int, definition: dict) -> int:
         """The id of study (name, profile, family, seed), created if missing. A study already
         stored with another definition is an error: its runs would not mean what you think;
-        except for the ``REPORT_ONLY_KEYS``, which the stored definition takes from ``definition``."""
+        except for the ``REPORT_ONLY_KEYS`` and ``BATCHING_PROFILE_KEYS``, which the stored definition
+        takes from ``definition``."""
         definition_json = _to_json(definition, "definition")
         key = (str(name), str(profile), str(family), int(seed))
         with self._write():
@@ -435,7 +439,7 @@ class ResultsStore:
                 )
                 return int(cursor.lastrowid)
         stored, given = _json_column(row["definition_json"], "definition_json", row["id"]), json.loads(definition_json)
-        computed = [{k: v for k, v in d.items() if k not in REPORT_ONLY_KEYS} for d in (stored, given)]
+        computed = [_computed(d) for d in (stored, given)]
         if computed[0] != computed[1]:
             raise ValueError(
                 f"{self.path}: study {name!r} (profile={profile!r}, family={family!r}, seed={seed}) "
@@ -679,6 +683,15 @@ def _differing(stored: Any, given: Any, prefix: str = "") -> list[str]:
                 parts += _differing(a, b, f"{prefix}{k}.")
         return parts
     return [f"{prefix[:-1] + ': ' if prefix else ''}stored {stored!r}, given {given!r}"]
+
+
+def _computed(definition: dict) -> dict:
+    """What of a study's definition its runs compute: without ``REPORT_ONLY_KEYS`` and the
+    profile's ``BATCHING_PROFILE_KEYS``."""
+    kept = {k: v for k, v in definition.items() if k not in REPORT_ONLY_KEYS}
+    if isinstance(kept.get("profile"), dict):
+        kept["profile"] = {k: v for k, v in kept["profile"].items() if k not in BATCHING_PROFILE_KEYS}
+    return kept
 
 
 def _describe_difference(stored: Any, given: Any) -> str:

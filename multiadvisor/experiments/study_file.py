@@ -281,6 +281,9 @@ def parse_curves(tables: Any, source: str, pool_size: int | None = None) -> tupl
         for key, values in fields.items():
             if not values:
                 raise StudyFileError(source, where + key, "is an empty list")
+        if len(fields["runs"]) > 1:  # the product would give curves that differ in nothing else
+            raise StudyFileError(source, where + "runs", "must be one run count, not a list of them: curves of "
+                                 "one table differ in advisors, rho or correction, and share their run count")
         keys = list(fields)
         for values in itertools.product(*(fields[k] for k in keys)):
             item = dict(zip(keys, values))
@@ -288,7 +291,9 @@ def parse_curves(tables: Any, source: str, pool_size: int | None = None) -> tupl
             runs = _integer(item["runs"], source, where + "runs", low=1)
             curve = Curve(n, rho, correction, paper_runs=runs)
             if curve.role in seen:
-                raise StudyFileError(source, where[:-1], f"repeats the curve {curve.role!r} of curve[{seen[curve.role]}]")
+                raise StudyFileError(source, where[:-1], f"gives the curve {curve.role!r} twice (its lists repeat a "
+                                     "value)" if seen[curve.role] == number else
+                                     f"repeats the curve {curve.role!r} of curve[{seen[curve.role]}]")
             seen[curve.role] = number
             curves.append(curve)
     return tuple(curves)

@@ -136,8 +136,9 @@ class Agent:
             inputs = "observations" if self.index_inputs else "inputs (vector observations)"
             have = (f"a {self.family} agent" + ("" if self.member is None else f" of member {self.member}")
                     + f" with {self.num_observations} {inputs}, {self.num_actions} actions")
+            named = "" if self.family == family.name else f" (its family is {self.family!r}, not {family.name!r})"
             raise ValueError(f"not an agent of {want} ({family.num_observations} observations, "
-                             f"{family.num_actions} actions): it is {have}")
+                             f"{family.num_actions} actions): it is {have}{named}")
 
     def save(self, path: str | os.PathLike, include_critics: bool = False):
         """Write the agent to ``path`` (an ``.npz``, written atomically).
