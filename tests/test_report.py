@@ -478,5 +478,14 @@ def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
     section = md[md.index("### Advice against no advice"):md.index("### The claims over the map")]
     assert "higher at 1 of the 12 cells, lower at 2" in section
     assert "about 0.6 of these 12 comparisons would come out higher or lower by chance" in section
+    assert data["advisors_run"] == {}  # every count as run: rows keep their plain labels
     assert "| 4 | 0 [0, 0] | 200 [200, 200] higher | 0 [0, 0] |" in section
     assert "| 1 | 0 [0, 0] | 0 [0, 0] | -150 [-150, -150] lower |" in section.split("Without the correction")[1]
+
+
+def test_a_capped_count_is_labelled_with_the_advisors_its_runs_had():
+    from multiadvisor.experiments.rho_map import advisors_label
+
+    data = {"advisors_run": {"100": 30}}
+    assert advisors_label(data, 100) == "100 (30 run)" and advisors_label(data, 4) == "4"
+    assert advisors_label({}, "best") == "best"

@@ -77,13 +77,17 @@ def analyse(study, boot: dict) -> dict:
     rhos = sorted({float(c["rho"]) for c in advised}, reverse=True)
     counts = sorted({c["n_advisors"] for c in advised}, key=lambda n: (isinstance(n, str), n))
     cells = []
+    run_with: dict[str, int] = {}  # a count capped at the pool: the advisors its runs had
     for c in advised:
         role = curve_label(c["n_advisors"], c["rho"], c["correction"])
         if role in curves:
+            if isinstance(c["n_advisors"], int) and curves[role].runs:
+                run_with.setdefault(str(c["n_advisors"]), len(curves[role].runs[0]["advisor_ids_json"]))
             cells.append({"advisors": c["n_advisors"], "rho": float(c["rho"]), "correction": bool(c["correction"]),
                           "label": role, **_cell(curves[role], success, boot)})
     return {
         "study": study.row["name"], "study_id": study.row["id"], "rhos": rhos, "advisors": counts, "ci": boot["ci"],
+        "advisors_run": {n: m for n, m in run_with.items() if m != int(n)},
         "figures": [f"{study.slug}_map_heatmaps.png", f"{study.slug}_map_auc.png"],
         "no_advice": _cell(curves[NO_ADVICE], success, boot) if NO_ADVICE in curves else None,
         "cells": cells,
@@ -149,6 +153,13 @@ def claim_over_maps(number: int, maps: list[dict]) -> list[dict]:
                             "not_shown_for": [p["rho"] for p in claim["per_rho"]
                                               if p["rho"] not in claim["holds_for"] + claim["contradicted_for"]]})
     return out
+
+
+def advisors_label(data: dict, n) -> str:
+    """A row of the map: its advisor count, and the count its runs had where the profile capped
+    it at the pool ("100 (30 run)")."""
+    used = data.get("advisors_run", {}).get(str(n))
+    return f"{n}" if used is None else f"{n} ({used} run)"
 
 
 def cell(data: dict, advisors, rho: float, correction: bool) -> dict | None:

@@ -12,7 +12,7 @@ import numpy as np
 from multiadvisor._paths import save_figure
 
 from .claims import CONTRADICTED, HOLDS, curve_label
-from .rho_map import CELL_METRICS, cell
+from .rho_map import CELL_METRICS, advisors_label, cell
 
 TITLES = {
     "jumpstart": "jump-start (first 10 % of episodes)",
@@ -68,7 +68,8 @@ def draw_heatmaps(data: dict, path: Path) -> Path:
                     dark = shade < 0.5 if metric != "never_reached" else shade > 0.5
                     ax.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black")
             ax.set_xticks(range(len(data["rhos"])), [f"{r:g}" for r in data["rhos"]], fontsize=7)
-            ax.set_yticks(range(len(data["advisors"])), [str(n) for n in data["advisors"]], fontsize=7)
+            ax.set_yticks(range(len(data["advisors"])), [advisors_label(data, n) for n in data["advisors"]],
+                          fontsize=7)
             ax.set_xlabel("rho")
             ax.set_ylabel("advisors")
             ax.set_title(f"{TITLES[metric]}\n{'with' if correction else 'without'} the correction", fontsize=8)
@@ -94,7 +95,9 @@ def draw_auc(data: dict, path: Path) -> Path:
             if not points:
                 continue
             x = [p[0] for p in points]
-            line = ax.plot(x, [p[1]["value"] for p in points], marker="o", ms=3, label=f"{n} advisor{'s' if n != 1 else ''}")
+            label = advisors_label(data, n).replace(" (", f" advisor{'s' if n != 1 else ''} (", 1)
+            label = label if " (" in label else f"{label} advisor{'s' if n != 1 else ''}"
+            line = ax.plot(x, [p[1]["value"] for p in points], marker="o", ms=3, label=label)
             ax.fill_between(x, [p[1]["low"] for p in points], [p[1]["high"] for p in points],
                             color=line[0].get_color(), alpha=0.15)
         base = data.get("no_advice")
@@ -140,7 +143,7 @@ def markdown(data: dict) -> list[str]:
         lines.append("|---" * (len(data["rhos"]) + 1) + "|")
         for n in data["advisors"]:
             row = [_fmt(c["auc"], 0) if (c := cell(data, n, rho, correction)) else "" for rho in data["rhos"]]
-            lines.append(f"| {n} | " + " | ".join(row) + " |")
+            lines.append(f"| {advisors_label(data, n)} | " + " | ".join(row) + " |")
         lines.append("")
         lines += [f"Share of runs that never reach the goal, {'with' if correction else 'without'} the correction:", ""]
         lines.append("| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |")
@@ -148,7 +151,7 @@ def markdown(data: dict) -> list[str]:
         for n in data["advisors"]:
             row = [f"{c['never_reached']['value']:.2f}" if (c := cell(data, n, rho, correction))
                    and c["never_reached"] else "" for rho in data["rhos"]]
-            lines.append(f"| {n} | " + " | ".join(row) + " |")
+            lines.append(f"| {advisors_label(data, n)} | " + " | ".join(row) + " |")
         lines.append("")
     lines += _against_none_lines(data)
     lines += ["### The claims over the map", "",
@@ -200,7 +203,7 @@ def _against_none_lines(data: dict) -> list[str]:
                 continue
             row = [(_fmt(e["diff"], 0) + {HOLDS: " higher", CONTRADICTED: " lower"}.get(e["outcome"], ""))
                    if e and "diff" in e else "" for e in entries]
-            rows.append(f"| {n} | " + " | ".join(row) + " |")
+            rows.append(f"| {advisors_label(data, n)} | " + " | ".join(row) + " |")
         if rows:
             lines += [f"{'With' if correction else 'Without'} the correction:", "",
                       "| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |",
