@@ -15,7 +15,7 @@ from gymnasium import spaces
 
 from multiadvisor.experiments.definitions import PROFILES
 from multiadvisor.experiments.runner import StudyRunner, plan_figure, plan_pool
-from multiadvisor.families import TaskFamily, get_family, register_family
+from multiadvisor.families import FrozenLakeFamily, TaskFamily, get_family, register_family
 
 SIZE = 5  # a 5 x 5 room; member k puts the goal on cell GOALS[k]
 GOALS = tuple(range(SIZE, SIZE * SIZE))  # every cell but the top row (the start is cell 0)
@@ -353,3 +353,37 @@ def test_an_agent_of_a_family_with_door_pairs_only_loads(tmp_path):
     Agent.from_training(learner, state, doors=family.door_pair(3), family=family.name, member=member).save(tmp_path / "b.npz")
     with pytest.raises(ValueError, match=r"fields 'doors' .* and 'member' 2 disagree"):
         load_agent(tmp_path / "b.npz")
+
+
+class SmallLakes(FrozenLakeFamily):
+    """A family of one's own with goal shares (FrozenLake maps of 3 x 3: "frozen_lake3")."""
+
+    def __init__(self):
+        super().__init__(size=3, num_members=40)
+
+
+def test_report_and_zero_shot_take_a_family_of_your_own(tmp_path, capsys, monkeypatch):
+    """A store records a family by its name: a later process that has not imported it is told
+    so (the report goes on without the family's goal shares, zero-shot stops), and --family
+    brings it in."""
+    from multiadvisor.cli import main
+    from multiadvisor.families import base
+
+    db, out = tmp_path / "own.sqlite", tmp_path / "out"
+    assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(out), "--no-progress",
+                 "--no-zero-shot", "--family", "test_families:SmallLakes"]) == 0
+    full = (out / "report.md").read_text()
+    monkeypatch.delitem(base._FACTORIES, "frozen_lake3")  # a fresh process: the family is not registered
+    monkeypatch.delitem(base._INSTANCES, "frozen_lake3")
+    capsys.readouterr()
+    assert main(["report", "--db", str(db), "--out", str(tmp_path / "bare")]) == 0
+    assert "task family 'frozen_lake3' not known to this process" in capsys.readouterr().err
+    assert "n/a" in (tmp_path / "bare" / "report.md").read_text() and "n/a" not in full
+    assert main(["zero-shot", "--db", str(db), "--no-progress"]) == 2
+    assert "--family package.module:Class" in capsys.readouterr().err
+    assert main(["report", "--db", str(db), "--out", str(out), "--family", "test_families:SmallLakes"]) == 0
+    assert "not known" not in capsys.readouterr().err
+    assert (out / "report.md").read_text().split("\n", 3)[3] == full.split("\n", 3)[3]  # all but its time
+    assert main(["zero-shot", "--db", str(db), "--no-progress", "--family", "test_families:SmallLakes"]) == 0
+    assert main(["zero-shot", "--db", str(db), "--family", "frozen_lake3"]) == 2
+    assert "give a family of your own as package.module:Class" in capsys.readouterr().err

@@ -88,3 +88,23 @@ def check_csv_replaceable(log: pathlib.Path, columns, command: str) -> None:
         if first != list(columns):
             raise ValueError(f"--log {log} exists and is not an episode CSV (its first line is not "
                              f"{','.join(columns)}); {command} would replace it: give another --log or remove it")
+
+
+def register_families(specs) -> None:
+    """Import and register each ``package.module:Class`` of ``specs`` (a command's --family),
+    so that the studies of a store that name those families by name can be read."""
+    from multiadvisor.families import get_family
+
+    for spec in specs:
+        if ":" not in spec:
+            raise ValueError(f"--family {spec!r}: give a family of your own as package.module:Class "
+                             "(the built-in ones are known already)")
+        get_family(spec)
+
+
+def unknown_families(store) -> list[str]:
+    """The family names of a store's studies that this process does not know."""
+    from multiadvisor.families import family_names
+
+    known = set(family_names())
+    return sorted({s["family"] for s in store.studies()} - known)

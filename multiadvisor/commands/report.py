@@ -13,15 +13,28 @@ class Args:
     """The results database (SQLite) written by ``multiadvisor pool`` / ``multiadvisor study``."""
     out: pathlib.Path
     """Folder for report.md, report.json and the figures (created if missing)."""
+    family: tuple[str, ...] = ()
+    """Task families of your own that the store's studies use, as package.module:Class (the
+    store records a family by its name only)."""
 
 
 def run(args: Args) -> int:
+    import sys
+
     from multiadvisor._paths import check_output_folder
     from multiadvisor.experiments.report import write_report
     from multiadvisor.experiments.store import ResultsStore
 
+    from ._common import register_families, unknown_families
+
+    register_families(args.family)
     check_output_folder(args.out, "--out")  # before the analysis, not after it
-    ResultsStore.open_existing(args.db).close()  # a missing or foreign db fails before the heavy imports
+    with ResultsStore.open_existing(args.db) as store:  # a missing or foreign db fails before the heavy imports
+        unknown = unknown_families(store)
+    if unknown:
+        print(f"report: {args.db}: task famil{'ies' if len(unknown) > 1 else 'y'} {', '.join(map(repr, unknown))} "
+              "not known to this process: goal shares, normalised scores and the advice executed alone are left "
+              "out for their studies; --family package.module:Class brings in a family of your own", file=sys.stderr)
     path = write_report(args.db, args.out)  # optimal returns from each study's task family
     print(f"wrote {path} and {path.with_name('report.json')}")
     return 0

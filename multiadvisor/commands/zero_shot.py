@@ -32,6 +32,9 @@ class Args:
     say how many, instead of stopping; a store with no checkpoint there still stops."""
     progress: bool = True
     """Show a progress bar (--no-progress to hide)."""
+    family: tuple[str, ...] = ()
+    """Task families of your own that the store's studies use, as package.module:Class (the
+    store records a family by its name only)."""
 
 
 def run(args: Args) -> int:
@@ -40,11 +43,19 @@ def run(args: Args) -> int:
     from multiadvisor.experiments.store import ResultsStore
     from multiadvisor.learner.config import check_positive, check_seed
 
+    from ._common import register_families, unknown_families
+
     check_seed(args.seed, "--seed")
     check_positive(args.episodes, "--episodes")
+    register_families(args.family)
     if args.out is not None:
         check_output_folder(args.out, "--out")
     with ResultsStore.open_existing(args.db) as store:
+        unknown = unknown_families(store)
+        if unknown:
+            raise ValueError(f"{args.db}: task famil{'ies' if len(unknown) > 1 else 'y'} "
+                             f"{', '.join(map(repr, unknown))} not known to this process; --family "
+                             "package.module:Class brings in a family of your own")
         if args.out is not None:
             summary = zero_shot.write_outputs(store, args.out, args.episodes, args.seed, args.greedy, args.progress,
                                               skip_missing=args.skip_missing)
