@@ -22,11 +22,12 @@ from multiadvisor.experiments import stats
 from multiadvisor.experiments.store import ResultsStore
 
 
-def _curves(path: str, study: str) -> dict[str, list[dict]]:
+def _curves(path: str, study: str, seed: int | None = None) -> dict[str, list[dict]]:
     with ResultsStore.open_existing(path) as store:
-        rows = [r for r in store.studies() if r["name"] == study]
+        rows = [r for r in store.studies() if r["name"] == study and seed in (None, r["seed"])]
         if len(rows) != 1:
-            raise SystemExit(f"{path}: {len(rows)} studies named {study!r}; need one")
+            where = "" if seed is None else f" of seed {seed}"
+            raise SystemExit(f"{path}: {len(rows)} studies named {study!r}{where}; need one (--seed picks one)")
         curves: dict[str, list[dict]] = {}
         for run in store.runs(study_id=int(rows[0]["id"])):
             curves.setdefault(run["curve"], []).append(run)
@@ -42,12 +43,13 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("store", help="the store of the growing study")
     parser.add_argument("--study", default="growing", help="the growing study's name (default growing)")
+    parser.add_argument("--seed", type=int, help="the growing study's seed, where the store holds several")
     parser.add_argument("--baseline", required=True, help="a store with agents from scratch of the same learner")
     parser.add_argument("--baseline-study", default="pool", help="their study's name (default pool)")
     parser.add_argument("--n-boot", type=int, default=20_000)
     args = parser.parse_args(argv)
 
-    growing = _curves(args.store, args.study)
+    growing = _curves(args.store, args.study, args.seed)
     episodes = min(int(r["episodes"]) for runs in growing.values() for r in runs)
     (base_label, base_runs), *more = _curves(args.baseline, args.baseline_study).items()
     if more:
