@@ -36,7 +36,8 @@ def _usage() -> str:
     for name, (_, summary) in COMMANDS.items():
         lines.append(f"  {name:<9} {summary}")
     lines.append("")
-    lines.append("Run 'multiadvisor COMMAND --help' for the arguments of one command.")
+    lines.append("Run 'multiadvisor COMMAND --help' for the arguments of one command, 'multiadvisor --version' for")
+    lines.append("the version (with the git commit of a checkout, as every run records it).")
     return "\n".join(lines)
 
 
@@ -44,6 +45,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
+        return 0
+    if argv == ["--version"]:
+        from multiadvisor.experiments.runner import code_version
+
+        print(f"multiadvisor {code_version()}")
         return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:

@@ -42,3 +42,15 @@ def test_bad_input_exits_2_with_the_commands_message(tmp_path):
     assert "Traceback" not in done.stderr and not (tmp_path / "x.png").exists()
     unknown = _python_m("nosuch", cwd=tmp_path)
     assert unknown.returncode == 2 and "unknown command 'nosuch'" in unknown.stderr
+
+
+def test_version_names_the_package_and_its_commit(tmp_path):
+    """As every run records it (``code_version``): 0.1.0, then the checkout's commit."""
+    import re
+
+    from multiadvisor import __version__
+
+    done = _python_m("--version", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert re.fullmatch(rf"multiadvisor {re.escape(__version__)}(\+[0-9a-f]+(\.dirty)?)?\n", done.stdout), done.stdout
+    assert _python_m("--version", "x", cwd=tmp_path).returncode == 2  # not a command
