@@ -33,8 +33,8 @@ def run(args: Args) -> int:
         unknown = unknown_families(store)
     if unknown:
         print(f"report: {args.db}: task famil{'ies' if len(unknown) > 1 else 'y'} {', '.join(map(repr, unknown))} "
-              "not known to this process: goal shares, normalised scores and the advice executed alone are left "
-              "out for their studies; --family package.module:Class brings in a family of your own", file=sys.stderr)
+              "not known to this process: goal shares and normalised scores are left out for their studies; "
+              "--family package.module:Class brings in a family of your own", file=sys.stderr)
     path = write_report(args.db, args.out)  # optimal returns from each study's task family
     print(f"wrote {path} and {path.with_name('report.json')}")
     return 0
