@@ -9,6 +9,7 @@ study and for the baseline study's agents cut to the growing study's episode cou
 return over those episodes (AUC) with its percentile-bootstrap interval (20 000 resamples,
 95 %, seed 0, as the report's), each chain minus the baseline (unpaired: other targets), and
 one chain minus another, paired by agent (agent k of every chain has the same target and seed).
+``--seed`` picks the growing study of one seed, or, given several times, pools theirs.
 Both stores are opened read-only.
 """
 
@@ -22,15 +23,19 @@ from multiadvisor.experiments import stats
 from multiadvisor.experiments.store import ResultsStore
 
 
-def _curves(path: str, study: str, seed: int | None = None) -> dict[str, list[dict]]:
+def _curves(path: str, study: str, seeds: list[int] | None = None) -> dict[str, list[dict]]:
+    """Curve label -> runs of the study named ``study``: of its one seed, or of each of
+    ``seeds`` pooled (each run tagged with its study's seed)."""
     with ResultsStore.open_existing(path) as store:
-        rows = [r for r in store.studies() if r["name"] == study and seed in (None, r["seed"])]
-        if len(rows) != 1:
-            where = "" if seed is None else f" of seed {seed}"
-            raise SystemExit(f"{path}: {len(rows)} studies named {study!r}{where}; need one (--seed picks one)")
+        rows = [r for r in store.studies() if r["name"] == study and (seeds is None or r["seed"] in seeds)]
+        if len(rows) != (1 if seeds is None else len(set(seeds))):
+            where = "" if seeds is None else f" of seed {', '.join(map(str, sorted(set(seeds))))}"
+            raise SystemExit(f"{path}: {len(rows)} studies named {study!r}{where}; need one a seed "
+                             "(--seed picks them)")
         curves: dict[str, list[dict]] = {}
-        for run in store.runs(study_id=int(rows[0]["id"])):
-            curves.setdefault(run["curve"], []).append(run)
+        for row in rows:
+            for run in store.runs(study_id=int(row["id"])):
+                curves.setdefault(run["curve"], []).append({**run, "study_seed": row["seed"]})
     return curves
 
 
@@ -43,7 +48,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("store", help="the store of the growing study")
     parser.add_argument("--study", default="growing", help="the growing study's name (default growing)")
-    parser.add_argument("--seed", type=int, help="the growing study's seed, where the store holds several")
+    parser.add_argument("--seed", type=int, action="append",
+                        help="the growing study's seed, where the store holds several; given again, the seeds' "
+                             "runs are pooled")
     parser.add_argument("--baseline", required=True, help="a store with agents from scratch of the same learner")
     parser.add_argument("--baseline-study", default="pool", help="their study's name (default pool)")
     parser.add_argument("--n-boot", type=int, default=20_000)
@@ -72,7 +79,7 @@ def main(argv=None) -> int:
         diff, low, high = stats.bootstrap_difference(values, base, **boot)
         print(f"  minus the baseline (unpaired): {diff:.1f} [{low:.1f}, {high:.1f}]")
         if len(runs) > 1 and runs[0]["advisor_ids_json"]:
-            chains[label] = {r["run_key"].rsplit("-", 1)[-1]: v for r, v in zip(runs, values)}
+            chains[label] = {(r["study_seed"], r["run_key"].rsplit("-", 1)[-1]): v for r, v in zip(runs, values)}
     labels = list(chains)
     for k, a in enumerate(labels):  # the chains' agent k shares its target and seed
         for b in labels[k + 1:]:

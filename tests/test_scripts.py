@@ -104,3 +104,26 @@ def test_growing_baseline_on_the_committed_paper_store(capsys):
                                "target): -38.0 [") and line.endswith("25 pairs") for line in out)
     with pytest.raises(SystemExit, match="several curves"):
         script.main([str(store), "--baseline", str(store), "--baseline-study", "fig3"])
+
+
+def test_growing_baseline_pools_the_seeds_of_the_committed_neural_store(capsys):
+    """docs/results/neural-growing/README.md's pooled row: the 50 runs of a chain over seeds 0
+    and 1, whose AUC is the mean of the two seeds' 25-run means; a seed the store lacks stops."""
+    import re
+
+    script = _script("growing_baseline")
+    results = pathlib.Path(__file__).parents[1] / "docs/results"
+    args = [str(results / "neural-growing/neural-growing.sqlite"), "--baseline",
+            str(results / "neural-rho-map/neural-rho-map.sqlite"), "--n-boot", "2000"]
+    means = {}
+    for seeds in (["0"], ["1"], ["0", "1"]):
+        assert script.main(args + [x for s in seeds for x in ("--seed", s)]) == 0
+        out = capsys.readouterr().out
+        (line,) = [x for x in out.splitlines() if x.startswith("growing pool, rho=0.8: ")]
+        runs, mean = re.match(r"growing pool, rho=0.8: (\d+) runs, AUC over 60 episodes (-?[\d.]+) ", line).groups()
+        means[tuple(seeds)] = (int(runs), float(mean))
+    assert means[("0", "1")][0] == 50 and means[("0",)][0] == means[("1",)][0] == 25
+    assert means[("0", "1")][1] == pytest.approx((means[("0",)][1] + means[("1",)][1]) / 2, abs=0.06)
+    assert "50 pairs" in out
+    with pytest.raises(SystemExit, match="1 studies named 'growing' of seed 0, 7"):
+        script.main(args + ["--seed", "0", "--seed", "7"])
