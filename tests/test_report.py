@@ -489,3 +489,5 @@ def test_a_capped_count_is_labelled_with_the_advisors_its_runs_had():
     data = {"advisors_run": {"100": 30}}
     assert advisors_label(data, 100) == "100 (30 run)" and advisors_label(data, 4) == "4"
     assert advisors_label({}, "best") == "best"
+    assert advisors_label(data, 100, noun=True) == "100 advisors (30 run)"  # the AUC figure's legend
+    assert advisors_label(data, 1, noun=True) == "1 advisor"

@@ -102,9 +102,13 @@ def register_families(specs) -> None:
         get_family(spec)
 
 
-def unknown_families(store) -> list[str]:
-    """The family names of a store's studies that this process does not know."""
+def unknown_families(store, db, consequence: str = "") -> str | None:
+    """Where a store's studies name families that this process does not know: a message naming
+    them, ``consequence`` and the flag that brings them in; None where it knows them all."""
     from multiadvisor.families import family_names
 
-    known = set(family_names())
-    return sorted({s["family"] for s in store.studies()} - known)
+    unknown = sorted({s["family"] for s in store.studies()} - set(family_names()))
+    if not unknown:
+        return None
+    return (f"{db}: task famil{'ies' if len(unknown) > 1 else 'y'} {', '.join(map(repr, unknown))} not known "
+            f"to this process{consequence}; --family package.module:Class brings in a family of your own")

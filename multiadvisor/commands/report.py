@@ -30,11 +30,9 @@ def run(args: Args) -> int:
     register_families(args.family)
     check_output_folder(args.out, "--out")  # before the analysis, not after it
     with ResultsStore.open_existing(args.db) as store:  # a missing or foreign db fails before the heavy imports
-        unknown = unknown_families(store)
+        unknown = unknown_families(store, args.db, ": goal shares and normalised scores are left out for their studies")
     if unknown:
-        print(f"report: {args.db}: task famil{'ies' if len(unknown) > 1 else 'y'} {', '.join(map(repr, unknown))} "
-              "not known to this process: goal shares and normalised scores are left out for their studies; "
-              "--family package.module:Class brings in a family of your own", file=sys.stderr)
+        print(f"report: {unknown}", file=sys.stderr)
     path = write_report(args.db, args.out)  # optimal returns from each study's task family
     print(f"wrote {path} and {path.with_name('report.json')}")
     return 0

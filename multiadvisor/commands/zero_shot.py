@@ -51,11 +51,9 @@ def run(args: Args) -> int:
     if args.out is not None:
         check_output_folder(args.out, "--out")
     with ResultsStore.open_existing(args.db) as store:
-        unknown = unknown_families(store)
+        unknown = unknown_families(store, args.db)
         if unknown:
-            raise ValueError(f"{args.db}: task famil{'ies' if len(unknown) > 1 else 'y'} "
-                             f"{', '.join(map(repr, unknown))} not known to this process; --family "
-                             "package.module:Class brings in a family of your own")
+            raise ValueError(unknown)
         if args.out is not None:
             summary = zero_shot.write_outputs(store, args.out, args.episodes, args.seed, args.greedy, args.progress,
                                               skip_missing=args.skip_missing)

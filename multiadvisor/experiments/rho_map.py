@@ -155,11 +155,12 @@ def claim_over_maps(number: int, maps: list[dict]) -> list[dict]:
     return out
 
 
-def advisors_label(data: dict, n) -> str:
-    """A row of the map: its advisor count, and the count its runs had where the profile capped
-    it at the pool ("100 (30 run)")."""
+def advisors_label(data: dict, n, noun: bool = False) -> str:
+    """A row of the map: its advisor count (``noun``: "100 advisors"), and the count its runs had
+    where the profile capped it at the pool ("100 (30 run)")."""
+    head = f"{n} advisor{'s' if n != 1 else ''}" if noun else f"{n}"
     used = data.get("advisors_run", {}).get(str(n))
-    return f"{n}" if used is None else f"{n} ({used} run)"
+    return head if used is None else f"{head} ({used} run)"
 
 
 def cell(data: dict, advisors, rho: float, correction: bool) -> dict | None:

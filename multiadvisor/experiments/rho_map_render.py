@@ -95,9 +95,8 @@ def draw_auc(data: dict, path: Path) -> Path:
             if not points:
                 continue
             x = [p[0] for p in points]
-            label = advisors_label(data, n).replace(" (", f" advisor{'s' if n != 1 else ''} (", 1)
-            label = label if " (" in label else f"{label} advisor{'s' if n != 1 else ''}"
-            line = ax.plot(x, [p[1]["value"] for p in points], marker="o", ms=3, label=label)
+            line = ax.plot(x, [p[1]["value"] for p in points], marker="o", ms=3,
+                           label=advisors_label(data, n, noun=True))
             ax.fill_between(x, [p[1]["low"] for p in points], [p[1]["high"] for p in points],
                             color=line[0].get_color(), alpha=0.15)
         base = data.get("no_advice")
@@ -139,15 +138,13 @@ def markdown(data: dict) -> list[str]:
                   f"long run {_fmt(base['long_run'])}{never}.", ""]
     for correction in (True, False):
         lines += [f"AUC {'with' if correction else 'without'} the correction (mean over runs, {_pct(data)} % interval):", ""]
-        lines.append("| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |")
-        lines.append("|---" * (len(data["rhos"]) + 1) + "|")
+        lines += _table_head(data)
         for n in data["advisors"]:
             row = [_fmt(c["auc"], 0) if (c := cell(data, n, rho, correction)) else "" for rho in data["rhos"]]
             lines.append(f"| {advisors_label(data, n)} | " + " | ".join(row) + " |")
         lines.append("")
         lines += [f"Share of runs that never reach the goal, {'with' if correction else 'without'} the correction:", ""]
-        lines.append("| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |")
-        lines.append("|---" * (len(data["rhos"]) + 1) + "|")
+        lines += _table_head(data)
         for n in data["advisors"]:
             row = [f"{c['never_reached']['value']:.2f}" if (c := cell(data, n, rho, correction))
                    and c["never_reached"] else "" for rho in data["rhos"]]
@@ -181,6 +178,12 @@ def markdown(data: dict) -> list[str]:
     return lines
 
 
+def _table_head(data: dict) -> list[str]:
+    """The head of a table of the map: a row of advisors, a column of each rho."""
+    return ["| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |",
+            "|---" * (len(data["rhos"]) + 1) + "|"]
+
+
 def _against_none_lines(data: dict) -> list[str]:
     """Every cell's AUC against no advice (``rho_map.analyse``'s ``against_none``): a table per
     half of the map, the paired difference in each cell and its outcome where it has one."""
@@ -206,8 +209,7 @@ def _against_none_lines(data: dict) -> list[str]:
             rows.append(f"| {advisors_label(data, n)} | " + " | ".join(row) + " |")
         if rows:
             lines += [f"{'With' if correction else 'Without'} the correction:", "",
-                      "| advisors | " + " | ".join(f"rho {r:g}" for r in data["rhos"]) + " |",
-                      "|---" * (len(data["rhos"]) + 1) + "|", *rows, ""]
+                      *_table_head(data), *rows, ""]
     return lines
 
 

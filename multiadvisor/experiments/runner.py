@@ -665,10 +665,10 @@ class StudyRunner:
                                  f"study's ({'; '.join(different)}); nothing of it is recorded. Give every worker "
                                  "the same software and devices, or pass --allow-mixed")
         for k, spec in enumerate(job.specs):
-            same = [spec, *(twins or {}).get(spec.run_key, ())]
+            same = [(target, self._run_row(target, advisor_ids, wall if target is spec else 0.0))
+                    for target in (spec, *(twins or {}).get(spec.run_key, ()))]
             if outcome.error is not None:
-                for target in same:
-                    run = self._run_row(target, advisor_ids, wall if target is spec else 0.0)
+                for _, run in same:
                     self.store.record_run(study_id, {**run, "status": "failed", "error": outcome.error,
                                                      "env_steps": 0}, _no_episodes(), provenance=provenance)
                 continue
@@ -678,10 +678,9 @@ class StudyRunner:
             # an advisor: its entropy lives in the store (experiments/entropy.py), written with the run
             entropy = (measure(self.family, spec.member, agent.advice_table()).as_row()
                        if spec.kind in ADVISOR_KINDS else None)
-            for target in same:
+            for target, run in same:
                 path = out_dir / f"{target.run_key}.npz"
                 agent.save(path)
-                run = self._run_row(target, advisor_ids, wall if target is spec else 0.0)
                 self.store.record_run(study_id, {**run, "status": "done", "env_steps": int(log["env_steps"][-1])},
                                       log, agent_path=os.path.relpath(path, self.db.parent), provenance=provenance,
                                       advisor_entropy=entropy)
