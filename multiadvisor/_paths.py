@@ -8,8 +8,16 @@ from __future__ import annotations
 import contextlib
 import os
 import pathlib
+import re
 import secrets
+import time
 from collections.abc import Mapping
+
+#: ``_temporary``'s names; one older than ``STALE_TEMPORARY_S`` was left by a process killed mid-write
+TEMPORARY_NAME = re.compile(r"\.[0-9a-f]{8}\.tmp")
+#: seconds after which a temporary file is a killed write's: a write takes seconds at most
+STALE_TEMPORARY_S = 600.0
+_SWEPT: set[pathlib.Path] = set()  # folders whose stale temporaries this process removed
 
 
 def _name(path: pathlib.Path, flag: str) -> str:
@@ -28,6 +36,33 @@ def _temporary(folder: pathlib.Path) -> pathlib.Path:
     """A fresh temporary name in ``folder``: short whatever the file's name (13 characters),
     so that any name the folder takes can be written through it."""
     return folder / f".{secrets.token_hex(4)}.tmp"
+
+
+def remove_stale_temporaries(folder: pathlib.Path) -> int:
+    """Remove the temporary files (``_temporary``'s names) in ``folder`` last written more than
+    ``STALE_TEMPORARY_S`` ago: a process killed while it wrote through ``atomic_write`` (``kill
+    -9``) leaves one, and nothing else would remove it. Returns how many; once a folder per
+    process (``atomic_write`` calls it before its first write there)."""
+    folder = pathlib.Path(folder)
+    key = folder.absolute()
+    if key in _SWEPT:
+        return 0
+    _SWEPT.add(key)
+    removed, now = 0, time.time()
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return 0
+    for entry in entries:
+        if not TEMPORARY_NAME.fullmatch(entry.name):
+            continue
+        try:
+            if entry.is_file(follow_symlinks=False) and now - entry.stat(follow_symlinks=False).st_mtime > STALE_TEMPORARY_S:
+                os.unlink(entry.path)
+                removed += 1
+        except OSError:  # gone meanwhile, or not ours to remove
+            pass
+    return removed
 
 
 def _check_file_name(path: pathlib.Path, flag: str) -> None:
@@ -106,11 +141,13 @@ def check_output_files(paths: Mapping[str, pathlib.Path | None],
 def atomic_write(path: str | os.PathLike, mode: str = "xb", **open_args):
     """Open a temporary file beside ``path`` for writing, then ``os.replace`` it onto
     ``path``, so a reader never sees half a file and a crash leaves none at ``path``; on an
-    error the temporary file is removed. The file and then its folder are fsynced, so the
+    error the temporary file is removed, and one that a killed process left is removed by
+    the first write into its folder ten minutes later (``remove_stale_temporaries``). The file and then its folder are fsynced, so the
     new file is on disk before anything that refers to it is written. Mode "x" creates it
     with the usual permissions. An OSError of the write names ``path``."""
     path = pathlib.Path(path)
     _check_file_name(path, "")  # a directory, or a file where a folder must be: ValueError, nothing written
+    remove_stale_temporaries(path.parent)
     temporary = _temporary(path.parent)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

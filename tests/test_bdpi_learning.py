@@ -211,6 +211,8 @@ def test_make_trainer_takes_numpy_integers_as_counts():
 def test_make_trainer_wants_a_config():
     with pytest.raises(TypeError, match="config must be a BDPIConfig, got dict"):
         make_trainer({"backend": "tabular"}, 1)
+    with pytest.raises(TypeError, match="correction must be True or False, got 'no'"):  # a truthy string: on
+        make_trainer(BDPIConfig(), 1, correction="no")
 
 
 def test_an_advice_table_of_the_wrong_shape_is_refused(short_trainer):
@@ -270,3 +272,18 @@ def test_tabular_init_offset_shifts_the_initial_tables_and_is_stored_only_when_s
             BDPIConfig(tabular_init_offset=bad)
     with pytest.raises(ValueError, match="tabular_init_offset must be a number"):
         BDPIConfig(tabular_init_offset="-50")
+
+
+def test_numpy_numbers_in_a_config_are_stored_as_python_numbers():
+    """A NumPy float once passed the check and then failed the config's JSON, so an agent
+    trained with it could not be saved."""
+    import fractions
+
+    config = BDPIConfig(critic_lr=np.float32(0.25), discount=fractions.Fraction(99, 100), num_critics=np.int64(2))
+    assert type(config.critic_lr) is float and type(config.discount) is float and type(config.num_critics) is int
+    data = json.loads(config.to_json())
+    assert (data["critic_lr"], data["discount"], data["num_critics"]) == (0.25, 0.99, 2)
+    assert BDPIConfig.from_json(config.to_json()) == config
+    for text in ('"abc"', "5", "[1]"):
+        with pytest.raises(ValueError, match="a BDPIConfig's JSON is an object of its fields"):
+            BDPIConfig.from_json(text)

@@ -144,6 +144,9 @@ def test_truncated_and_random_files_raise(saved, tmp_path):
     zip_noise = tmp_path / "zip_noise.npz"  # looks like a zip, is not one
     zip_noise.write_bytes(b"PK\x03\x04" + np.random.default_rng(1).bytes(4096))
     _expect_error(zip_noise, "truncated or corrupt")
+    damaged = tmp_path / "damaged.npz"  # "PK" and two bytes of noise: np.load reads it as a pickle
+    damaged.write_bytes(data[:2] + b"\x00\x00" + data[4:])
+    _expect_error(damaged, r"truncated or corrupt\): its zip header is damaged")
     _expect_error(tmp_path / "missing.npz", "no such checkpoint")
     _expect_error(tmp_path, "is a directory, not an agent checkpoint")
     bare = tmp_path / "bare.npy"
@@ -243,7 +246,10 @@ def test_a_malformed_family_or_a_member_outside_its_family_raises(saved, tmp_pat
     ({"doors": [99, 0]}, r"field 'doors': doors must be a pair \(i, j\) of integers, each in 0\.\.25"),
     ({"doors": [1, 2, 3]}, r"field 'doors': doors must be a pair"),
     ({"doors": [0, 0], "member": 98}, r"fields 'doors' \[0, 0\] and 'member' 98 disagree \(member 98 is doors \(3, 20\)\)"),
-    ({"family": "offices", "member": 3}, r"field 'doors' is set, but the offices family has no door configurations"),
+    ({"family": "offices", "member": 3, "num_observations": 256},
+     r"field 'doors' is set, but the offices family has no door configurations"),
+    ({"family": "offices", "member": 3}, r"checkpoint of the offices family declares 812 observations and 4 actions; "
+                                         r"the family has 256 observations and 4 actions"),
     ({"episodes": -3}, r"field 'episodes' must be at least 1, got -3"),
     ({"seed": -7}, r"field 'seed' must be an integer in 0 \.\. 2\*\*32 - 1, got -7"),
     ({"seed": 2**32}, r"field 'seed' must be an integer in 0 \.\. 2\*\*32 - 1"),

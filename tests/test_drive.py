@@ -130,6 +130,9 @@ def test_a_batch_with_fewer_tables_or_parameter_sets_than_keys_is_refused():
         drive(trainer, keys, jax.tree_util.tree_map(lambda x: x[:2], params), advice[:1])
     with pytest.raises(ValueError, match=r"env_params: .* found leading sizes 2, 812 "):  # one set, not stacked
         drive(trainer, keys, five_rooms.make_params((1, 1)), advice)
+    for one in (jax.random.PRNGKey(0), jax.random.key(0)):  # a raw key's two words once read as two agents
+        with pytest.raises(ValueError, match=r"keys: one key per agent, stacked \(jax.random.split\(key, K\)\); got one key"):
+            drive(trainer, one, jax.tree_util.tree_map(lambda x: x[:2], params), advice)
     two = jax.tree_util.tree_map(lambda x: x[:2], params)
     for bad in (jnp.nan, -0.25):
         with pytest.raises(ValueError, match="advice_tables must hold finite, non-negative probabilities"):

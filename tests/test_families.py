@@ -14,6 +14,7 @@ import pytest
 from gymnasium import spaces
 
 from multiadvisor.experiments.definitions import PROFILES
+from multiadvisor.learner import BDPIConfig
 from multiadvisor.experiments.runner import StudyRunner, plan_figure, plan_pool
 from multiadvisor.families import FrozenLakeFamily, TaskFamily, get_family, register_family
 
@@ -55,6 +56,8 @@ def _step(key, state, action, params):
 
 
 class GoalRoom(gymnasium.Env):
+    max_episode_steps = MAX_STEPS  # it truncates itself (learn warns of an environment that names no limit)
+
     def __init__(self, goal: int):
         self.goal, self.table = goal, _table()
         self.observation_space, self.action_space = spaces.Discrete(SIZE * SIZE), spaces.Discrete(4)
@@ -183,6 +186,27 @@ def test_a_relative_module_name_is_refused(tmp_path, capsys):
     assert "got the relative '..foo:Bar'" in capsys.readouterr().err
 
 
+def test_an_agent_learned_on_a_family_of_ones_own_is_that_familys(tmp_path, capsys):
+    """make_env's environments say their family and member though GoalRoom says nothing of its
+    task, so the agent learn trains is one of goal_rooms, member 3, for the command line too."""
+    import multiadvisor
+    from multiadvisor.cli import main
+
+    family = GoalRooms()
+    env = family.make_env(np.int64(3))
+    assert (env.unwrapped.task_family, env.unwrapped.task_member) == ("goal_rooms", 3)
+    agent, _ = multiadvisor.learn(env, episodes=2, seed=0)
+    assert (agent.family, agent.member) == ("goal_rooms", 3)
+    agent.check_task(family, 3)
+    path = tmp_path / "goal.npz"
+    agent.save(path)
+    main(["evaluate", "--family", "test_families:GoalRooms", "--member", "4", "--advisors", str(path),
+          "--episodes", "2"])
+    assert "goal_rooms member 4" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="must be an integer in 0..19"):
+        family.make_env(len(GOALS))
+
+
 def test_members_are_checked():
     family = GoalRooms()
     for bad in (-1, len(GOALS), 2.5, True, "3"):
@@ -265,6 +289,21 @@ def test_a_failing_run_is_recorded_failed_the_rest_go_on_and_retry_failed_reruns
             ("done", PROFILES["smoke"].pool_size)]
 
 
+def test_a_study_with_failed_runs_says_so_and_exits_1(tmp_path, capsys, monkeypatch):
+    """The study once printed "done" and exited 0 whatever had failed."""
+    from multiadvisor.cli import main
+
+    args = ["study", "fig5", "--profile", "smoke", "--db", str(tmp_path / "f.sqlite"), "--no-report", "--no-progress",
+            "--family", "test_families:FlakyGoalRooms"]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "failed, recorded with their errors" in err and "the first, pool-" in err
+    assert "of study 'pool': RuntimeError: member 13 fails on purpose. --retry-failed computes them again" in err
+    monkeypatch.setattr(FlakyGoalRooms, "broken", False)
+    assert main(args + ["--retry-failed"]) == 0
+    assert "failed" not in capsys.readouterr().err
+
+
 def _play(env, actions):
     """(return, length) of one episode that plays ``actions`` until it ends."""
     env.reset(seed=0)
@@ -336,7 +375,7 @@ class DoorGoalRooms(GoalRooms):
 
 
 def test_an_agent_of_a_family_with_door_pairs_only_loads(tmp_path):
-    from multiadvisor.learner import BDPIConfig, load_agent
+    from multiadvisor.learner import load_agent
     from multiadvisor.learner.agent import Agent
     from multiadvisor.learner.bdpi import init_agent, make_learner
 
@@ -387,3 +426,60 @@ def test_report_and_zero_shot_take_a_family_of_your_own(tmp_path, capsys, monkey
     assert main(["zero-shot", "--db", str(db), "--no-progress", "--family", "test_families:SmallLakes"]) == 0
     assert main(["zero-shot", "--db", str(db), "--family", "frozen_lake3"]) == 2
     assert "give a family of your own as package.module:Class" in capsys.readouterr().err
+
+
+def test_a_trainer_refuses_the_parameters_of_another_familys_environment():
+    """Offices parameters in a Five Rooms trainer (and the reverse) once ran, their cells
+    clamped into the other table, and gave numbers of neither task."""
+    import multiadvisor
+    from multiadvisor import envs
+
+    config = BDPIConfig(num_critics=2, batch_size=16, buffer_size=64)
+    offices = get_family("offices")
+    five_rooms = multiadvisor.make_trainer(config, 1)
+    in_offices = multiadvisor.make_trainer(config, 1, env=offices.jax_env())
+    with pytest.raises(ValueError, match=r"env_params are not this environment's: EnvParams\(\.member int32\[\]"):
+        five_rooms.train(jax.random.PRNGKey(0), offices.params(3), jnp.full((812, 4), 0.25))
+    with pytest.raises(ValueError, match=r"it takes EnvParams\(\.member int32\[\], \.transitions int32\[256, 4\]\)"):
+        in_offices.train(jax.random.PRNGKey(0), envs.make_params((3, 20)), jnp.full((256, 4), 0.25))
+    stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), offices.params(3), offices.params(4))
+    with pytest.raises(ValueError, match="env_params are not this environment's"):
+        five_rooms.train_batch(jax.random.split(jax.random.PRNGKey(0)), stacked, jnp.full((2, 812, 4), 0.25))
+    agent, log = in_offices.train(jax.random.PRNGKey(0), offices.params(3), jnp.full((256, 4), 0.25))
+    assert log.returns.shape == (1,)
+
+
+class MisdeclaredRooms(GoalRoomsInGymnasium):
+    """Declares 24 observations where its rooms have 25."""
+
+    name = "misdeclared_rooms"
+    num_observations = SIZE * SIZE - 1
+
+
+def test_a_family_whose_environments_are_not_what_it_declares_is_refused_by_name(tmp_path):
+    """The study once failed later with a message about an actor's shapes."""
+    with pytest.raises(ValueError, match=r"the misdeclared_rooms family declares Discrete\(24\) observations and "
+                                         r"Discrete\(4\) actions; its make_env\(3\) gives Discrete\(25\) and Discrete\(4\)"):
+        MisdeclaredRooms().make_env(3)
+    with StudyRunner(tmp_path / "r.sqlite", "smoke", seed=0, progress=False, family=MisdeclaredRooms()) as runner:
+        runner.run_pool()
+        errors = [r[0] for r in sqlite3.connect(tmp_path / "r.sqlite").execute("SELECT error FROM runs")]
+    assert errors and all("declares Discrete(24) observations" in e for e in errors)
+
+
+def test_a_family_that_declares_no_members_is_refused_when_registered(monkeypatch):
+    from multiadvisor.families import base
+
+    monkeypatch.setattr(base, "_FACTORIES", dict(base._FACTORIES))  # the registry as it was, after
+    monkeypatch.setattr(base, "_INSTANCES", dict(base._INSTANCES))
+
+    class Empty(GoalRooms):
+        name = "empty_rooms"
+        num_members = 0
+
+    with pytest.raises(ValueError, match=r"the task family 'empty_rooms' declares num_members = 0; it must be a "
+                                         r"positive integer"):
+        register_family(Empty())
+    register_family(Empty, name="empty_rooms")  # a factory: checked when first made
+    with pytest.raises(ValueError, match="declares num_members = 0"):
+        get_family("empty_rooms")

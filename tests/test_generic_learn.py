@@ -12,7 +12,7 @@ import pytest
 from gymnasium import spaces
 
 from multiadvisor.envs import FiveRooms
-from multiadvisor.learner import BDPIConfig, advice_table, best_advisor, combine_advisors, learn
+from multiadvisor.learner import BDPIConfig, advice_table, best_advisor, combine_advisors, evaluate, learn
 from multiadvisor.learner.episodes import EPISODE_FIELDS
 
 SMALL_NEURAL = BDPIConfig(backend="neural", num_critics=2, hidden_units=16, batch_size=32, buffer_size=256, gradient_steps=2)
@@ -94,6 +94,7 @@ class OneStep(gymnasium.Env):
 
     observation_space = spaces.Discrete(1)
     action_space = spaces.Discrete(2)
+    max_episode_steps = 1
 
     def __init__(self, terminate: bool):
         self.terminate = terminate
@@ -119,6 +120,30 @@ def test_truncation_bootstraps_and_termination_does_not():
                              episodes=100, seed=0)
     np.testing.assert_allclose(np.asarray(ended.state.critics.q_a), 1.0, atol=1e-3)
     assert ended_log["bumps"].sum() == 100
+
+
+def test_an_environment_without_a_step_limit_is_warned_of():
+    """Unlimited names no limit (its episodes end, but learn cannot know they will); a TimeLimit
+    around it, or the project's own environments, name one and get no warning."""
+    import warnings
+
+    from multiadvisor.learner.gym_spaces import step_limit
+
+    class Unlimited(OneStep):
+        max_episode_steps = None
+
+    config = BDPIConfig(num_critics=2, batch_size=8, buffer_size=64)
+    with pytest.warns(UserWarning, match="learn: this environment names no step limit"):
+        learn(Unlimited(terminate=True), config=config, episodes=1, seed=0)
+    with pytest.warns(UserWarning, match="evaluate: this environment names no step limit"):
+        evaluate(Unlimited(terminate=True), episodes=1)
+    limited = gymnasium.wrappers.TimeLimit(Unlimited(terminate=True), 5)
+    assert (step_limit(limited), step_limit(FiveRooms((3, 20))), step_limit(gymnasium.make("FrozenLake-v1"))) == (
+        5, 500, 100)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        learn(limited, config=config, episodes=1, seed=0)
+        evaluate(gymnasium.make("multiadvisor/FiveRooms-v0", doors=(3, 20)), episodes=1)
 
 
 def test_box_observations_with_the_neural_backend():
@@ -154,6 +179,11 @@ def test_unsupported_spaces_raise():
         learn("CartPole-v1", config=SMALL_NEURAL, episodes=1, advisors=[lambda obs: [0.5, 0.5]], rho=-0.1)
     with pytest.raises(ValueError, match="episodes must be a positive integer"):
         learn(frozen_lake(), episodes=0)
+    for run in (learn, evaluate):
+        with pytest.raises(TypeError, match="env must be a Gymnasium environment or a registered id, got NoneType"):
+            run(None)
+        with pytest.raises(ValueError, match=r"episodes must be at most 2\*\*31 - 1, got 3000000000"):
+            run(frozen_lake(), episodes=3_000_000_000)  # once a 24 GB log, then an overflow
 
 
 @pytest.mark.parametrize("arguments, error, message", [
@@ -225,3 +255,33 @@ def test_the_agent_records_the_task_its_environment_names():
     assert (agent.family, agent.member, agent.doors) == ("offices", 7, None)
     agent, _ = learn(frozen_lake(), episodes=1, seed=0)
     assert (agent.family, agent.member, agent.doors) == ("FrozenLake-v1", None, None)
+
+
+def test_an_advisor_that_is_no_advisor_is_named_and_one_of_another_family_is_warned_of(tmp_path):
+    """A path, None or a dict once reached NumPy's conversion ("could not convert string to
+    float"); an Offices agent advising on a FrozenLake map of as many cells ran without a word."""
+    import warnings
+
+    from multiadvisor.families import get_family
+
+    config = BDPIConfig(num_critics=2, batch_size=16, buffer_size=64)
+    env = gymnasium.make("FrozenLake-v1", desc=["S" + "F" * 15] + ["F" * 16] * 14 + ["F" * 15 + "G"])
+    for advisors, message in ((["advisor.npz"], r"advisor 0 is str 'advisor.npz': an advisor is an Agent "
+                                                r"\(multiadvisor.load_agent reads a checkpoint\)"),
+                              ([np.full((256, 4), 0.25), None], "advisor 1 is NoneType None"),
+                              ({"a": np.full((256, 4), 0.25)}, "got a mapping: give a list of its values")):
+        for run in (lambda: learn(env, config=config, episodes=1, advisors=advisors),
+                    lambda: evaluate(env, advisors=advisors), lambda: advice_table(advisors)):
+            with pytest.raises(TypeError, match=message):
+                run()
+    with pytest.raises(ValueError, match="num_observations must be a positive integer, got 0"):  # once NumPy's
+        advice_table([lambda s: [0.5, 0.5]], num_observations=0)  # "need at least one array to stack"
+    office, _ = learn(get_family("offices").make_env(3), config=config, episodes=1)
+    with pytest.warns(UserWarning, match=r"learn: agents of other task families \(offices\) advise on a "
+                                         r"FrozenLake-v1 environment"):
+        learn(env, config=config, episodes=1, advisors=[office])
+    with pytest.warns(UserWarning, match=r"evaluate: agents of other task families \(offices\)"):
+        evaluate(env, agent=office)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        evaluate(get_family("offices").make_env(4), agent=office, advisors=[office, np.full((256, 4), 0.25)])

@@ -54,3 +54,18 @@ def test_version_names_the_package_and_its_commit(tmp_path):
     assert done.returncode == 0, done.stderr
     assert re.fullmatch(rf"multiadvisor {re.escape(__version__)}(\+[0-9a-f]+(\.dirty)?)?\n", done.stdout), done.stdout
     assert _python_m("--version", "x", cwd=tmp_path).returncode == 2  # not a command
+
+
+def test_ctrl_c_ends_a_command_with_one_line_and_status_130(tmp_path, monkeypatch, capsys):
+    """Ctrl-C once printed KeyboardInterrupt's traceback, 25 to 83 lines of it."""
+    from multiadvisor.cli import main
+    from multiadvisor.commands import render
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(render, "run", interrupted)
+    assert main(["render", "--out", str(tmp_path / "x.png")]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == ("multiadvisor render: interrupted; what was written stays, and the same command resumes a "
+                           "study or a training run from there")

@@ -196,3 +196,22 @@ def test_a_damaged_store_is_named_with_what_is_wrong(place, capsys, damage, mess
     err = capsys.readouterr().err
     assert re.search(r"^multiadvisor export: error: h\.sqlite: " + message, err), err
     assert not (place / "e.csv").exists()
+
+
+def test_a_temporary_file_left_by_a_killed_write_is_removed_by_a_later_write(tmp_path, monkeypatch):
+    """kill -9 during a write leaves its temporary beside the file; nothing removed them."""
+    import time
+
+    monkeypatch.setattr(_paths, "_SWEPT", set())
+    stale, fresh, other = tmp_path / ".0123abcd.tmp", tmp_path / ".89abcdef.tmp", tmp_path / ".notes.tmp"
+    for path in (stale, fresh, other):
+        path.write_bytes(b"half a checkpoint")
+    old = time.time() - _paths.STALE_TEMPORARY_S - 60
+    for path in (stale, other):
+        os.utime(path, (old, old))
+    _paths.write_text(tmp_path / "report.md", "one")
+    assert not stale.exists() and fresh.exists() and other.exists()  # another's write, and a name not ours, stay
+    os.utime(fresh, (old, old))
+    _paths.write_text(tmp_path / "report.md", "two")  # once a folder per process
+    assert fresh.exists() and (tmp_path / "report.md").read_text() == "two"
+    assert _paths.remove_stale_temporaries(tmp_path / "elsewhere") == 0

@@ -106,6 +106,61 @@ def test_a_database_sqlite_cannot_open_is_named(tmp_path, monkeypatch):
         ResultsStore(path)
 
 
+def _without_file_permissions_override(code: str) -> subprocess.CompletedProcess:
+    """``code`` in a Python process that file permissions bind: as it is for a user, through
+    capsh without the capabilities that let root past them."""
+    command = [sys.executable, "-c", code]
+    if os.geteuid() == 0:
+        import shlex
+        import shutil
+
+        if shutil.which("capsh") is None:
+            pytest.skip("root without capsh: file permissions cannot bind a child process")
+        command = ["capsh", "--drop=cap_dac_override,cap_dac_read_search,cap_fowner", "--",
+                   "-c", shlex.join(command)]
+    return subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+def test_a_store_that_cannot_be_written_is_refused_at_open_and_one_in_a_read_only_folder_is_read(tmp_path):
+    """SQLite opens a file it may not write read-only without a word: a study once computed a
+    batch and lost it at the first write. A WAL store in a read-only folder (no -shm can be
+    made beside it) was refused as unreadable by every read-only command."""
+    folder = tmp_path / "stores"
+    folder.mkdir()
+    path = folder / "r.sqlite"
+    with ResultsStore(path) as s:
+        study = s.ensure_study("fig5", "quick", "five_rooms", 0, DEFINITION)
+        s.record_run(study, make_run("r0"), make_episodes())
+    before = path.read_bytes()
+    path.chmod(0o444)
+    for side in folder.glob("r.sqlite-*"):
+        side.unlink()
+    code = textwrap.dedent(f"""
+        from multiadvisor.experiments.store import ResultsStore
+        try:
+            ResultsStore({str(path)!r})
+        except ValueError as error:
+            print(error)
+        """)
+    out = _without_file_permissions_override(code)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == (f"{path}: the results store cannot be written (attempt to write a readonly database): "
+                                  "check the permissions of the file and its folder; nothing was computed")
+    assert path.read_bytes() == before
+    for side in folder.glob("r.sqlite-*"):
+        side.unlink()
+    path.chmod(0o644)
+    folder.chmod(0o555)
+    try:
+        code = f"from multiadvisor.experiments.store import ResultsStore; print(len(ResultsStore.open_existing({str(path)!r}).runs()))"
+        out = _without_file_permissions_override(code)
+    finally:
+        folder.chmod(0o755)
+    assert out.returncode == 0 and out.stdout.strip() == "1", out.stderr
+    assert path.read_bytes() == before and sorted(p.name for p in folder.iterdir()) == ["r.sqlite"]
+
+
 def test_open_existing_requires_the_file(tmp_path):
     with pytest.raises(ValueError, match="no such results database"):
         ResultsStore.open_existing(tmp_path / "missing.db")

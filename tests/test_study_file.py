@@ -128,6 +128,10 @@ def test_bad_curves_are_refused_naming_the_field_and_the_file(tmp_path, extra, f
     ('name = "s"\nepisodes = 3\n[growing]\nstart = 2\ntotal = 4\nrho = [0.5, 0.9, 0.50]\n', "growing.rho"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[growing]\nstart = 2\ntotal = 4\nrho = 0.9\n', "pool"),
     ('name = "s"\nepisodes = 0\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "episodes"),
+    # an int32 count on the device: the runs once failed one by one, and the store kept the definition
+    ('name = "s"\nepisodes = 10000000000000\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "episodes"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\nepisodes = 2147483648\n[[curve]]\nadvisors = 0\nruns = 1\n',
+     "pool.episodes"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 676\n[[curve]]\nadvisors = 0\nruns = 1\n', "pool.size"),
     ('name = "s"\nseed = 4294967296\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "seed"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[config]\nbuffer_size = 100000000000\n[[curve]]\nadvisors = 0\n'

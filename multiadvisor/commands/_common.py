@@ -112,3 +112,16 @@ def unknown_families(store, db, consequence: str = "") -> str | None:
         return None
     return (f"{db}: task famil{'ies' if len(unknown) > 1 else 'y'} {', '.join(map(repr, unknown))} not known "
             f"to this process{consequence}; --family package.module:Class brings in a family of your own")
+
+
+def report_failed(failed: list[tuple[str, str, str]]) -> int:
+    """The exit status of a command whose runs are ``failed`` (``StudyRunner.failed_runs``): 0
+    when none failed, else 1 after a line on standard error that counts them and names the
+    first, so that scripts see what the study's progress did not say."""
+    if not failed:
+        return 0
+    study, run_key, line = failed[0]
+    print(f"{len(failed)} run{'s' if len(failed) > 1 else ''} failed, recorded with {'their errors' if len(failed) > 1 else 'its error'} "
+          f"(the runs table's error column); the first, {run_key} of study {study!r}: {line}. "
+          "--retry-failed computes them again", file=sys.stderr)
+    return 1

@@ -24,6 +24,7 @@ import dataclasses
 import pathlib
 
 from multiadvisor.experiments.horizon import VARIANTS  # light: no JAX
+from multiadvisor.learner.config import check_positive
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,8 +56,7 @@ def run(args: Args) -> int:
 
     variant = {"init": args.init, "truncation": args.truncation, "actor_adam_scale": args.actor_adam_scale}
     horizon.config_for(horizon.changed(variant))  # BDPIConfig's checks: a ValueError naming the field
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    check_positive(args.episodes, "--episodes")
     if not args.checkpoint_every >= 0:
         raise ValueError(f"--checkpoint-every must be >= 0 seconds, got {args.checkpoint_every}")
     if args.estimate_steps < 1:

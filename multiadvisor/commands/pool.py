@@ -6,7 +6,8 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
-from multiadvisor.learner.config import check_seed  # light: no JAX
+from multiadvisor.commands._common import report_failed
+from multiadvisor.learner.config import check_positive, check_seed  # light: no JAX
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,8 +40,7 @@ def run(args: Args) -> int:
     get_profile(args.profile)
     backend = profile_backend(args.profile, args.backend)
     check_seed(args.seed, "--seed")
-    if args.episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {args.episodes}")
+    check_positive(args.episodes, "--episodes")
     if args.size < 1:
         raise ValueError(f"--size must be at least 1, got {args.size}")  # before the store is made
     from multiadvisor.experiments.runner import StudyRunner
@@ -53,5 +53,6 @@ def run(args: Args) -> int:
     with StudyRunner(args.db, args.profile, args.seed, backend, args.progress, family=args.family,
                      allow_mixed=args.allow_mixed) as runner:
         study_id, specs = runner.run_pool(args.size, args.episodes)
+        failed = [f for f in runner.failed_runs() if f[1] in {s.run_key for s in specs}]
     print(f"pool of {len(specs)} agents ({args.episodes} episodes each) recorded in {args.db} as study {study_id}")
-    return 0
+    return report_failed(failed)

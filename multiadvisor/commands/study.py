@@ -10,6 +10,8 @@ from typing import Annotated
 
 import tyro
 
+from multiadvisor.commands._common import report_failed
+
 
 @dataclasses.dataclass(frozen=True)
 class Args:
@@ -103,13 +105,14 @@ def run(args: Args) -> int:
             runner.run(setup["name"])
             if args.report:
                 write_study_report(runner, setup["name"], args.out, zero_shot=args.zero_shot)
+            failed = runner.failed_runs(setup["name"])
     finally:
         executor.close()
     print(f"study {setup['name']} ({runner.profile.name}, {setup['family']}) done in "
           f"{time.perf_counter() - started:.0f} s; results in {args.db}")
     if args.report:
         print(f"report: {args.out / 'report.md'}")
-    return 0
+    return report_failed(failed)
 
 
 def parallel_agents(args: Args) -> int | None:

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
 
 
 @dataclasses.dataclass(frozen=True)
@@ -15,6 +18,10 @@ class JaxEnv:
     indices in ``range(num_observations)``. A move that leaves the observation unchanged
     (and does not terminate) counts as a bump into a wall. A task family's ``jax_env()``
     returns one (``multiadvisor.families``).
+
+    ``params_like`` (optional): one member's ``params`` as a pytree of
+    ``jax.ShapeDtypeStruct``, against which ``check_params`` holds the parameters a trainer is
+    given: another environment's parameters would otherwise run, their indices clamped.
     """
 
     reset: Callable
@@ -22,3 +29,24 @@ class JaxEnv:
     num_observations: int
     num_actions: int
     max_episode_steps: int
+    params_like: Any = None
+
+    def check_params(self, params) -> None:
+        """ValueError unless ``params`` (one member's) have the structure, shapes and dtypes of
+        ``params_like``; nothing is checked without it."""
+        if self.params_like is not None and _layout(params) != _layout(self.params_like):
+            raise ValueError(f"env_params are not this environment's: {_show(params)}; it takes "
+                             f"{_show(self.params_like)} (one member's parameters)")
+
+
+def _layout(tree) -> tuple:
+    leaves, structure = jax.tree_util.tree_flatten(tree)
+    return structure, [(tuple(jnp.shape(x)), jnp.result_type(x)) for x in leaves]
+
+
+def _show(tree) -> str:
+    """A pytree's type and its leaves' dtypes and shapes: ``EnvParams(.doors int32[2], ...)``."""
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    fields = ", ".join(f"{jax.tree_util.keystr(path)} {jnp.result_type(x)}{list(jnp.shape(x))}"
+                       for path, x in leaves)
+    return f"{type(tree).__name__}({fields})"

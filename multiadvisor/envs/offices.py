@@ -237,4 +237,5 @@ def jax_env():
     """This module's functional core as the fused loop's ``JaxEnv``."""
     from multiadvisor.envs.jax_env import JaxEnv
 
-    return JaxEnv(reset, step, N_CELLS, N_ACTIONS, MAX_STEPS)
+    like = EnvParams(jax.ShapeDtypeStruct((), jnp.int32), jax.ShapeDtypeStruct((N_CELLS, N_ACTIONS), jnp.int32))
+    return JaxEnv(reset, step, N_CELLS, N_ACTIONS, MAX_STEPS, like)

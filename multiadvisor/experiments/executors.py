@@ -82,8 +82,13 @@ def run_job(job: BatchJob, on_progress: ProgressFn | None = None) -> BatchOutcom
 
 
 def _describe_error(error: BaseException) -> str:
+    """The traceback's last lines, ending with the exception's own line: notes printed after
+    it (JAX's on its filtered frames) would otherwise be the line a failed run is summarised by."""
     lines = traceback.format_exception(type(error), error, error.__traceback__)
-    return "".join(lines[-8:]).strip()
+    text = "".join(lines[-8:]).strip()
+    message = str(error).strip().splitlines()
+    summary = type(error).__name__ + (f": {message[0]}" if message else "")
+    return text if text.splitlines()[-1] == summary else f"{text}\n{summary}"
 
 
 class LocalExecutor:

@@ -30,7 +30,7 @@ from typing import Sequence
 
 import numpy as np
 
-from multiadvisor.learner.config import check_seed
+from multiadvisor.learner.config import check_positive, check_seed
 
 from .claims import curve_label
 from .definitions import BUILTIN_STUDIES, Profile, expand_studies, get_profile, required_pool_size
@@ -142,7 +142,7 @@ def plan_pool(profile: Profile, seed: int, size: int | None = None, episodes: in
               family=DEFAULT_FAMILY) -> list[RunSpec]:
     members = _family(family).num_members
     size = profile.pool_size if size is None else size
-    episodes = profile.pool_episodes if episodes is None else episodes
+    episodes = check_positive(profile.pool_episodes if episodes is None else episodes, "pool episodes")
     if not 1 <= size <= members:
         raise ValueError(f"pool size must lie in 1..{members}, got {size}")
     # The same draws for every family of the same size; Five Rooms' plans predate families.
@@ -417,6 +417,13 @@ class StudyRunner:
             with self._lock(row["name"], int(row["id"])):  # not while another process runs it
                 discarded += self.store.discard_failed_runs(int(row["id"]))
         return discarded
+
+    def failed_runs(self, name: str | None = None) -> list[tuple[str, str, str]]:
+        """(study, run key, the error's last line) of every failed run of study ``name`` (or
+        'all') and its pool; of the pool alone for None."""
+        names = {"pool"} | (set() if name is None else set(check_study(name, self.profile, self.family, self.studies)))
+        return [(row["name"], run["run_key"], _last_line(run["error"])) for row in self._own_studies(names)
+                for run in self.store.runs(study_id=int(row["id"]), status="failed")]
 
     def _own_studies(self, names) -> list[dict]:
         """The store's studies named in ``names`` of this runner's family, profile and seed."""

@@ -309,6 +309,22 @@ def _inspect(conn: sqlite3.Connection, path: Path) -> str:
     return "ours"
 
 
+def _unreadable_for_its_folder(conn: sqlite3.Connection, path: Path) -> bool:
+    """True when a read-only connection to a WAL-mode store cannot read it only because the
+    store's folder is read-only (SQLite cannot make the ``-shm`` file beside it) and no
+    ``-wal`` file holds pages the main file lacks: the file alone is then the whole store,
+    read as immutable (``immutable=1``: no locks, no side files). A ``-wal`` file with
+    content keeps the error, which the caller reports."""
+    try:
+        conn.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchall()
+        return False
+    except sqlite3.OperationalError as error:
+        if getattr(error, "sqlite_errorname", "") not in ("SQLITE_READONLY_DIRECTORY", "SQLITE_READONLY_CANTINIT"):
+            return False
+    wal = path.with_name(path.name + "-wal")
+    return not wal.exists() or wal.stat().st_size == 0
+
+
 class ResultsStore:
     """A results database. ``ResultsStore(path)`` opens it for writing, creating it if missing;
     ``ResultsStore.open_existing(path)`` opens an existing one read-only."""
@@ -357,11 +373,24 @@ class ResultsStore:
             conn = sqlite3.connect(target, uri=uri, timeout=BUSY_TIMEOUT_S, isolation_level=None)
         except sqlite3.Error as error:  # "unable to open database file" names no file
             raise ValueError(f"{self.path}: cannot open the results database ({error})") from None
+        if read_only and _unreadable_for_its_folder(conn, self.path):
+            conn.close()
+            conn = sqlite3.connect(target + "&immutable=1", uri=True, timeout=BUSY_TIMEOUT_S, isolation_level=None)
         conn.row_factory = sqlite3.Row
         conn.execute("PRAGMA foreign_keys = ON")
         return conn
 
     def _create_schema(self) -> None:
+        try:
+            self._prepare()
+        except sqlite3.OperationalError as error:  # SQLite opens a file it may not write read-only, without a word
+            if "readonly" not in str(error):
+                raise
+            raise ValueError(f"{self.path}: the results store cannot be written ({error}): check the permissions of "
+                             "the file and its folder; nothing was computed") from None
+
+    def _prepare(self) -> None:
+        """WAL mode, the schema (created or migrated) and a probe that a row can be written."""
         self._when_free(lambda: self._conn.execute("PRAGMA journal_mode = WAL"), "switching it to WAL mode")
         with self._write():
             # Checked again under the write lock: another process may have created it meanwhile.
@@ -381,6 +410,19 @@ class ResultsStore:
                 )
             _migrate(self._conn, note=not created)
             self._conn.execute(_ADVISOR_ENTROPY_SCHEMA)
+            self._check_writable()
+
+    def _check_writable(self) -> None:
+        """An OperationalError unless a row can be written: a store opened read-only by SQLite
+        begins transactions and fails only at its first write, which for a store that needs
+        no migration would come after a study's first batch is computed. The probe rewrites
+        one row inside a savepoint and rolls it back."""
+        self._conn.execute("SAVEPOINT writable")
+        try:
+            self._conn.execute("UPDATE meta SET value = value WHERE key = 'application'")
+        finally:
+            self._conn.execute("ROLLBACK TO writable")
+            self._conn.execute("RELEASE writable")
 
     @property
     def schema_version(self) -> int:

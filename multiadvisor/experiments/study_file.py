@@ -22,7 +22,7 @@ import tomllib
 from importlib import resources
 from typing import Any
 
-from multiadvisor.learner.config import SEED_LIMIT, check_rho
+from multiadvisor.learner.config import INT32_MAX, SEED_LIMIT, check_rho
 
 from .claims import Comparison, curve_label
 
@@ -175,7 +175,7 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
         field = "backend" if str(error).startswith("backend") else f"config.{named[0]}" if named else "config"
         raise StudyFileError(source, field, str(error)) from None
     seed = _integer(data.get("seed", 0), source, "seed", low=0, high=SEED_LIMIT - 1)
-    episodes = _integer(_required(data, "episodes", source, ""), source, "episodes", low=1)
+    episodes = _integer(_required(data, "episodes", source, ""), source, "episodes", low=1, high=INT32_MAX)
     if "batch_size" in data:  # the old spelling: agents vmapped together, not the learner's [config] batch_size
         if "parallel_agents" in data:
             raise StudyFileError(source, "batch_size", "and parallel_agents are one setting: keep parallel_agents")
@@ -195,7 +195,7 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
         _only(pool, POOL_KEYS, source, "pool.")
         pool_size = _integer(_required(pool, "size", source, "pool."), source, "pool.size", low=1,
                              high=family.num_members - 1)
-        pool_episodes = _integer(pool.get("episodes", episodes), source, "pool.episodes", low=1)
+        pool_episodes = _integer(pool.get("episodes", episodes), source, "pool.episodes", low=1, high=INT32_MAX)
         curves = parse_curves(data["curve"], source, pool_size=pool_size)
         comparisons = parse_comparisons(data.get("compare", []), curves, source)
         if any(c.n_advisors == "best" for c in curves):

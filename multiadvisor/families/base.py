@@ -14,6 +14,8 @@ the command line can refer to them (``--family offices``).
 from __future__ import annotations
 
 import abc
+import functools
+import numbers
 import operator
 from typing import Any, Callable
 
@@ -47,6 +49,11 @@ class TaskFamily(abc.ABC):
     grid_shape: tuple[int, int] | None = None
     #: the return of an episode that never reaches the goal (the 0 of the normalised score)
     worst_return: float | None = None
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "make_env" in cls.__dict__ and not getattr(cls.make_env, "__isabstractmethod__", False):
+            cls.make_env = _labelling(cls.make_env)
 
     # -- members -------------------------------------------------------------------------
     def check_member(self, member: Any) -> int:
@@ -137,6 +144,45 @@ class TaskFamily(abc.ABC):
         return f"<{type(self).__name__} {self.name!r}: {self.num_members} members>"
 
 
+def _labelling(make_env: Callable) -> Callable:
+    """``make_env`` checked and labelled: the member is checked first, the environment's spaces
+    must be the family's (``Discrete(num_observations)``, ``Discrete(num_actions)``), and an
+    environment that names no family (``task_family``) is given this family's name and the
+    member (``task_member``), so an agent ``learn`` trains on it is one of this family's
+    (``Agent.family``, ``Agent.member``) whatever the family's author wrote. An environment
+    that names a family keeps it."""
+    if getattr(make_env, "_labels_task", False):
+        return make_env
+
+    @functools.wraps(make_env)
+    def labelled(self, member, *args, **kwargs):
+        member = self.check_member(member)
+        env = make_env(self, member, *args, **kwargs)
+        _check_spaces(self, member, env)
+        base = getattr(env, "unwrapped", None)
+        if base is not None and getattr(base, "task_family", None) is None:
+            base.task_family, base.task_member = self.name, member
+        return env
+
+    labelled._labels_task = True
+    return labelled
+
+
+def _check_spaces(family: TaskFamily, member: int, env) -> None:
+    """ValueError unless ``env``'s spaces are the Discrete ones ``family`` declares."""
+    from gymnasium import spaces
+
+    observations, actions = getattr(env, "observation_space", None), getattr(env, "action_space", None)
+
+    def fits(space, n):
+        return isinstance(space, spaces.Discrete) and int(space.n) == n
+
+    if not (fits(observations, family.num_observations) and fits(actions, family.num_actions)):
+        raise ValueError(f"the {family.name} family declares Discrete({family.num_observations}) observations and "
+                         f"Discrete({family.num_actions}) actions; its make_env({member}) gives {observations} and "
+                         f"{actions}")
+
+
 def goal_step_success(returns, lengths, goal_reward: float, step_reward: float) -> np.ndarray:
     """Success of episodes whose every step pays ``step_reward`` except the goal step, which
     pays ``goal_reward`` and ends the episode: an episode of L steps returns
@@ -164,10 +210,21 @@ _FACTORIES: dict[str, Callable[[], TaskFamily]] = {}
 _INSTANCES: dict[str, TaskFamily] = {}
 
 
+def check_declaration(family: TaskFamily) -> TaskFamily:
+    """``family`` when its declared counts are positive integers, else a ValueError naming the count."""
+    for count in ("num_members", "num_observations", "num_actions"):
+        value = getattr(family, count, None)
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+            raise ValueError(f"the task family {getattr(family, 'name', type(family).__name__)!r} declares "
+                             f"{count} = {value!r}; it must be a positive integer")
+    return family
+
+
 def register_family(family: TaskFamily | Callable[[], TaskFamily], name: str | None = None,
                     replace: bool = False) -> None:
     """Make a family known by name: an instance, or a factory called on first use."""
     if isinstance(family, TaskFamily):
+        check_declaration(family)
         name = name or family.name
         factory: Callable[[], TaskFamily] = lambda: family  # noqa: E731
     else:
@@ -198,7 +255,7 @@ def get_family(family: str | TaskFamily) -> TaskFamily:
         made = _FACTORIES[family]()
         if not isinstance(made, TaskFamily):
             raise ValueError(f"the factory of task family {family!r} returned {type(made).__name__}, not a TaskFamily")
-        _INSTANCES[family] = made
+        _INSTANCES[family] = check_declaration(made)
     return _INSTANCES[family]
 
 

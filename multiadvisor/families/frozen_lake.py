@@ -89,12 +89,9 @@ class FrozenLakeFamily(TaskFamily):
     def make_env(self, member: int, render_mode: str | None = None):
         import gymnasium
 
-        env = gymnasium.make("FrozenLake-v1", desc=list(self.map(member)), is_slippery=self.slippery,
-                             max_episode_steps=self.max_episode_steps, render_mode=render_mode)
-        # what the environment says of its task, as the project's own environments do: an agent
-        # learned on it is this family's, of this member (``learn``'s metadata)
-        env.unwrapped.task_family, env.unwrapped.task_member = self.name, member
-        return env
+        # TaskFamily labels the environment with this family and member (``learn``'s metadata)
+        return gymnasium.make("FrozenLake-v1", desc=list(self.map(member)), is_slippery=self.slippery,
+                              max_episode_steps=self.max_episode_steps, render_mode=render_mode)
 
     # -- knowledge -----------------------------------------------------------------------
     def episode_success(self, returns, lengths) -> np.ndarray:

@@ -8,6 +8,9 @@ observations a set of advisors is evaluated once on every state and combined by 
 
 from __future__ import annotations
 
+import os
+import warnings
+from collections.abc import Iterator, Mapping
 from typing import Any, Callable, Sequence, Union
 
 import jax
@@ -16,6 +19,7 @@ import numpy as np
 
 from . import equations
 from .agent import Agent
+from .config import check_positive
 
 #: Eq. 7's rho when none is given (``learn``, ``advice_table``, ``multiadvisor train``). Below 1
 #: so that advice never forbids an action: rho = 1 - d adds d to every action's probability
@@ -71,9 +75,12 @@ def advice_table(
     the wrong shape or not finite, non-negative probabilities, naming the advisor by its
     position or by ``names`` (one per advisor: a file, say).
     """
+    check_advisor_sequence(advisors)
     advisors = list(advisors)
     if not advisors:
         raise ValueError("advice_table needs at least one advisor (an empty advisor list was given)")
+    num_observations, num_actions = (None if n is None else check_positive(n, what)
+                                     for n, what in ((num_observations, "num_observations"), (num_actions, "num_actions")))
     names = [f"advisor {k}" for k in range(len(advisors))] if names is None else list(names)
     if len(names) != len(advisors):
         raise ValueError(f"advice_table: {len(names)} names for {len(advisors)} advisors")
@@ -137,11 +144,46 @@ class AdviceSource:
 
 
 def check_advisor_sequence(advisors) -> None:
-    """TypeError for one advisor given where a sequence of them (or None) is expected."""
-    if advisors is not None and (isinstance(advisors, (str, bytes, Agent)) or callable(advisors) or (
-            len(getattr(advisors, "shape", ())) == 2)):  # one (S, A) table, NumPy or JAX
+    """TypeError for one advisor given where a sequence of them (or None) is expected, for a
+    mapping, and for an entry that is no advisor (a path, None)."""
+    if advisors is None:
+        return
+    if isinstance(advisors, (str, bytes, Agent)) or callable(advisors) or (
+            len(getattr(advisors, "shape", ())) == 2):  # one (S, A) table, NumPy or JAX
         raise TypeError("advisors must be a sequence of advisors (Agents, callables obs -> probabilities, or "
                         f"advice tables), got one {type(advisors).__name__}: wrap it in a list")
+    if isinstance(advisors, Mapping):
+        raise TypeError("advisors must be a sequence of advisors, got a mapping: give a list of its values")
+    if not isinstance(advisors, Iterator):  # a generator is read once, by its user
+        for k, advisor in enumerate(advisors):
+            check_advisor(advisor, f"advisor {k}")
+
+
+def check_advisor(advisor, what: str) -> None:
+    """TypeError unless ``advisor`` is an Agent, a callable or an array of numbers (a table)."""
+    if isinstance(advisor, Agent) or callable(advisor):
+        return
+    try:
+        kind = getattr(np.asarray(advisor) if isinstance(advisor, (list, tuple)) else advisor, "dtype", None)
+    except ValueError:  # nested lists of several lengths
+        kind = None
+    if advisor is None or getattr(kind, "kind", "") not in tuple("biuf"):
+        loads = " (multiadvisor.load_agent reads a checkpoint)" if isinstance(advisor, (str, os.PathLike)) else ""
+        raise TypeError(f"{what} is {type(advisor).__name__} {advisor!r:.60}: an advisor is an Agent{loads}, a "
+                        "callable obs -> probabilities or an (S, A) table of probabilities")
+
+
+def warn_of_other_families(advisors, family: str, what: str) -> None:
+    """A warning when agents among ``advisors`` were trained on another task family than the
+    environment's (``family``: ``gym_spaces.task_of``'s, the name an agent trained there
+    would record): their observations and actions have the same sizes (else the shapes are
+    refused), not necessarily the same meaning. The command line refuses them
+    (``Agent.check_task``)."""
+    others = sorted({a.family for a in advisors or () if isinstance(a, Agent) and a.family != family})
+    if others:
+        warnings.warn(f"{what}: agents of other task families ({', '.join(others)}) advise on a {family} "
+                      "environment; their observations and actions are of the same sizes, their meaning may differ",
+                      UserWarning, stacklevel=3)
 
 
 def advice_source(advisors: Sequence[Advisor], rho: float, index_inputs: bool, num_observations: int,

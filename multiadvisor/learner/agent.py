@@ -222,6 +222,10 @@ def load_agent(path: str | os.PathLike) -> Agent:
     member = _meta_field(meta, "member", (int,), path, optional=True) if "member" in meta else None
     if family in family_names():  # a family this process does not know is not checked
         known = get_family(family)
+        if not index_inputs or (num_observations, num_actions) != (known.num_observations, known.num_actions):
+            inputs = f"{num_observations} {'observations' if index_inputs else 'inputs (vector observations)'}"
+            raise ValueError(f"{path}: checkpoint of the {family} family declares {inputs} and {num_actions} actions; "
+                             f"the family has {known.num_observations} observations and {known.num_actions} actions")
         if member is not None:
             try:
                 known.check_member(member)

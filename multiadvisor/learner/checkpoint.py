@@ -122,6 +122,8 @@ def _read_npz(handle, path) -> dict[str, np.ndarray]:
     if not magic.startswith(b"PK"):  # every zip archive, hence every .npz, starts so
         raise ValueError(f"{path}: not a multiadvisor checkpoint (not an .npz archive)")
     corrupt = f"{path}: not a readable .npz archive (truncated or corrupt)"
+    if not magic.startswith((b"PK\x03\x04", b"PK\x05\x06")):  # what np.load takes for a zip (else: a pickle)
+        raise ValueError(f"{corrupt}: its zip header is damaged ({magic[:4]!r})")
     try:
         with np.load(handle, allow_pickle=False) as loaded:  # lazy: read every entry while open
             return {name: loaded[name] for name in loaded.files}

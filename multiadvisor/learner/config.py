@@ -31,9 +31,12 @@ def check_seed(seed, what: str = "seed") -> int:
 
 
 def check_positive(value, what: str) -> int:
-    """``value`` as an int >= 1 (a count: episodes, steps), or a ValueError naming ``what``."""
+    """``value`` as an int in 1 .. 2**31 - 1 (a count: episodes, steps; counted in int32 on
+    the device), or a ValueError naming ``what``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
         raise ValueError(f"{what} must be a positive integer, got {value!r}")
+    if value > INT32_MAX:
+        raise ValueError(f"{what} must be at most 2**31 - 1, got {value!r}")
     return int(value)
 
 
@@ -127,17 +130,18 @@ class BDPIConfig:
             raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
         if self.truncation not in TRUNCATIONS:
             raise ValueError(f"truncation must be one of {TRUNCATIONS}, got {self.truncation!r}")
+        # NumPy numbers (and Fractions ...) are stored as Python ones: the config's JSON and
+        # its equality with the config read back from it need plain int and float
         for name in ("num_critics", "critic_iterations", "buffer_size", "batch_size", "hidden_units", "gradient_steps"):
-            value = getattr(self, name)
-            if not isinstance(value, int):  # a NumPy integer would not serialise as the config's JSON
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-            check_positive(value, name)
-            if value > INT32_MAX:  # sizes and indices are int32 on the device
-                raise ValueError(f"{name} must be at most 2**31 - 1, got {value!r}")
+            object.__setattr__(self, name, check_positive(getattr(self, name), name))  # int32 on the device
         for name in _REAL_FIELDS:  # a string or a bool is no rate (True would pass as 1.0)
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ValueError(f"{name} must be a number, got {value!r}")
+            try:
+                object.__setattr__(self, name, float(value))
+            except OverflowError:  # an int beyond float's range
+                raise ValueError(f"{name} must be a finite number, got {value!r}") from None
         if self.batch_size > self.buffer_size:
             raise ValueError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
         for name in ("critic_lr", "actor_lr", "discount"):
@@ -163,6 +167,8 @@ class BDPIConfig:
     @classmethod
     def from_json(cls, text: str) -> "BDPIConfig":
         data = json.loads(text)
+        if not isinstance(data, dict):
+            raise ValueError(f"a BDPIConfig's JSON is an object of its fields, got {type(data).__name__} {text!r:.80}")
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(data) - known
         if unknown:

@@ -93,7 +93,12 @@ def drive(
 
     if checkpoints is not None and min_width is not None:
         raise ValueError("a shrinking batch cannot be checkpointed: give min_width or checkpoints, not both")
-    size = int(jax.tree_util.tree_leaves(keys)[0].shape[0])
+    leaf = jax.tree_util.tree_leaves(keys)[0]
+    raw_key = not jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key)
+    if leaf.ndim < (2 if raw_key else 1):  # one PRNGKey: (2,) uint32, or a typed key of shape ()
+        raise ValueError(f"keys: one key per agent, stacked (jax.random.split(key, K)); got one key of shape "
+                         f"{tuple(leaf.shape)}")
+    size = int(leaf.shape[0])
     tables = np.asarray(advice_tables, np.float32)  # read once on the host: checked here, padded below
     # one parameter set and advice table per key: a shorter batch would be padded silently
     leading = {"env_params": {np.shape(leaf)[0] if np.ndim(leaf) else None for leaf in jax.tree_util.tree_leaves(env_params)},

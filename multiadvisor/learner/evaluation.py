@@ -31,11 +31,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import equations
-from .advice import DEFAULT_RHO, Advisor, advice_source, check_advice, check_advisor_sequence
+from .advice import DEFAULT_RHO, Advisor, advice_source, check_advice, check_advisor_sequence, warn_of_other_families
 from .agent import Agent
 from .config import check_flag, check_positive, check_seed
 from .episodes import step_counts
-from .gym_spaces import action_layout, observation_layout, observation_reader, opened
+from .gym_spaces import action_layout, observation_layout, observation_reader, opened, task_of, warn_without_step_limit
 from .train import invert_cumulative, uniform_advice
 
 #: uniform numbers per draw block (one block covers a 500-step Five Rooms episode)
@@ -129,7 +129,8 @@ def evaluate(
     """Run ``agent`` (its actor), ``advisors`` (Eq. 7 with ``rho``) or both (Eq. 4) on
     ``env`` for ``episodes`` episodes, learning nothing. Neither: the uniform random policy.
 
-    ``env``: an instance or a Gymnasium id; it must end its episodes (a time limit).
+    ``env``: an instance or a Gymnasium id; it must end its episodes (a time limit: a warning
+    when it names none, ``gym_spaces.step_limit``).
     ``advisors`` as for ``learn``. Index observations (Discrete) evaluate the actor and the
     advice once on every state, vectors (1-D Box) at every step. Returns ``FIELDS`` as NumPy
     arrays, one entry per episode.
@@ -152,6 +153,7 @@ def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
             f"the agent takes {'indices' if agent.index_inputs else 'vectors'} of {agent.num_observations} and "
             f"{agent.num_actions} actions; this environment gives {'indices' if index_inputs else 'vectors'} "
             f"of {num_observations} and {num_actions} actions")
+    warn_of_other_families([agent, *(advisors or ())], task_of(env)[1], "evaluate")
     advice_at = None if advisors is None else advice_source(advisors, rho, index_inputs, num_observations, num_actions)
     if index_inputs:  # one table of executed rows
         actor = None if agent is None else check_advice(agent.advice_table(), "the agent's actor",
@@ -182,6 +184,7 @@ def run_table(env: gymnasium.Env, policy: np.ndarray, episodes: int, seed: int) 
 
 def _run(env, row_at: Callable, episodes: int, seed: int) -> dict[str, np.ndarray]:
     """The Gymnasium loop: ``row_at(obs)`` gives the executed row of an observation."""
+    warn_without_step_limit(env, "evaluate")
     _, action_start = action_layout(env.action_space, "evaluate")
     to_obs = observation_reader(*observation_layout(env.observation_space, "evaluate"))
     draw_key = jax.random.split(jax.random.PRNGKey(seed))[0]  # rollout's stream for the same key

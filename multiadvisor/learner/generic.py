@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 import time
-from typing import Any, Sequence
+from typing import Sequence
 
 import gymnasium
 import jax
@@ -23,13 +23,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import equations
-from .advice import DEFAULT_RHO, Advisor, advice_source, check_advisor_sequence
+from .advice import DEFAULT_RHO, Advisor, advice_source, check_advisor_sequence, warn_of_other_families
 from .agent import Agent
 from .bdpi import Learner, init_agent, learn_step, make_learner
 from .buffer import Transitions, buffer_add, buffer_init
 from .config import BDPIConfig, check_flag, check_positive, check_seed
 from .episodes import DTYPES, EPISODE_FIELDS, step_counts
-from .gym_spaces import action_layout, observation_layout, observation_reader, opened
+from .gym_spaces import action_layout, observation_layout, observation_reader, opened, task_of, warn_without_step_limit
 from .train import sample_action
 
 _KEY_BLOCK = 4096  # per-step keys are drawn in blocks: one dispatch per block, not per step
@@ -59,17 +59,6 @@ def _learn_function(learner: Learner, correction: bool):
     return jax.jit(observe_and_learn, donate_argnums=(0, 1))  # buffer and agent updated in place
 
 
-def _describe(env) -> tuple[Any, str, int | None]:
-    """(doors, family, member) of the agent's metadata, from what the environment says of its
-    task (``task_family``, ``task_member``, and ``doors`` in Five Rooms); an environment
-    that does not say is named by its Gymnasium id."""
-    base = env.unwrapped
-    family = getattr(base, "task_family", None)
-    if isinstance(family, str):
-        return getattr(base, "doors", None), family, int(base.task_member)
-    return None, env.spec.id if env.spec is not None else type(base).__name__, None
-
-
 def _observation_layout(space, config: BDPIConfig) -> tuple[bool, int, int]:
     """``gym_spaces.observation_layout``, with the tabular backend's need of indices."""
     layout = observation_layout(space, "learn")
@@ -91,7 +80,8 @@ def learn(
     correction: bool = True,
     progress: bool = False,
 ) -> tuple[Agent, dict[str, np.ndarray]]:
-    """Train a BDPI agent on ``env`` (an instance, or an id for ``gymnasium.make``).
+    """Train a BDPI agent on ``env`` (an instance, or an id for ``gymnasium.make``), which must
+    end its episodes (a time limit: a warning when it names none, ``gym_spaces.step_limit``).
 
     ``advisors``: ``Agent``s or callables obs -> probabilities, combined by Eq. 7 with
     ``rho`` (default ``DEFAULT_RHO`` = 0.99, below 1 so that advice never forbids an action;
@@ -116,6 +106,9 @@ def learn(
 
 def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     from tqdm.auto import tqdm
+
+    warn_without_step_limit(env, "learn")
+    warn_of_other_families(advisors, task_of(env)[1], "learn")
 
     num_actions, action_start = action_layout(env.action_space, "learn")
     index_inputs, num_observations, obs_start = _observation_layout(env.observation_space, config)
@@ -178,6 +171,6 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     finally:
         bar.close()
 
-    doors, family, member = _describe(env)
+    doors, family, member = task_of(env)
     return Agent.from_training(learner, agent, doors=doors, seed=seed, episodes=episodes, family=family,
                                member=member), log

@@ -1,10 +1,12 @@
 """What ``learn`` and ``evaluate`` read of a Gymnasium environment: its actions, its
-observations as the learner takes them, and the environment itself when given by id."""
+observations as the learner takes them, its step limit, and the environment itself when
+given by id."""
 
 from __future__ import annotations
 
 import contextlib
-from typing import Callable
+import warnings
+from typing import Any, Callable
 
 import gymnasium
 import numpy as np
@@ -35,10 +37,50 @@ def observation_reader(index_inputs: bool, size: int, offset: int) -> Callable:
     return lambda raw: np.asarray(raw, np.float32).reshape(size)
 
 
+def task_of(env: gymnasium.Env) -> tuple[Any, str, int | None]:
+    """(doors, family, member) of the task ``env`` says it is (``task_family``, ``task_member``,
+    and ``doors`` in Five Rooms): an agent's metadata. An environment that does not say is
+    named by its Gymnasium id (its class where it has none), with no doors and no member."""
+    base = env.unwrapped
+    family = getattr(base, "task_family", None)
+    if isinstance(family, str):
+        return getattr(base, "doors", None), family, int(base.task_member)
+    return None, env.spec.id if env.spec is not None else type(base).__name__, None
+
+
+def step_limit(env: gymnasium.Env) -> int | None:
+    """The number of steps after which ``env`` cuts off an episode, where it says: a
+    ``TimeLimit`` wrapper's (``gymnasium.make`` adds one for ids registered with
+    ``max_episode_steps``), else a ``max_episode_steps`` attribute of the environment itself
+    (the project's environments truncate themselves so); None when neither is there."""
+    layer = env
+    while isinstance(layer, gymnasium.Wrapper):
+        if isinstance(layer, gymnasium.wrappers.TimeLimit):  # its count is private: the spec's as a fallback
+            limit = getattr(layer, "_max_episode_steps", None) or getattr(layer.spec, "max_episode_steps", None)
+            if limit is not None:
+                return int(limit)
+        layer = layer.env
+    limit = getattr(env.unwrapped, "max_episode_steps", None)
+    return None if limit is None else int(limit)
+
+
+def warn_without_step_limit(env: gymnasium.Env, what: str) -> None:
+    """A warning when ``env`` names no step limit (``step_limit``): ``what`` runs each episode
+    until the environment ends it, and an episode it never ends (a policy that walks into a
+    wall for ever) never returns."""
+    if step_limit(env) is None:
+        warnings.warn(f"{what}: this environment names no step limit (no TimeLimit wrapper, no max_episode_steps): "
+                      "an episode it never ends never returns; wrap it in gymnasium.wrappers.TimeLimit(env, steps)",
+                      UserWarning, stacklevel=3)
+
+
 @contextlib.contextmanager
 def opened(env: gymnasium.Env | str):
-    """``env``, or ``gymnasium.make(env)`` for an id, closed at the end only when made here."""
+    """``env``, or ``gymnasium.make(env)`` for an id, closed at the end only when made here;
+    TypeError for anything else."""
     if not isinstance(env, str):
+        if not isinstance(env, gymnasium.Env):
+            raise TypeError(f"env must be a Gymnasium environment or a registered id, got {type(env).__name__} {env!r:.60}")
         yield env
         return
     made = gymnasium.make(env)

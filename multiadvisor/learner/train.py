@@ -30,7 +30,7 @@ from multiadvisor.envs.jax_env import JaxEnv  # noqa: F401 (also re-exported her
 from . import equations
 from .bdpi import AgentState, Learner, init_agent, learn_step, make_learner
 from .buffer import ReplayBuffer, Transitions, buffer_add, buffer_init, buffer_init_indexed, packable
-from .config import BDPIConfig, check_positive
+from .config import BDPIConfig, check_flag, check_positive
 from .episodes import EpisodeLog, empty_log, step_counts
 
 
@@ -93,6 +93,7 @@ class Trainer:
 
     # -- pieces -------------------------------------------------------------------------
     def init(self, key: jax.Array, env_params, advice_table: jax.Array) -> Carry:
+        self.env.check_params(env_params)
         k_agent, k_reset, key = jax.random.split(key, 3)
         obs, env_state = self.env.reset(k_reset, env_params)
         cfg = self.learner.config
@@ -431,6 +432,7 @@ def make_trainer(
     if not isinstance(config, BDPIConfig):
         raise TypeError(f"config must be a BDPIConfig, got {type(config).__name__}")
     num_episodes, chunk_steps = check_positive(num_episodes, "num_episodes"), check_positive(chunk_steps, "chunk_steps")
+    correction = check_flag(correction, "correction")
     env = env or five_rooms_env()
     learner = make_learner(config, env.num_observations, env.num_actions)
     return Trainer(learner, env, num_episodes, correction, chunk_steps)  # ints: check_positive
