@@ -142,8 +142,9 @@ def atomic_write(path: str | os.PathLike, mode: str = "xb", **open_args):
     """Open a temporary file beside ``path`` for writing, then ``os.replace`` it onto
     ``path``, so a reader never sees half a file and a crash leaves none at ``path``; on an
     error the temporary file is removed, and one that a killed process left is removed by
-    the first write into its folder ten minutes later (``remove_stale_temporaries``). The file and then its folder are fsynced, so the
-    new file is on disk before anything that refers to it is written. Mode "x" creates it
+    the first write into its folder ten minutes later (``remove_stale_temporaries``). The
+    file and then its folder are fsynced, so the new file is on disk before anything that
+    refers to it is written. Mode "x" creates it
     with the usual permissions. An OSError of the write names ``path``."""
     path = pathlib.Path(path)
     _check_file_name(path, "")  # a directory, or a file where a folder must be: ValueError, nothing written

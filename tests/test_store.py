@@ -159,6 +159,25 @@ def test_a_store_that_cannot_be_written_is_refused_at_open_and_one_in_a_read_onl
         folder.chmod(0o755)
     assert out.returncode == 0 and out.stdout.strip() == "1", out.stderr
     assert path.read_bytes() == before and sorted(p.name for p in folder.iterdir()) == ["r.sqlite"]
+    # a writer that never closed (killed) left its last commit in the -wal file: not readable there
+    subprocess.run([sys.executable, "-c", "import os, sqlite3; c = sqlite3.connect(" + repr(str(path)) + "); "
+                    "c.execute('PRAGMA wal_autocheckpoint = 0'); c.execute('CREATE TABLE later (a)'); c.commit(); "
+                    "os._exit(0)"], check=True)
+    (folder / "r.sqlite-shm").unlink()
+    folder.chmod(0o555)
+    try:
+        code = f"""
+from multiadvisor.experiments.store import ResultsStore
+try:
+    ResultsStore.open_existing({str(path)!r})
+except ValueError as error:
+    print(error)
+"""
+        out = _without_file_permissions_override(code)
+    finally:
+        folder.chmod(0o755)
+    assert out.stdout.strip().startswith(f"{path}: in a folder this process cannot write, beside a r.sqlite-wal file "
+                                         "that holds its latest writes"), out.stderr
 
 
 def test_open_existing_requires_the_file(tmp_path):

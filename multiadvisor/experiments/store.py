@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import sqlite3
 import sys
 import time
@@ -314,15 +315,22 @@ def _unreadable_for_its_folder(conn: sqlite3.Connection, path: Path) -> bool:
     store's folder is read-only (SQLite cannot make the ``-shm`` file beside it) and no
     ``-wal`` file holds pages the main file lacks: the file alone is then the whole store,
     read as immutable (``immutable=1``: no locks, no side files). A ``-wal`` file with
-    content keeps the error, which the caller reports."""
+    content there is a ValueError: its writes cannot be read without the ``-shm`` file."""
     try:
         conn.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchall()
         return False
     except sqlite3.OperationalError as error:
-        if getattr(error, "sqlite_errorname", "") not in ("SQLITE_READONLY_DIRECTORY", "SQLITE_READONLY_CANTINIT"):
+        # no -shm can be made (CANTOPEN: an empty -wal left there that this process may not open)
+        reasons = ("SQLITE_READONLY_DIRECTORY", "SQLITE_READONLY_CANTINIT", "SQLITE_CANTOPEN")
+        if getattr(error, "sqlite_errorname", "") not in reasons or os.access(path.absolute().parent, os.W_OK):
             return False
     wal = path.with_name(path.name + "-wal")
-    return not wal.exists() or wal.stat().st_size == 0
+    if wal.exists() and wal.stat().st_size > 0:
+        conn.close()
+        raise ValueError(f"{path}: in a folder this process cannot write, beside a {wal.name} file that holds its "
+                         "latest writes, which SQLite reads only with a -shm file made there: copy the store and "
+                         f"{wal.name} to a folder that can be written")
+    return True
 
 
 class ResultsStore:
