@@ -54,7 +54,7 @@ F32 = 4  # bytes
 
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--repeats", type=int, default=5, help="timed calls of each (median reported)")
     parser.add_argument("--steps", type=int, default=3, help="project learning steps per timed call")
     parser.add_argument("--torch-steps", type=int, default=1, help="reference learning steps per timed call")
@@ -276,7 +276,13 @@ def _timed(call) -> float:
 def main(args) -> None:
     multiadvisor.use_all_cores()  # the command line's XLA settings, before JAX starts
     import jax
-    import torch
+
+    try:
+        import torch
+    except ImportError:
+        raise SystemExit("against_original.py needs PyTorch, the bench extra's CPU build (docs/dependencies.md): "
+                         ".venv/bin/python -m pip install torch==2.13.0 --index-url "
+                         "https://download.pytorch.org/whl/cpu") from None
 
     from _machine import machine
     from multiadvisor.envs import five_rooms

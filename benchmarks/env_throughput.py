@@ -89,12 +89,15 @@ def time_gym(steps: int, repeats: int) -> tuple[float, list[float]]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--steps", type=int, default=20_000, help="time-steps per configuration per repeat (vmapped)")
     parser.add_argument("--chunk", type=int, default=1_000, help="time-steps whose actions are drawn at once")
     parser.add_argument("--gym-steps", type=int, default=200_000, help="steps per repeat of the Gymnasium loop")
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats (median reported), after one warm-up")
     args = parser.parse_args()
+    for name in ("steps", "chunk", "gym_steps", "repeats"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be at least 1")
     if args.steps < args.chunk or args.steps % args.chunk:
         parser.error("--steps must be a positive multiple of --chunk")
 

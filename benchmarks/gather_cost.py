@@ -59,9 +59,11 @@ def _time(function, args, repeats: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--repeats", type=int, default=7, help="timed calls per figure (the median is printed)")
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error("--repeats must be at least 1")
     key = jax.random.key(0)
     index = jax.random.randint(key, (BATCHES, LOOKUPS), 0, ROWS)
     summary: dict = {"rows": ROWS, "lookups": LOOKUPS, "repeats": args.repeats}

@@ -59,7 +59,7 @@ def _fmt(x: float) -> str:
 
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--skip-original", action="store_true",
                         help="leave out against_original.py (it needs PyTorch: the bench extra)")
     return parser.parse_args(argv)

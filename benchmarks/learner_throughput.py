@@ -48,7 +48,7 @@ from multiadvisor.learner.config import BDPIConfig
 
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--quick", action="store_true", help="fewer steps per timed call (same measurements)")
     parser.add_argument("--repeats", type=int, default=None, help="timed calls per figure (default 5, --quick 3)")
     parser.add_argument("--skip-neural", action="store_true", help="tabular figures only")

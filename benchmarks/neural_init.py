@@ -66,11 +66,14 @@ def first_episodes(init: str, seeds: int, episodes: int, member: int) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--actor-seeds", type=int, default=20, help="seeds of the initial-actor statistics")
     parser.add_argument("--seeds", type=int, default=3, help="seeds trained for --episodes")
     parser.add_argument("--episodes", type=int, default=2)
     args = parser.parse_args()
+    for name in ("actor_seeds", "seeds", "episodes"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be at least 1")
     family = get_family("five_rooms")
     member = family.member((12, 12))
     cells = free_cells(family, member)

@@ -37,7 +37,7 @@ CONFIGS = {
 
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--agents", type=int, default=8, help="agents K trained side by side")
     parser.add_argument("--episodes", type=int, default=2, help="episodes per agent per timed call")
     parser.add_argument("--repeats", type=int, default=3, help="timed calls (median reported)")

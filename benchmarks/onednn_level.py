@@ -26,7 +26,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--pairs", type=int, default=3, help="rounds of one child process per level")
     parser.add_argument("--levels", default="AVX2,ALL", help="ONEDNN_MAX_CPU_ISA values, comma-separated; "
                                                             "ratios are to the first")
@@ -53,12 +53,15 @@ def child() -> None:
     figures = {"learn_step_seconds": step_s}
     for name in neural_small.CONFIGS:
         figures[f"{name}_agent_steps_per_s"] = neural_small.measure(name, 8, 2, 3)["agent_steps_per_s"]
-    print(json.dumps({"figures": figures, "onednn_isa": onednn_isa()}))
+    import jax
+
+    print(json.dumps({"figures": figures, "onednn_isa": onednn_isa(), "jax_device_count": jax.device_count()}))
 
 
 def main(args) -> None:
     runs: dict[str, list[dict]] = {level: [] for level in args.levels}
     reached: dict[str, str] = {}  # the level of oneDNN's float kernels each cap reached
+    devices: set[int] = set()  # the children's JAX devices (use_all_cores: one a core)
     for pair in range(args.pairs):
         for level in args.levels:
             env = {**os.environ, "ONEDNN_MAX_CPU_ISA": level}
@@ -70,6 +73,7 @@ def main(args) -> None:
             child_out = json.loads(done.stdout.strip().splitlines()[-1])
             figures = child_out["figures"]
             reached[level] = child_out["onednn_isa"]
+            devices.add(child_out["jax_device_count"])
             runs[level].append(figures)
             print(f"pair {pair + 1}, {level} (kernels at {reached[level]}): "
                   + ", ".join(f"{k} {v:.4g}" for k, v in figures.items()), flush=True)
@@ -86,8 +90,9 @@ def main(args) -> None:
     sys.path.insert(0, HERE)  # the machine as this parent sees it, uncapped: the children's levels are "kernels"
     from _machine import machine
 
+    where = {**machine(), "jax_device_count": devices.pop() if len(devices) == 1 else sorted(devices)}
     print(json.dumps({"pairs": args.pairs, "levels": args.levels, "kernels": reached, "medians": medians,
-                      "speed_ratios": ratios, "runs": runs, "machine": machine()}))
+                      "speed_ratios": ratios, "runs": runs, "machine": where}))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""Extrapolates the wall time of the whole ``paper`` profile on this machine (tabular).
+"""Extrapolates the wall time of the whole ``paper`` profile on this machine (tabular): the
+studies of ``multiadvisor study all --profile paper``, without the rho map.
 
 Runs a fraction of the paper profile into a temporary results store: the first
 ``fraction`` of the pool (same configurations and episodes), then ``fraction`` of each
@@ -30,11 +31,15 @@ multiadvisor.use_all_cores()  # the command line's XLA settings, before JAX star
 
 from _machine import machine  # noqa: E402
 from multiadvisor.experiments import runner as study_runner  # noqa: E402
-from multiadvisor.experiments.definitions import FIGURES, PROFILES  # noqa: E402
+from multiadvisor.experiments.definitions import FIGURES as BUILTIN_FIGURES  # noqa: E402
+from multiadvisor.experiments.definitions import PROFILES, STUDIES  # noqa: E402
+
+#: the figures of ``study all`` (the rho map is a study of its own, with its own goal)
+FIGURES = {name: curves for name, curves in BUILTIN_FIGURES.items() if name in STUDIES}
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--fraction", type=float, default=0.1, help="fraction of each part to run (0..1]")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()

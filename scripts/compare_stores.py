@@ -29,13 +29,16 @@ from multiadvisor.families import get_family
 
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("a", help="results store A")
     parser.add_argument("b", help="results store B")
     parser.add_argument("--study", required=True, help="the study both stores hold")
     parser.add_argument("--metric", choices=sorted(stats.METRICS), default="auc", help="per-run metric (default auc)")
     parser.add_argument("--n-boot", type=int, default=stats.N_BOOT, help="bootstrap resamples")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.n_boot < 1:
+        parser.error("--n-boot must be at least 1")
+    return args
 
 
 def load(path: str, study: str) -> tuple[dict[str, dict[str, tuple]], str]:

@@ -26,7 +26,7 @@ STORES = {"docs/results/neural/ (Intel Xeon, AVX-512)": ROOT / "docs/results/neu
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--episodes", type=int, default=20, help="episodes of each run (at most 100)")
     args = parser.parse_args(argv)
     if not 1 <= args.episodes <= 100:

@@ -46,7 +46,7 @@ BATCH = 64  # the paper profile's parallel agents
 
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("step", choices=("run", "collect"))
     parser.add_argument("--work", type=pathlib.Path, default=ROOT / "out" / "gpu-neural",
                         help="folder of the store, its agents, timing.json and plan.json (kept between runs)")
@@ -325,7 +325,7 @@ def step_collect(args) -> int:
     result = summary(args.work)
     (out / "summary.json").write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result), flush=True)
-    return 0
+    return 1 if "error" in result else 0  # nothing measured: the caller must see it
 
 
 def main(argv=None) -> int:

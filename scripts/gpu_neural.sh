@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The paper's neural configuration on one GPU in at most 8 minutes (docs/gpu.md): step timings
 # at K = 1..64 vmapped agents, then a pool and fig5 sized to the measured rate, into a results
-# store; the store, the study file, summary.json and the log go to $OUT (default
-# out/gpu-neural/collected), and the last line printed is the JSON summary.
+# store; the store, plan.json, timing.json, summary.json and the log go to $OUT (default
+# out/gpu-neural/collected), and the last line printed is the JSON summary. The exit status
+# is not 0 when no timings were measured (a deadline reached before them included).
 #
 #   bash scripts/gpu_neural.sh --prepare      # with network, once: the wheels the GPU machine lacks
 #   bash scripts/gpu_neural.sh                # on the GPU machine, with .gpu-wheels/ copied there

@@ -1,7 +1,7 @@
 """A growing pool's chains against agents from scratch of another store, over the first episodes.
 
     .venv/bin/python scripts/growing_baseline.py docs/results/neural-growing/neural-growing.sqlite \
-        --baseline docs/results/neural-rho-map/neural-rho-map.sqlite --baseline-study pool
+        --seed 0 --baseline docs/results/neural-rho-map/neural-rho-map.sqlite --baseline-study pool
 
 A growing pool has few agents from scratch (its first `start`); a pool of the same learner
 from scratch, on other targets, is a larger baseline. Prints, for each curve of the growing
@@ -45,7 +45,7 @@ def _auc(path: str, runs: list[dict], episodes: int) -> np.ndarray:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("store", help="the store of the growing study")
     parser.add_argument("--study", default="growing", help="the growing study's name (default growing)")
     parser.add_argument("--seed", type=int, action="append",
@@ -55,7 +55,15 @@ def main(argv=None) -> int:
     parser.add_argument("--baseline-study", default="pool", help="their study's name (default pool)")
     parser.add_argument("--n-boot", type=int, default=20_000)
     args = parser.parse_args(argv)
+    if args.n_boot < 1:
+        parser.error("--n-boot must be at least 1")
+    try:
+        return _compare(args)
+    except ValueError as error:  # a store that is missing or not one: named, no traceback
+        raise SystemExit(str(error)) from None
 
+
+def _compare(args) -> int:
     growing = _curves(args.store, args.study, args.seed)
     episodes = min(int(r["episodes"]) for runs in growing.values() for r in runs)
     (base_label, base_runs), *more = _curves(args.baseline, args.baseline_study).items()

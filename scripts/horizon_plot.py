@@ -39,9 +39,17 @@ def _csv_curve(spec: str) -> tuple[str, dict[str, np.ndarray]]:
     label, sep, path = spec.partition("=")
     if not sep:
         raise SystemExit(f"--csv wants LABEL=PATH, got {spec!r}")
-    with open(path, newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    return label, {k: np.asarray([float(r[k]) for r in rows]) for k in ("return", "length", "env_steps")}
+    fields = ("return", "length", "env_steps")
+    try:
+        with open(path, newline="") as handle:
+            reader = csv.DictReader(handle)
+            rows = list(reader)
+        missing = [k for k in fields if k not in (reader.fieldnames or ())]
+        if missing:
+            raise SystemExit(f"--csv {path}: no column {', '.join(missing)}: not an episode log of multiadvisor horizon")
+        return label, {k: np.asarray([float(r[k]) for r in rows]) for k in fields}
+    except (OSError, UnicodeDecodeError, ValueError) as error:
+        raise SystemExit(f"--csv {path}: cannot be read as an episode log ({error})") from None
 
 
 def load_curves(dbs: list[pathlib.Path], specs: list[str]) -> list[tuple[str, dict[str, np.ndarray]]]:
@@ -59,7 +67,7 @@ def running_median(values: np.ndarray, window: int) -> np.ndarray:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--db", type=pathlib.Path, action="append", default=[],
                         help="a results store of multiadvisor horizon (repeatable)")
     parser.add_argument("--csv", action="append", default=[], help="LABEL=PATH of a partial curve (repeatable)")

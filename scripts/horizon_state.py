@@ -128,7 +128,7 @@ def _step_probe(path: str, arrays, cells) -> None:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("state", help="a run's .resume.npz")
     parser.add_argument("--step", action="store_true", help="also take one learning step and show where it moves Q")
     args = parser.parse_args(argv)

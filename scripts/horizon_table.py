@@ -65,7 +65,7 @@ def describe(label: str, log: dict[str, np.ndarray], size: int) -> str:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--db", type=pathlib.Path, action="append", default=[],
                         help="a results store of multiadvisor horizon (repeatable)")
     parser.add_argument("--csv", action="append", default=[], help="LABEL=PATH of a partial curve (repeatable)")

@@ -58,13 +58,17 @@ HOLD = 30.0  # the median return of the last 20 episodes that counts as holding 
 
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--out", type=pathlib.Path, required=True, help="folder of the variants' stores")
     parser.add_argument("--only", nargs="+", choices=sorted(VARIANTS), help="these variants (default: every neural one)")
     parser.add_argument("--size", type=int, default=16, help="agents per pool")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per agent")
     parser.add_argument("--seed", type=int, default=0, help="the study seed: members and keys")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    for name in ("size", "episodes"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be at least 1")
+    return args
 
 
 def summary(returns: list[np.ndarray]) -> dict:

@@ -127,3 +127,29 @@ def test_growing_baseline_pools_the_seeds_of_the_committed_neural_store(capsys):
     assert "50 pairs" in out
     with pytest.raises(SystemExit, match="1 studies named 'growing' of seed 0, 7"):
         script.main(args + ["--seed", "0", "--seed", "7"])
+
+
+def test_same_rows_tells_apart_studies_of_one_name(tmp_path, capsys):
+    """A store of two seeds' "growing" and a copy of one of them: matched by name alone the
+    runs of both seeds interleaved, and 55 equal runs came out as 55 that differ."""
+    from multiadvisor.experiments.store import ResultsStore
+
+    def episodes(offset):
+        length = np.arange(3) + 100
+        return {"return": -np.arange(3, dtype=float) - offset, "length": length, "env_steps": np.cumsum(length),
+                "bumps": np.zeros(3, int), "fallbacks": np.zeros(3, int), "correction_fallbacks": np.zeros(3, int)}
+
+    run = {"run_key": "growing-000", "kind": "growing", "curve": "c", "curve_json": {}, "backend": "tabular",
+           "config_json": {}, "seed": 1, "member_i": 1, "member_j": 2, "advisor_ids_json": [], "rho": None,
+           "correction": True, "episodes": 3, "code_version": "x", "wall_s": 0.1}
+    both, one = tmp_path / "both.sqlite", tmp_path / "one.sqlite"
+    with ResultsStore(both) as store:
+        for seed in (0, 1):
+            store.record_run(store.ensure_study("growing", "p", "five_rooms", seed, {"d": 1}), run, episodes(seed))
+    with ResultsStore(one) as store:
+        store.record_run(store.ensure_study("growing", "p", "five_rooms", 0, {"d": 1}), run, episodes(0))
+    same_rows = _script("same_rows")
+    assert same_rows.main([str(one), str(both)]) == 0
+    out = capsys.readouterr().out
+    assert "growing (p, five_rooms, seed 0): 1 runs equal in every row, 0 differ" in out
+    assert f"runs only in {one}: 0; only in {both}: 1" in out
