@@ -6,6 +6,7 @@ line; the message without Ray."""
 import importlib.util
 import os
 import pathlib
+import re
 import signal
 import sqlite3
 import sys
@@ -306,3 +307,23 @@ def test_study_command_refuses_a_bad_num_cpus(tmp_path, capsys):
     assert code == 2
     assert "--num-cpus must be a whole number, 1 or more" in capsys.readouterr().err
     assert not db.exists()
+
+
+@needs_ray
+def test_resources_no_node_has_and_an_address_where_nothing_answers_are_refused(ray_executor):
+    """A task asking for more than any node has waited for ever without a word; an address of
+    this machine where nothing listens made ray.init wait for minutes."""
+    from multiadvisor.experiments.ray_executor import RayExecutor, RayUnavailable, _check_reachable
+
+    for options, asked in (({"num_cpus": 3}, "the 3 CPU(s)"), ({"num_gpus": 1}, "the 1 CPU(s) and 1 GPU(s)")):
+        with pytest.raises(ValueError, match=f"no node of the Ray cluster has {re.escape(asked)} that each task asks "
+                                             r"for \(--num-cpus, --num-gpus\): its nodes have 2 CPUs, 0 GPUs"):
+            RayExecutor(**options)  # in the fixture's session (2 CPUs, no GPU), left running
+    assert RayExecutor(num_cpus=2).num_cpus == 2
+    started = time.perf_counter()
+    for address in ("127.0.0.1:1", "ray://127.0.0.1:1"):
+        with pytest.raises(RayUnavailable, match=f"cannot reach the Ray cluster at '{re.escape(address)}': nothing "
+                                                 "answers at 127.0.0.1:1"):
+            _check_reachable(address)
+    assert time.perf_counter() - started < 10
+    _check_reachable("auto")  # left to Ray

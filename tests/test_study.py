@@ -366,3 +366,22 @@ def test_curves_made_alike_by_capped_counts_are_computed_once(tmp_path, monkeypa
     alone_rows = [((s, k, i), row) for s, k, i, *row in _episode_rows(alone) if s == "twins"]
     assert len(alone_rows) == 2 * SMOKE.episodes
     assert all(rows[key] == row for key, row in alone_rows)
+
+
+def test_a_study_of_two_seeds_in_one_store_keeps_each_seeds_advice_maps(tmp_path):
+    """The maps were named by the study's name alone: the second seed's replaced the first's,
+    and the report showed one pair for two studies."""
+    from multiadvisor.cli import main
+
+    args = ["study", "fig5", "--profile", "smoke", "--db", str(tmp_path / "two.sqlite"), "--out", str(tmp_path / "out"),
+            "--no-progress", "--no-zero-shot"]
+    assert main(args + ["--seed", "0"]) == 0
+    assert (tmp_path / "out" / "fig5_advice_map_many.png").exists()  # one fig5 in the store: its name alone
+    assert main(args + ["--seed", "1"]) == 0
+    assert main(args + ["--seed", "0"]) == 0  # done: its report and maps drawn again under the long name
+    text = (tmp_path / "out" / "report.md").read_text()
+    for seed in (0, 1):
+        for tag in ("few", "many"):
+            name = f"fig5-smoke-five_rooms-seed{seed}_advice_map_{tag}.png"
+            assert (tmp_path / "out" / name).stat().st_size > 0 and f"]({name})" in text
+    assert "](fig5_advice_map_many.png)" not in text

@@ -11,6 +11,7 @@ from __future__ import annotations
 import pathlib
 import sys
 
+from .analysis import figure_slug
 from .definitions import expand_studies
 
 
@@ -24,7 +25,11 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
         return paths
     pool = runner.plan_pool()
     member_of = {p.run_key: p.member for p in pool}
+    stored = runner.store.studies()
     for study in figures:
+        own = [r for r in stored if (r["name"], r["profile"], r["family"], r["seed"])
+               == (study, runner.profile.name, family.name, runner.seed)]
+        slug = figure_slug(own[0], stored) if own else study  # the report's name for its figures
         specs = [s for s in runner.plan_figure(study, pool) if s.advisors and s.run_key.endswith("-000")]
         if not specs:
             continue
@@ -35,7 +40,7 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
             marks = dict(target_cells=family.marked_cells(spec.member),
                          advisor_cells=[c for m in advisors for c in family.marked_cells(m)],
                          n_advisors=len(advisors))
-            path = out / f"{study}_advice_map_{tag}.png"
+            path = out / f"{slug}_advice_map_{tag}.png"
             try:
                 advice = runner.advice_for(spec)
             except ValueError as error:  # a store copied without its agents (MissingCheckpoint), or one
@@ -44,7 +49,7 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
                 continue
             plot_advice_map(
                 advice, family.blocked_cells(spec.member), path,
-                title=f"{study}: advice entropy for target {family.describe(spec.member)}, {spec.curve}",
+                title=f"{slug}: advice entropy for target {family.describe(spec.member)}, {spec.curve}",
                 **marks,
             )
             paths.append(path)

@@ -109,6 +109,15 @@ def analyse(
 # -- loading ---------------------------------------------------------------------------------
 
 
+def figure_slug(study: dict, studies: Iterable[dict]) -> str:
+    """The file-name stem of a study's figures among ``studies`` (rows or summaries with its
+    name, profile, family and seed): its name, and where several share it (the same study
+    under several profiles, families or seeds) its profile, family and seed too."""
+    if sum(s["name"] == study["name"] for s in studies) > 1:
+        return f"{study['name']}-{study['profile']}-{study['family']}-seed{study['seed']}"
+    return study["name"]
+
+
 def _load(store: ResultsStore, wanted: Iterable[str | int] | None) -> tuple[list[_Study], list[str]]:
     rows = store.studies()
     unknown: list[str] = []
@@ -117,12 +126,9 @@ def _load(store: ResultsStore, wanted: Iterable[str | int] | None) -> tuple[list
         keep = [r for r in rows if r["name"] in wanted or r["id"] in wanted]
         unknown = [str(w) for w in wanted if not any(w in (r["name"], r["id"]) for r in rows)]
         rows = keep
-    names = [r["name"] for r in rows]
     loaded = []
     for row in rows:
-        slug = row["name"]
-        if names.count(slug) > 1:  # the same study under several profiles/families/seeds
-            slug = f"{row['name']}-{row['profile']}-{row['family']}-seed{row['seed']}"
+        slug = figure_slug(row, rows)
         all_runs = store.runs(study_id=row["id"], status=None)
         curves: dict[str, _Curve] = {}
         for run in all_runs:

@@ -29,6 +29,7 @@ import logging
 import math
 import os
 import shlex
+import socket
 import warnings
 from typing import Any, Iterator, Sequence
 
@@ -59,6 +60,20 @@ def _import_ray():
     except ImportError as error:
         raise RayUnavailable(INSTALL_HINT) from error
     return ray
+
+
+def _check_reachable(address: str, timeout_s: float = 10.0) -> None:
+    """RayUnavailable where nothing answers at a ``HOST:PORT`` (or ``ray://HOST:PORT``)
+    address: ``ray.init`` would wait for a cluster there for minutes. Other addresses
+    (``auto``) are left to Ray."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as error:
+        raise RayUnavailable(f"cannot reach the Ray cluster at {address!r}: nothing answers at {host}:{port} "
+                             f"({error.strerror or error})") from None
 
 
 class RayExecutor:
@@ -93,6 +108,7 @@ class RayExecutor:
         self._families: dict[str, Any] = {}  # family digest -> ObjectRef of its pickle
         if not ray.is_initialized():
             self._init(address or os.environ.get("RAY_ADDRESS") or None, dict(init_options or {}))
+        self._check_feasible()
         options: dict[str, Any] = {"num_cpus": self.num_cpus, "max_retries": self.max_retries,
                                    "retry_exceptions": False}
         if self.num_gpus:
@@ -102,6 +118,23 @@ class RayExecutor:
         self._probe = ray.remote(worker_provenance).options(**options)
         self._provenance: dict | None = None
 
+    def _check_feasible(self) -> None:
+        """ValueError where no node of the cluster has the CPUs and GPUs a task asks for: Ray
+        would wait for one for ever, and its warning goes to logs the driver does not show.
+        (An autoscaler's nodes yet to come are not seen: start one first.)"""
+        try:
+            nodes = [node["Resources"] for node in self._ray.nodes() if node.get("Alive")]
+        except Exception:  # noqa: BLE001 - a cluster that cannot list its nodes is not checked
+            return
+        if any(r.get("CPU", 0) >= self.num_cpus and r.get("GPU", 0) >= self.num_gpus for r in nodes):
+            return
+        kinds = sorted({(r.get("CPU", 0), r.get("GPU", 0)) for r in nodes}, reverse=True)
+        have = "; ".join(f"{cpu:g} CPUs, {gpu:g} GPUs" for cpu, gpu in kinds[:5]) or "no node"
+        gpus = f" and {self.num_gpus:g} GPU(s)" if self.num_gpus else ""
+        self.close()
+        raise ValueError(f"no node of the Ray cluster has the {self.num_cpus} CPU(s){gpus} that each task asks for "
+                         f"(--num-cpus, --num-gpus): its nodes have {have}")
+
     def _init(self, address: str | None, init_options: dict) -> None:
         ray = self._ray
         options: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
@@ -109,6 +142,7 @@ class RayExecutor:
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
             options.update(address="local", include_dashboard=False, object_store_memory=object_store_bytes())
         else:
+            _check_reachable(address)
             options["address"] = address
         options.update(init_options)
         try:

@@ -17,7 +17,7 @@ import numpy as np
 
 from multiadvisor._paths import write_text
 from multiadvisor.experiments import entropy, figures, provenance, rho_map_render, stats
-from multiadvisor.experiments.analysis import analyse
+from multiadvisor.experiments.analysis import analyse, figure_slug
 from multiadvisor.experiments.claims import NOT_RUN
 
 
@@ -338,7 +338,7 @@ def _other_sections(data: dict, out: Path) -> list[str]:
     lines += _zero_shot_lines(data, out)
     # drawn by ``study`` from the agents' checkpoints (report cannot redraw them): those of
     # this store's studies that the folder holds
-    prefixes = tuple(f"{s['name']}_advice_map_" for s in data["studies"])
+    prefixes = tuple(f"{figure_slug(s, data['studies'])}_advice_map_" for s in data["studies"])
     maps = sorted(p.name for p in out.glob("*_advice_map_*.png") if p.name.startswith(prefixes))
     if maps:
         lines += ["## Advice maps", "", "Entropy of the combined advice per cell (0: one action, "
