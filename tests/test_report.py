@@ -491,3 +491,25 @@ def test_a_capped_count_is_labelled_with_the_advisors_its_runs_had():
     assert advisors_label({}, "best") == "best"
     assert advisors_label(data, 100, noun=True) == "100 advisors (30 run)"  # the AUC figure's legend
     assert advisors_label(data, 1, noun=True) == "1 advisor"
+
+
+def test_returns_of_a_small_scale_are_written_with_the_decimals_they_need():
+    """FrozenLake's returns lie in [0, 1]: at one decimal a difference of -0.25 read -0.2
+    beside 0.4 and 0.7. Five Rooms' returns keep the one decimal of the committed reports."""
+    from multiadvisor.experiments.report import _comparison_table
+
+    def interval(value, low, high, runs=None):
+        return {"value": value, "low": low, "high": high, **({} if runs is None else {"runs": runs})}
+
+    def comparison(a, b, diff):
+        return {"a": "A", "b": "B", "primary": True, "outcome": "not shown", "note": "", "metric": "long_run",
+                "A": interval(*a, runs=6), "B": interval(*b, runs=6), "diff": interval(*diff), "paired": True,
+                "pairs": 6, "iqm_A": interval(*a), "iqm_B": interval(*b), "iqm_diff": interval(*diff),
+                "probability_of_improvement": interval(0.4, 0.1, 0.7)}
+
+    small = "\n".join(_comparison_table([comparison((0.4, 0.15, 0.65), (0.65, 0.4, 0.9), (-0.25, -0.6, 0.1))], 95))
+    assert "| 0.400 [0.150, 0.650] (6) | 0.650 [0.400, 0.900] (6) | -0.250 [-0.600, 0.100] (paired, 6 pairs) |" in small
+    assert "| 0.40 [0.10, 0.70] |" in small  # a probability keeps its two decimals
+    large = "\n".join(_comparison_table([comparison((-76.72, -93.9, -60.5), (-64.0, -81.0, -46.3),
+                                                    (-12.72, -30.1, 4.4))], 95))
+    assert "| -76.7 [-93.9, -60.5] (6) | -64.0 [-81.0, -46.3] (6) | -12.7 [-30.1, 4.4] (paired, 6 pairs) |" in large

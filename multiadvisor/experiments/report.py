@@ -96,6 +96,16 @@ def _fmt_interval(entry: dict | None, digits: int = 1) -> str:
     return f"{_fmt(entry['value'], digits)} [{_fmt(entry['low'], digits)}, {_fmt(entry['high'], digits)}]"
 
 
+def _digits(entries: Iterable[dict | None]) -> int:
+    """Decimals for returns of the scale of ``entries`` (intervals): 1 where the largest is
+    10 or more (Five Rooms, Offices: the committed reports' one decimal), 2 from 1, else 3
+    (FrozenLake's returns in [0, 1] would round to nothing)."""
+    values = [abs(e[k]) for e in entries if e for k in ("value", "low", "high")
+              if e.get(k) is not None and np.isfinite(e[k])]
+    largest = max(values, default=10.0)
+    return 1 if largest >= 10 else 2 if largest >= 1 else 3
+
+
 def _embed(names: Iterable[str], out: Path) -> list[str]:
     return [f"![{n}]({n})" for n in names if (out / n).exists()]
 
@@ -152,11 +162,13 @@ def markdown(data: dict, out: Path) -> str:
             f"IQM [{pct}% CI] | goal reached |",
             "|---|---:|---:|---:|---:|---:|---:|",
         ]
+        digits = _digits(c.get("auc") for c in study["curves"].values())
         for label, c in study["curves"].items():
             episodes = f"{c['episodes']}" + (" (cut to shortest)" if c["cut_to_shortest"] else "")
             reached = f"{100 * c['goal_reached']:.1f}%" if c.get("goal_reached") is not None else "n/a"
             lines.append(f"| {label} | {c['runs']} | {c['failed']} | {episodes} | "
-                         f"{_fmt_interval(c.get('auc'))} | {_fmt_interval(c.get('iqm_auc'))} | {reached} |")
+                         f"{_fmt_interval(c.get('auc'), digits)} | {_fmt_interval(c.get('iqm_auc'), digits)} | "
+                         f"{reached} |")
         lines.append("")
 
     embedded: set[str] = set()  # a study's figures are shown under its first claim only
@@ -286,6 +298,7 @@ def _comparison_table(comparisons: list[dict], pct: int) -> list[str]:
         f"A - B [{pct}% CI] | IQM A | IQM B | IQM A - B | P(A > B) | outcome |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
+    digits = _digits(entry for comp in comparisons for entry in (comp.get("A"), comp.get("B")))
     for comp in comparisons:
         name = f"{comp['a']} > {comp['b']}" + ("" if comp["primary"] else " (secondary)")
         if comp["outcome"] == NOT_RUN:
@@ -293,10 +306,10 @@ def _comparison_table(comparisons: list[dict], pct: int) -> list[str]:
             continue
         outcome = comp["outcome"] + (f" ({comp['note']})" if comp.get("note") else "")
         lines.append(
-            f"| {name} | {comp['metric']} | {_fmt_interval(comp['A'])} ({comp['A']['runs']}) | "
-            f"{_fmt_interval(comp['B'])} ({comp['B']['runs']}) | {_fmt_interval(comp['diff'])} "
-            f"{_pairing(comp)} | {_fmt_interval(comp['iqm_A'])} | {_fmt_interval(comp['iqm_B'])} | "
-            f"{_fmt_interval(comp['iqm_diff'])} | {_fmt_interval(comp['probability_of_improvement'], 2)} | "
+            f"| {name} | {comp['metric']} | {_fmt_interval(comp['A'], digits)} ({comp['A']['runs']}) | "
+            f"{_fmt_interval(comp['B'], digits)} ({comp['B']['runs']}) | {_fmt_interval(comp['diff'], digits)} "
+            f"{_pairing(comp)} | {_fmt_interval(comp['iqm_A'], digits)} | {_fmt_interval(comp['iqm_B'], digits)} | "
+            f"{_fmt_interval(comp['iqm_diff'], digits)} | {_fmt_interval(comp['probability_of_improvement'], 2)} | "
             f"{outcome} |"
         )
     return lines
