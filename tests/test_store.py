@@ -205,6 +205,13 @@ def test_ensure_study_is_idempotent_and_rejects_a_changed_definition(store):
     store.ensure_study("fig5", "smoke", "five_rooms", 0, nested)
     with pytest.raises(ValueError, match=r"different definition \(profile\.episodes: stored 4, given 5\)"):
         store.ensure_study("fig5", "smoke", "five_rooms", 0, {**nested, "profile": {"episodes": 5, "pool_size": 6}})
+    # a config is stored as its JSON text: named down to its field, not as two whole texts
+    from multiadvisor.learner import BDPIConfig
+
+    configured = {**DEFINITION, "config": BDPIConfig().to_json()}
+    store.ensure_study("fig7", "smoke", "five_rooms", 0, configured)
+    with pytest.raises(ValueError, match=r"different definition \(config\.backend: stored 'tabular', given 'neural'\)"):
+        store.ensure_study("fig7", "smoke", "five_rooms", 0, {**configured, "config": BDPIConfig(backend="neural").to_json()})
 
 
 def test_round_trip_of_runs_episodes_and_agents(store):

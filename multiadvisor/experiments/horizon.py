@@ -230,8 +230,8 @@ def run_horizon(db: str | pathlib.Path, episodes: int = 100, variant: dict | Non
             partial_path.unlink(missing_ok=True)
             recorded += 1
             last = log["return"][-10:]
-            say(f"{run.run_key}: recorded, {int(log['env_steps'][-1])} steps, mean return of the last 10 "
-                f"episodes {float(np.mean(last)):.1f}")
+            say(f"{run.run_key}: recorded, {int(log['env_steps'][-1])} steps, mean return of the last "
+                f"{'episode' if len(last) == 1 else f'{len(last)} episodes'} {float(np.mean(last)):.1f}")
     return recorded
 
 
@@ -275,9 +275,10 @@ def main_estimate(steps: int, variant: dict | None, episodes: int, say=print, ru
     """Times ``steps`` learning steps (whole chunks of 100) and says the hours ``runs`` runs of
     ``episodes`` would take at most."""
     per_step = time_steps(steps, variant, say=say, progress=progress)
-    worst = runs * episodes * 500 * per_step / 3600
+    worst = runs * episodes * 500 * per_step
+    said = f"{worst / 3600:.1f} h" if worst >= 360 else f"{worst / 60:.1f} min"  # not "0.0 h" for a short run
     say(f"{per_step:.3f} s per learning step; {runs} run{'s' if runs != 1 else ''} x {episodes} episodes x at most "
-        f"500 steps: at most {worst:.1f} h (less for every episode that reaches the goal)")
+        f"500 steps: at most {said} (less for every episode that reaches the goal)")
     return per_step
 
 

@@ -724,7 +724,9 @@ class ResultsStore:
 
 def _differing(stored: Any, given: Any, prefix: str = "") -> list[str]:
     """Where two definitions differ, down to the innermost keys of nested objects (a
-    profile's episode count, not the whole profile)."""
+    profile's episode count, not the whole profile), and of objects written as JSON text
+    (a ``BDPIConfig``'s)."""
+    stored, given = _object_of(stored), _object_of(given)
     if isinstance(stored, dict) and isinstance(given, dict):
         parts = []
         for k in sorted(set(stored) | set(given)):
@@ -733,6 +735,17 @@ def _differing(stored: Any, given: Any, prefix: str = "") -> list[str]:
                 parts += _differing(a, b, f"{prefix}{k}.")
         return parts
     return [f"{prefix[:-1] + ': ' if prefix else ''}stored {stored!r}, given {given!r}"]
+
+
+def _object_of(value: Any) -> Any:
+    """``value``, or the JSON object it writes when it is the text of one."""
+    if isinstance(value, str) and value.startswith("{"):
+        try:
+            decoded = json.loads(value)
+        except ValueError:
+            return value
+        return decoded if isinstance(decoded, dict) else value
+    return value
 
 
 def _computed(definition: dict) -> dict:
