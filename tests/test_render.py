@@ -102,6 +102,12 @@ def test_cli_rejects_bad_doors(tmp_path, capsys, doors):
 def test_cli_rejects_doors_with_sheet(tmp_path, capsys):
     assert cli.main(["render", "--doors", "1,2", "--sheet", "4", "--out", str(tmp_path / "x.png")]) == 2
     assert "one of --doors, --sheet and --office" in capsys.readouterr().err
+    # options that would do nothing were once taken in silence
+    assert cli.main(["render", "--sheet", "4", "--path", "--out", str(tmp_path / "x.png")]) == 2
+    assert "--path is for --doors or --office" in capsys.readouterr().err
+    assert cli.main(["render", "--doors", "1,2", "--seed", "3", "--out", str(tmp_path / "x.png")]) == 2
+    assert "--seed is for --sheet" in capsys.readouterr().err
+    assert not (tmp_path / "x.png").exists()
 
 
 def test_cli_writes_an_office_and_rejects_a_bad_one(tmp_path, capsys):

@@ -23,8 +23,8 @@ class Args:
     """draw this member (0..999) of the Offices family instead"""
     path: bool = False
     """with --doors or --office: also draw the shortest path"""
-    seed: int = 0
-    """with --sheet: the seed that picks among configurations of equal path length"""
+    seed: int | None = None
+    """with --sheet: the seed that picks among configurations of equal path length (default 0)"""
 
 
 def run(args: Args) -> int:
@@ -32,7 +32,11 @@ def run(args: Args) -> int:
 
     if sum(a is not None for a in (args.doors, args.sheet, args.office)) > 1:
         raise ValueError("give one of --doors, --sheet and --office")
-    if args.seed < 0:
+    if args.sheet is not None and args.path:
+        raise ValueError("--path is for --doors or --office: a sheet always draws its shortest paths")
+    if args.seed is not None and args.sheet is None:
+        raise ValueError("--seed is for --sheet (it picks among its configurations of equal path length)")
+    if args.seed is not None and args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     from multiadvisor._paths import check_output_file
 
@@ -47,7 +51,7 @@ def run(args: Args) -> int:
         grid.as_index(args.office, "--office", N_MEMBERS)  # named by its flag, before anything is drawn
         out = plot_office(args.office, args.out, show_path=args.path)
     elif args.sheet is not None:
-        out = render.plot_sheet(args.sheet, args.out, seed=args.seed)
+        out = render.plot_sheet(args.sheet, args.out, seed=args.seed or 0)
     else:
         doors = ORIGINAL_DOORS if args.doors is None else parse_doors(args.doors)
         out = render.plot_configuration(doors, args.out, show_path=args.path)
