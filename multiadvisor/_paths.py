@@ -42,7 +42,9 @@ def remove_stale_temporaries(folder: pathlib.Path) -> int:
     """Remove the temporary files (``_temporary``'s names) in ``folder`` last written more than
     ``STALE_TEMPORARY_S`` ago: a process killed while it wrote through ``atomic_write`` (``kill
     -9``) leaves one, and nothing else would remove it. Returns how many; once a folder per
-    process (``atomic_write`` calls it before its first write there)."""
+    process (``atomic_write`` calls it before its first write there). The age is read against
+    this machine's clock (a folder written from machines whose clocks differ by more than that
+    is outside what this allows)."""
     folder = pathlib.Path(folder)
     key = folder.absolute()
     if key in _SWEPT:

@@ -284,6 +284,9 @@ def test_numpy_numbers_in_a_config_are_stored_as_python_numbers():
     data = json.loads(config.to_json())
     assert (data["critic_lr"], data["discount"], data["num_critics"]) == (0.25, 0.99, 2)
     assert BDPIConfig.from_json(config.to_json()) == config
+    # a Python int stays one: the JSON of a config written before (stores compare it as text)
+    assert '"discount": 1,' in BDPIConfig(discount=1).to_json() and '"tabular_init_scale": 0}' in BDPIConfig(
+        tabular_init_scale=0).to_json()
     for text in ('"abc"', "5", "[1]"):
         with pytest.raises(ValueError, match="a BDPIConfig's JSON is an object of its fields"):
             BDPIConfig.from_json(text)

@@ -276,6 +276,11 @@ def test_an_advisor_that_is_no_advisor_is_named_and_one_of_another_family_is_war
                 run()
     with pytest.raises(ValueError, match="num_observations must be a positive integer, got 0"):  # once NumPy's
         advice_table([lambda s: [0.5, 0.5]], num_observations=0)  # "need at least one array to stack"
+    table = np.full((256, 4), 0.25)
+    for advisors in ((t for t in [table]), np.stack([table, table])):  # a generator, one stacked array: taken
+        assert learn(env, config=config, episodes=1, advisors=advisors)[1]["return"].shape == (1,)
+    assert evaluate(env, advisors=(t for t in [table]), episodes=1)["return"].shape == (1,)
+    assert evaluate(env, advisors=np.stack([table, table]), episodes=1)["return"].shape == (1,)
     office, _ = learn(get_family("offices").make_env(3), config=config, episodes=1)
     with pytest.warns(UserWarning, match=r"learn: agents of other task families \(offices\) advise on a "
                                          r"FrozenLake-v1 environment"):
@@ -285,3 +290,24 @@ def test_an_advisor_that_is_no_advisor_is_named_and_one_of_another_family_is_war
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         evaluate(get_family("offices").make_env(4), agent=office, advisors=[office, np.full((256, 4), 0.25)])
+
+
+def test_an_agent_of_a_family_behind_a_vector_wrapper_saves_and_loads(tmp_path):
+    """The family's name comes from the environment under the wrapper; its inputs are vectors,
+    which the check of a checkpoint against its family's sizes must let be."""
+    from multiadvisor.families import get_family
+    from multiadvisor.learner import load_agent
+
+    class OneHot(gymnasium.ObservationWrapper):
+        def __init__(self, env):
+            super().__init__(env)
+            self.observation_space = spaces.Box(0.0, 1.0, (16,), np.float32)
+
+        def observation(self, observation):
+            return np.eye(16, dtype=np.float32)[observation]
+
+    agent, _ = learn(OneHot(get_family("frozen_lake").make_env(3)), config=SMALL_NEURAL, episodes=1, seed=0)
+    assert (agent.family, agent.member, agent.index_inputs) == ("frozen_lake", 3, False)
+    agent.save(tmp_path / "vector.npz")
+    again = load_agent(tmp_path / "vector.npz")
+    assert (again.family, again.member, again.index_inputs, again.num_observations) == ("frozen_lake", 3, False, 16)

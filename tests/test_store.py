@@ -82,6 +82,11 @@ def test_foreign_sqlite_and_non_sqlite_files_are_refused_untouched(tmp_path):
         ResultsStore(foreign)
     with pytest.raises(ValueError, match="not an SQLite database"):
         ResultsStore(text)
+    damaged = tmp_path / "damaged.db"  # SQLite's header, then noise: sqlite3's DatabaseError, named
+    damaged.write_bytes(b"SQLite format 3\x00" + np.random.default_rng(0).bytes(8192))
+    for read_only in (True, False):
+        with pytest.raises(ValueError, match=r"damaged.db: unreadable as an SQLite database \(file is not a database\)"):
+            ResultsStore(damaged, read_only=read_only)
 
 
 def test_newer_schema_is_refused(tmp_path):

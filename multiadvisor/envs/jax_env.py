@@ -40,8 +40,10 @@ class JaxEnv:
 
 
 def _layout(tree) -> tuple:
+    """Structure, shapes and kinds of number (integer or float: int64 where JAX_ENABLE_X64 keeps it
+    is the same parameter as int32)."""
     leaves, structure = jax.tree_util.tree_flatten(tree)
-    return structure, [(tuple(jnp.shape(x)), jnp.result_type(x)) for x in leaves]
+    return structure, [(tuple(jnp.shape(x)), jnp.result_type(x).kind) for x in leaves]
 
 
 def _show(tree) -> str:

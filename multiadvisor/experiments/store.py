@@ -319,7 +319,7 @@ def _unreadable_for_its_folder(conn: sqlite3.Connection, path: Path) -> bool:
     try:
         conn.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchall()
         return False
-    except sqlite3.OperationalError as error:
+    except sqlite3.DatabaseError as error:  # a damaged file too: _inspect names it
         # no -shm can be made (CANTOPEN: an empty -wal left there that this process may not open)
         reasons = ("SQLITE_READONLY_DIRECTORY", "SQLITE_READONLY_CANTINIT", "SQLITE_CANTOPEN")
         if getattr(error, "sqlite_errorname", "") not in reasons or os.access(path.absolute().parent, os.W_OK):
@@ -758,7 +758,7 @@ def _computed(definition: dict) -> dict:
 
 
 def _describe_difference(stored: Any, given: Any) -> str:
-    parts = _differing(stored, given)
+    parts = _differing(stored, given) or [f"equal values written otherwise: stored {stored!r:.200}, given {given!r:.200}"]
     return "; ".join(parts[:5]) + (f"; and {len(parts) - 5} more" if len(parts) > 5 else "")
 
 

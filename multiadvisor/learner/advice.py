@@ -179,7 +179,8 @@ def warn_of_other_families(advisors, family: str, what: str) -> None:
     would record): their observations and actions have the same sizes (else the shapes are
     refused), not necessarily the same meaning. The command line refuses them
     (``Agent.check_task``)."""
-    others = sorted({a.family for a in advisors or () if isinstance(a, Agent) and a.family != family})
+    listed = advisors if isinstance(advisors, (list, tuple)) else ()  # a generator is its user's to read
+    others = sorted({a.family for a in listed if isinstance(a, Agent) and a.family != family})
     if others:
         warnings.warn(f"{what}: agents of other task families ({', '.join(others)}) advise on a {family} "
                       "environment; their observations and actions are of the same sizes, their meaning may differ",

@@ -222,10 +222,12 @@ def load_agent(path: str | os.PathLike) -> Agent:
     member = _meta_field(meta, "member", (int,), path, optional=True) if "member" in meta else None
     if family in family_names():  # a family this process does not know is not checked
         known = get_family(family)
-        if not index_inputs or (num_observations, num_actions) != (known.num_observations, known.num_actions):
-            inputs = f"{num_observations} {'observations' if index_inputs else 'inputs (vector observations)'}"
-            raise ValueError(f"{path}: checkpoint of the {family} family declares {inputs} and {num_actions} actions; "
-                             f"the family has {known.num_observations} observations and {known.num_actions} actions")
+        # index inputs only: an agent trained on a family's environment behind a wrapper that
+        # turns its cells into vectors is the family's, of its own input size
+        if index_inputs and (num_observations, num_actions) != (known.num_observations, known.num_actions):
+            raise ValueError(f"{path}: checkpoint of the {family} family declares {num_observations} observations and "
+                             f"{num_actions} actions; the family has {known.num_observations} observations and "
+                             f"{known.num_actions} actions")
         if member is not None:
             try:
                 known.check_member(member)

@@ -139,9 +139,11 @@ class BDPIConfig:
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ValueError(f"{name} must be a number, got {value!r}")
             try:
-                object.__setattr__(self, name, float(value))
+                as_float = float(value)
             except OverflowError:  # an int beyond float's range
                 raise ValueError(f"{name} must be a finite number, got {value!r}") from None
+            if type(value) is not int:  # a Python int stays one: its JSON is that of stores written before
+                object.__setattr__(self, name, int(value) if isinstance(value, numbers.Integral) else as_float)
         if self.batch_size > self.buffer_size:
             raise ValueError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
         for name in ("critic_lr", "actor_lr", "discount"):
