@@ -173,13 +173,13 @@ def check_advisor(advisor, what: str) -> None:
                         "callable obs -> probabilities or an (S, A) table of probabilities")
 
 
-def warn_of_other_families(advisors, family: str, what: str) -> None:
-    """A warning when agents among ``advisors`` were trained on another task family than the
-    environment's (``family``: ``gym_spaces.task_of``'s, the name an agent trained there
-    would record): their observations and actions have the same sizes (else the shapes are
-    refused), not necessarily the same meaning. The command line refuses them
+def warn_of_other_families(advisors, family: str, what: str, agent: Agent | None = None) -> None:
+    """A warning when ``agent`` or agents among ``advisors`` were trained on another task family
+    than the environment's (``family``: ``gym_spaces.task_of``'s, the name an agent trained
+    there would record): their observations and actions have the same sizes (else the shapes
+    are refused), not necessarily the same meaning. The command line refuses them
     (``Agent.check_task``)."""
-    listed = advisors if isinstance(advisors, (list, tuple)) else ()  # a generator is its user's to read
+    listed = [agent, *(advisors if isinstance(advisors, (list, tuple)) else ())]  # a generator is its user's to read
     others = sorted({a.family for a in listed if isinstance(a, Agent) and a.family != family})
     if others:
         warnings.warn(f"{what}: agents of other task families ({', '.join(others)}) advise on a {family} "
