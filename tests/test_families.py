@@ -302,6 +302,15 @@ def test_a_study_with_failed_runs_says_so_and_exits_1(tmp_path, capsys, monkeypa
     monkeypatch.setattr(FlakyGoalRooms, "broken", False)
     assert main(args + ["--retry-failed"]) == 0
     assert "failed" not in capsys.readouterr().err
+    # the pool command says so too, and its --retry-failed (which it lacked) computes them again
+    monkeypatch.setattr(FlakyGoalRooms, "broken", True)
+    pool = ["pool", "--profile", "smoke", "--size", "19", "--episodes", "2", "--db", str(tmp_path / "p.sqlite"),
+            "--no-progress", "--family", "test_families:FlakyGoalRooms"]
+    assert main(pool) == 1
+    assert "1 run failed, recorded with its error" in capsys.readouterr().err
+    assert main(pool) == 1  # a failed run stays until asked for again
+    monkeypatch.setattr(FlakyGoalRooms, "broken", False)
+    assert main(pool + ["--retry-failed"]) == 0
 
 
 def _play(env, actions):

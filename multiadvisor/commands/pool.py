@@ -32,6 +32,8 @@ class Args:
     allow_mixed: bool = False
     """Resume a pool even where its recorded runs came from other numerics (another JAX,
     jaxlib, NumPy, device or XLA flags); the report then marks it mixed."""
+    retry_failed: bool = False
+    """Run the pool's failed runs again (a failed run is a result: it stays until asked for again)."""
 
 
 def run(args: Args) -> int:
@@ -52,7 +54,9 @@ def run(args: Args) -> int:
 
     with StudyRunner(args.db, args.profile, args.seed, backend, args.progress, family=args.family,
                      allow_mixed=args.allow_mixed) as runner:
+        if args.retry_failed:
+            runner.discard_failed()
         study_id, specs = runner.run_pool(args.size, args.episodes)
-        failed = [f for f in runner.failed_runs() if f[1] in {s.run_key for s in specs}]
+        failed = runner.failed_runs()  # this pool's: the runner's one pool study
     print(f"pool of {len(specs)} agents ({args.episodes} episodes each) recorded in {args.db} as study {study_id}")
     return report_failed(failed)

@@ -408,10 +408,11 @@ class StudyRunner:
             bar.close()
         return study_id
 
-    def discard_failed(self, name: str) -> int:
-        """Forget the failed runs of study ``name`` (or 'all') and its pool, so that the next
-        ``run`` computes them again; returns how many were discarded."""
-        names = set(check_study(name, self.profile, self.family, self.studies)) | {"pool"}
+    def discard_failed(self, name: str | None = None) -> int:
+        """Forget the failed runs of study ``name`` (or 'all') and its pool, of the pool alone for
+        None, so that the next ``run`` (or ``run_pool``) computes them again; returns how many
+        were discarded."""
+        names = self._with_pool(name)
         discarded = 0
         for row in self._own_studies(names):
             with self._lock(row["name"], int(row["id"])):  # not while another process runs it
@@ -421,9 +422,13 @@ class StudyRunner:
     def failed_runs(self, name: str | None = None) -> list[tuple[str, str, str]]:
         """(study, run key, the error's last line) of every failed run of study ``name`` (or
         'all') and its pool; of the pool alone for None."""
-        names = {"pool"} | (set() if name is None else set(check_study(name, self.profile, self.family, self.studies)))
+        names = self._with_pool(name)
         return [(row["name"], run["run_key"], _last_line(run["error"])) for row in self._own_studies(names)
                 for run in self.store.runs(study_id=int(row["id"]), status="failed")]
+
+    def _with_pool(self, name: str | None) -> set[str]:
+        """The names of study ``name`` (or 'all': its studies) and of the pool; the pool alone for None."""
+        return {"pool"} | (set() if name is None else set(check_study(name, self.profile, self.family, self.studies)))
 
     def _own_studies(self, names) -> list[dict]:
         """The store's studies named in ``names`` of this runner's family, profile and seed."""
