@@ -483,12 +483,52 @@ def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
     assert "| 1 | 0 [0, 0] | 0 [0, 0] | -150 [-150, -150] lower |" in section.split("Without the correction")[1]
 
 
+def test_a_map_of_four_advisors_and_the_best_one_checks_claim_4_at_every_rho(tmp_path):
+    """A map study of 4 random advisors and the single best advisor, with the correction only:
+    claim 4 (4 > best in the long run) is judged at every rho both curves have, and named as
+    not run where the best advisor's curve is missing; each claim none of whose curves the map
+    runs is named with the curves it lacks, and the map has no half without the correction."""
+    rng = np.random.default_rng(5)
+    noise = rng.normal(0, 20, size=(8, N_EPISODES))
+    curves = [{"n_advisors": 0, "rho": None, "correction": True}]
+    curves += [{"n_advisors": 4, "rho": rho, "correction": True} for rho in (1.0, 0.9, 0.8)]
+    curves += [{"n_advisors": "best", "rho": rho, "correction": True} for rho in (1.0, 0.9)]
+    shift = {(4, 0.9): 200.0}  # 4 advisors end 200 above the best one at rho = 0.9 only
+    db = tmp_path / "map.db"
+    with ResultsStore(db) as store:
+        sid = store.ensure_study("best-map", "smoke", "five_rooms", 0, {"episodes": N_EPISODES, "curves": curves})
+        for c in curves:
+            label = curve_label(c["n_advisors"], c["rho"], c["correction"])
+            add_curve(store, sid, label, -300.0 + shift.get((c["n_advisors"], c["rho"]), 0.0) + noise, rho=c["rho"],
+                      n_advisors=1 if c["n_advisors"] == "best" else c["n_advisors"])
+    md = write_report(db, tmp_path / "out", n_boot=400).read_text()
+    data = json.loads((tmp_path / "out" / "report.json").read_text())
+    (rho_map,) = data["maps"]
+    (four,) = [c for c in rho_map["claims"] if c["number"] == 4]
+    outcomes = {p["rho"]: p["outcome"] for p in four["per_rho"]}
+    assert outcomes == {1.0: "not shown", 0.9: "holds", 0.8: "not run"}
+    (diff,) = [c["diff"]["value"] for p in four["per_rho"] if p["rho"] == 0.9 for c in p["comparisons"]]
+    assert diff == pytest.approx(200.0)
+    assert [c["number"] for c in rho_map["claims"]] == [4]
+    assert rho_map["not_in_map"] == {"1": "the map has no '50 advisors' curve",
+                                     "2": "the map has no '50 advisors' curve",
+                                     "3": "the map has no '100 advisors' or '1 advisor' curve",
+                                     "5": "the map has no '100 advisors' or '100 advisors, no correction' curve"}
+    (over,) = claim(data, 4)["over_map"]
+    assert (over["holds_for"], over["not_shown_for"], over["not_run_for"]) == ([0.9], [1.0], [0.8])
+    assert "holds at rho in {0.9}, contradicted at none, not shown at {1}, not run at {0.8}." in md
+    assert "Over the rho map `best-map`: not evaluated (the map has no '50 advisors' curve)." in md
+    section = md[md.index("## The rho map: best-map"):]
+    assert "AUC with the correction" in section and "without the correction" not in section.lower()
+    assert "The paper's claims are checked at every rho of this study's map" in md
+
+
 def test_a_capped_count_is_labelled_with_the_advisors_its_runs_had():
     from multiadvisor.experiments.rho_map import advisors_label
 
     data = {"advisors_run": {"100": 30}}
     assert advisors_label(data, 100) == "100 (30 run)" and advisors_label(data, 4) == "4"
-    assert advisors_label({}, "best") == "best"
+    assert advisors_label({}, "best") == "best" and advisors_label({}, "best", noun=True) == "best advisor"
     assert advisors_label(data, 100, noun=True) == "100 advisors (30 run)"  # the AUC figure's legend
     assert advisors_label(data, 1, noun=True) == "1 advisor"
 

@@ -221,9 +221,10 @@ def _over_map_lines(claim: dict) -> list[str]:
             continue
         def rhos(values):
             return "{" + ", ".join(f"{r:g}" for r in values) + "}" if values else "none"
+        not_run = entry.get("not_run_for")
         lines += [f"Over the rho map `{entry['study']}` ({entry['text']}): holds at rho in {rhos(entry['holds_for'])}, "
-                  f"contradicted at {rhos(entry['contradicted_for'])}, not shown at {rhos(entry['not_shown_for'])}.",
-                  ""]
+                  f"contradicted at {rhos(entry['contradicted_for'])}, not shown at {rhos(entry['not_shown_for'])}"
+                  + (f", not run at {rhos(not_run)}" if not_run else "") + ".", ""]
     return lines
 
 
@@ -325,6 +326,7 @@ def _compared_lines(study: dict, pct: int) -> list[str]:
 
 def _other_sections(data: dict, out: Path) -> list[str]:
     claimed = {c["study"] for c in data["claims"]}
+    mapped = {m["study"] for m in data["maps"]}
     pct = int(round(100 * data["bootstrap"]["ci"]))
     lines: list[str] = []
     for study in data["studies"]:
@@ -334,9 +336,14 @@ def _other_sections(data: dict, out: Path) -> list[str]:
             if study.get("comparisons"):
                 lines += [heading, ""] + _compared_lines(study, pct)
             continue
-        lines += [heading, ""] + _compared_lines(study, pct) + [
-            ("No claim of the paper is checked on this study; its figures:" if study.get("comparisons")
-             else "No claim is checked on this study; its figures:"), ""]
+        if study["name"] in mapped:
+            checked = (f"The paper's claims are checked at every rho of this study's map (\"The rho map: "
+                       f"{study['name']}\"); its figures:")
+        elif study.get("comparisons"):
+            checked = "No claim of the paper is checked on this study; its figures:"
+        else:
+            checked = "No claim is checked on this study; its figures:"
+        lines += [heading, ""] + _compared_lines(study, pct) + [checked, ""]
         if "growing" in study:
             lines += ["Growing pool, mean return over all episodes by k (the earlier agents advising each):", ""]
             for label, g in study["growing"]["curves"].items():

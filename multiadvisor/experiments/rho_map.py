@@ -10,6 +10,7 @@ from it by ``rho_map_render``. Comparisons are paired as the claims' are (``comp
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -46,11 +47,11 @@ MAP_CLAIMS: tuple[MapClaim, ...] = (
              ((lambda rho: curve_label(50, 0.7), _advised(50)),), skip_rho=(0.7,)),
     MapClaim(3, "more advisors is better: 100 > 4 > 1 in sample efficiency", "auc",
              ((_advised(100), _advised(4)), (_advised(4), _advised(1)))),
+    MapClaim(4, "four random advisors beat the single best advisor in the long run", "long_run",
+             ((_advised(4), _advised("best")),)),
     MapClaim(5, "learning with the correction beats learning without it (100 advisors)", "auc",
              ((_advised(100), _advised(100, False)),)),
 )
-#: the paper's claim 4 compares with the single best advisor, which the map does not run
-NOT_IN_MAP = {4: "the map has no 'best advisor' curve"}
 
 
 def is_map_study(definition: dict) -> bool:
@@ -76,6 +77,7 @@ def analyse(study, boot: dict) -> dict:
     advised = [c for c in definition.get("curves", []) if c["n_advisors"] != 0]
     rhos = sorted({float(c["rho"]) for c in advised}, reverse=True)
     counts = sorted({c["n_advisors"] for c in advised}, key=lambda n: (isinstance(n, str), n))
+    claims = [(claim, _map_claim(claim, rhos, curves, boot)) for claim in MAP_CLAIMS]
     cells = []
     run_with: dict[str, int] = {}  # a count capped at the pool: the advisors its runs had
     for c in advised:
@@ -91,10 +93,30 @@ def analyse(study, boot: dict) -> dict:
         "figures": [f"{study.slug}_map_heatmaps.png", f"{study.slug}_map_auc.png"],
         "no_advice": _cell(curves[NO_ADVICE], success, boot) if NO_ADVICE in curves else None,
         "cells": cells,
-        "claims": [_map_claim(claim, rhos, curves, boot) for claim in MAP_CLAIMS],
-        "not_in_map": NOT_IN_MAP,
+        "claims": [data for _, data in claims if not _none_run(data)],
+        # a claim none of whose comparisons the map runs: which of its curves the map lacks
+        "not_in_map": {claim.number: _lacking(claim, rhos, curves) for claim, data in claims if _none_run(data)},
         "against_none": _map_claim(_against_none(counts), rhos, curves, boot) if NO_ADVICE in curves else None,
     }
+
+
+def _none_run(claim: dict) -> bool:
+    return all(c["outcome"] == NOT_RUN for entry in claim["per_rho"] for c in entry["comparisons"])
+
+
+def _lacking(claim: MapClaim, rhos: list[float], curves: dict) -> str:
+    """Why a claim is not evaluated over a map: the curves it compares that the map does not
+    run, named without their rho ("the map has no 'best advisor' curve")."""
+    missing: list[str] = []
+    for rho in (r for r in rhos if r not in claim.skip_rho):
+        for make_a, make_b in claim.pairs:
+            for label in (make_a(rho), make_b(rho)):
+                name = re.sub(r", rho=[^,]*", "", label)
+                if label not in curves and name not in missing:
+                    missing.append(name)
+    if not missing:  # every rho of the map is one the claim skips
+        return "the map has no rho it compares at"
+    return "the map has no " + " or ".join(f"'{name}'" for name in missing) + " curve"
 
 
 def _against_none(counts: list) -> MapClaim:
@@ -150,15 +172,16 @@ def claim_over_maps(number: int, maps: list[dict]) -> list[dict]:
             if claim["number"] == number:
                 out.append({"study": data["study"], "text": claim["text"], "holds_for": claim["holds_for"],
                             "contradicted_for": claim["contradicted_for"],
-                            "not_shown_for": [p["rho"] for p in claim["per_rho"]
-                                              if p["rho"] not in claim["holds_for"] + claim["contradicted_for"]]})
+                            "not_shown_for": [p["rho"] for p in claim["per_rho"] if p["outcome"] not in
+                                              (HOLDS, CONTRADICTED, NOT_RUN)],
+                            "not_run_for": [p["rho"] for p in claim["per_rho"] if p["outcome"] == NOT_RUN]})
     return out
 
 
 def advisors_label(data: dict, n, noun: bool = False) -> str:
     """A row of the map: its advisor count (``noun``: "100 advisors"), and the count its runs had
     where the profile capped it at the pool ("100 (30 run)")."""
-    head = f"{n} advisor{'s' if n != 1 else ''}" if noun else f"{n}"
+    head = f"{n} advisor{'s' if n not in (1, 'best') else ''}" if noun else f"{n}"
     used = data.get("advisors_run", {}).get(str(n))
     return head if used is None else f"{head} ({used} run)"
 

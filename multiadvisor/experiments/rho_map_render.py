@@ -34,6 +34,11 @@ def _subplots(*args, figsize: tuple[float, float], **kwargs):
     return fig, fig.subplots(*args, **kwargs)
 
 
+def halves(data: dict) -> tuple[bool, ...]:
+    """The halves of the map that hold cells: with the correction (True), without it (False)."""
+    return tuple(correction for correction in (True, False) if any(c["correction"] == correction for c in data["cells"]))
+
+
 def draw(data: dict, out: Path) -> list[Path]:
     """Both figures of the map, under the names its data gives."""
     heatmaps, auc = data["figures"]
@@ -51,14 +56,15 @@ def _grid(data: dict, metric: str, correction: bool) -> np.ndarray:
 
 
 def draw_heatmaps(data: dict, path: Path) -> Path:
-    size = (2.0 + 0.85 * len(data["rhos"]) * 2, 2.6 * len(CELL_METRICS))
-    fig, axes = _subplots(len(CELL_METRICS), 2, figsize=size, squeeze=False)
+    shown = halves(data) or (True,)
+    size = (2.0 + 0.85 * len(data["rhos"]) * len(shown), 2.6 * len(CELL_METRICS))
+    fig, axes = _subplots(len(CELL_METRICS), len(shown), figsize=size, squeeze=False)
     for row, metric in enumerate(CELL_METRICS):
-        grids = [_grid(data, metric, correction) for correction in (True, False)]
+        grids = [_grid(data, metric, correction) for correction in shown]
         finite = np.concatenate([g[np.isfinite(g)] for g in grids]) if any(np.isfinite(g).any() for g in grids) else None
         low, high = (0.0, 1.0) if metric == "never_reached" or finite is None else (finite.min(), finite.max())
         cmap = "viridis_r" if metric == "never_reached" else "viridis"
-        for col, (grid, correction) in enumerate(zip(grids, (True, False))):
+        for col, (grid, correction) in enumerate(zip(grids, shown)):
             ax = axes[row, col]
             image = ax.imshow(grid, cmap=cmap, vmin=low, vmax=high, aspect="auto")
             for (i, j), value in np.ndenumerate(grid):
@@ -86,10 +92,12 @@ def _x(rho: float) -> float:
 
 
 def draw_auc(data: dict, path: Path) -> Path:
-    fig, axes = _subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    shown = halves(data) or (True,)
+    fig, axes = _subplots(1, len(shown), figsize=(1.0 + 5.0 * len(shown), 4.2), sharey=True, squeeze=False)
+    axes = axes[0]
     rhos = data["rhos"]
     xs = [_x(r) for r in rhos]
-    for ax, correction in zip(axes, (True, False)):
+    for ax, correction in zip(axes, shown):
         for n in data["advisors"]:
             points = [(x, c["auc"]) for x, rho in zip(xs, rhos) if (c := cell(data, n, rho, correction)) is not None]
             if not points:
@@ -111,7 +119,7 @@ def draw_auc(data: dict, path: Path) -> Path:
         ax.set_title(f"{'with' if correction else 'without'} the correction", fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel(f"AUC: mean return over all episodes ({_pct(data)} % band)")
-    axes[1].legend(fontsize=7, loc="lower right")
+    axes[-1].legend(fontsize=7, loc="lower right")
     fig.suptitle(f"{data['study']}: sample efficiency against 1 - rho", fontsize=10)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
@@ -136,7 +144,7 @@ def markdown(data: dict) -> list[str]:
         never = f", never reach the goal {_fmt(base['never_reached'], 2)}" if base["never_reached"] else ""
         lines += [f"No advice ({base['runs']} runs): jump-start {_fmt(base['jumpstart'])}, AUC {_fmt(base['auc'])}, "
                   f"long run {_fmt(base['long_run'])}{never}.", ""]
-    for correction in (True, False):
+    for correction in halves(data):
         lines += [f"AUC {'with' if correction else 'without'} the correction (mean over runs, {_pct(data)} % interval):", ""]
         lines += _table_head(data)
         for n in data["advisors"]:
