@@ -140,7 +140,9 @@ def test_a_family_of_ones_own_trains_pools_and_advises(tmp_path, family):
         assert all(0 <= i < family.num_members and j == 0 for _, i, j in members)
         pool = {i for kind, i, _ in members if kind == "pool"}
         assert not pool & {i for kind, i, _ in members if kind == "advised"}
-    # the agents reached their goals (an episode that never does returns -MAX_STEPS)
+    # the family's episodes end at their goals and the store records it: a plumbing check, not
+    # one of learning (4 episodes; a uniform policy reaches these goals too), which would fail
+    # were every episode cut off at the step limit (a return of -MAX_STEPS)
     assert _mean_return(db, "pool", "pool (no advice)") > -MAX_STEPS
     text = report.read_text()
     assert "goal_rooms" in text and "fig5" in text

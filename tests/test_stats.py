@@ -35,9 +35,9 @@ def test_bootstrap_ci_takes_any_statistic_and_degenerate_samples():
     assert stats.bootstrap_ci(x, statistic=np.median)[0] == 2.5
     assert stats.bootstrap_ci(x, statistic=lambda v: float(np.max(v)))[0] == 100.0  # no axis argument
     assert stats.bootstrap_ci([5.0, 5.0, 5.0]) == (5.0, 5.0, 5.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="no values to bootstrap"):
         stats.bootstrap_ci([])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"ci must lie in \(0, 1\), got 1.5"):  # NumPy's percentile refuses 150 too
         stats.bootstrap_ci(x, ci=1.5)
 
 

@@ -77,6 +77,20 @@ def test_an_advised_run_reads_the_first_agent(first_run, tmp_path, capsys):
     assert "warning: --rho 0.5 has no effect without --advisors" in capsys.readouterr().err
 
 
+def test_the_advice_and_the_correction_reach_the_training(first_run, tmp_path):
+    """The same seed and doors: the advisor's table changes what the agent learns, and so does
+    --no-correction under that (non-uniform) advice; neither is only read and checked."""
+    advisor, _ = first_run
+    actors = {}
+    for name, extra in (("plain", []), ("advised", ["--advisors", str(advisor), "--rho", "0.8"]),
+                        ("uncorrected", ["--advisors", str(advisor), "--rho", "0.8", "--no-correction"])):
+        out = tmp_path / f"{name}.npz"
+        assert _train("--doors", "5,5", "--seed", "1", "--out", str(out), *extra) == 0
+        actors[name] = np.asarray(load_agent(out).actor)
+    assert np.abs(actors["advised"] - actors["plain"]).max() > 1e-3
+    assert np.abs(actors["uncorrected"] - actors["advised"]).max() > 1e-3
+
+
 def test_the_original_bdpis_choices_reach_the_agents_configuration(tmp_path):
     out = tmp_path / "terminal.npz"
     assert main(["train", "--doors", "3,20", "--episodes", "1", "--truncation", "terminal",
