@@ -48,7 +48,8 @@ mkdir -p "$WORK" "$OUTDIR"
 
 main() {
 PY=${PYTHON:-python3}
-export PYTHONUNBUFFERED=1 MULTIADVISOR_DEVICES=1 MULTIADVISOR_JAX_CACHE="$PWD/$WORK/jax-cache"
+case "$WORK" in /*) cache=$WORK/jax-cache ;; *) cache=$PWD/$WORK/jax-cache ;; esac  # an absolute work folder as it is
+export PYTHONUNBUFFERED=1 MULTIADVISOR_DEVICES=1 MULTIADVISOR_JAX_CACHE="$cache"
 extra=()
 if [ "$smoke" = 1 ]; then
   export JAX_PLATFORMS=${JAX_PLATFORMS:-cpu}
