@@ -166,6 +166,7 @@ def test_box_observations_with_the_neural_backend():
     assert len({obs.tobytes() for obs in seen}) > 1  # the observations move: one call a step
 
 
+@pytest.mark.filterwarnings("ignore:learn. this environment names no step limit")  # Blackjack-v1: tested above
 def test_unsupported_spaces_raise():
     with pytest.raises(ValueError, match="tabular backend needs a Discrete observation space"):
         learn("CartPole-v1", episodes=1)
