@@ -90,9 +90,10 @@ def test_gpu_script_smoke_mode_writes_a_normal_store(tmp_path):
 
     root = pathlib.Path(__file__).resolve().parents[1]
     out = tmp_path / "out"
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    # the script's own compilation cache (the suite's JAX_COMPILATION_CACHE_DIR would win over it)
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR")}
     env.update(GPU_NEURAL_SMOKE="1", GPU_NEURAL_WORK=str(tmp_path / "work"), OUT=str(out), PYTHON=sys.executable,
-               JAX_PLATFORMS="cpu")
+               JAX_PLATFORMS="cpu", JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     done = subprocess.run(["bash", str(root / "scripts" / "gpu_neural.sh")], env=env, capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
@@ -102,6 +103,7 @@ def test_gpu_script_smoke_mode_writes_a_normal_store(tmp_path):
     assert summary["paper_profile"]["runs"] == 610
     assert summary["study"]["pool"]["runs_done"] == 6 and summary["study"]["fig5"]["runs_done"] == 6
     assert json.loads((out / "summary.json").read_text()) == summary
+    assert (tmp_path / "work" / "jax-cache").is_dir()  # an absolute work folder holds its cache, not the checkout
     with ResultsStore.open_existing(out / "gpu-neural.sqlite") as store:
         studies = {s["name"]: s for s in store.studies()}
         assert set(studies) == {"pool", "fig5"}

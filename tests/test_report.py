@@ -481,6 +481,8 @@ def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
     assert data["advisors_run"] == {}  # every count as run: rows keep their plain labels
     assert "| 4 | 0 [0, 0] | 200 [200, 200] higher | 0 [0, 0] |" in section
     assert "| 1 | 0 [0, 0] | 0 [0, 0] | -150 [-150, -150] lower |" in section.split("Without the correction")[1]
+    # claim 3's 4 > 1 runs, its 100 > 4 does not: judged at no rho, so not said to be checked
+    assert [c["number"] for c in data["claims"]] == [3] and "No claim is checked on this study; its figures:" in md
 
 
 def test_a_map_of_four_advisors_and_the_best_one_checks_claim_4_at_every_rho(tmp_path):
@@ -511,7 +513,7 @@ def test_a_map_of_four_advisors_and_the_best_one_checks_claim_4_at_every_rho(tmp
     assert diff == pytest.approx(200.0)
     assert [c["number"] for c in rho_map["claims"]] == [4]
     assert rho_map["not_in_map"] == {"1": "the map has no '50 advisors' curve",
-                                     "2": "the map has no '50 advisors' curve",
+                                     "2": "the map has no '50 advisors, rho=0.7' or '50 advisors' curve",
                                      "3": "the map has no '100 advisors' or '1 advisor' curve",
                                      "5": "the map has no '100 advisors' or '100 advisors, no correction' curve"}
     (over,) = claim(data, 4)["over_map"]
@@ -520,7 +522,10 @@ def test_a_map_of_four_advisors_and_the_best_one_checks_claim_4_at_every_rho(tmp
     assert "Over the rho map `best-map`: not evaluated (the map has no '50 advisors' curve)." in md
     section = md[md.index("## The rho map: best-map"):]
     assert "AUC with the correction" in section and "without the correction" not in section.lower()
-    assert "The paper's claims are checked at every rho of this study's map" in md
+    assert "Claim 4 of the paper is checked at every rho of this study's map" in md
+    assert "holds at rho in {0.9}; contradicted at rho in {none}; not run at rho in {0.8}." in section
+    from multiadvisor.experiments.rho_map import claim_over_maps  # as report.json gives the maps back
+    assert claim_over_maps(1, [rho_map]) == [{"study": "best-map", "note": "the map has no '50 advisors' curve"}]
 
 
 def test_a_capped_count_is_labelled_with_the_advisors_its_runs_had():

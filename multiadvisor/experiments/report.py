@@ -326,7 +326,10 @@ def _compared_lines(study: dict, pct: int) -> list[str]:
 
 def _other_sections(data: dict, out: Path) -> list[str]:
     claimed = {c["study"] for c in data["claims"]}
-    mapped = {m["study"] for m in data["maps"]}
+    # per map study, the claims it judges at some rho (every comparison of them run there)
+    judged = {m["study"]: [c["number"] for c in m["claims"] if any(p["outcome"] != NOT_RUN for p in c["per_rho"])]
+              for m in data["maps"]}
+    mapped = {study: numbers for study, numbers in judged.items() if numbers}
     pct = int(round(100 * data["bootstrap"]["ci"]))
     lines: list[str] = []
     for study in data["studies"]:
@@ -337,8 +340,10 @@ def _other_sections(data: dict, out: Path) -> list[str]:
                 lines += [heading, ""] + _compared_lines(study, pct)
             continue
         if study["name"] in mapped:
-            checked = (f"The paper's claims are checked at every rho of this study's map (\"The rho map: "
-                       f"{study['name']}\"); its figures:")
+            numbers = mapped[study["name"]]
+            which = (f"Claim {numbers[0]} of the paper is" if len(numbers) == 1
+                     else "Claims " + ", ".join(map(str, numbers[:-1])) + f" and {numbers[-1]} of the paper are")
+            checked = f"{which} checked at every rho of this study's map (\"The rho map: {study['name']}\"); its figures:"
         elif study.get("comparisons"):
             checked = "No claim of the paper is checked on this study; its figures:"
         else:

@@ -95,7 +95,7 @@ def analyse(study, boot: dict) -> dict:
         "cells": cells,
         "claims": [data for _, data in claims if not _none_run(data)],
         # a claim none of whose comparisons the map runs: which of its curves the map lacks
-        "not_in_map": {claim.number: _lacking(claim, rhos, curves) for claim, data in claims if _none_run(data)},
+        "not_in_map": {str(claim.number): _lacking(claim, rhos, curves) for claim, data in claims if _none_run(data)},
         "against_none": _map_claim(_against_none(counts), rhos, curves, boot) if NO_ADVICE in curves else None,
     }
 
@@ -110,8 +110,10 @@ def _lacking(claim: MapClaim, rhos: list[float], curves: dict) -> str:
     missing: list[str] = []
     for rho in (r for r in rhos if r not in claim.skip_rho):
         for make_a, make_b in claim.pairs:
-            for label in (make_a(rho), make_b(rho)):
-                name = re.sub(r", rho=[^,]*", "", label)
+            for make in (make_a, make_b):
+                label = make(rho)
+                # a curve at this rho named without it; one at a fixed rho (claim 2's 0.7) with it
+                name = label if all(make(r) == label for r in rhos) else re.sub(r", rho=[^,]*", "", label)
                 if label not in curves and name not in missing:
                     missing.append(name)
     if not missing:  # every rho of the map is one the claim skips
@@ -165,8 +167,8 @@ def claim_over_maps(number: int, maps: list[dict]) -> list[dict]:
     """Where claim ``number`` holds over each map: the rho values, or why it is not evaluated."""
     out = []
     for data in maps:
-        if number in data["not_in_map"]:
-            out.append({"study": data["study"], "note": data["not_in_map"][number]})
+        if str(number) in data["not_in_map"]:  # keyed by the claim's number as text, as in report.json
+            out.append({"study": data["study"], "note": data["not_in_map"][str(number)]})
             continue
         for claim in data["claims"]:
             if claim["number"] == number:

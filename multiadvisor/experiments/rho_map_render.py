@@ -11,7 +11,7 @@ import numpy as np
 
 from multiadvisor._paths import save_figure
 
-from .claims import CONTRADICTED, HOLDS, curve_label
+from .claims import CONTRADICTED, HOLDS, NOT_RUN, curve_label
 from .rho_map import CELL_METRICS, advisors_label, cell
 
 TITLES = {
@@ -169,8 +169,10 @@ def markdown(data: dict) -> list[str]:
     for claim in data["claims"]:
         holds = ", ".join(f"{r:g}" for r in claim["holds_for"]) or "none"
         against = ", ".join(f"{r:g}" for r in claim["contradicted_for"]) or "none"
+        not_run = ", ".join(f"{e['rho']:g}" for e in claim["per_rho"] if e["outcome"] == NOT_RUN)
         lines += [f"**Claim {claim['number']}** ({claim['text']}; {claim['metric']}): holds at rho in {{{holds}}}; "
-                  f"contradicted at rho in {{{against}}}.", ""]
+                  f"contradicted at rho in {{{against}}}" + (f"; not run at rho in {{{not_run}}}" if not_run else "")
+                  + ".", ""]
         if claim["per_rho"]:
             first = claim["per_rho"][0]
             heads = [f"{c['a']} - {c['b']}".replace(f"rho={first['rho']!r}", "rho") for c in first["comparisons"]]
