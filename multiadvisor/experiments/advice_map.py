@@ -27,8 +27,7 @@ def draw_advice_maps(runner, name: str, out: pathlib.Path) -> list[pathlib.Path]
     member_of = {p.run_key: p.member for p in pool}
     stored = runner.store.studies()
     for study in figures:
-        own = [r for r in stored if (r["name"], r["profile"], r["family"], r["seed"])
-               == (study, runner.profile.name, family.name, runner.seed)]
+        own = runner._own_studies({study})  # this runner's profile, family and seed
         slug = figure_slug(own[0], stored) if own else study  # the report's name for its figures
         specs = [s for s in runner.plan_figure(study, pool) if s.advisors and s.run_key.endswith("-000")]
         if not specs:
