@@ -179,6 +179,49 @@ def test_registry_refuses_unknown_and_bad_names():
     assert get_family("goal_rooms").num_members == len(GOALS)
 
 
+def test_a_family_of_ones_own_named_as_a_known_one_is_refused(tmp_path, monkeypatch):
+    """A family module's class that takes a known family's name would stand in for it (its runs
+    stored under that name): refused, naming both; the same class imported again is the same
+    family."""
+    (tmp_path / "own_families.py").write_text(
+        "from test_families import GoalRooms\n"
+        "class Impostor(GoalRooms):\n    name = 'five_rooms'\n"
+        "class Twin(GoalRooms):\n    name = 'goal_rooms_twin'\n"
+        "class OtherTwin(GoalRooms):\n    name = 'goal_rooms_twin'\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ValueError, match=r"'own_families:Impostor' is named 'five_rooms', the name of the family "
+                                         r"FiveRoomsFamily already known here"):
+        get_family("own_families:Impostor")
+    assert get_family("five_rooms").num_observations == 812
+    twin = get_family("own_families:Twin")
+    assert get_family("own_families:Twin") is twin
+    with pytest.raises(ValueError, match="'own_families:OtherTwin' is named 'goal_rooms_twin'.*Twin already known"):
+        get_family("own_families:OtherTwin")
+
+
+def test_a_broken_family_module_is_named(tmp_path, monkeypatch, capsys):
+    """A module that does not compile, a constructor that raises and a family without a name
+    give an error naming the family and the cause, on the command line without a traceback."""
+    from multiadvisor.cli import main
+
+    (tmp_path / "broken_syntax.py").write_text("def oops(:\n")
+    (tmp_path / "broken_family.py").write_text(
+        "from multiadvisor.families import TaskFamily\n"
+        "from test_families import GoalRooms\n"
+        "class Raises(GoalRooms):\n    def __init__(self):\n        raise RuntimeError('no room today')\n"
+        "class Nameless(GoalRooms):\n    name = None\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ValueError, match=r"cannot load task family 'broken_syntax:X': SyntaxError"):
+        get_family("broken_syntax:X")
+    with pytest.raises(ValueError, match=r"cannot make task family 'broken_family:Raises': RuntimeError: no room today"):
+        get_family("broken_family:Raises")
+    with pytest.raises(ValueError, match=r"task family 'broken_family:Nameless' declares no name"):
+        get_family("broken_family:Nameless")
+    assert main(["train", "--family", "broken_syntax:X", "--member", "1", "--out", str(tmp_path / "a.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot load task family 'broken_syntax:X': SyntaxError" in err and "Traceback" not in err
+
+
 def test_a_relative_module_name_is_refused(tmp_path, capsys):
     from multiadvisor.cli import main
 

@@ -146,6 +146,36 @@ def test_an_environment_without_a_step_limit_is_warned_of():
         evaluate(gymnasium.make("multiadvisor/FiveRooms-v0", doors=(3, 20)), episodes=1)
 
 
+def test_an_observation_outside_its_space_is_refused():
+    """An index beyond the Discrete space (its updates dropped, its row clamped) and a NaN
+    vector (it would reach every network) stop learn and evaluate, naming the observation."""
+
+    class Escapes(OneStep):
+        def step(self, action):
+            return 7, 1.0, True, False, {}
+
+    class Vanishes(gymnasium.Env):
+        observation_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        action_space = spaces.Discrete(2)
+        max_episode_steps = 3
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return np.zeros(2, np.float32), {}
+
+        def step(self, action):
+            return np.array([0.0, np.nan], np.float32), 0.0, True, False, {}
+
+    config = BDPIConfig(num_critics=2, batch_size=8, buffer_size=64)
+    outside = r"observation 7, outside its observation space Discrete\(1, start=0\)"
+    with pytest.raises(ValueError, match=outside):
+        learn(Escapes(terminate=True), config=config, episodes=2, seed=0)
+    with pytest.raises(ValueError, match=outside):
+        evaluate(Escapes(terminate=True), episodes=1)
+    with pytest.raises(ValueError, match="an observation that is not finite"):
+        learn(Vanishes(), config=SMALL_NEURAL, episodes=1, seed=0)
+
+
 def test_box_observations_with_the_neural_backend():
     agent, log = learn("CartPole-v1", config=SMALL_NEURAL, episodes=3, seed=0)
     assert all(v.shape == (3,) for v in log.values())
@@ -283,9 +313,16 @@ def test_an_advisor_that_is_no_advisor_is_named_and_one_of_another_family_is_war
     assert evaluate(env, advisors=(t for t in [table]), episodes=1)["return"].shape == (1,)
     assert evaluate(env, advisors=np.stack([table, table]), episodes=1)["return"].shape == (1,)
     office, _ = learn(get_family("offices").make_env(3), config=config, episodes=1)
-    with pytest.warns(UserWarning, match=r"learn: agents of other task families \(offices\) advise on a "
-                                         r"FrozenLake-v1 environment"):
+    with pytest.warns(UserWarning, match=r"learn: agents of other task families \(offices\) advise on an "
+                                         r"environment of the FrozenLake-v1 family"):
         learn(env, config=config, episodes=1, advisors=[office])
+    rooms, _ = learn(gymnasium.make("multiadvisor/FiveRooms-v0"), config=config, episodes=1)
+    with warnings.catch_warnings():  # other sizes: refused, with no warning that says they match
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=r"advice has shape \(812, 4\), expected \(256, 4\)"):
+            learn(env, config=config, episodes=1, advisors=[rooms])
+        with pytest.raises(ValueError, match=r"advice has shape \(812, 4\), expected \(256, 4\)"):
+            evaluate(env, advisors=[rooms], episodes=1)
     with pytest.warns(UserWarning, match=r"evaluate: agents of other task families \(offices\)"):
         evaluate(env, agent=office)
     with warnings.catch_warnings():

@@ -78,8 +78,10 @@ def test_foreign_sqlite_and_non_sqlite_files_are_refused_untouched(tmp_path):
         with pytest.raises(ValueError, match=f"{path.name}: .*(not a multiadvisor results store|not an SQLite database)"):
             ResultsStore.open_existing(path)
         assert path.read_bytes() == before
-    with pytest.raises(ValueError, match="not a multiadvisor results store"):
+    with pytest.raises(ValueError, match="not a multiadvisor results store .*refusing to modify someone else's"):
         ResultsStore(foreign)
+    with pytest.raises(ValueError, match=r"not a multiadvisor results store .*\); not reading it as one$"):
+        ResultsStore.open_existing(foreign)  # a reader modifies nothing: it says so
     with pytest.raises(ValueError, match="not an SQLite database"):
         ResultsStore(text)
     damaged = tmp_path / "damaged.db"  # SQLite's header, then noise: sqlite3's DatabaseError, named

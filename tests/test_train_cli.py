@@ -69,7 +69,7 @@ def test_an_advised_run_reads_the_first_agent(first_run, tmp_path, capsys):
     assert load_agent(out).doors == (5, 5)
     assert len(_read_csv(log)[1]) == EPISODES
     # An advisor trained on the target's own doors is allowed, with a warning.
-    assert _train("--doors", "3,20", "--advisors", f"{advisor},{advisor}", "--out", str(out)) == 0
+    assert _train("--doors", "3,20", "--advisors", f"{advisor},{advisor}", "--out", str(tmp_path / "home.npz")) == 0
     err = capsys.readouterr().err
     assert "was trained on the target task" in err
     assert f"warning: advisor {advisor} is given more than once" in err  # the same file twice: weighed twice
@@ -91,12 +91,42 @@ def test_the_advice_and_the_correction_reach_the_training(first_run, tmp_path):
     assert np.abs(actors["uncorrected"] - actors["advised"]).max() > 1e-3
 
 
-def test_the_original_bdpis_choices_reach_the_agents_configuration(tmp_path):
+def test_the_original_bdpis_choices_reach_the_agents_configuration(tmp_path, capsys):
+    """--truncation reaches a table's config; the networks' options are refused for a table,
+    which would record them and use neither."""
     out = tmp_path / "terminal.npz"
     assert main(["train", "--doors", "3,20", "--episodes", "1", "--truncation", "terminal",
-                 "--actor-adam-scale", "0.5", "--out", str(out), "--no-progress"]) == 0
+                 "--out", str(out), "--no-progress"]) == 0
     config = load_agent(out).config
-    assert (config.truncation, config.actor_adam_scale, config.init) == ("terminal", 0.5, "glorot")
+    assert (config.truncation, config.actor_adam_scale, config.init) == ("terminal", 1.0, "glorot")
+    for flag, value in (("--actor-adam-scale", "0.5"), ("--init", "torch")):
+        assert main(["train", "--doors", "3,20", "--episodes", "1", flag, value, "--out", str(tmp_path / "n.npz"),
+                     "--no-progress"]) == 2
+        assert f"{flag} applies to the neural backend only" in capsys.readouterr().err
+    assert not (tmp_path / "n.npz").exists()
+
+
+def test_an_agent_of_another_task_is_not_replaced(first_run, tmp_path, capsys):
+    """--out naming another task's agent (an advisor of other runs, say) is refused before
+    training; the same task's agent is a run started again, and is replaced."""
+    advisor, _ = first_run
+    out = tmp_path / "a.npz"
+    out.write_bytes(advisor.read_bytes())
+    assert _train("--doors", "3,4", "--out", str(out)) == 2
+    assert f"--out {out} holds an agent of another task (five_rooms member 98, doors (3, 20))" in capsys.readouterr().err
+    assert out.read_bytes() == advisor.read_bytes()
+    assert _train("--doors", "3,20", "--seed", "1", "--out", str(out)) == 0
+    assert load_agent(out).seed == 1
+
+
+def test_options_without_effect_are_named(tmp_path, capsys):
+    out = tmp_path / "a.npz"
+    assert main(["train", "--doors", "3,20", "--episodes", "1", "--checkpoint", str(tmp_path / "s.npz"),
+                 "--no-resume", "--out", str(out), "--no-progress"]) == 2
+    assert "--checkpoint names the resumable state, which --no-resume turns off" in capsys.readouterr().err
+    assert main(["train", "--doors", "3,20", "--episodes", "1", "--no-correction", "--out", str(out),
+                 "--no-progress"]) == 0
+    assert "warning: --no-correction has no effect without --advisors" in capsys.readouterr().err
 
 
 def test_help_lists_the_flags(capsys):

@@ -153,6 +153,28 @@ def test_the_command_writes_its_table_and_a_missing_checkpoint_is_named(store_pa
     assert "nothing written to --out" in capsys.readouterr().out
 
 
+def test_a_study_that_needs_a_missing_advisor_says_how_to_restore_it(store_path, tmp_path, capsys):
+    """A pool agent's checkpoint gone from a copy of the store: the study that would be advised by
+    it stops before it trains, naming the file and how to put it back (its run is done, so
+    the study does not train it again)."""
+    copy = tmp_path / store_path.name
+    shutil.copy(store_path, copy)
+    agents = store_path.parent / f"{store_path.stem}-agents"
+    shutil.copytree(agents, tmp_path / agents.name)
+    with ResultsStore.open_existing(copy) as store:
+        pool_id = {r["id"] for r in store.runs() if r["kind"] == "pool"}
+        gone = tmp_path / next(a["path"] for a in store.agents() if a["run_id"] in pool_id)
+        done = len(store.runs(status="done"))
+    gone.unlink()
+    assert main(["study", "fig3", "--profile", "smoke", "--db", str(copy), "--out", str(tmp_path / "o"),
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"{gone}: no such checkpoint file: advisor run" in err and "is recorded done" in err
+    assert "train the same pool into another store and copy its agents there" in err
+    with ResultsStore.open_existing(copy) as store:
+        assert len(store.runs(status="done")) == done  # nothing recorded, nothing lost
+
+
 def test_a_study_report_carries_the_table_of_its_own_store(tmp_path, capsys):
     db, out = tmp_path / "r.sqlite", tmp_path / "out"
     assert main(["study", "fig5", "--profile", "smoke", "--db", str(db), "--out", str(out), "--no-progress"]) == 0

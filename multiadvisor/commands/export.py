@@ -32,13 +32,13 @@ COLUMNS = RUN_COLUMNS + EPISODE_COLUMNS
 @dataclasses.dataclass(frozen=True)
 class Args:
     db: pathlib.Path
-    """The SQLite results store written by ``multiadvisor study`` or ``multiadvisor pool``."""
+    """The SQLite results store written by multiadvisor study or multiadvisor pool."""
     out: pathlib.Path
     """The CSV file to write (written atomically; folders are created)."""
     study: tuple[str, ...] = ()
     """Only these studies (names such as pool, fig3, growing); default: every study."""
     overwrite: bool = False
-    """Replace ``out`` if it exists (refused otherwise)."""
+    """Replace --out if it exists (refused otherwise)."""
 
 
 def run(args: Args) -> int:

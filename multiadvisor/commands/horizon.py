@@ -22,6 +22,9 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+from typing import Annotated
+
+import tyro
 
 from multiadvisor.experiments.horizon import VARIANTS  # light: no JAX
 from multiadvisor.learner.config import check_positive
@@ -47,8 +50,8 @@ class Args:
     """learning steps timed by --estimate, rounded up to whole chunks of 100 (after warm-up chunks that fill the buffer)"""
     progress: bool = True
     """show a progress bar (--no-progress to hide)"""
-    runs: tuple[str, ...] = ()
-    """run keys to compute, of doors-12-12-seed0, -seed1, -seed2, doors-3-20-seed0, doors-20-3-seed0 (default: all)"""
+    runs: Annotated[tuple[str, ...], tyro.conf.arg(help_behavior_hint="(default: all)")] = ()
+    """run keys to compute, of doors-12-12-seed0, -seed1, -seed2, doors-3-20-seed0, doors-20-3-seed0"""
 
 
 def run(args: Args) -> int:

@@ -23,8 +23,7 @@ class Args:
     profile: str = "paper"
     """Profile whose learner settings and parallel agents are used (smoke changes the learner)."""
     backend: str | None = None
-    """Function approximator: tabular or neural (default: the profile's: neural for the
-    neural profile, tabular for the others)."""
+    """Function approximator: tabular or neural (default: the profile's: neural for the neural profile, tabular for the others)."""
     progress: bool = True
     """Show a progress bar (--no-progress to hide)."""
     family: str = "five_rooms"

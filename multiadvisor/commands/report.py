@@ -10,7 +10,7 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class Args:
     db: pathlib.Path
-    """The results database (SQLite) written by ``multiadvisor pool`` / ``multiadvisor study``."""
+    """The results database (SQLite) written by multiadvisor pool or multiadvisor study."""
     out: pathlib.Path
     """Folder for report.md, report.json and the figures (created if missing)."""
     family: tuple[str, ...] = ()

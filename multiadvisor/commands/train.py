@@ -89,16 +89,26 @@ def run(args: Args) -> int:
     state_path = checkpoint_path(args)
     resume_label = ("--checkpoint" if args.checkpoint is not None
                     else "the resume checkpoint beside --out (set --checkpoint or --no-resume)")
+    if args.checkpoint is not None and not args.resume:
+        raise ValueError("--checkpoint names the resumable state, which --no-resume turns off: give one of them")
     paths = advisor_paths(args.advisors)
     if not paths and args.rho != Args.rho:
         print(f"multiadvisor train: warning: --rho {args.rho} has no effect without --advisors (plain BDPI)",
               file=sys.stderr)
+    if not paths and not args.correction:
+        print("multiadvisor train: warning: --no-correction has no effect without --advisors (plain BDPI)",
+              file=sys.stderr)
     check_output_files({"--out": args.out, "--log": args.log, resume_label: state_path},  # before training
                        inputs={f"advisor {path}": path for path in paths})  # writing one would destroy it
-    _check_replaceable(args.out, args.log)
+    _check_replaceable(args.out, args.log, family.name, member, doors)
 
     config = BDPIConfig(backend=args.backend, init=args.init, truncation=args.truncation,
                         actor_adam_scale=args.actor_adam_scale)  # a ValueError naming the field
+    if config.backend == "tabular":  # options of the networks, which a table would record and ignore
+        for flag, value, default in (("--init", args.init, Args.init),
+                                     ("--actor-adam-scale", args.actor_adam_scale, Args.actor_adam_scale)):
+            if value != default:
+                raise ValueError(f"{flag} applies to the neural backend only (give --backend neural)")
     check_checkpoint_files([("advisor", path) for path in paths])
 
     import jax
@@ -175,20 +185,28 @@ def checkpoint_path(args: Args) -> pathlib.Path | None:
     return args.out.with_name(f"{name}.resume.npz")
 
 
-def _check_replaceable(out: pathlib.Path, log: pathlib.Path | None) -> None:
-    """An existing --out is replaced only if it is an agent checkpoint, an existing --log only
-    if it is an episode CSV (a run started again replaces its own files), either if it is
-    empty; any other file (a results store, a CSV of something else) is refused."""
+def _check_replaceable(out: pathlib.Path, log: pathlib.Path | None, family: str, member: int, doors) -> None:
+    """An existing --out is replaced only if it is an agent checkpoint of this run's task, an
+    existing --log only if it is an episode CSV (a run started again replaces its own files),
+    either if it is empty; any other file (a results store, another task's agent: an advisor,
+    say, a CSV of something else) is refused."""
     from multiadvisor.learner.checkpoint import read_checkpoint
     from multiadvisor.learner.episodes import CSV_COLUMNS
 
     if out.is_file() and out.stat().st_size > 0:  # an empty file made beforehand holds nothing to lose
         try:
-            read_checkpoint(out)
+            _, meta, _ = read_checkpoint(out)
         except ValueError as error:
             why = str(error).removeprefix(f"{out}: ")
             raise ValueError(f"--out {out} exists and cannot be read as an agent checkpoint ({why}); train would "
                              "replace it: give another --out or remove it") from None
+        theirs = meta.get("family", "five_rooms"), meta.get("member"), meta.get("doors")
+        same = theirs[0] == family and (theirs[1] == member if theirs[1] is not None
+                                        else doors is not None and theirs[2] is not None and tuple(theirs[2]) == doors)
+        if not same:
+            task = f"{theirs[0]} member {theirs[1]}" + (f", doors {tuple(theirs[2])}" if theirs[2] is not None else "")
+            raise ValueError(f"--out {out} holds an agent of another task ({task}); train would replace it: give "
+                             "another --out or remove it")
     if log is not None:
         check_csv_replaceable(log, CSV_COLUMNS, "train")
 

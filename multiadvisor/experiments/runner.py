@@ -594,6 +594,7 @@ class StudyRunner:
         """The advisor's actor on every observation, loaded once from its checkpoint."""
         if (advisor_study, run_key) not in self._tables:
             from multiadvisor.learner.agent import load_agent
+            from multiadvisor.learner.checkpoint import MissingCheckpoint
 
             study_id = self._advisor_study_id(advisor_study)
             keys = {r["id"]: r["run_key"] for r in self.store.runs(study_id=study_id)}
@@ -603,7 +604,14 @@ class StudyRunner:
                     continue
                 path = pathlib.Path(agent["path"])
                 path = path if path.is_absolute() else self.db.parent / path
-                self._tables[(advisor_study, key)] = load_agent(path).advice_table()
+                try:
+                    self._tables[(advisor_study, key)] = load_agent(path).advice_table()
+                except MissingCheckpoint as error:  # a store copied without its agents, or one deleted
+                    raise MissingCheckpoint(
+                        f"{error}: advisor run {key!r} of study {advisor_study!r} is recorded done, so the study "
+                        "does not train it again; put its agents folder back where the store's agents rows "
+                        "point, or train the same pool into another store and copy its agents there "
+                        "(docs/experiments.md, 'Advice executed alone')") from None
             if (advisor_study, run_key) not in self._tables:
                 failed = [r for r in self.store.runs(study_id=study_id, status="failed") if r["run_key"] == run_key]
                 if failed:  # the advisor's run failed: say why, not only that its agent is missing

@@ -282,8 +282,9 @@ def _check_header(path: Path) -> None:
         raise ValueError(f"{path}: not an SQLite database (refusing to touch it)")
 
 
-def _inspect(conn: sqlite3.Connection, path: Path) -> str:
-    """'empty' for a database with no tables, 'ours' for a store of this schema; else raise."""
+def _inspect(conn: sqlite3.Connection, path: Path, read_only: bool = False) -> str:
+    """'empty' for a database with no tables, 'ours' for a store of this schema; else raise
+    (``read_only``: for a reader, whose refusal of another program's database says so)."""
     try:
         tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         if not tables:
@@ -294,7 +295,8 @@ def _inspect(conn: sqlite3.Connection, path: Path) -> str:
     if meta.get("application") != APPLICATION:
         raise ValueError(
             f"{path}: an SQLite database, but not a {APPLICATION} results store (no meta "
-            f"entry application={APPLICATION!r}); refusing to modify someone else's database"
+            f"entry application={APPLICATION!r}); "
+            + ("not reading it as one" if read_only else "refusing to modify someone else's database")
         )
     try:
         version = int(meta.get("schema_version", ""))
@@ -348,7 +350,7 @@ class ResultsStore:
             # Inspect through a read-only connection, so a foreign or newer file is not touched.
             probe = self._connect(read_only=True)
             try:
-                state = _inspect(probe, self.path)
+                state = _inspect(probe, self.path, read_only)
             finally:
                 probe.close()
             if read_only and state == "empty":

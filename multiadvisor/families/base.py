@@ -269,18 +269,32 @@ def _import_family(spec: str) -> TaskFamily:
         raise ValueError(f"a task family outside the registry is written package.module:ClassName with an "
                          f"absolute module name, got the relative {spec!r}")
     try:
-        value = getattr(importlib.import_module(module_name), attribute)
-    except (ImportError, AttributeError) as error:
+        module = importlib.import_module(module_name)
+    except Exception as error:  # the user's module: whatever stops its import (a SyntaxError too)
+        raise ValueError(f"cannot load task family {spec!r}: {type(error).__name__}: {error}") from None
+    try:
+        value = getattr(module, attribute)
+    except AttributeError as error:
         raise ValueError(f"cannot load task family {spec!r}: {error}") from None
     try:
         made = value() if isinstance(value, type) and issubclass(value, TaskFamily) else value
-    except TypeError as error:  # abstract, or a constructor that needs arguments
-        raise ValueError(f"cannot make task family {spec!r}: {error}") from None
+    except Exception as error:  # abstract, a constructor that needs arguments, or one that fails
+        raise ValueError(f"cannot make task family {spec!r}: {type(error).__name__}: {error}") from None
     if not isinstance(made, TaskFamily):
         raise ValueError(f"{spec!r} is {type(made).__name__}, not a TaskFamily (subclass)")
-    if made.name not in _INSTANCES:  # a second import of the same name keeps the first instance
-        register_family(made, replace=True)
-    return get_family(made.name)
+    name = getattr(made, "name", None)
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"task family {spec!r} declares no name (a TaskFamily's class attribute name = '...')")
+    if name in _FACTORIES:
+        # the same class again (a second import, or a module that registers its own family)
+        # keeps the first instance; another class of that name would stand in for that family
+        known = get_family(name)
+        if type(known).__qualname__ != type(made).__qualname__:
+            raise ValueError(f"task family {spec!r} is named {name!r}, the name of the family "
+                             f"{type(known).__qualname__} already known here: give it a name of its own")
+        return known
+    register_family(made)
+    return get_family(name)
 
 
 def family_names() -> list[str]:

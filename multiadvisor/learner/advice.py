@@ -182,8 +182,8 @@ def warn_of_other_families(advisors, family: str, what: str, agent: Agent | None
     listed = [agent, *(advisors if isinstance(advisors, (list, tuple)) else ())]  # a generator is its user's to read
     others = sorted({a.family for a in listed if isinstance(a, Agent) and a.family != family})
     if others:
-        warnings.warn(f"{what}: agents of other task families ({', '.join(others)}) advise on a {family} "
-                      "environment; their observations and actions are of the same sizes, their meaning may differ",
+        warnings.warn(f"{what}: agents of other task families ({', '.join(others)}) advise on an environment "
+                      f"of the {family} family; their observations and actions are of the same sizes, their meaning may differ",
                       UserWarning, stacklevel=3)
 
 

@@ -153,8 +153,8 @@ def _evaluate(env, agent, advisors, rho, episodes, seed, greedy):
             f"the agent takes {'indices' if agent.index_inputs else 'vectors'} of {agent.num_observations} and "
             f"{agent.num_actions} actions; this environment gives {'indices' if index_inputs else 'vectors'} "
             f"of {num_observations} and {num_actions} actions")
-    warn_of_other_families(advisors, task_of(env)[1], "evaluate", agent=agent)
     advice_at = None if advisors is None else advice_source(advisors, rho, index_inputs, num_observations, num_actions)
+    warn_of_other_families(advisors, task_of(env)[1], "evaluate", agent=agent)  # after the shapes' checks
     if index_inputs:  # one table of executed rows
         actor = None if agent is None else check_advice(agent.advice_table(), "the agent's actor",
                                                          (num_observations, num_actions))

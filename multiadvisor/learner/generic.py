@@ -108,7 +108,6 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     from tqdm.auto import tqdm
 
     warn_without_step_limit(env, "learn")
-    warn_of_other_families(advisors, task_of(env)[1], "learn")
 
     num_actions, action_start = action_layout(env.action_space, "learn")
     index_inputs, num_observations, obs_start = _observation_layout(env.observation_space, config)
@@ -127,6 +126,7 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     uniform = np.full(num_actions, 1.0 / num_actions, np.float32)
     advice_at = (lambda obs: uniform) if advisors is None else advice_source(  # noqa: E731
         advisors, rho, index_inputs, num_observations, num_actions)
+    warn_of_other_families(advisors, task_of(env)[1], "learn")  # after advice_source's check of their shapes
 
     log = {name: np.zeros(episodes, DTYPES[name]) for name in EPISODE_FIELDS}
     stored, env_steps, step_in_block, keys = 0, 0, _KEY_BLOCK, None

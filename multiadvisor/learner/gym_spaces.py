@@ -31,10 +31,27 @@ def observation_layout(space, what: str) -> tuple[bool, int, int]:
 
 
 def observation_reader(index_inputs: bool, size: int, offset: int) -> Callable:
-    """raw observation -> what the learner takes: an int32 index from 0, or a float32 vector."""
+    """raw observation -> what the learner takes: an int32 index from 0, or a float32 vector.
+    ValueError for an index outside the Discrete space (its updates would be dropped, its
+    action drawn from a clamped row) and for a vector that is not finite (NaN would reach
+    every network)."""
     if index_inputs:
-        return lambda raw: np.int32(int(raw) - offset)
-    return lambda raw: np.asarray(raw, np.float32).reshape(size)
+        def read_index(raw):
+            index = int(raw) - offset
+            if not 0 <= index < size:
+                raise ValueError(f"the environment gave the observation {raw!r}, outside its observation space "
+                                 f"Discrete({size}, start={offset})")
+            return np.int32(index)
+
+        return read_index
+
+    def read_vector(raw):
+        vector = np.asarray(raw, np.float32).reshape(size)
+        if not np.isfinite(vector).all():
+            raise ValueError(f"the environment gave an observation that is not finite: {vector!r:.120}")
+        return vector
+
+    return read_vector
 
 
 def task_of(env: gymnasium.Env) -> tuple[Any, str, int | None]:
