@@ -53,6 +53,8 @@ def _listing(folder: pathlib.Path) -> list[str]:
         (["train", "--family", ":", "--member", "1", "--out", "a.npz"], "written package.module:ClassName"),
         (["pool", "--db", "afile/r.sqlite", "--size", "2"], "afile/r.sqlite: .*afile is a file, not a folder"),
         (["pool", "--db", "p.sqlite", "--size", "0"], "--size must be at least 1"),
+        (["study", "growing", "--pool-size", "3", "--profile", "smoke", "--db", "g.sqlite"],
+         "--pool-size sets the pool that advises the figures' runs; the growing pool"),
         (["pool", "--db", "p.sqlite", "--size", "677"], r"--size must be at most 676 \(the five_rooms family's members\)"),
         pytest.param(["pool", "--db", "/proc/x.sqlite", "--size", "2"], r"/proc/x\.sqlite: cannot create a file in /proc",
                      marks=NEEDS_PROC),

@@ -83,8 +83,11 @@ def run(args: Args) -> int:
         env.close()
     reached = family.goal_reached(log)
     optimal = family.optimal_return(member)
-    what = ("the agent" if agent is not None else "a uniform actor") + (
-        f" with {len(agents)} advisor{'s' if len(agents) != 1 else ''} (rho {args.rho})" if agents else "")
+    count = f"{len(agents)} advisor{'s' if len(agents) != 1 else ''} (rho {args.rho})"
+    if agent is not None:
+        what = "the agent" + (f" with {count}" if agents else "")
+    else:  # Eq. 4 with a uniform actor: the advice alone
+        what = f"the advice of {count} alone" if agents else "a uniform actor"
     plural = "s" if args.episodes != 1 else ""
     print(f"{what} on {label}, {args.episodes} episode{plural} ({'greedy' if args.greedy else 'drawn'}): the goal in "
           f"{int(np.sum(reached))}, mean return {float(np.mean(log['return'])):.1f}"

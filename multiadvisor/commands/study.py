@@ -146,6 +146,10 @@ def study_setup(args: Args) -> dict:
     if args.file is None:
         from multiadvisor.experiments.definitions import profile_backend
 
+        if args.name == "growing" and args.pool_size is not None:
+            raise ValueError("--pool-size sets the pool that advises the figures' runs; the growing pool trains "
+                             "its own chains (the profile's growing sizes) and has none")
+
         family = args.family or "five_rooms"
         profile = resolve_profile(args.profile or "quick", args.pool_size, family)
         check_study(args.name, profile, family)
