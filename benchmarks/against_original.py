@@ -31,9 +31,14 @@ Adam memory traffic: the bytes of parameters and Adam moments a project step rea
 writes (``NeuralNetwork.fit``, backends.py: per fit, the zero-gradient pass
 ``adam.zero_gradient_steps`` reads and writes all of ``w1`` and its two moments, the batch
 rows of ``w1``, ``mu`` and ``nu`` are gathered and scattered back, the small parameters read
-and written once; 40 fits a step), against the bandwidth of a large numpy copy measured in the
-same process (one thread, as the step's passes run): ``adam_floor_s`` is that traffic over the
-bandwidth, the least time a step could take if it did nothing but move its Adam state. The
+and written once; 40 fits a step), against the bandwidth measured in the same process by a
+jitted element-wise update of a large float32 array in place (donated, on the step's XLA
+device and threads, read and write counted: how the step's passes move ``w1`` and its
+moments): ``adam_floor_s`` is that traffic over this bandwidth, the least time a step could
+take if it did nothing but move its Adam state. A numpy copy on one thread is timed beside it
+(``copy_bytes_per_s``, ``adam_floor_s_numpy_copy``): one thread reaches less of the memory
+system than XLA's pool, and a copy into another array also reads each destination line before
+writing it. The
 reference's dense Adam touches every parameter at each of its 400 gradient steps (read p, g,
 mu, nu; write p, mu, nu). The last line printed is one JSON object.
 """
@@ -61,7 +66,7 @@ def parse_args(argv=None):
     parser.add_argument("--torch-threads", default=None,
                         help="PyTorch thread counts to time the reference with, comma-separated (default: the "
                              "cores this process may use, which XLA's thread pool uses, and 1)")
-    parser.add_argument("--copy-mib", type=int, default=256, help="size of the bandwidth probe's array")
+    parser.add_argument("--copy-mib", type=int, default=256, help="size of the bandwidth probes' arrays (MiB in all)")
     args = parser.parse_args(argv)
     for name in ("repeats", "steps", "torch_steps", "copy_mib"):
         if getattr(args, name) < 1:
@@ -267,6 +272,27 @@ def copy_probe(mib: int):
     return call
 
 
+def update_probe(mib: int):
+    """A call that scales one float32 array of ``mib`` MiB in place, jitted and donated on XLA's
+    first device (its threads, as the step's passes run), and returns bytes moved per second
+    (read and write counted). One array: XLA's CPU backend emits no multi-output fusion, so an
+    update of three arrays at once would be three passes, one of them re-reading another's
+    input, and would measure that rather than the memory."""
+    import jax
+    import jax.numpy as jnp
+
+    n = mib * 2**20 // F32
+    update = jax.jit(lambda x: x * jnp.float32(0.999), donate_argnums=0)
+    state = {"array": jax.block_until_ready(update(jnp.ones(n, jnp.float32)))}
+
+    def call():
+        start = time.perf_counter()
+        state["array"] = jax.block_until_ready(update(state["array"]))
+        return 2 * n * F32 / (time.perf_counter() - start)
+
+    return call
+
+
 def _timed(call) -> float:
     start = time.perf_counter()
     call()
@@ -297,6 +323,7 @@ def main(args) -> None:
     passes = zero_gradient_passes(config, n_obs, args.steps)
     reference = OriginalBDPI(config, n_obs, n_act)
     bandwidth = copy_probe(args.copy_mib)
+    in_place = update_probe(args.copy_mib)
 
     def original(threads):
         torch.set_num_threads(threads)
@@ -309,6 +336,7 @@ def main(args) -> None:
         original(threads)
     sides = ["project"] + args.torch_threads
     project_s, original_s, bandwidths, passes_s = [], {t: [] for t in args.torch_threads}, [], []
+    in_place_bandwidths = []
     for repeat in range(args.repeats):
         for side in sides if repeat % 2 == 0 else sides[::-1]:
             if side == "project":
@@ -316,13 +344,16 @@ def main(args) -> None:
             else:
                 original_s[side].append(_timed(lambda: original(side)) / args.torch_steps)
         bandwidths.append(bandwidth())
+        in_place_bandwidths.append(in_place())
         passes_s.append(_timed(passes) / args.steps)
         print(f"repeat {repeat + 1}: project {project_s[-1]:.4f} s/step, original "
               + ", ".join(f"{original_s[t][-1]:.4f} ({t} thread(s))" for t in args.torch_threads)
-              + f" s/step, copy {bandwidths[-1] / 1e9:.1f} GB/s, "
+              + f" s/step, in-place update {in_place_bandwidths[-1] / 1e9:.1f} GB/s, numpy copy "
+              f"{bandwidths[-1] / 1e9:.1f} GB/s, "
               f"zero-gradient passes alone {passes_s[-1]:.4f} s/step", flush=True)
 
     project, bytes_per_s = statistics.median(project_s), statistics.median(bandwidths)
+    update_bytes_per_s = statistics.median(in_place_bandwidths)
     pass_s = statistics.median(passes_s)
     by_threads = {t: statistics.median(times) for t, times in original_s.items()}
     best = min(by_threads, key=by_threads.get)  # the reference at its fastest thread count
@@ -330,7 +361,8 @@ def main(args) -> None:
     traffic = adam_traffic(config, n_obs, n_act)
     # the passes' element-steps, one square root and one division each
     pass_element_steps = traffic["fits_per_step"] * config.gradient_steps * n_obs * config.hidden_units
-    floor = traffic["adam_bytes_per_step"] / bytes_per_s
+    floor = traffic["adam_bytes_per_step"] / update_bytes_per_s
+    copy_floor = traffic["adam_bytes_per_step"] / bytes_per_s
     print(f"project learn_step: {project:.4f} s/step (median of {args.repeats})")
     for t, median in by_threads.items():
         print(f"original computation (PyTorch, {t} thread(s)): {median:.4f} s/step (median of {args.repeats}), "
@@ -338,8 +370,9 @@ def main(args) -> None:
     print(f"speedup against the faster reference ({best} thread(s)): {orig / project:.2f}x")
     print(f"Adam traffic: {traffic['adam_bytes_per_step'] / 1e6:.1f} MB a step "
           f"({traffic['zero_gradient_pass_bytes_per_step'] / 1e6:.1f} MB of it the zero-gradient passes); "
-          f"copy bandwidth {bytes_per_s / 1e9:.1f} GB/s: floor {floor:.4f} s/step, "
-          f"measured {project / floor:.1f}x the floor")
+          f"in-place update bandwidth {update_bytes_per_s / 1e9:.1f} GB/s: floor {floor:.4f} s/step, "
+          f"measured {project / floor:.1f}x the floor (numpy copy on one thread {bytes_per_s / 1e9:.1f} GB/s: "
+          f"floor {copy_floor:.4f} s/step, {project / copy_floor:.1f}x)")
     print(f"the step's zero-gradient passes alone: {pass_s:.4f} s/step ({pass_s / project:.0%} of the step's time), "
           f"{pass_s / pass_element_steps * 1e9:.3f} ns per element and Adam step "
           f"({pass_element_steps / 1e6:.1f} M a step, a square root and a division each)")
@@ -358,10 +391,14 @@ def main(args) -> None:
         "torch_steps": args.torch_steps,
         "torch": torch.__version__,
         **traffic,
+        "update_bytes_per_s": update_bytes_per_s,
+        "update_bytes_per_s_all": in_place_bandwidths,
         "copy_bytes_per_s": bytes_per_s,
         "copy_mib": args.copy_mib,
         "adam_floor_s": floor,
         "project_over_floor": project / floor,
+        "adam_floor_s_numpy_copy": copy_floor,
+        "project_over_numpy_copy_floor": project / copy_floor,
         "zero_gradient_passes_s": pass_s,
         "zero_gradient_passes_s_all": passes_s,
         "zero_gradient_element_steps": pass_element_steps,

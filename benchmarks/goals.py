@@ -21,9 +21,11 @@ Figures on a shared machine move by +-20-30 % between runs: run it with nothing 
 running, and more than once before concluding. The last line printed is one JSON object:
 each goal with its figure and whether it is met, the load average before and after, the
 machine (``benchmarks/_machine.py``, as the first benchmark's summary gives it) and each
-benchmark's own summary. A benchmark that fails (an error, or no JSON summary last) is reported
-there, its goals ``failed`` and not met, and the others still run; the command then exits with
-an error that names it.
+benchmark's own summary; goals left out by ``--skip-original`` are listed ``skipped``. A
+benchmark that fails (an error, no JSON summary last, or a summary without the figure) is
+reported there, its goals ``failed`` and not met, and the others still run; the command then
+exits with an error that names it. An unmet goal exits 0 (the figures are the output), or 1
+with ``--strict``.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--skip-original", action="store_true",
                         help="leave out against_original.py (it needs PyTorch: the bench extra)")
+    parser.add_argument("--strict", action="store_true", help="exit 1 when a goal is not met")
     return parser.parse_args(argv)
 
 
@@ -103,6 +106,8 @@ def main(argv=None) -> None:
     goals = {}
     for name, what, arguments, read, goal, sense in GOALS:
         if args.skip_original and arguments[0] == "against_original.py":
+            goals[name] = {"what": what, "figure": None, "goal": goal, "sense": sense, "met": None,
+                           "command": f"python benchmarks/{' '.join(arguments)}", "skipped": "--skip-original"}
             continue
         key = " ".join(arguments)
         if key not in summaries and key not in failures:
@@ -115,7 +120,13 @@ def main(argv=None) -> None:
             goals[name] = {"what": what, "figure": None, "goal": goal, "sense": sense, "met": False,
                            "command": f"python benchmarks/{key}", "failed": failures[key]}
             continue
-        figure = float(read(summaries[key]))
+        try:
+            figure = float(read(summaries[key]))
+        except (KeyError, TypeError, ValueError) as error:  # a summary without the figure
+            failures[key + f" ({name})"] = f"benchmarks/{key}: its summary holds no figure for {name} ({error!r})"
+            goals[name] = {"what": what, "figure": None, "goal": goal, "sense": sense, "met": False,
+                           "command": f"python benchmarks/{key}", "failed": failures[key + f" ({name})"]}
+            continue
         met = figure >= goal if sense == "at least" else figure <= goal
         goals[name] = {"what": what, "figure": figure, "goal": goal, "sense": sense, "met": met,
                        "command": f"python benchmarks/{key}"}
@@ -127,13 +138,16 @@ def main(argv=None) -> None:
           f"{load_after:.2f} after")
     width = max(len(g["what"]) for g in goals.values())
     for g in goals.values():
-        figure = "failed" if g["figure"] is None else _fmt(g["figure"])
-        print(f"{g['what']:<{width}}  {figure:>10}  goal {g['sense']} {_fmt(g['goal'])}: "
-              f"{'met' if g['met'] else 'NOT met'}")
+        figure = ("skipped" if "skipped" in g else "failed") if g["figure"] is None else _fmt(g["figure"])
+        verdict = "skipped" if "skipped" in g else "met" if g["met"] else "NOT met"
+        print(f"{g['what']:<{width}}  {figure:>10}  goal {g['sense']} {_fmt(g['goal'])}: {verdict}")
     print(json.dumps({"goals": goals, "load_before": load_before, "load_after": load_after,
                       "machine": where, "benchmarks": summaries, "failed": failures}))
     if failures:
         raise SystemExit(f"goals: {len(failures)} benchmark(s) failed: {'; '.join(failures.values())}")
+    unmet = [name for name, g in goals.items() if g["met"] is False]
+    if args.strict and unmet:
+        raise SystemExit(f"goals: not met: {', '.join(unmet)}")
 
 
 if __name__ == "__main__":

@@ -66,14 +66,24 @@ def parse_args(argv=None):
 NUM_EPISODES = 1_000  # never reached in a benchmark: every agent stays active
 
 
+#: the process's CPU time over wall time of the last ``_timed`` calls (median): about the
+#: device count when the split over the cores ran side by side, about 1 when another job held
+#: a core (the figure then measures the machine's load, not the code)
+last_cpu_over_wall = float("nan")
+
+
 def _timed(fn, *args, repeats: int):
-    """Median and list of wall-clock seconds of ``fn(*args)`` after one warm-up call."""
+    """Median and list of wall-clock seconds of ``fn(*args)`` after one warm-up call (and
+    ``last_cpu_over_wall``)."""
+    global last_cpu_over_wall
     out = jax.block_until_ready(fn(*args))
-    times = []
+    times, ratios = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         out = jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - start)
+        ratios.append((time.process_time() - cpu) / times[-1])
+    last_cpu_over_wall = statistics.median(ratios)
     return statistics.median(times), times, out
 
 
@@ -98,7 +108,7 @@ def neural_learn_step(steps: int, repeats: int):
     """Seconds per ``learn_step`` call: one agent, jitted, ``steps`` calls per timed run."""
     config = BDPIConfig(backend="neural")
     learner = bdpi.make_learner(config, five_rooms.N_CELLS, five_rooms.N_ACTIONS)
-    buffer = filled_buffer(config, jax.random.key(1))
+    buffer = filled_buffer(config, jax.random.key(1), config.buffer_size)  # full, as in training
 
     @jax.jit
     def run(agent, buffer, key, active):
@@ -164,6 +174,7 @@ def main(args) -> None:
     repeats = args.repeats
     devices = train.default_devices()
     result = {"repeats": repeats, "quick": args.quick, "device": str(jax.devices()[0]), "devices": devices,
+              "tabular_group": train.default_group(), "neural_width": train.fixed_width(train.default_group(fixed_shape=True)),
               "library_default": args.library_default, "xla_flags": os.environ.get("XLA_FLAGS")}
     print(f"device: {jax.devices()[0]} (x{jax.device_count()}); repeats {repeats}; quick {args.quick}")
     print(f"load average before: {os.getloadavg()[0]:.2f}")
@@ -211,10 +222,16 @@ def main(args) -> None:
         med, times = fused_loop(tabular, k, chunk, repeats, full_buffer=full, group=group, devices=on)
         rate = k * chunk / med
         result[name] = rate
+        result[name + "_cpu_over_wall"] = last_cpu_over_wall
         print(
             f"tabular fused loop, {label}, chunk {chunk}: {rate:,.0f} agent-steps/s "
-            f"(median; {_fmt([k * chunk / t for t in times], digits=0)})"
+            f"(median; {_fmt([k * chunk / t for t in times], digits=0)}); CPU time over wall time "
+            f"{last_cpu_over_wall:.2f}"
         )
+        split = devices if on is None else on
+        if k > 1 and split > 1 and last_cpu_over_wall < 0.75 * split:
+            print(f"  warning: {split} devices used {last_cpu_over_wall:.2f} cores: another job held part of the "
+                  "machine, and this figure is below what the code gives alone", flush=True)
     k64 = result["tabular_agent_steps_per_s_k64"]
     result["tabular_k64_devices_ratio"] = k64 / result["tabular_agent_steps_per_s_k64_one_device"]
     result["tabular_k64_groups_ratio"] = result["tabular_agent_steps_per_s_k64_one_device"] / result[
