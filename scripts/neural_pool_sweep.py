@@ -40,6 +40,9 @@ VARIANTS = {
     "steps4": dict(gradient_steps=4, adam_lr=5e-4),
     "batch128": dict(batch_size=128),
     "lambda01": dict(actor_lr=0.01),
+    # no biases: with one-hot inputs b1 and b2 are shared by every state, so the fits on the
+    # visited states move the values of the states never visited with them
+    "no-biases": dict(network_biases=False),
     # the same learner with tables: initial Q about 0 (above the values of the step costs),
     # and at -1 / (1 - discount), at or below every true value (docs/design.md section 5)
     "tabular": dict(backend="tabular"),
@@ -55,6 +58,7 @@ PAPER_VARIANTS = {
 }
 VARIANTS.update(PAPER_VARIANTS)
 HOLD = 30.0  # the median return of the last 20 episodes that counts as holding the goal
+NEAR = 71  # the longest shortest path along which holding the goal is possible (its return 101 - 71 = 30)
 
 
 def parse_args(argv=None):
@@ -71,12 +75,19 @@ def parse_args(argv=None):
     return args
 
 
-def summary(returns: list[np.ndarray]) -> dict:
-    """Holding agents, the share of episodes at the goal, the median last-20 median; ``returns``: per agent."""
+def summary(returns: list[np.ndarray], paths: list[int]) -> dict:
+    """Holding agents, the share of episodes at the goal, the median last-20 median, and the
+    near members (shortest path at most NEAR steps) and far ones that reach the goal at all;
+    ``returns`` per agent, ``paths`` its member's shortest path."""
     last = [float(np.median(r[-20:])) for r in returns]
+    near = [r for r, n in zip(returns, paths) if n <= NEAR]
+    far = [r for r, n in zip(returns, paths) if n > NEAR]
     return {"agents": len(returns), "hold": int(sum(m >= HOLD for m in last)),
             "episodes_at_goal": float(np.mean(np.concatenate(returns) > -500)),
-            "median_last20": float(np.median(last))}
+            "median_last20": float(np.median(last)),
+            "near": len(near), "near_reaching": int(sum(np.any(r > -500) for r in near)),
+            "far": len(far), "far_reaching": int(sum(np.any(r > -500) for r in far)),
+            "far_episodes_at_goal": float(np.mean(np.concatenate(far) > -500)) if far else None}
 
 
 def main(argv=None) -> None:
@@ -85,6 +96,7 @@ def main(argv=None) -> None:
     from multiadvisor.experiments.runner import StudyRunner
     from multiadvisor.experiments.store import ResultsStore
     from multiadvisor.experiments.study_file import parse_study
+    from multiadvisor.envs.paths import shortest_path_length
 
     results = {}
     for name in args.only or [v for v, change in VARIANTS.items() if "backend" not in change]:
@@ -99,11 +111,15 @@ def main(argv=None) -> None:
             runner.run_pool(args.size, args.episodes)
         seconds = time.perf_counter() - started
         with ResultsStore.open_existing(db) as store:
-            returns = [store.episodes(run["id"])["return"] for run in store.runs(kind="pool")]
-        results[name] = {"changed": VARIANTS[name], "seconds": seconds, **summary(returns)}
+            runs = store.runs(kind="pool")
+            returns = [store.episodes(run["id"])["return"] for run in runs]
+        paths = [shortest_path_length((run["member_i"], run["member_j"])) for run in runs]
+        results[name] = {"changed": VARIANTS[name], "seconds": seconds, **summary(returns, paths)}
         r = results[name]
         print(f"{name:10s} hold {r['hold']:2d} of {r['agents']}  episodes at the goal {r['episodes_at_goal']:.3f}  "
-              f"median of the last 20 {r['median_last20']:7.1f}  ({seconds:.0f} s)", flush=True)
+              f"median of the last 20 {r['median_last20']:7.1f}  near members reaching the goal "
+              f"{r['near_reaching']} of {r['near']}, far ones {r['far_reaching']} of {r['far']}  ({seconds:.0f} s)",
+              flush=True)
     print(json.dumps({"size": args.size, "episodes": args.episodes, "seed": args.seed, "variants": results}))
 
 

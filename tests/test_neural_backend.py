@@ -122,6 +122,46 @@ def test_fit_matches_dense_one_hot_adam_over_consecutive_fits(pair):
     np.testing.assert_array_equal(np.asarray(params["w1"])[16:], np.asarray(net.init(jax.random.key(2))[0]["w1"])[16:])
 
 
+@pytest.mark.parametrize("init", ["glorot", "torch"])
+def test_without_biases_the_fit_is_dense_adam_with_biases_held_at_zero(init):
+    """network_biases=False: b1 and b2 start at 0 and stay exactly 0 over consecutive fits,
+    and the other parameters follow dense Adam on the one-hot network whose biases get no
+    gradient; with biases the same fits move them."""
+    config = BDPIConfig(backend="neural", hidden_units=HIDDEN, gradient_steps=STEPS, adam_lr=LR, init=init,
+                        network_biases=False)
+    critic, _ = make_approximators(config, N_INPUTS, N_ACTIONS)
+    assert not critic.biases and make_approximators(dataclasses.replace(config, network_biases=True),
+                                                    N_INPUTS, N_ACTIONS)[0].biases
+    params, opt_state = critic.init(jax.random.key(4))
+    assert not np.any(np.asarray(params["b1"])) and not np.any(np.asarray(params["b2"]))
+    optimizer = optax.adam(LR, eps=EPS)
+
+    def loss(p, obs, targets):
+        p = dict(p, b1=jax.lax.stop_gradient(p["b1"]), b2=jax.lax.stop_gradient(p["b2"]))
+        return jnp.mean(jnp.square(_dense_apply(p, obs, False) - targets))
+
+    @jax.jit
+    def dense(p, s, obs, targets):
+        def step(_, carry):
+            p, s = carry
+            updates, s = optimizer.update(jax.grad(loss)(p, obs, targets), s, p)
+            return optax.apply_updates(p, updates), s
+        return jax.lax.fori_loop(0, STEPS, step, (p, s))
+
+    fit = jax.jit(lambda p, s, o, t: critic.fit(p, s, o, None, t, True, critic.prepare(o, None)))
+    ref_params, ref_state = params, optimizer.init(params)
+    for obs, targets in zip(*_batches(5)):
+        params, opt_state = fit(params, opt_state, obs, targets)
+        ref_params, ref_state = dense(ref_params, ref_state, obs, targets)
+        _assert_trees_close(params, ref_params, RTOL, ATOL)
+    for name in ("b1", "b2"):
+        assert not np.any(np.asarray(params[name])) and not np.any(np.asarray(opt_state[0].mu[name]))
+    with_biases = dataclasses.replace(critic, biases=True)
+    start, start_state = with_biases.init(jax.random.key(4))
+    moved, _ = with_biases.fit(start, start_state, obs, None, targets, True, with_biases.prepare(obs, None))
+    assert np.any(np.asarray(moved["b2"]) != np.asarray(start["b2"]))
+
+
 def test_inactive_fit_is_bit_identical(pair):
     _, net, fit, _ = pair
     params, opt_state = net.init(jax.random.key(4))
@@ -238,9 +278,12 @@ def test_torch_init_draws_weights_and_biases_uniformly_within_one_over_sqrt_fan_
 def test_init_truncation_and_actor_scale_are_in_the_config_json_only_when_not_the_default():
     default = json.loads(BDPIConfig(backend="neural").to_json())
     assert not {"init", "truncation", "actor_adam_scale"} & set(default)  # stored definitions unchanged
+    assert "network_biases" not in default
     for variant in (BDPIConfig(backend="neural", init="torch"), BDPIConfig(backend="neural", truncation="terminal"),
-                    BDPIConfig(backend="neural", actor_adam_scale=0.1)):
+                    BDPIConfig(backend="neural", actor_adam_scale=0.1), BDPIConfig(backend="neural", network_biases=False)):
         assert BDPIConfig.from_json(variant.to_json()) == variant
+    with pytest.raises(ValueError, match="network_biases must be True or False, got 0"):
+        BDPIConfig(network_biases=0)
     with pytest.raises(ValueError, match="actor_adam_scale must be positive"):
         BDPIConfig(actor_adam_scale=0.0)
 

@@ -223,6 +223,7 @@ class NeuralNetwork:
     softmax: bool
     index_inputs: bool = True
     init_scheme: str = "glorot"  # BDPIConfig.init
+    biases: bool = True  # BDPIConfig.network_biases: False keeps b1 and b2 at 0
 
     @property
     def optimizer(self):
@@ -234,6 +235,8 @@ class NeuralNetwork:
             n, h, a = self.num_inputs, self.hidden_units, self.num_actions
             params = {"w1": _torch_uniform(k1, (n, h), n), "b1": _torch_uniform(k2, (h,), n),
                       "w2": _torch_uniform(k3, (h, a), h), "b2": _torch_uniform(k4, (a,), h)}
+            if not self.biases:
+                params = dict(params, b1=jnp.zeros(h, jnp.float32), b2=jnp.zeros(a, jnp.float32))
             return params, self.optimizer.init(params)
         k1, k2 = jax.random.split(key)
         params = {
@@ -245,7 +248,10 @@ class NeuralNetwork:
         return params, self.optimizer.init(params)
 
     def _head(self, params, pre):
-        out = jnp.tanh(pre + params["b1"]) @ params["w2"] + params["b2"]
+        b1, b2 = params["b1"], params["b2"]
+        if not self.biases:  # zero gradients: Adam's moments stay 0, and so do the biases
+            b1, b2 = jax.lax.stop_gradient(b1), jax.lax.stop_gradient(b2)
+        out = jnp.tanh(pre + b1) @ params["w2"] + b2
         return jax.nn.softmax(out, axis=-1) if self.softmax else out
 
     def apply(self, params, obs):
@@ -300,6 +306,8 @@ class NeuralNetwork:
         else:
             d_h = block["w2"].T @ d_z
         d_pre = (d_h + d_h * h) * (1.0 - h)  # tanh' as jax.nn differentiates it
+        if not self.biases:  # as _head's stop_gradient: Adam's moments stay 0, and so do the biases
+            return {"w1": d_pre, "b1": jnp.zeros_like(block["b1"]), "w2": d_w2, "b2": jnp.zeros_like(block["b2"])}
         return {"w1": d_pre, "b1": jnp.sum(d_pre, axis=1), "w2": d_w2, "b2": jnp.sum(d_out, axis=1)}
 
     def fit(self, params, opt_state, obs, action, targets, active, prepared):
@@ -376,6 +384,7 @@ def make_approximators(config, num_observations: int, num_actions: int, index_in
         gradient_steps=config.gradient_steps,
         index_inputs=index_inputs,
         init_scheme=config.init,
+        biases=config.network_biases,
     )
     actor = {**common, "learning_rate": config.adam_lr * config.actor_adam_scale}
     return NeuralNetwork(softmax=False, **common), NeuralNetwork(softmax=True, **actor)

@@ -20,7 +20,7 @@ _REAL_FIELDS = ("critic_lr", "actor_lr", "discount", "adam_lr", "actor_adam_scal
                 "tabular_init_scale", "tabular_init_offset")
 #: fields written by ``to_json`` only when they differ from their default, so that stores and
 #: checkpoints written before the field existed keep their definitions
-_OMITTED_AT_DEFAULT = ("init", "truncation", "actor_adam_scale", "tabular_init_offset")
+_OMITTED_AT_DEFAULT = ("init", "truncation", "actor_adam_scale", "tabular_init_offset", "network_biases")
 
 
 def check_seed(seed, what: str = "seed") -> int:
@@ -106,6 +106,11 @@ class BDPIConfig:
     """Neural backend: initial weights. 'glorot': Glorot-uniform weights, zero biases;
     'torch': PyTorch's ``nn.Linear`` default, which the original BDPI code uses: weights and
     biases uniform in +-1/sqrt(fan_in)."""
+    network_biases: bool = True
+    """Neural backend: the networks' biases (the hidden layer's b1, the output's b2) learn,
+    as in the paper's networks. False keeps them at 0: with one-hot inputs they are the only
+    parameters every state shares besides the output weights, so fits on the visited states
+    move them, and with them the values of states never visited (docs/learner.md)."""
     truncation: Literal["bootstrap", "terminal"] = "bootstrap"
     """What the critics make of an episode cut off after its last step (Five Rooms: 500):
     'bootstrap': not an end, V(s') is bootstrapped as after any other step; 'terminal': an
@@ -128,6 +133,9 @@ class BDPIConfig:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.init not in INITS:
             raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
+        if not isinstance(self.network_biases, (bool, np.bool_)):
+            raise ValueError(f"network_biases must be True or False, got {self.network_biases!r}")
+        object.__setattr__(self, "network_biases", bool(self.network_biases))
         if self.truncation not in TRUNCATIONS:
             raise ValueError(f"truncation must be one of {TRUNCATIONS}, got {self.truncation!r}")
         # NumPy numbers (and Fractions ...) are stored as Python ones: the config's JSON and
