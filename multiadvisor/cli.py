@@ -10,10 +10,13 @@ CPU device per core) before a command imports JAX, for the console script and
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
+import os
 import pathlib
 import sqlite3
 import sys
+import typing
 
 # name -> (module, one-line summary)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -41,6 +44,36 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+def _names_a_path(hint) -> bool:
+    return hint is pathlib.Path or any(_names_a_path(inner) for inner in typing.get_args(hint))
+
+
+def folder_as_file(module, rest: list[str]) -> str | None:
+    """The first value of a file-valued option in ``rest`` that ends with a path separator, as
+    "--out agentdir/" does, with the option: tyro's ``Path`` drops the separator, and the file
+    would be written at the folder's name. Options named in the module's ``FOLDERS`` (``--out``
+    of the commands that write several files) take folders."""
+    hints = typing.get_type_hints(module.Args)
+    files = {"--" + field.name.replace("_", "-"): typing.get_origin(hints[field.name]) is tuple
+             for field in dataclasses.fields(module.Args)
+             if _names_a_path(hints[field.name]) and field.name not in getattr(module, "FOLDERS", ())}
+    separators = tuple({"/", os.sep})
+    option, values = None, 0  # the file option whose values follow, and how many more it takes
+    for token in rest:
+        if token.startswith("--"):
+            option, equals, value = token.partition("=")
+            values = (1 << 30 if files.get(option) else 1) if option in files and not equals else 0
+            if not (option in files and equals):
+                continue
+        elif values:
+            value, values = token, values - 1
+        else:
+            continue
+        if value.endswith(separators):
+            return f"{option} {value}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
@@ -61,6 +94,12 @@ def main(argv: list[str] | None = None) -> int:
     module = importlib.import_module(COMMANDS[name][0])
     import tyro
 
+    folder = folder_as_file(module, rest)
+    if folder is not None:
+        print(f"multiadvisor {name}: error: {folder} ends with a separator and so names a folder; "
+              f"{folder.split()[0]} takes a file: give its name too, as in {folder.split(maxsplit=1)[1]}NAME",
+              file=sys.stderr)
+        return 2
     args = tyro.cli(module.Args, args=rest, prog=f"multiadvisor {name}")
     try:
         return int(module.run(args) or 0)

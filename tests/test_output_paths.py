@@ -89,6 +89,13 @@ def _listing(folder: pathlib.Path) -> list[str]:
         (["horizon", "--estimate", "--estimate-steps", "-5"], "--estimate-steps must be at least 1"),
         (["study", "--db", "s.sqlite"], r"no study given: name a built-in study \(fig3, .*\) or give --file PATH\.toml"),
         (["study", "fig3", "--file", "x.toml", "--db", "s.sqlite"], r"or give --file, not both"),
+        # a file option's value ending with "/" names a folder (tyro's Path would drop the "/")
+        (["train", "--doors", "12,12", "--out", "agents/"], "--out agents/ ends with a separator and so names a "
+         "folder; --out takes a file: give its name too, as in agents/NAME"),
+        (["train", "--doors", "12,12", "--out", "a.npz", "--log=logs/"], "--log logs/ ends with a separator"),
+        (["render", "--sheet", "2", "--out", "pics/"], "--out pics/ ends with a separator"),
+        (["pool", "--db", "stores/", "--size", "2"], "--db stores/ ends with a separator"),
+        (["entropy", "--db", str(HORIZON_STORE), "more/"], "--db more/ ends with a separator"),
     ],
 )
 def test_refused_before_anything_is_written(place, capsys, argv, message):
@@ -99,6 +106,34 @@ def test_refused_before_anything_is_written(place, capsys, argv, message):
     assert re.search(message, err), err
     assert _listing(place) == before  # nothing created, nothing replaced
     assert (place / "afile").read_text() == "not a folder\n"
+
+
+def test_folder_options_take_a_separator_and_values_are_told_from_options():
+    """--out of the commands that write several files is a folder, and "/" is no more than its
+    end; only the values of a file option are read (a positional study name, another option's)."""
+    from multiadvisor.cli import folder_as_file
+    from multiadvisor.commands import entropy, report, study, train
+
+    assert folder_as_file(study, ["fig3", "--out", "figures/", "--db", "s.sqlite"]) is None
+    assert folder_as_file(report, ["--db", "s.sqlite", "--out=r/"]) is None
+    assert folder_as_file(study, ["--db", "s.sqlite", "fig3/"]) is None  # one value: fig3/ is the study's
+    assert folder_as_file(study, ["--file=a/", "fig3"]) == "--file a/"
+    assert folder_as_file(entropy, ["--db", "a.sqlite", "b.sqlite", "c/", "--out", "e/"]) == "--db c/"
+    assert folder_as_file(train, ["--advisors", "pool/", "--out", "x.npz"]) is None  # --advisors is not a Path
+    assert folder_as_file(train, ["--checkpoint", "c.npz", "--out", "x.npz", "--log", "l/"]) == "--log l/"
+
+
+def test_episode_logs_larger_than_the_device_are_refused_before_compiling(place, capsys, monkeypatch):
+    from multiadvisor.learner import drive
+
+    assert drive.memory_bytes() > 2**28  # this machine's, read
+    monkeypatch.setattr(drive, "memory_bytes", lambda: 2**20)  # 1 MiB; 24 bytes an episode
+    drive.check_log_fits(1, 2**20 // 48)  # half the memory exactly: allowed
+    with pytest.raises(ValueError, match=r"2 agent\(s\) x 21846 episodes: .* more than half the device's 0\.0 GiB"):
+        drive.check_log_fits(2, 2**20 // 48 + 1)
+    assert main(["train", "--doors", "12,12", "--episodes", "30000", "--out", "a.npz", "--no-progress"]) == 2
+    assert "1 agent(s) x 30000 episodes: their episode logs alone take" in capsys.readouterr().err
+    assert _listing(place) == ["afile", "dangling", "dir", "dir.png"]
 
 
 def test_a_study_file_that_is_not_utf8_is_named(place, capsys):

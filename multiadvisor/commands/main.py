@@ -14,6 +14,10 @@ import pathlib
 from multiadvisor.learner.config import check_seed  # light: no JAX
 
 
+#: the path options that take a folder (cli.folder_as_file: the others take files)
+FOLDERS = ("out",)
+
+
 @dataclasses.dataclass(frozen=True)
 class Args:
     out: pathlib.Path = pathlib.Path("out")

@@ -7,6 +7,10 @@ import pathlib
 from dataclasses import dataclass
 
 
+#: the path options that take a folder (cli.folder_as_file: the others take files)
+FOLDERS = ("out",)
+
+
 @dataclass(frozen=True)
 class Args:
     db: pathlib.Path

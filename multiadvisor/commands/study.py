@@ -13,6 +13,10 @@ import tyro
 from multiadvisor.commands._common import report_failed
 
 
+#: the path options that take a folder (cli.folder_as_file: the others take files)
+FOLDERS = ("out",)
+
+
 @dataclasses.dataclass(frozen=True)
 class Args:
     name: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="NAME", help_behavior_hint="")] = None

@@ -15,6 +15,10 @@ import dataclasses
 import pathlib
 
 
+#: the path options that take a folder (cli.folder_as_file: the others take files)
+FOLDERS = ("out",)
+
+
 @dataclasses.dataclass(frozen=True)
 class Args:
     db: pathlib.Path = pathlib.Path("out/results.sqlite")

@@ -141,7 +141,9 @@ class Agent:
                              f"{family.num_actions} actions): it is {have}{named}")
 
     def save(self, path: str | os.PathLike, include_critics: bool = False):
-        """Write the agent to ``path`` (an ``.npz``, written atomically).
+        """Write the agent to ``path`` (an ``.npz``, written atomically); a file already there
+        is replaced, as ``numpy.savez`` does (``multiadvisor train`` refuses to replace anything
+        but an agent of the same task).
 
         The actor is always saved; critics and optimiser states only with
         ``include_critics`` (a neural agent's 16 critic networks with their Adam states

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .advice import check_finite_probabilities
-from .episodes import EpisodeLog
+from .episodes import DTYPES, EpisodeLog
 
 # The trainer (``train.Trainer``) is passed in: this module does not import the loop it
 # drives, so ``Trainer.train_batch`` can use it. Its carry (``train.Carry``) and agent
@@ -51,6 +51,31 @@ def compiled(trainer: Trainer, group: int | None = None, devices: int | None = N
         jax.jit(functools.partial(trainer.run_chunk_batch, group=group, devices=devices), donate_argnums=0),
         jax.jit(jax.vmap(trainer.finished)),
     )
+
+
+def memory_bytes() -> int | None:
+    """The memory of the device the batch runs on: an accelerator's limit where JAX reports
+    one, else the machine's physical memory (None where neither can be read)."""
+    stats = getattr(jax.devices()[0], "memory_stats", lambda: None)()
+    if stats and stats.get("bytes_limit"):
+        return int(stats["bytes_limit"])
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_log_fits(agents: int, num_episodes: int) -> None:
+    """The fused loop keeps every agent's whole episode log on the device, and a chunk writes a
+    new one beside it: a batch whose logs alone take more than half the device's memory is
+    refused now, with the sizes, and not by an allocator's failure (or the kernel's OOM
+    killer) once compiled."""
+    need = agents * num_episodes * sum(np.dtype(dtype).itemsize for dtype in DTYPES.values())
+    have = memory_bytes()
+    if have is not None and 2 * need > have:
+        raise ValueError(f"{agents} agent(s) x {num_episodes} episodes: their episode logs alone take "
+                         f"{need / 2**30:.1f} GiB, more than half the device's {have / 2**30:.1f} GiB; train fewer "
+                         "episodes, or fewer agents at once")
 
 
 class Checkpoints(NamedTuple):
@@ -110,8 +135,9 @@ def drive(
                              f"sizes {sizes} (stack one per agent)")
     check_finite_probabilities(tables, "advice_tables")  # NaN advice would train on NaN
     group, devices = trainer.resolve_shape(group, devices)
-    pieces = compiled(trainer, group, devices)
     total = trainer.even_width(max(width or size, size), group, devices)
+    check_log_fits(total, trainer.num_episodes)
+    pieces = compiled(trainer, group, devices)
     pick = np.minimum(np.arange(total), size - 1)  # padding: copies of the last agent
     inputs = jax.tree_util.tree_map(lambda x: x[pick], (keys, env_params, jnp.asarray(tables)))
 
