@@ -58,10 +58,13 @@ def folder_as_file(module, rest: list[str]) -> str | None:
              for field in dataclasses.fields(module.Args)
              if _names_a_path(hints[field.name]) and field.name not in getattr(module, "FOLDERS", ())}
     separators = tuple({"/", os.sep})
+    if "-h" in rest or "--help" in rest:  # the help, whatever else is given
+        return None
     option, values = None, 0  # the file option whose values follow, and how many more it takes
     for token in rest:
         if token.startswith("--"):
             option, equals, value = token.partition("=")
+            option = option.replace("_", "-")  # tyro takes --log_file for --log-file
             values = (1 << 30 if files.get(option) else 1) if option in files and not equals else 0
             if not (option in files and equals):
                 continue

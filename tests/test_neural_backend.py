@@ -162,6 +162,32 @@ def test_without_biases_the_fit_is_dense_adam_with_biases_held_at_zero(init):
     assert np.any(np.asarray(moved["b2"]) != np.asarray(start["b2"]))
 
 
+@pytest.mark.parametrize("softmax", [False, True], ids=["critic", "actor"])
+def test_without_biases_vector_inputs_hold_the_biases_at_zero(softmax):
+    """Vector observations (a Box space: ``generic.learn``) take the dense fit, where nothing
+    but the zero gradient of Eq. 1's and 2's losses holds b1 and b2: they and their Adam moments
+    stay exactly 0 while the weights learn, critic and actor alike; with biases they move."""
+    config = BDPIConfig(backend="neural", hidden_units=HIDDEN, gradient_steps=STEPS, adam_lr=LR, network_biases=False)
+    nets = make_approximators(config, N_INPUTS, N_ACTIONS, index_inputs=False)
+    net = nets[1 if softmax else 0]
+    assert net.softmax == softmax and not net.index_inputs
+    obs = jax.random.normal(jax.random.key(5), (BATCH, N_INPUTS))
+    targets = jax.nn.softmax(jax.random.normal(jax.random.key(6), (BATCH, N_ACTIONS)), axis=-1)
+    for biases in (False, True):
+        net = dataclasses.replace(net, biases=biases)
+        start, state = net.init(jax.random.key(7))
+        params = start
+        for _ in range(3):
+            params, state = net.fit(params, state, obs, None, targets, True, net.prepare(obs, None))
+        assert np.any(np.asarray(params["w1"]) != np.asarray(start["w1"]))
+        for name in ("b1", "b2"):
+            moments = [np.asarray(state[0].mu[name]), np.asarray(state[0].nu[name])]
+            if biases:
+                assert np.any(np.asarray(params[name]) != 0.0) and np.any(moments[0])
+            else:
+                assert not np.any(np.asarray(params[name])) and not any(np.any(m) for m in moments)
+
+
 def test_inactive_fit_is_bit_identical(pair):
     _, net, fit, _ = pair
     params, opt_state = net.init(jax.random.key(4))

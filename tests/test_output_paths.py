@@ -3,10 +3,12 @@ or write anything: exit code 2, a message naming the problem, nothing written.""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pathlib
 import re
 import sqlite3
+import types
 
 import pytest
 
@@ -121,19 +123,43 @@ def test_folder_options_take_a_separator_and_values_are_told_from_options():
     assert folder_as_file(entropy, ["--db", "a.sqlite", "b.sqlite", "c/", "--out", "e/"]) == "--db c/"
     assert folder_as_file(train, ["--advisors", "pool/", "--out", "x.npz"]) is None  # --advisors is not a Path
     assert folder_as_file(train, ["--checkpoint", "c.npz", "--out", "x.npz", "--log", "l/"]) == "--log l/"
+    @dataclasses.dataclass(frozen=True)
+    class Args:
+        log_file: pathlib.Path
+        seed: int = 0
+
+    command = types.SimpleNamespace(Args=Args)  # tyro takes --log_file for --log-file
+    assert folder_as_file(command, ["--seed", "3/", "--log_file", "l/"]) == "--log-file l/"
+    assert folder_as_file(train, ["--out", "agents/", "--help"]) is None  # the help is shown
 
 
 def test_episode_logs_larger_than_the_device_are_refused_before_compiling(place, capsys, monkeypatch):
     from multiadvisor.learner import drive
 
-    assert drive.memory_bytes() > 2**28  # this machine's, read
+    have = drive.memory_bytes()  # this machine's, read (None only where nothing tells it)
+    assert have is None or have > 2**28
     monkeypatch.setattr(drive, "memory_bytes", lambda: 2**20)  # 1 MiB; 24 bytes an episode
-    drive.check_log_fits(1, 2**20 // 48)  # half the memory exactly: allowed
-    with pytest.raises(ValueError, match=r"2 agent\(s\) x 21846 episodes: .* more than half the device's 0\.0 GiB"):
-        drive.check_log_fits(2, 2**20 // 48 + 1)
+    drive.check_log_fits(1, 1, 2**20 // 48)  # half the memory exactly: allowed
+    with pytest.raises(ValueError, match=r"^2 agent\(s\) x 21846 episodes: .* of a device's 0\.0 GiB, more than half"):
+        drive.check_log_fits(2, 2, 2**20 // 48 + 1)
+    with pytest.raises(ValueError, match=r"^1 agent\(s\) \(padded to 8 for the devices\) x 3000 episodes"):
+        drive.check_log_fits(1, 8, 3000)
     assert main(["train", "--doors", "12,12", "--episodes", "30000", "--out", "a.npz", "--no-progress"]) == 2
     assert "1 agent(s) x 30000 episodes: their episode logs alone take" in capsys.readouterr().err
     assert _listing(place) == ["afile", "dangling", "dir", "dir.png"]
+
+
+def test_the_memory_is_the_smaller_of_the_machine_and_the_container(tmp_path, monkeypatch):
+    from multiadvisor.learner import drive
+
+    limit, unlimited = tmp_path / "memory.max", tmp_path / "limit_in_bytes"
+    limit.write_text("1048576\n")
+    unlimited.write_text("9223372036854771712\n")  # cgroup v1's "no limit"
+    monkeypatch.setattr(drive, "CGROUP_LIMITS", (str(limit), str(unlimited), str(tmp_path / "absent")))
+    assert drive.memory_bytes() == 2**20
+    limit.write_text("max\n")  # cgroup v2's "no limit"
+    machine = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    assert drive.memory_bytes() == machine
 
 
 def test_a_study_file_that_is_not_utf8_is_named(place, capsys):

@@ -99,9 +99,9 @@ def test_the_original_bdpis_choices_reach_the_agents_configuration(tmp_path, cap
                  "--out", str(out), "--no-progress"]) == 0
     config = load_agent(out).config
     assert (config.truncation, config.actor_adam_scale, config.init) == ("terminal", 1.0, "glorot")
-    for flag, value in (("--actor-adam-scale", "0.5"), ("--init", "torch")):
-        assert main(["train", "--doors", "3,20", "--episodes", "1", flag, value, "--out", str(tmp_path / "n.npz"),
-                     "--no-progress"]) == 2
+    for flag, value in (("--actor-adam-scale", "0.5"), ("--init", "torch"), ("--no-network-biases", None)):
+        assert main(["train", "--doors", "3,20", "--episodes", "1", flag, *([value] if value else []),
+                     "--out", str(tmp_path / "n.npz"), "--no-progress"]) == 2
         assert f"{flag} applies to the neural backend only" in capsys.readouterr().err
     assert not (tmp_path / "n.npz").exists()
 
@@ -135,7 +135,7 @@ def test_help_lists_the_flags(capsys):
     assert exit_info.value.code == 0
     text = capsys.readouterr().out
     for flag in ("--doors", "--advisors", "--rho", "--no-correction", "--out", "--log", "--backend",
-                 "--init", "--truncation", "--actor-adam-scale"):
+                 "--init", "--truncation", "--actor-adam-scale", "--no-network-biases"):
         assert flag in text
 
 

@@ -51,6 +51,8 @@ class Args:
     """an episode cut off at the step limit (500): bootstrap through its last step (the project's default) or terminal (V(s') = 0, as the original BDPI)"""
     actor_adam_scale: float = 1.0
     """neural backend: the actor's Adam rate is the critics' times this, 1 (the paper's) or 0.1 (the original BDPI code's)"""
+    network_biases: bool = True
+    """neural backend: the networks' biases b1 and b2 learn (--no-network-biases: held at 0)"""
     seed: int = 0
     """seed of the agent's initialisation, acting and batches"""
     advisors: str | None = None
@@ -103,10 +105,12 @@ def run(args: Args) -> int:
     _check_replaceable(args.out, args.log, family.name, member, doors)
 
     config = BDPIConfig(backend=args.backend, init=args.init, truncation=args.truncation,
-                        actor_adam_scale=args.actor_adam_scale)  # a ValueError naming the field
+                        actor_adam_scale=args.actor_adam_scale,
+                        network_biases=args.network_biases)  # a ValueError naming the field
     if config.backend == "tabular":  # options of the networks, which a table would record and ignore
         for flag, value, default in (("--init", args.init, Args.init),
-                                     ("--actor-adam-scale", args.actor_adam_scale, Args.actor_adam_scale)):
+                                     ("--actor-adam-scale", args.actor_adam_scale, Args.actor_adam_scale),
+                                     ("--no-network-biases", args.network_biases, Args.network_biases)):
             if value != default:
                 raise ValueError(f"{flag} applies to the neural backend only (give --backend neural)")
     check_checkpoint_files([("advisor", path) for path in paths])

@@ -53,29 +53,46 @@ def compiled(trainer: Trainer, group: int | None = None, devices: int | None = N
     )
 
 
+#: where a container's memory limit is read (cgroup v2, then v1); "max" or a huge value: none
+CGROUP_LIMITS = ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes")
+
+
 def memory_bytes() -> int | None:
-    """The memory of the device the batch runs on: an accelerator's limit where JAX reports
-    one, else the machine's physical memory (None where neither can be read)."""
+    """The memory of one device the batch runs on: an accelerator's limit where JAX reports
+    one, else the machine's physical memory or the container's limit (cgroups), the smaller
+    (None where none can be read)."""
     stats = getattr(jax.devices()[0], "memory_stats", lambda: None)()
     if stats and stats.get("bytes_limit"):
         return int(stats["bytes_limit"])
+    found = []
     try:
-        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        found.append(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):
-        return None
+        pass
+    for path in CGROUP_LIMITS:
+        try:
+            with open(path) as handle:
+                found.append(int(handle.read().strip()))
+        except (OSError, ValueError):  # absent, or "max": no limit there
+            pass
+    return min(found) if found else None
 
 
-def check_log_fits(agents: int, num_episodes: int) -> None:
+def check_log_fits(agents: int, width: int, num_episodes: int, devices: int | None = None) -> None:
     """The fused loop keeps every agent's whole episode log on the device, and a chunk writes a
-    new one beside it: a batch whose logs alone take more than half the device's memory is
-    refused now, with the sizes, and not by an allocator's failure (or the kernel's OOM
-    killer) once compiled."""
-    need = agents * num_episodes * sum(np.dtype(dtype).itemsize for dtype in DTYPES.values())
+    new one beside it: a batch whose logs alone take more than half the memory is refused now,
+    with the sizes, and not by an allocator's failure (or the kernel's OOM killer) once
+    compiled. ``width``: the batch padded (``agents`` asked for); on accelerators it is split
+    over ``devices`` (None: all), each with its own memory; CPU devices share the machine's."""
+    need = width * num_episodes * sum(np.dtype(dtype).itemsize for dtype in DTYPES.values())
+    if jax.default_backend() != "cpu":
+        need //= max(1, min(width, devices or jax.device_count()))
     have = memory_bytes()
     if have is not None and 2 * need > have:
-        raise ValueError(f"{agents} agent(s) x {num_episodes} episodes: their episode logs alone take "
-                         f"{need / 2**30:.1f} GiB, more than half the device's {have / 2**30:.1f} GiB; train fewer "
-                         "episodes, or fewer agents at once")
+        padded = f" (padded to {width} for the devices)" if width > agents else ""
+        raise ValueError(f"{agents} agent(s){padded} x {num_episodes} episodes: their episode logs alone take "
+                         f"{need / 2**30:.1f} GiB of a device's {have / 2**30:.1f} GiB, more than half; train "
+                         "fewer episodes, or fewer agents at once")
 
 
 class Checkpoints(NamedTuple):
@@ -136,7 +153,7 @@ def drive(
     check_finite_probabilities(tables, "advice_tables")  # NaN advice would train on NaN
     group, devices = trainer.resolve_shape(group, devices)
     total = trainer.even_width(max(width or size, size), group, devices)
-    check_log_fits(total, trainer.num_episodes)
+    check_log_fits(size, total, trainer.num_episodes, devices)
     pieces = compiled(trainer, group, devices)
     pick = np.minimum(np.arange(total), size - 1)  # padding: copies of the last agent
     inputs = jax.tree_util.tree_map(lambda x: x[pick], (keys, env_params, jnp.asarray(tables)))
