@@ -269,3 +269,19 @@ def test_a_long_but_valid_file_name_is_written(agent, tmp_path):
     agent.save(path)
     assert os.listdir(tmp_path) == [path.name]
     np.testing.assert_array_equal(load_agent(path).advice_table(), agent.advice_table())
+
+
+def test_a_config_without_biases_beside_biases_that_moved_raises(saved, tmp_path):
+    """network_biases = false says training held b1 and b2 at 0: a file whose biases are not
+    0 contradicts its own config (edited by hand, or its config replaced), and is refused."""
+    arrays = _arrays(saved)
+    config = json.loads(str(arrays["config_json"]))
+    if config["backend"] != "neural":
+        pytest.skip("tables have no biases")
+    assert np.any(arrays["actor/b2"])  # trained with biases: they moved
+    path = tmp_path / "biases.npz"
+    np.savez(path, **{**arrays, "config_json": np.asarray(json.dumps({**config, "network_biases": False}))})
+    _expect_error(path, r"network_biases = false, yet its actor/b\d is not 0")
+    zeroed = {name: np.zeros_like(a) if name.rsplit("/", 1)[-1] in ("b1", "b2") else a for name, a in arrays.items()}
+    np.savez(path, **{**zeroed, "config_json": np.asarray(json.dumps({**config, "network_biases": False}))})
+    assert not load_agent(path).config.network_biases

@@ -258,6 +258,11 @@ def load_agent(path: str | os.PathLike) -> Agent:
     unexpected = sorted(set(arrays) - expected)
     if unexpected:
         raise ValueError(f"{path}: checkpoint holds unexpected arrays {unexpected[:5]}")
+    if config.backend == "neural" and not config.network_biases:  # the biases its training held at 0
+        moved = sorted(name for name, array in arrays.items() if name.rsplit("/", 1)[-1] in ("b1", "b2") and np.any(array))
+        if moved:
+            raise ValueError(f"{path}: the checkpoint's config has network_biases = false, yet its {moved[0]} "
+                             "is not 0: it is not what training without biases writes")
     loaded = {prefix: checkpoint.unflatten(tree, prefix, arrays, path) for prefix, tree in parts.items()}
     state = AgentState(critics=loaded.get("critics"), actor=loaded["actor"], actor_opt=loaded.get("actor_opt"))
     return Agent(
