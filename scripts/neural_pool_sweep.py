@@ -43,6 +43,10 @@ VARIANTS = {
     # no biases: with one-hot inputs b1 and b2 are shared by every state, so the fits on the
     # visited states move the values of the states never visited with them
     "no-biases": dict(network_biases=False),
+    # the size variants again, without biases
+    "no-biases-critics4": dict(network_biases=False, num_critics=4),
+    "no-biases-iter2": dict(network_biases=False, critic_iterations=2),
+    "no-biases-hidden128": dict(network_biases=False, hidden_units=128),
     # the same learner with tables: initial Q about 0 (above the values of the step costs),
     # and at -1 / (1 - discount), at or below every true value (docs/design.md section 5)
     "tabular": dict(backend="tabular"),

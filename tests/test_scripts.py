@@ -20,17 +20,22 @@ def test_the_pool_sweep_counts_agents_that_hold_the_goal():
     holds = np.array([-500.0] * 80 + [30.0] * 11 + [-500.0] * 9)  # last 20: median 30, exactly the bar
     misses = np.array([-500.0] * 80 + [29.0] * 11 + [-500.0] * 9)  # median 29
     never = np.full(100, -500.0)
-    got = sweep.summary([holds, misses, never])
+    got = sweep.summary([holds, misses, never], [71, 72, 30])  # near, far, near
     assert got["agents"] == 3 and got["hold"] == 1
     assert got["episodes_at_goal"] == pytest.approx(22 / 300)
     assert got["median_last20"] == 29.0
+    assert (got["near"], got["near_reaching"], got["far"], got["far_reaching"]) == (2, 1, 1, 1)
+    assert got["far_episodes_at_goal"] == pytest.approx(11 / 100)
+    assert sweep.summary([never], [30])["far_episodes_at_goal"] is None
 
 
 def test_every_variant_of_the_pool_sweep_changes_the_learner():
     """The tables in docs/results/neural/README.md: one baseline, each other row a real change
-    of a field the profile sets (a variant equal to the baseline would measure nothing), or
-    tables, at the profile's settings or the paper's, from their usual start or from
-    -1 / (1 - discount) (at the paper's, also with wider initial noise)."""
+    of a field the profile sets, or of the networks' biases (a variant equal to the baseline
+    would measure nothing), or tables, at the profile's settings or the paper's, from their
+    usual start or from -1 / (1 - discount) (at the paper's, also with wider initial noise)."""
+    import dataclasses
+
     from multiadvisor.learner.config import BDPIConfig
 
     sweep = _script("neural_pool_sweep")
@@ -42,8 +47,9 @@ def test_every_variant_of_the_pool_sweep_changes_the_learner():
             allowed = {"backend", "tabular_init_offset", "tabular_init_scale"}
             assert change["backend"] == "tabular" and set(change) <= allowed, name
             continue
-        assert change and set(change) <= set(sweep.PROFILE), name
-        assert any(sweep.PROFILE[field] != value for field, value in change.items()), name
+        assert change and set(change) <= set(sweep.PROFILE) | {"network_biases"}, name
+        learner = dict(dataclasses.asdict(BDPIConfig()), **sweep.PROFILE)  # the profile's, every field
+        assert all(learner[field] != value for field, value in change.items()), name
     # the low starts are -1 / (1 - discount), the value of the step cost paid for ever
     assert sweep.VARIANTS["tabular-low"]["tabular_init_offset"] == pytest.approx(-1 / (1 - sweep.PROFILE["discount"]))
     assert sweep.PAPER_VARIANTS["paper-tabular-low"]["tabular_init_offset"] == pytest.approx(
