@@ -45,6 +45,7 @@ def _usage() -> str:
 
 
 def _names_a_path(hint) -> bool:
+    """Whether a type hint is ``Path`` or holds one (``Path | None``, ``tuple[Path, ...]``)."""
     return hint is pathlib.Path or any(_names_a_path(inner) for inner in typing.get_args(hint))
 
 
