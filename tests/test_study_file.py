@@ -2,6 +2,7 @@
 and nothing is created), the built-in figures as files, and a file study run for real."""
 
 import json
+import pathlib
 import shutil
 import sqlite3
 import subprocess
@@ -338,3 +339,15 @@ def test_a_file_resumes_with_another_parallel_agents(tmp_path, capsys):
     capsys.readouterr()
     assert main(["study", "--file", str(longer), "--db", str(db), "--no-report", "--no-progress"]) == 2
     assert "profile.episodes: stored 3, given 4" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("path", sorted((pathlib.Path(__file__).resolve().parents[1] / "docs" / "results").glob("*/*.toml")),
+                         ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_the_committed_study_files_still_parse(path):
+    """Each study file under docs/results/ is the exact input of a committed result: it must
+    still be read as it was, every curve and comparison in it."""
+    study, text = load_study_file(path), path.read_text()
+    # a [[curve]] table of lists is several curves; a growing pool has none
+    assert (len(study.curves) if study.curves else 0) >= text.count("[[curve]]")
+    assert (study.curves is None) == ("[growing]" in text) and study.profile.episodes >= 1
+    assert len(study.comparisons) == text.count("[[compare]]")
