@@ -49,32 +49,35 @@ def _names_a_path(hint) -> bool:
     return hint is pathlib.Path or any(_names_a_path(inner) for inner in typing.get_args(hint))
 
 
-def folder_as_file(module, rest: list[str]) -> str | None:
-    """The first value of a file-valued option in ``rest`` that ends with a path separator, as
-    "--out agentdir/" does, with the option: tyro's ``Path`` drops the separator, and the file
-    would be written at the folder's name. Options named in the module's ``FOLDERS`` (``--out``
-    of the commands that write several files) take folders."""
-    hints = typing.get_type_hints(module.Args)
-    files = {"--" + field.name.replace("_", "-"): typing.get_origin(hints[field.name]) is tuple
-             for field in dataclasses.fields(module.Args)
-             if _names_a_path(hints[field.name]) and field.name not in getattr(module, "FOLDERS", ())}
-    separators = tuple({"/", os.sep})
+def folder_as_file(module, rest: list[str]) -> tuple[str, str] | None:
+    """(option, value) of the first file-valued option in ``rest`` whose value ends with a
+    path separator, as "--out agentdir/" does: tyro's ``Path`` drops the separator, and the
+    file would be written at the folder's name. Options named in the module's ``FOLDERS``
+    (``--out`` of the commands that write several files) take folders."""
     if "-h" in rest or "--help" in rest:  # the help, whatever else is given
         return None
+    hints = typing.get_type_hints(module.Args)
+    takes_many = {"--" + field.name.replace("_", "-"): typing.get_origin(hints[field.name]) is tuple
+                  for field in dataclasses.fields(module.Args)
+                  if _names_a_path(hints[field.name]) and field.name not in getattr(module, "FOLDERS", ())}
+    separators = tuple({"/", os.sep})
     option, values = None, 0  # the file option whose values follow, and how many more it takes
     for token in rest:
         if token.startswith("--"):
             option, equals, value = token.partition("=")
             option = option.replace("_", "-")  # tyro takes --log_file for --log-file
-            values = (1 << 30 if files.get(option) else 1) if option in files and not equals else 0
-            if not (option in files and equals):
+            values = 0
+            if option not in takes_many:
+                continue
+            if not equals:  # its values follow: all up to the next option for a tuple
+                values = len(rest) if takes_many[option] else 1
                 continue
         elif values:
             value, values = token, values - 1
         else:
             continue
         if value.endswith(separators):
-            return f"{option} {value}"
+            return option, value
     return None
 
 
@@ -100,9 +103,9 @@ def main(argv: list[str] | None = None) -> int:
 
     folder = folder_as_file(module, rest)
     if folder is not None:
-        print(f"multiadvisor {name}: error: {folder} ends with a separator and so names a folder; "
-              f"{folder.split()[0]} takes a file: give its name too, as in {folder.split(maxsplit=1)[1]}NAME",
-              file=sys.stderr)
+        option, value = folder
+        print(f"multiadvisor {name}: error: {option} {value} ends with a separator and so names a folder; "
+              f"{option} takes a file: give its name too, as in {value}NAME", file=sys.stderr)
         return 2
     args = tyro.cli(module.Args, args=rest, prog=f"multiadvisor {name}")
     try:

@@ -119,17 +119,17 @@ def test_folder_options_take_a_separator_and_values_are_told_from_options():
     assert folder_as_file(study, ["fig3", "--out", "figures/", "--db", "s.sqlite"]) is None
     assert folder_as_file(report, ["--db", "s.sqlite", "--out=r/"]) is None
     assert folder_as_file(study, ["--db", "s.sqlite", "fig3/"]) is None  # one value: fig3/ is the study's
-    assert folder_as_file(study, ["--file=a/", "fig3"]) == "--file a/"
-    assert folder_as_file(entropy, ["--db", "a.sqlite", "b.sqlite", "c/", "--out", "e/"]) == "--db c/"
+    assert folder_as_file(study, ["--file=a/", "fig3"]) == ("--file", "a/")
+    assert folder_as_file(entropy, ["--db", "a.sqlite", "b.sqlite", "c/", "--out", "e/"]) == ("--db", "c/")
     assert folder_as_file(train, ["--advisors", "pool/", "--out", "x.npz"]) is None  # --advisors is not a Path
-    assert folder_as_file(train, ["--checkpoint", "c.npz", "--out", "x.npz", "--log", "l/"]) == "--log l/"
+    assert folder_as_file(train, ["--checkpoint", "c.npz", "--out", "x.npz", "--log", "l/"]) == ("--log", "l/")
     @dataclasses.dataclass(frozen=True)
     class Args:
         log_file: pathlib.Path
         seed: int = 0
 
     command = types.SimpleNamespace(Args=Args)  # tyro takes --log_file for --log-file
-    assert folder_as_file(command, ["--seed", "3/", "--log_file", "l/"]) == "--log-file l/"
+    assert folder_as_file(command, ["--seed", "3/", "--log_file", "l/"]) == ("--log-file", "l/")
     assert folder_as_file(train, ["--out", "agents/", "--help"]) is None  # the help is shown
 
 
