@@ -245,7 +245,7 @@ def test_a_malformed_family_or_a_member_outside_its_family_raises(saved, tmp_pat
 @pytest.mark.parametrize("change, message", [
     ({"doors": [99, 0]}, r"field 'doors': doors must be a pair \(i, j\) of integers, each in 0\.\.25"),
     ({"doors": [1, 2, 3]}, r"field 'doors': doors must be a pair"),
-    ({"doors": [0, 0], "member": 98}, r"fields 'doors' \[0, 0\] and 'member' 98 disagree \(member 98 is doors \(3, 20\)\)"),
+    ({"doors": [0, 0], "member": 98}, r"field 'doors' \[0, 0\] disagrees with checkpoint meta_json field 'member' 98 \(member 98 is doors \(3, 20\)\)"),
     ({"family": "offices", "member": 3, "num_observations": 256},
      r"field 'doors' is set, but the offices family has no door configurations"),
     ({"family": "offices", "member": 3}, r"checkpoint of the offices family declares 812 observations and 4 actions; "
@@ -285,3 +285,63 @@ def test_a_config_without_biases_beside_biases_that_moved_raises(saved, tmp_path
     zeroed = {name: np.zeros_like(a) if name.rsplit("/", 1)[-1] in ("b1", "b2") else a for name, a in arrays.items()}
     np.savez(path, **{**zeroed, "config_json": np.asarray(json.dumps({**config, "network_biases": False}))})
     assert not load_agent(path).config.network_biases
+
+
+@pytest.mark.parametrize("fields, message", [
+    ({"doors": (40, 1)}, r"^Agent.from_training: doors: doors must be a pair \(i, j\) of integers, each in 0\.\.25"),
+    ({"doors": "3,20"}, r"^doors must be a pair \(i, j\) of door indices, got '3,20'"),
+    ({"doors": (3, 20), "member": 5}, r"^Agent.from_training: doors \[3, 20\] disagrees with member 5 \(member 5 is doors"),
+    ({"member": 9999}, r"^Agent.from_training: member: "),
+    ({"seed": -1}, r"^Agent.from_training: seed must be an integer in 0 \.\. 2\*\*32 - 1, got -1"),
+    ({"episodes": 0}, r"^Agent.from_training: episodes must be at least 1, got 0"),
+    ({"family": "offices"}, r"^Agent.from_training: the agent of the offices family declares 812 observations"),
+])
+def test_from_training_refuses_what_load_agent_would(fields, message):
+    """A trained agent whose provenance load_agent would refuse is refused when it is made, not
+    after a file has been written that cannot be read back."""
+    learner = make_learner(CONFIGS["tabular"], S, A)
+    state = init_agent(learner, jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match=message):
+        Agent.from_training(learner, state, **fields)
+
+
+def test_from_training_takes_numpy_integers_and_a_family_object(tmp_path):
+    from multiadvisor.families import get_family
+
+    learner = make_learner(CONFIGS["tabular"], S, A)
+    state = init_agent(learner, jax.random.PRNGKey(0))
+    agent = Agent.from_training(learner, state, doors=np.array([3, 20]), seed=np.uint32(7), episodes=np.int64(5),
+                                family=get_family("five_rooms"), member=np.int32(98))
+    assert (agent.doors, agent.seed, agent.episodes, agent.family, agent.member) == ((3, 20), 7, 5, "five_rooms", 98)
+    agent.save(tmp_path / "a.npz")
+    assert load_agent(tmp_path / "a.npz").member == 98
+
+
+def test_save_refuses_a_folder_a_bad_flag_and_an_edited_provenance(agent, tmp_path):
+    import dataclasses
+
+    folder = str(tmp_path / "agents") + "/"
+    with pytest.raises(ValueError, match="names a folder; give the checkpoint's file name"):
+        agent.save(folder)
+    with pytest.raises(TypeError, match="include_critics must be True or False, got 'no'"):
+        agent.save(tmp_path / "a.npz", include_critics="no")
+    with pytest.raises(ValueError, match=r"b.npz: not saved: episodes must be at least 1, got 0"):
+        dataclasses.replace(agent, episodes=0).save(tmp_path / "b.npz")
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -0.5])
+def test_an_actor_that_is_not_finite_or_negative_raises(saved, tmp_path, value):
+    """NaN weights, or a table with a negative probability, would advise with NaN or
+    impossible probabilities: refused on load, naming the file (negative weights are fine)."""
+    arrays = _arrays(saved)
+    neural = json.loads(str(arrays["config_json"]))["backend"] == "neural"
+    name = "actor/w2" if neural else "actor"
+    assert name in arrays, sorted(arrays)
+    if neural and value < 0:
+        pytest.skip("a network's weights may be negative")
+    broken = arrays[name].copy()
+    broken.reshape(-1)[0] = value
+    path = tmp_path / "actor.npz"
+    np.savez(path, **{**arrays, name: broken})
+    _expect_error(path, "its actor's weights must be finite" if neural else "its actor must hold finite, non-negative probabilities")

@@ -137,3 +137,22 @@ def test_a_batch_with_fewer_tables_or_parameter_sets_than_keys_is_refused():
     for bad in (jnp.nan, -0.25):
         with pytest.raises(ValueError, match="advice_tables must hold finite, non-negative probabilities"):
             drive(trainer, keys, two, advice.at[1, 7, 2].set(bad))
+
+
+def test_train_called_with_values_refuses_bad_advice_and_a_family_for_an_env():
+    """Trainer.train (and init) given a concrete table checks it, as drive does (under jit or vmap
+    it is a tracer, checked where it was a value); make_trainer names a family given as env."""
+    from multiadvisor.families import get_family
+    from multiadvisor.learner import BDPIConfig, make_trainer
+
+    tiny = BDPIConfig(num_critics=1, critic_iterations=1, batch_size=8, buffer_size=64)
+    trainer = make_trainer(tiny, 1)
+    for bad in (np.nan, -0.25):
+        table = np.full((812, 4), 0.25, np.float32)
+        table[7, 2] = bad
+        with pytest.raises(ValueError, match="advice_table must hold finite, non-negative probabilities"):
+            trainer.train(jax.random.key(0), five_rooms.make_params((3, 20)), table)
+    with pytest.raises(TypeError, match=r"env must be a JaxEnv, got OfficesFamily \(a task family: give its jax_env\(\)\)"):
+        make_trainer(tiny, 1, env=get_family("offices"))
+    with pytest.raises(TypeError, match=r"env must be a JaxEnv, got str \(a family by name: get_family\(name\).jax_env\(\)\)"):
+        make_trainer(tiny, 1, env="offices")

@@ -1,5 +1,6 @@
 """Each equation against a hand computation on small arrays (docs/design.md sections 3, 6 and 7)."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -154,3 +155,22 @@ def test_actor_target_eq2_by_hand():
     pi = jnp.array([0.25, 0.25, 0.25, 0.25])
     greedy = jnp.array([0.0, 1.0, 0.0, 0.0])
     np.testing.assert_allclose(eq.actor_target(pi, greedy, 0.05), [0.2375, 0.2875, 0.2375, 0.2375], rtol=1e-6)
+
+
+@pytest.mark.parametrize("policies, message", [
+    (np.full(4, 0.25), r"shape \(N, \.\.\., A\), axis 0 the advisors; got shape \(4,\)"),
+    (np.array([[np.nan, 0, 0, 1.0]]), "advisor_policies must hold finite, non-negative probabilities"),
+    (np.array([[-1.0, 0, 0, 2.0]]), "advisor_policies must hold finite, non-negative probabilities"),
+    (np.zeros((2, 4)), r"every advisor gives probability 0 to every action somewhere; at rho = 1"),
+])
+def test_combine_advisors_refuses_what_is_not_advisors_policies(policies, message):
+    """Given as values, Eq. 7's inputs are checked: NaN, negative or all-zero advice would give
+    NaN or negative 'probabilities' (under jit they are checked where they were values)."""
+    with pytest.raises(ValueError, match=message):
+        eq.combine_advisors(policies, 1.0)
+
+
+def test_combine_advisors_takes_all_zero_policies_below_rho_one_and_traced_values():
+    np.testing.assert_allclose(eq.combine_advisors(np.zeros((2, 4)), 0.5), np.full(4, 0.25))
+    traced = jax.jit(lambda p: eq.combine_advisors(p, 1.0))(np.array([[0.5, 0.5, 0, 0], [0, 0, 1.0, 0]]))
+    np.testing.assert_allclose(traced, [0.25, 0.25, 0.5, 0.0])

@@ -195,15 +195,21 @@ def _corrupt(path, out, actor):
 
 
 def test_an_actor_that_is_not_probabilities_is_refused(agent, tmp_path, capsys):
+    """In memory by evaluate; in a file by load_agent, and so by every command that reads one."""
+    import dataclasses
+
     from multiadvisor.cli import main
     from multiadvisor.learner import load_agent
 
     path = agent.save(tmp_path / "a.npz")
     table = np.asarray(agent.advice_table())
     for name, actor in (("nan", np.where(np.arange(812)[:, None] == 5, np.nan, table)), ("negative", -table)):
-        bad = _corrupt(path, tmp_path / f"{name}.npz", actor)
+        broken = dataclasses.replace(agent, state=agent.state._replace(actor=np.asarray(actor, np.float32)))
         with pytest.raises(ValueError, match="the agent's actor must hold finite, non-negative probabilities"):
-            evaluate(_env(), load_agent(bad))
+            evaluate(_env(), broken)
+        bad = _corrupt(path, tmp_path / f"{name}.npz", actor)
+        with pytest.raises(ValueError, match=f"{bad}: its actor must hold finite, non-negative probabilities"):
+            load_agent(bad)
         for command in (["evaluate", "--agent", str(bad)], ["evaluate", "--agent", str(path), "--advisors", str(bad)],
                         ["train", "--advisors", str(bad), "--episodes", "1", "--out", str(tmp_path / "t.npz")]):
             assert main(command + ["--doors", "4,20"]) == 2, command

@@ -2,6 +2,7 @@
 JAX core (fused loop) and without one (stepping through Gymnasium); the registry refuses
 bad names; Five Rooms as a family plans exactly what it planned before families existed."""
 
+import dataclasses
 import pathlib
 import sqlite3
 from typing import NamedTuple
@@ -177,6 +178,31 @@ def test_registry_refuses_unknown_and_bad_names():
         register_family(GoalRooms(), name="has space")
     register_family(GoalRooms(), replace=True)
     assert get_family("goal_rooms").num_members == len(GOALS)
+
+
+def test_registering_a_name_a_class_or_a_family_without_a_name_says_what_to_give():
+    with pytest.raises(TypeError, match=r"a TaskFamily instance or a factory, not a name \('goal_rooms'\)"):
+        register_family("goal_rooms")
+    with pytest.raises(ValueError, match=r"needs a name for a TaskFamily class \(or pass an instance: register_family\(GoalRooms\(\)\)\)"):
+        register_family(GoalRooms)
+
+    class Unnamed(GoalRooms):
+        name = None
+
+    with pytest.raises(ValueError, match="the task family Unnamed declares no name"):
+        register_family(Unnamed())
+
+
+def test_check_task_takes_a_family_or_its_name():
+    from multiadvisor.learner.agent import Agent
+    from multiadvisor.learner.bdpi import init_agent, make_learner
+
+    learner = make_learner(BDPIConfig(), 812, 4)
+    agent = Agent.from_training(learner, init_agent(learner, jax.random.key(0)), doors=(3, 20))
+    agent.check_task("five_rooms")
+    agent.check_task(get_family("five_rooms"))
+    with pytest.raises(ValueError, match="not an agent of the offices family"):
+        agent.check_task("offices")
 
 
 def test_a_family_of_ones_own_named_as_a_known_one_is_refused(tmp_path, monkeypatch):
@@ -443,9 +469,12 @@ def test_an_agent_of_a_family_with_door_pairs_only_loads(tmp_path):
     agent.save(tmp_path / "a.npz")
     loaded = load_agent(tmp_path / "a.npz")
     assert (loaded.family, loaded.member, loaded.doors) == (family.name, member, family.door_pair(member))
-    Agent.from_training(learner, state, doors=family.door_pair(3), family=family.name, member=member).save(tmp_path / "b.npz")
-    with pytest.raises(ValueError, match=r"fields 'doors' .* and 'member' 2 disagree"):
-        load_agent(tmp_path / "b.npz")
+    # doors of another member: refused before a file exists that load_agent would refuse
+    with pytest.raises(ValueError, match=r"^Agent.from_training: doors \[8, 0\] disagrees with member 2 "):
+        Agent.from_training(learner, state, doors=family.door_pair(3), family=family.name, member=member)
+    with pytest.raises(ValueError, match=r"b.npz: not saved: doors \[8, 0\] disagrees with member 2 "):
+        dataclasses.replace(agent, doors=family.door_pair(3)).save(tmp_path / "b.npz")
+    assert not (tmp_path / "b.npz").exists()
 
 
 class SmallLakes(FrozenLakeFamily):

@@ -472,3 +472,21 @@ def test_a_store_busy_past_the_timeout_is_retried_with_a_message(tmp_path, monke
     other.close()
     with ResultsStore(path) as store:
         assert [s["name"] for s in store.studies()] == ["fig5"]
+
+
+def test_readers_refuse_a_misspelt_filter_and_a_run_the_store_does_not_have(store):
+    """A typo in a filter, or a wrong run id, is an error, not a store without such runs."""
+    sid = store.ensure_study("s", "quick", "five_rooms", 0, DEFINITION)
+    rid = store.record_run(sid, make_run("r0"), make_episodes())
+    assert [r["id"] for r in store.runs(kind="advised", status="done")] == [rid]
+    with pytest.raises(ValueError, match=r"kind 'nonsense' is not one of 'pool', 'advised', 'growing'"):
+        store.runs(kind="nonsense")
+    with pytest.raises(ValueError, match=r"status 'finished' is not one of 'done', 'failed'"):
+        store.runs(status="finished")
+    with pytest.raises(KeyError, match=f"no run with id {rid + 1} in"):
+        store.episodes(rid + 1)
+    with pytest.raises(KeyError, match=f"no run with id {rid + 7}"):
+        store.episode_table([rid, rid + 7])
+    with pytest.raises(ValueError, match="n_episodes must be at least 0, got -1"):
+        store.episode_table([rid], n_episodes=-1)
+    assert store.episode_table([rid])["return"].shape == (1, 5)

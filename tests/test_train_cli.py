@@ -5,7 +5,6 @@ clear message."""
 from __future__ import annotations
 
 import csv
-import dataclasses
 import os
 import re
 import shutil
@@ -204,11 +203,11 @@ def test_an_output_naming_an_advisor_is_refused_before_training(first_run, tmp_p
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -0.25])
 def test_an_advisor_whose_actor_is_not_probabilities_is_named(first_run, tmp_path, capsys, bad):
-    agent = load_agent(first_run[0])
-    actor = np.array(agent.actor)
+    saved = dict(np.load(first_run[0], allow_pickle=False))
+    actor = saved["actor"].copy()
     actor[7, 1] = bad
     path = tmp_path / "broken.npz"
-    dataclasses.replace(agent, state=agent.state._replace(actor=actor)).save(path)
+    np.savez(path, **{**saved, "actor": actor})  # a damaged file: Agent.save refuses to write it
     assert _train("--doors", "5,5", "--advisors", f"{first_run[0]},{path}", "--out", str(tmp_path / "b.npz")) == 2
     err = capsys.readouterr().err
     assert f"{path}: its actor must hold finite, non-negative probabilities" in err, err

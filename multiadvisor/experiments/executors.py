@@ -160,9 +160,8 @@ def _execute_generic(job: BatchJob, on_progress: ProgressFn | None):
         env = job.family.make_env(spec.member)
         try:
             # the advice table is already Eq. 7's combination: one 'advisor', rho = 1 keeps it
-            agent, log = learn(env, job.config, spec.episodes, spec.seed,
-                               advisors=[np.asarray(table)] if spec.advisors else None,
-                               rho=1.0, correction=spec.correction)
+            advice = {"advisors": [np.asarray(table)], "rho": 1.0, "correction": spec.correction} if spec.advisors else {}
+            agent, log = learn(env, job.config, spec.episodes, spec.seed, **advice)
         finally:
             env.close()
         states.append(agent.state)

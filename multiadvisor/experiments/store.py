@@ -615,7 +615,12 @@ class ResultsStore:
     def runs(
         self, study_id: int | None = None, kind: str | None = None, status: str | None = "done"
     ) -> list[dict[str, Any]]:
-        """Runs in id order, filtered by study, kind and status (None: any), JSON columns decoded."""
+        """Runs in id order, filtered by study, kind and status (None: any), JSON columns decoded.
+        A kind outside ``RUN_KINDS`` or a status outside ``RUN_STATUSES`` is a ValueError (a
+        misspelt filter would otherwise read as a store without such runs)."""
+        for name, value, known in (("kind", kind, RUN_KINDS), ("status", status, RUN_STATUSES)):
+            if value is not None and value not in known:
+                raise ValueError(f"{name} {value!r} is not one of {', '.join(map(repr, known))} (or None: any)")
         clauses, params = [], []
         for column, value in (("study_id", study_id), ("kind", kind), ("status", status)):
             if value is not None:
@@ -639,18 +644,35 @@ class ResultsStore:
     # -- episodes and agents ----------------------------------------------------------------
 
     def episodes(self, run_id: int) -> dict[str, np.ndarray]:
-        """One run's episode log: each of EPISODE_FIELDS as a 1-D array ordered by episode."""
+        """One run's episode log: each of EPISODE_FIELDS as a 1-D array ordered by episode
+        (empty for a failed run); KeyError for a run id the store does not have."""
+        self._check_run_ids([int(run_id)])
         rows = self._conn.execute(
             f"SELECT {_EPISODE_COLUMNS} FROM episodes WHERE run_id = ? ORDER BY idx",
             (int(run_id),),
         ).fetchall()
         return _columns(rows, len(rows))
 
+    def _check_run_ids(self, ids: list[int]) -> None:
+        """KeyError naming the ids of ``ids`` that are no run of this store."""
+        found: set[int] = set()
+        for start in range(0, len(ids), _ID_CHUNK):
+            chunk = ids[start : start + _ID_CHUNK]
+            found.update(r[0] for r in self._conn.execute(
+                f"SELECT id FROM runs WHERE id IN ({', '.join('?' * len(chunk))})", chunk).fetchall())
+        unknown = sorted(set(ids) - found)
+        if unknown:
+            raise KeyError(f"no run with id {', '.join(map(str, unknown[:5]))}{' ...' if len(unknown) > 5 else ''} "
+                           f"in {self.path}")
+
     def episode_table(self, run_ids: Iterable[int], n_episodes: int | None = None) -> dict[str, np.ndarray]:
         """Several runs' logs as (runs, episodes) arrays, rows in the order of ``run_ids``.
         All runs must have the same number of episodes, or at least ``n_episodes`` of which the
         first ``n_episodes`` are taken."""
         ids = [int(r) for r in run_ids]
+        if n_episodes is not None and n_episodes < 0:
+            raise ValueError(f"n_episodes must be at least 0, got {n_episodes}")
+        self._check_run_ids(ids)
         counts: dict[int, int] = {}
         for start in range(0, len(ids), _ID_CHUNK):
             chunk = ids[start : start + _ID_CHUNK]

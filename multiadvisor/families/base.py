@@ -225,11 +225,21 @@ def register_family(family: TaskFamily | Callable[[], TaskFamily], name: str | N
     """Make a family known by name: an instance, or a factory called on first use."""
     if isinstance(family, TaskFamily):
         check_declaration(family)
+        if name is None and not isinstance(getattr(family, "name", None), str):
+            raise ValueError(f"the task family {type(family).__name__} declares no name (a class attribute "
+                             "`name`); give one, or register_family(family, name=...)")
         name = name or family.name
         factory: Callable[[], TaskFamily] = lambda: family  # noqa: E731
     else:
+        if isinstance(family, str):
+            raise TypeError(f"register_family takes a TaskFamily instance or a factory, not a name ({family!r}); "
+                            "a family of your own is registered as an instance: register_family(MyFamily())")
+        if not callable(family):
+            raise TypeError(f"register_family takes a TaskFamily instance or a factory, got {type(family).__name__}")
         if name is None:
-            raise ValueError("register_family needs a name for a factory")
+            what = "a TaskFamily class" if isinstance(family, type) else "a factory"
+            raise ValueError(f"register_family needs a name for {what} (or pass an instance: "
+                             f"register_family({getattr(family, '__name__', 'Family')}()))")
         factory = family
     if not isinstance(name, str) or not name or not all(ch.isalnum() or ch in "_-" for ch in name):
         raise ValueError(f"a family name must be a non-empty word of letters, digits, '_' or '-'; got {name!r}")

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import equations
+from .equations import check_finite_probabilities
 from .agent import Agent
 from .config import check_positive
 
@@ -39,12 +40,6 @@ def advisor_probabilities(advisor: Advisor, obs: Any) -> np.ndarray:
     if callable(advisor):
         return np.asarray(advisor(obs), np.float32)
     raise ValueError(f"an advisor must be an Agent or a callable obs -> probabilities; got {type(advisor).__name__}")
-
-
-def check_finite_probabilities(values: np.ndarray, what: str) -> None:
-    """ValueError naming ``what`` unless every entry of ``values`` is finite and non-negative."""
-    if not np.all(np.isfinite(values)) or np.any(values < 0.0):
-        raise ValueError(f"{what} must hold finite, non-negative probabilities")
 
 
 def check_advice(values: np.ndarray, what: str, shape: tuple[int, ...]) -> np.ndarray:

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import numbers
 import os
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import numpy as np
@@ -71,18 +72,20 @@ class Agent:
                 f"agent_state's actor does not have the shapes of this learner's ({expected}); "
                 "a vmapped training result holds many agents: index one out first"
             )
-        return cls(
+        agent = cls(
             config=learner.config,
             num_observations=int(learner.num_observations),
             num_actions=int(learner.num_actions),
             index_inputs=index_inputs,
             state=agent_state,
-            doors=None if doors is None else tuple(int(d) for d in doors),
-            family=str(family),
-            seed=None if seed is None else int(seed),
-            episodes=None if episodes is None else int(episodes),
-            member=None if member is None else int(member),
+            doors=_door_pair(doors),
+            family=getattr(family, "name", family),  # a TaskFamily or its name
+            seed=_integer(seed),
+            episodes=_integer(episodes),
+            member=_integer(member),
         )
+        agent.check_provenance("Agent.from_training")  # what load_agent would refuse is refused now
+        return agent
 
     @functools.cached_property
     def learner(self) -> Learner:
@@ -125,9 +128,13 @@ class Agent:
         return self.action_probabilities(np.arange(self.num_observations))
 
     def check_task(self, family: Any, member: int | None = None) -> None:
-        """ValueError unless this agent is one of ``family``'s (a ``TaskFamily``): of its name, on
+        """ValueError unless this agent is one of ``family``'s (a ``TaskFamily`` or its name): of its name, on
         its Discrete observations and its numbers of observations and actions, and trained on
-        ``member`` where both know the member."""
+        ``member`` where both know the member; a family's name is looked up (``get_family``)."""
+        if isinstance(family, str):
+            from multiadvisor.families import get_family
+
+            family = get_family(family)
         fits = (self.index_inputs and self.family == family.name
                 and (self.num_observations, self.num_actions) == (family.num_observations, family.num_actions)
                 and (member is None or self.member is None or self.member == member))
@@ -148,13 +155,24 @@ class Agent:
         The actor is always saved; critics and optimiser states only with
         ``include_critics`` (a neural agent's 16 critic networks with their Adam states
         are about 40 MB, and advising needs none of it)."""
+        if not isinstance(include_critics, (bool, np.bool_)):
+            raise TypeError(f"include_critics must be True or False, got {include_critics!r}")
         if include_critics and not self.has_critics:
             raise ValueError("this agent has no critics to save (it was loaded without them)")
+        if isinstance(path, str) and path.endswith(("/", os.sep)):
+            raise ValueError(f"{path!r} names a folder; give the checkpoint's file name (e.g. {path}agent.npz)")
+        self.check_provenance(f"{os.fspath(path)}: not saved")
         arrays = checkpoint.flatten(self.state.actor, "actor")
         if include_critics:
             arrays.update(checkpoint.flatten(self.state.critics, "critics"))
             arrays.update(checkpoint.flatten(self.state.actor_opt, "actor_opt"))
-        meta = {
+        meta = {**self._meta(), "includes_critics": bool(include_critics),
+                "multiadvisor_version": checkpoint.package_version()}
+        return checkpoint.write_checkpoint(path, self.config, meta, arrays)
+
+    def _meta(self) -> dict:
+        """Where the agent came from, as a checkpoint's meta_json holds it."""
+        return {
             "doors": None if self.doors is None else list(self.doors),
             "family": self.family,
             "member": self.member,
@@ -163,89 +181,130 @@ class Agent:
             "num_observations": self.num_observations,
             "num_actions": self.num_actions,
             "index_inputs": self.index_inputs,
-            "includes_critics": bool(include_critics),
-            "multiadvisor_version": checkpoint.package_version(),
         }
-        return checkpoint.write_checkpoint(path, self.config, meta, arrays)
+
+    def check_provenance(self, where: str = "agent") -> None:
+        """ValueError (prefixed with ``where``) where the agent's doors, family, member, seed or
+        episodes are what ``load_agent`` refuses in a checkpoint, so that no agent is written
+        that cannot be read back; a finite, non-negative actor table too."""
+        _check_meta({**self._meta(), "includes_critics": False}, where, lambda name: name, noun="the agent")
+        _check_actor(self.actor, self.config.backend, where)
 
 
-def _meta_field(meta: dict, name: str, kinds: tuple[type, ...], path: Any, optional: bool = False):
+def _door_pair(doors: Any) -> tuple | None:
+    """``doors`` as a tuple of ints (None: none), or a ValueError for what is not a pair of integers."""
+    if doors is None:
+        return None
+    if isinstance(doors, (str, bytes)) or not hasattr(doors, "__len__") or len(doors) != 2 \
+            or not all(isinstance(d, numbers.Integral) and not isinstance(d, bool) for d in doors):
+        raise ValueError(f"doors must be a pair (i, j) of door indices, got {doors!r}")
+    return tuple(int(d) for d in doors)
+
+
+def _integer(value: Any) -> Any:
+    """A NumPy integer as an int; anything else as it is (for the checks to name)."""
+    return int(value) if isinstance(value, np.integer) else value
+
+
+def _meta_field(meta: dict, name: str, kinds: tuple[type, ...], where: Any, field: Callable[[str], str],
+                optional: bool = False):
     if name not in meta:
-        raise ValueError(f"{path}: checkpoint meta_json lacks {name!r}")
+        raise ValueError(f"{where}: checkpoint meta_json lacks {name!r}")
     value = meta[name]
     if value is None and optional:
         return None
     if not isinstance(value, kinds) or (bool not in kinds and isinstance(value, bool)):
-        raise ValueError(f"{path}: checkpoint meta_json field {name!r} is malformed: {value!r}")
+        raise ValueError(f"{where}: {field(name)} is malformed: {value!r}")
     return value
 
 
-def _check_doors(family: Any, doors: list[int], member: int | None, path) -> None:
+def _check_doors(family: Any, doors: list[int], member: int | None, where, field: Callable[[str], str]) -> None:
     """A checkpoint's doors: its member's where it names one (``door_pair``), else doors the
     family knows (``member_from_doors``); a family without door configurations has none."""
     if member is not None:
         expected = family.door_pair(member)
         if expected is None:
-            raise ValueError(f"{path}: checkpoint meta_json field 'doors' is set, but the {family.name} family "
+            raise ValueError(f"{where}: {field('doors')} is set, but the {family.name} family "
                              "has no door configurations")
         if tuple(doors) != tuple(expected):
-            raise ValueError(f"{path}: checkpoint meta_json fields 'doors' {doors} and 'member' {member} "
-                             f"disagree (member {member} is doors {tuple(expected)})")
+            raise ValueError(f"{where}: {field('doors')} {doors} disagrees with {field('member')} {member} "
+                             f"(member {member} is doors {tuple(expected)})")
         return
     try:
         family.member_from_doors(doors)
     except NotImplementedError:
-        raise ValueError(f"{path}: checkpoint meta_json field 'doors' is set, but the {family.name} family "
+        raise ValueError(f"{where}: {field('doors')} is set, but the {family.name} family "
                          "has no door configurations") from None
     except ValueError as error:
-        raise ValueError(f"{path}: checkpoint meta_json field 'doors': {error}") from None
+        raise ValueError(f"{where}: {field('doors')}: {error}") from None
 
 
-def load_agent(path: str | os.PathLike) -> Agent:
-    """Read an agent written by ``Agent.save``; its critics come back when it was saved with
-    them. ValueError naming the file and the problem for anything else (a member outside its
-    family, where the family is registered, included)."""
+def _check_meta(meta: dict, where: Any, field: Callable[[str], str], noun: str = "checkpoint") -> dict:
+    """An agent's provenance (a checkpoint's meta_json) checked, as a dict of its fields: the
+    sizes, the family (where this process knows it: sizes, member and doors against it), seed
+    and episodes. ``where`` prefixes each message, ``field(name)`` names a field in it and
+    ``noun`` what declares the sizes."""
     from multiadvisor.families import family_names, get_family
 
-    config, meta, arrays = checkpoint.read_checkpoint(path)
-    num_observations = _meta_field(meta, "num_observations", (int,), path)
-    num_actions = _meta_field(meta, "num_actions", (int,), path)
-    index_inputs = _meta_field(meta, "index_inputs", (bool,), path)
-    includes_critics = _meta_field(meta, "includes_critics", (bool,), path)
-    doors = _meta_field(meta, "doors", (list,), path, optional=True)
+    fields = {name: _meta_field(meta, name, kinds, where, field) for name, kinds in
+              (("num_observations", (int,)), ("num_actions", (int,)), ("index_inputs", (bool,)),
+               ("includes_critics", (bool,)))}
+    doors = _meta_field(meta, "doors", (list,), where, field, optional=True)
     if doors is not None and not all(isinstance(d, int) and not isinstance(d, bool) for d in doors):
-        raise ValueError(f"{path}: checkpoint meta_json field 'doors' is malformed: {doors!r}")
+        raise ValueError(f"{where}: {field('doors')} is malformed: {doors!r}")
+    num_observations, num_actions = fields["num_observations"], fields["num_actions"]
     if num_observations < 1 or num_actions < 1:
-        raise ValueError(f"{path}: checkpoint declares {num_observations} observations and {num_actions} actions")
+        raise ValueError(f"{where}: {noun} declares {num_observations} observations and {num_actions} actions")
     family = meta.get("family", "five_rooms")  # older checkpoints have no family: Five Rooms
     if not isinstance(family, str) or not family:
-        raise ValueError(f"{path}: checkpoint meta_json field 'family' is malformed: {family!r}")
+        raise ValueError(f"{where}: {field('family')} is malformed: {family!r}")
     # older checkpoints have no member: None
-    member = _meta_field(meta, "member", (int,), path, optional=True) if "member" in meta else None
+    member = _meta_field(meta, "member", (int,), where, field, optional=True) if "member" in meta else None
     if family in family_names():  # a family this process does not know is not checked
         known = get_family(family)
         # index inputs only: an agent trained on a family's environment behind a wrapper that
         # turns its cells into vectors is the family's, of its own input size
-        if index_inputs and (num_observations, num_actions) != (known.num_observations, known.num_actions):
-            raise ValueError(f"{path}: checkpoint of the {family} family declares {num_observations} observations and "
+        if fields["index_inputs"] and (num_observations, num_actions) != (known.num_observations, known.num_actions):
+            raise ValueError(f"{where}: {noun} of the {family} family declares {num_observations} observations and "
                              f"{num_actions} actions; the family has {known.num_observations} observations and "
                              f"{known.num_actions} actions")
         if member is not None:
             try:
                 known.check_member(member)
             except ValueError as error:
-                raise ValueError(f"{path}: checkpoint meta_json field 'member': {error}") from None
+                raise ValueError(f"{where}: {field('member')}: {error}") from None
         if doors is not None:
-            _check_doors(known, [int(d) for d in doors], member, path)
-    seed = _meta_field(meta, "seed", (int,), path, optional=True)
+            _check_doors(known, [int(d) for d in doors], member, where, field)
+    seed = _meta_field(meta, "seed", (int,), where, field, optional=True)
     if seed is not None:
         try:
-            check_seed(seed, "field 'seed'")
+            check_seed(seed, field("seed"))
         except ValueError as error:
-            raise ValueError(f"{path}: checkpoint meta_json {error}") from None
-    episodes = _meta_field(meta, "episodes", (int,), path, optional=True)
+            raise ValueError(f"{where}: {error}") from None
+    episodes = _meta_field(meta, "episodes", (int,), where, field, optional=True)
     if episodes is not None and episodes < 1:
-        raise ValueError(f"{path}: checkpoint meta_json field 'episodes' must be at least 1, got {episodes}")
+        raise ValueError(f"{where}: {field('episodes')} must be at least 1, got {episodes}")
+    return {**fields, "doors": doors, "family": family, "member": member, "seed": seed, "episodes": episodes}
+
+
+def _check_actor(actor: Any, backend: str, where: Any) -> None:
+    """A tabular actor's table holds finite, non-negative probabilities; a network's weights are finite."""
+    leaves = [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(actor)]
+    if backend == "tabular" and not all(np.all(np.isfinite(leaf)) and not np.any(leaf < 0) for leaf in leaves):
+        raise ValueError(f"{where}: its actor must hold finite, non-negative probabilities")
+    if not all(np.all(np.isfinite(leaf)) for leaf in leaves):
+        raise ValueError(f"{where}: its actor's weights must be finite (not NaN or infinite)")
+
+
+def load_agent(path: str | os.PathLike) -> Agent:
+    """Read an agent written by ``Agent.save``; its critics come back when it was saved with
+    them. ValueError naming the file and the problem for anything else (a member outside its
+    family, where the family is registered, included)."""
+    config, meta, arrays = checkpoint.read_checkpoint(path)
+    fields = _check_meta(meta, path, lambda name: f"checkpoint meta_json field {name!r}")
+    num_observations, num_actions, index_inputs, includes_critics = (
+        fields[name] for name in ("num_observations", "num_actions", "index_inputs", "includes_critics"))
+    doors, family, member, seed, episodes = (fields[name] for name in ("doors", "family", "member", "seed", "episodes"))
     try:
         learner = make_learner(config, num_observations, num_actions, index_inputs)
     except ValueError as error:
@@ -264,6 +323,7 @@ def load_agent(path: str | os.PathLike) -> Agent:
             raise ValueError(f"{path}: the checkpoint's config has network_biases = false, yet its {moved[0]} "
                              "is not 0: it is not what training without biases writes")
     loaded = {prefix: checkpoint.unflatten(tree, prefix, arrays, path) for prefix, tree in parts.items()}
+    _check_actor(loaded["actor"], config.backend, path)
     state = AgentState(critics=loaded.get("critics"), actor=loaded["actor"], actor_opt=loaded.get("actor_opt"))
     return Agent(
         config=config,

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .advice import check_finite_probabilities
+from .equations import check_finite_probabilities
 from .episodes import DTYPES, EpisodeLog
 
 # The trainer (``train.Trainer``) is passed in: this module does not import the loop it

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .config import check_rho  # light: also used where JAX is not imported
 
@@ -16,6 +17,13 @@ from .config import check_rho  # light: also used where JAX is not imported
 def _validate_rho(rho) -> None:
     if not isinstance(rho, jax.core.Tracer):  # traced inside jit: checked where it was a number
         check_rho(rho)
+
+
+def check_finite_probabilities(values, what: str) -> None:
+    """ValueError naming ``what`` unless every entry of ``values`` is finite and non-negative."""
+    values = np.asarray(values)
+    if not np.all(np.isfinite(values)) or np.any(values < 0.0):
+        raise ValueError(f"{what} must hold finite, non-negative probabilities")
 
 
 def shape_policy(pi_learned: jax.Array, advice: jax.Array) -> jax.Array:
@@ -51,9 +59,17 @@ def combine_advisors(advisor_policies: jax.Array, rho: float = 1.0) -> jax.Array
     rho outside [0, 1] (NaN included), TypeError for a rho that is a bool or a string.
     """
     advisor_policies = jnp.asarray(advisor_policies)
-    if advisor_policies.ndim < 1 or advisor_policies.shape[0] == 0:
+    if advisor_policies.ndim >= 1 and advisor_policies.shape[0] == 0:
         raise ValueError("combine_advisors needs at least one advisor (N = 0 given)")
+    if advisor_policies.ndim < 2:
+        raise ValueError(f"combine_advisors takes advisor_policies of shape (N, ..., A), axis 0 the advisors; got "
+                         f"shape {advisor_policies.shape} (one advisor's policy: add the advisors' axis, x[None])")
     _validate_rho(rho)
+    if not isinstance(advisor_policies, jax.core.Tracer):  # values given, not traced: checked here
+        check_finite_probabilities(advisor_policies, "advisor_policies")
+        if not isinstance(rho, jax.core.Tracer) and rho == 1.0 and np.any(np.sum(advisor_policies, axis=(0, -1)) <= 0.0):
+            raise ValueError("advisor_policies: every advisor gives probability 0 to every action somewhere; "
+                             "at rho = 1 their average there is 0 / 0")
     mixed = jnp.mean(advisor_policies + (1.0 - rho), axis=0)
     return mixed / jnp.sum(mixed, axis=-1, keepdims=True)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import time
+import warnings
 from typing import Sequence
 
 import gymnasium
@@ -100,6 +101,9 @@ def learn(
     rho = equations.check_rho(rho)  # a Python float: Eq. 7 per step takes it as a static argument
     correction = check_flag(correction, "correction")
     check_advisor_sequence(advisors)
+    if advisors is None and (rho != DEFAULT_RHO or not correction):  # as `multiadvisor train` warns
+        given = f"rho={rho}" if rho != DEFAULT_RHO else "correction=False"
+        warnings.warn(f"learn: {given} has no effect without advisors (plain BDPI)", stacklevel=2)
     with opened(env) as env:
         return _learn(env, config or BDPIConfig(), episodes, seed, advisors, rho, correction, progress)
 

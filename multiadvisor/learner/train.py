@@ -102,6 +102,8 @@ class Trainer:
         expected = (self.env.num_observations, self.env.num_actions)
         if advice_table.shape != expected:
             raise ValueError(f"advice_table has shape {advice_table.shape}; this environment needs {expected}")
+        if not isinstance(advice_table, jax.core.Tracer):  # given as values, not traced by jit or vmap
+            equations.check_finite_probabilities(advice_table, "advice_table")
         if packable(self.env.num_observations, self.env.num_actions):  # the advice is advice_table[s]
             buffer = buffer_init_indexed(cfg.buffer_size, advice_table)
         else:
@@ -433,7 +435,11 @@ def make_trainer(
         raise TypeError(f"config must be a BDPIConfig, got {type(config).__name__}")
     num_episodes, chunk_steps = check_positive(num_episodes, "num_episodes"), check_positive(chunk_steps, "chunk_steps")
     correction = check_flag(correction, "correction")
-    env = env or five_rooms_env()
+    env = env if env is not None else five_rooms_env()
+    if not isinstance(env, JaxEnv):
+        hint = (" (a task family: give its jax_env())" if callable(getattr(env, "jax_env", None))
+                else " (a family by name: get_family(name).jax_env())" if isinstance(env, str) else "")
+        raise TypeError(f"env must be a JaxEnv, got {type(env).__name__}{hint}")
     learner = make_learner(config, env.num_observations, env.num_actions)
     return Trainer(learner, env, num_episodes, correction, chunk_steps)  # ints: check_positive
 
