@@ -1,6 +1,7 @@
 """The helpers of scripts/ that docs/results/ quote figures from."""
 
 import importlib.util
+import json
 import pathlib
 
 import numpy as np
@@ -159,3 +160,25 @@ def test_same_rows_tells_apart_studies_of_one_name(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "growing (p, five_rooms, seed 0): 1 runs equal in every row, 0 differ" in out
     assert f"runs only in {one}: 0; only in {both}: 1" in out
+
+
+def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path, capsys):
+    """On a smoke Figure 9: every pair shares its advice (the difference exactly 0), shares lie
+    in [0, 1], and a curve without its twin is refused by name."""
+    from multiadvisor.experiments.runner import StudyRunner
+    from multiadvisor.experiments.store import ResultsStore
+
+    correction_effect = _script("correction_effect")
+    db = tmp_path / "fig9.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
+        runner.run("fig9")
+    with ResultsStore.open_existing(db) as store:
+        advisors = {r["curve_json"]["n_advisors"] for r in store.runs(kind="advised")}
+    assert len(advisors) == 1
+    assert correction_effect.main([str(db), "--study", "fig9", "--advisors", str(advisors.pop()), "--n-boot", "200"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["pairs"] == 2 and summary["measures"]["advice on the path"]["difference"] == [0.0, 0.0, 0.0]
+    for name, measure in summary["measures"].items():
+        assert 0.0 <= measure["with"] <= 1.0 and 0.0 <= measure["without"] <= 1.0, name
+    with pytest.raises(SystemExit, match="no pair of runs with 4 advisors at rho = 1.0"):
+        correction_effect.main([str(db), "--study", "fig9", "--advisors", "4"])

@@ -1,0 +1,152 @@
+"""What the learning correction (Eq. 6) leaves in an advised agent's actor, on Five Rooms.
+
+    .venv/bin/python scripts/correction_effect.py docs/results/neural-no-biases/neural-no-biases.sqlite \
+        --study neural-no-biases-40 --advisors 30 --rho 1.0
+
+Two curves of one study that differ only in the correction (the same advisors, rho, targets
+and seeds, run r of each a pair) end with different actors. For each pair the script reads
+both agents' checkpoints after their last episode and the run's advice (Eq. 7 of its
+advisors' actors) and measures, over the cells of the target's shortest path from the start
+(the goal excluded):
+
+- the probability that the actor pi_L alone, the advice pi_E alone and the executed policy
+  (Eq. 4 of the two) give the actions that lead to the goal fastest;
+- the same for the actor and the executed policy in the path cells where the advice gives those
+  actions less than half its probability ("advice wrong") and in the others ("advice right");
+- the share of 20 episodes (drawn actions, seed 0) that reach the goal when the executed
+  policy runs alone, learning nothing, and when the actor does without the advice.
+
+It prints each curve's means and the paired difference (with the correction minus without)
+with its percentile-bootstrap interval (20 000 resamples, 95 %, seed 0). The store is opened
+read-only; its agents' checkpoints must be where its agents table points. The last line
+printed is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import jax
+import numpy as np
+
+from multiadvisor.envs import five_rooms
+from multiadvisor.envs.paths import optimal_policy, shortest_path
+from multiadvisor.experiments import stats
+from multiadvisor.experiments.checkpoints import checkpoint_paths, load_run_agent
+from multiadvisor.experiments.store import ResultsStore
+from multiadvisor.families import get_family
+from multiadvisor.learner import equations
+from multiadvisor.learner.evaluation import executed_policy, rollout
+
+EPISODES = 20
+MEASURES = ("advice on the path", "actor on the path", "executed on the path",
+            "actor, advice right", "actor, advice wrong", "executed, advice right", "executed, advice wrong",
+            "goal, executed alone", "goal, actor alone")
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[1].split()))
+    parser.add_argument("db", help="results store")
+    parser.add_argument("--study", required=True, help="the study of the two curves")
+    parser.add_argument("--advisors", type=int, default=30, help="the curves' advisor count (default 30)")
+    parser.add_argument("--rho", type=float, default=1.0, help="the curves' rho (default 1.0)")
+    parser.add_argument("--n-boot", type=int, default=stats.N_BOOT, help="bootstrap resamples")
+    args = parser.parse_args(argv)
+    if args.n_boot < 1:
+        parser.error("--n-boot must be at least 1")
+    return args
+
+
+def pairs(store: ResultsStore, study: str, advisors: int, rho: float) -> list[tuple[dict, dict]]:
+    """(with the correction, without) run pairs of ``study``'s two curves, by run index."""
+    found = [s for s in store.studies() if s["name"] == study]
+    if not found:
+        raise SystemExit(f"{store.path}: no study {study!r}")
+    runs = [r for r in store.runs(found[0]["id"], kind="advised")
+            if r["curve_json"].get("n_advisors") == advisors and r["rho"] is not None and abs(r["rho"] - rho) < 1e-12]
+    # run r of each curve: the run key's last part (the curves' keys differ in their role)
+    by_correction = {flag: {r["run_key"].rsplit("-", 1)[-1]: r for r in runs if bool(r["correction"]) == flag}
+                     for flag in (True, False)}
+    keys = sorted(set(by_correction[True]) & set(by_correction[False]))
+    if not keys:
+        raise SystemExit(f"{study}: no pair of runs with {advisors} advisors at rho = {rho}, with and without the correction")
+    for key in keys:
+        a, b = by_correction[True][key], by_correction[False][key]
+        if (a["member_i"], a["member_j"], a["seed"], a["advisor_ids_json"]) != (b["member_i"], b["member_j"], b["seed"],
+                                                                                 b["advisor_ids_json"]):
+            raise SystemExit(f"{study}: runs {key} differ in target, seed or advisors: not a pair")
+    return [(by_correction[True][k], by_correction[False][k]) for k in keys]
+
+
+def measure(store: ResultsStore, run: dict, family, by_id: dict, paths: dict, tables: dict, rollouts) -> dict:
+    """The measures of one run (the module docstring); ``tables`` caches actors by run id."""
+    def table(run_id: int) -> np.ndarray:
+        if run_id not in tables:
+            tables[run_id] = np.asarray(load_run_agent(store, by_id[run_id], paths[run_id], family).advice_table())
+        return tables[run_id]
+
+    doors = (run["member_i"], run["member_j"])
+    cells = np.asarray(shortest_path(doors)[:-1])
+    best = optimal_policy(doors)[cells] > 0  # the actions that lead to the goal fastest
+    actor = table(run["id"])
+    advice = np.asarray(equations.combine_advisors(np.stack([table(i) for i in run["advisor_ids_json"]]), run["rho"]))
+    executed = np.asarray(executed_policy(actor, advice))
+
+    def on_path(policy: np.ndarray) -> np.ndarray:
+        return np.sum(np.where(best, policy[cells], 0.0), axis=-1)
+
+    wrong = on_path(advice) < 0.5
+
+    def where(policy: np.ndarray, cells_of: np.ndarray) -> float:
+        return float(on_path(policy)[cells_of].mean()) if cells_of.any() else float("nan")
+    params = five_rooms.make_params(doors)
+    key = jax.random.PRNGKey(0)
+    goal = {name: float(np.mean(np.asarray(rollouts(policy, params, key)["terminated"])))
+            for name, policy in (("executed", executed), ("actor", executed_policy(actor, None)))}
+    return {
+        "actor on the path": float(on_path(actor).mean()),
+        "advice on the path": float(on_path(advice).mean()),
+        "executed on the path": float(on_path(executed).mean()),
+        "actor, advice right": where(actor, ~wrong),
+        "actor, advice wrong": where(actor, wrong),
+        "executed, advice right": where(executed, ~wrong),
+        "executed, advice wrong": where(executed, wrong),
+        "goal, executed alone": goal["executed"],
+        "goal, actor alone": goal["actor"],
+        "path cells where the advice is wrong": int(wrong.sum()),
+    }
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    family = get_family("five_rooms")
+    env = family.jax_env()
+    rollouts = jax.jit(lambda policy, params, key: rollout(env, policy, params, key, EPISODES))
+    with ResultsStore.open_existing(args.db) as store:
+        context = ({r["id"]: r for r in store.runs(status="done")}, checkpoint_paths(store), {}, rollouts)
+        rows = [(measure(store, a, family, *context), measure(store, b, family, *context))
+                for a, b in pairs(store, args.study, args.advisors, args.rho)]
+    wrong = [a["path cells where the advice is wrong"] for a, _ in rows]
+    print(f"{args.study}: {len(rows)} pairs, {args.advisors} advisors, rho = {args.rho}; path cells where the advice "
+          f"gives the fastest actions less than half its probability: median {np.median(wrong):.0f} "
+          f"({min(wrong)} to {max(wrong)})")
+    print(f"{'measure':34s} {'with':>8s} {'without':>8s}  with - without [95% CI]")
+    summary = {}
+    for name in MEASURES:
+        a = np.array([row[0][name] for row in rows])
+        b = np.array([row[1][name] for row in rows])
+        keep = ~(np.isnan(a) | np.isnan(b))
+        diff, low, high = stats.paired_bootstrap_difference(a[keep], b[keep], n_boot=args.n_boot)
+        summary[name] = {"with": float(a[keep].mean()), "without": float(b[keep].mean()), "difference": [diff, low, high],
+                         "pairs": int(keep.sum())}
+        print(f"{name:34s} {a[keep].mean():8.3f} {b[keep].mean():8.3f}  {diff:+.3f} [{low:+.3f}, {high:+.3f}]"
+              + ("" if keep.all() else f" ({keep.sum()} pairs)"))
+    print(json.dumps({"study": args.study, "advisors": args.advisors, "rho": args.rho, "pairs": len(rows),
+                      "measures": summary}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
