@@ -156,3 +156,15 @@ def test_train_called_with_values_refuses_bad_advice_and_a_family_for_an_env():
         make_trainer(tiny, 1, env=get_family("offices"))
     with pytest.raises(TypeError, match=r"env must be a JaxEnv, got str \(a family by name: get_family\(name\).jax_env\(\)\)"):
         make_trainer(tiny, 1, env="offices")
+
+
+def test_keys_that_are_not_keys_and_a_stack_of_tables_as_one_advisor_are_named():
+    from multiadvisor.learner import BDPIConfig, advice_table, make_trainer
+
+    trainer = make_trainer(BDPIConfig(num_critics=1, critic_iterations=1, batch_size=8, buffer_size=64), 1)
+    with pytest.raises(TypeError, match=r"keys: one key per agent, stacked \(jax.random.split\(key, K\)\); got int 0"):
+        trainer.train_batch(0, five_rooms.make_params((3, 20)), np.full((1, 812, 4), 0.25, np.float32))
+    with pytest.raises(ValueError, match=r"advisor 0's advice has shape \(2, 16, 4\); .* as a list of them"):
+        advice_table([np.full((2, 16, 4), 0.25)])
+    with pytest.raises(TypeError, match=r"from_json takes JSON text, got dict \(for a dict of fields: BDPIConfig\(\*\*fields\)\)"):
+        BDPIConfig.from_json({"num_critics": 2})

@@ -84,7 +84,11 @@ def advice_table(
         None if function else advisor.advice_table() if isinstance(advisor, Agent) else np.asarray(advisor, np.float32)
         for advisor, function in zip(advisors, is_function)
     ]
-    known = [t for t in tables if t is not None and t.ndim == 2]
+    for name, t in zip(names, tables):
+        if t is not None and t.ndim != 2:  # a stack of tables is one argument per advisor
+            raise ValueError(f"{name}'s advice has shape {t.shape}; an advisor's table is (num_observations, "
+                             "num_actions): pass a stack of tables as a list of them (list(stack))")
+    known = [t for t in tables if t is not None]
     if num_observations is None:
         if not known:
             raise ValueError("advice_table needs num_observations to evaluate callable advisors")

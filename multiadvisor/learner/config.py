@@ -176,6 +176,9 @@ class BDPIConfig:
 
     @classmethod
     def from_json(cls, text: str) -> "BDPIConfig":
+        if not isinstance(text, (str, bytes, bytearray)):
+            raise TypeError(f"BDPIConfig.from_json takes JSON text, got {type(text).__name__}"
+                            + (" (for a dict of fields: BDPIConfig(**fields))" if isinstance(text, dict) else ""))
         data = json.loads(text)
         if not isinstance(data, dict):
             raise ValueError(f"a BDPIConfig's JSON is an object of its fields, got {type(data).__name__} {text!r:.80}")

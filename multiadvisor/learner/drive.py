@@ -135,7 +135,10 @@ def drive(
 
     if checkpoints is not None and min_width is not None:
         raise ValueError("a shrinking batch cannot be checkpointed: give min_width or checkpoints, not both")
-    leaf = jax.tree_util.tree_leaves(keys)[0]
+    leaves = jax.tree_util.tree_leaves(keys)
+    if not leaves or not hasattr(leaves[0], "dtype"):
+        raise TypeError(f"keys: one key per agent, stacked (jax.random.split(key, K)); got {type(keys).__name__} {keys!r:.60}")
+    leaf = leaves[0]
     raw_key = not jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key)
     if leaf.ndim < (2 if raw_key else 1):  # one PRNGKey: (2,) uint32, or a typed key of shape ()
         raise ValueError(f"keys: one key per agent, stacked (jax.random.split(key, K)); got one key of shape "
