@@ -358,3 +358,11 @@ def test_advice_options_without_advisors_warn(options, named):
     with pytest.warns(UserWarning, match=f"learn: {named} has no effect without advisors"):
         learn(gymnasium.make("FrozenLake-v1"), BDPIConfig(num_critics=1, batch_size=8, buffer_size=64), episodes=1,
               **options)
+
+
+def test_advice_too_small_to_normalise_is_refused():
+    """Subnormal probabilities pass a sum > 0 in NumPy but are flushed to 0 by XLA's CPU code,
+    where Eq. 7 would then divide 0 by 0."""
+    with pytest.raises(ValueError, match="below float32's smallest normal number"):
+        advice_table([np.full((16, 4), 1e-45, np.float32)], rho=1.0)
+    assert np.all(np.isfinite(advice_table([np.full((16, 4), 1e-30, np.float32)], rho=1.0)))
