@@ -62,8 +62,9 @@ def parse_args(argv=None):
 def pairs(store: ResultsStore, study: str, advisors: int, rho: float) -> list[tuple[dict, dict]]:
     """(with the correction, without) run pairs of ``study``'s two curves, by run index."""
     found = [s for s in store.studies() if s["name"] == study]
-    if not found:
-        raise SystemExit(f"{store.path}: no study {study!r}")
+    if len(found) != 1:
+        raise SystemExit(f"{store.path}: {'no' if not found else len(found)} studies named {study!r}"
+                         + (" (other profiles, families or seeds): not one study" if found else ""))
     runs = [r for r in store.runs(found[0]["id"], kind="advised")
             if r["curve_json"].get("n_advisors") == advisors and r["rho"] is not None and abs(r["rho"] - rho) < 1e-12]
     # run r of each curve: the run key's last part (the curves' keys differ in their role)
@@ -138,6 +139,10 @@ def main(argv=None) -> int:
         a = np.array([row[0][name] for row in rows])
         b = np.array([row[1][name] for row in rows])
         keep = ~(np.isnan(a) | np.isnan(b))
+        if not keep.any():  # no run has path cells of that kind (advice right, or wrong, everywhere)
+            summary[name] = {"with": None, "without": None, "difference": None, "pairs": 0}
+            print(f"{name:34s} {'-':>8s} {'-':>8s}  no pair has such cells")
+            continue
         diff, low, high = stats.paired_bootstrap_difference(a[keep], b[keep], n_boot=args.n_boot)
         summary[name] = {"with": float(a[keep].mean()), "without": float(b[keep].mean()), "difference": [diff, low, high],
                          "pairs": int(keep.sum())}

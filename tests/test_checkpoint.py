@@ -313,6 +313,13 @@ def test_from_training_takes_numpy_integers_and_a_family_object(tmp_path):
     agent = Agent.from_training(learner, state, doors=np.array([3, 20]), seed=np.uint32(7), episodes=np.int64(5),
                                 family=get_family("five_rooms"), member=np.int32(98))
     assert (agent.doors, agent.seed, agent.episodes, agent.family, agent.member) == ((3, 20), 7, 5, "five_rooms", 98)
+    import jax.numpy as jnp  # JAX scalars too, as the environment's parameters hold them
+
+    again = Agent.from_training(learner, state, doors=jnp.array([3, 20]), seed=jnp.uint32(7), episodes=jnp.int32(5),
+                                member=jnp.int32(98))
+    assert (again.doors, again.seed, again.episodes, again.member) == ((3, 20), 7, 5, 98)
+    with pytest.raises(ValueError, match=r"doors must be a pair \(i, j\) of door indices"):
+        Agent.from_training(learner, state, doors=np.array([3.0, 20.0]))
     agent.save(tmp_path / "a.npz")
     assert load_agent(tmp_path / "a.npz").member == 98
 

@@ -351,13 +351,13 @@ def test_an_agent_of_a_family_behind_a_vector_wrapper_saves_and_loads(tmp_path):
     assert (again.family, again.member, again.index_inputs, again.num_observations) == ("frozen_lake", 3, False, 16)
 
 
-@pytest.mark.parametrize("options, named", [({"rho": 0.5}, "rho=0.5"), ({"correction": False}, "correction=False")])
-def test_advice_options_without_advisors_warn(options, named):
-    """rho and the correction act on advice only: given without advisors they change nothing,
-    which learn says, as `multiadvisor train` does."""
-    with pytest.warns(UserWarning, match=f"learn: {named} has no effect without advisors"):
+def test_rho_without_advisors_warns():
+    """Eq. 7's rho acts on advisors only: given without them it changes nothing, which learn
+    says, as `multiadvisor train` does (the correction is left alone: with uniform advice its
+    factor is 1 - 4e-6, not 1)."""
+    with pytest.warns(UserWarning, match="learn: rho=0.5 has no effect without advisors"):
         learn(gymnasium.make("FrozenLake-v1"), BDPIConfig(num_critics=1, batch_size=8, buffer_size=64), episodes=1,
-              **options)
+              rho=0.5)
 
 
 def test_advice_too_small_to_normalise_is_refused():

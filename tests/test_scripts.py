@@ -179,6 +179,7 @@ def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path,
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["pairs"] == 2 and summary["measures"]["advice on the path"]["difference"] == [0.0, 0.0, 0.0]
     for name, measure in summary["measures"].items():
-        assert 0.0 <= measure["with"] <= 1.0 and 0.0 <= measure["without"] <= 1.0, name
+        if measure["pairs"]:  # a split without such cells in any run has none
+            assert 0.0 <= measure["with"] <= 1.0 and 0.0 <= measure["without"] <= 1.0, name
     with pytest.raises(SystemExit, match="no pair of runs with 4 advisors at rho = 1.0"):
         correction_effect.main([str(db), "--study", "fig9", "--advisors", "4"])

@@ -282,6 +282,32 @@ def test_runs_advised_by_a_failed_advisor_are_recorded_failed_and_the_study_goes
         assert {r["status"] for r in runner.store.runs(status=None)} == {"done"}
 
 
+def test_a_run_whose_actor_diverged_is_recorded_failed_and_the_study_goes_on(tmp_path):
+    """An actor that came back NaN is no agent to keep (Agent.from_training refuses it): that
+    run is recorded as failed with the reason, and the other runs of its batch are recorded."""
+    import dataclasses
+
+    from multiadvisor.experiments.executors import LocalExecutor
+
+    class Diverging(LocalExecutor):
+        def run(self, jobs, on_progress=None):
+            for index, outcome in super().run(jobs, on_progress):
+                keys = [s.run_key for s in jobs[index].specs]
+                if "pool-002" in keys:
+                    k = keys.index("pool-002")
+                    states = list(outcome.states)
+                    states[k] = states[k]._replace(actor=np.full_like(np.asarray(states[k].actor), np.nan))
+                    outcome = dataclasses.replace(outcome, states=states)
+                yield index, outcome
+
+    with StudyRunner(tmp_path / "d.sqlite", "smoke", seed=7, progress=False, executor=Diverging()) as runner:
+        runner.run_pool()
+        runs = {r["run_key"]: r for r in runner.store.runs(status=None)}
+    assert runs["pool-002"]["status"] == "failed"
+    assert runs["pool-002"]["error"].startswith("the trained agent cannot be kept: Agent.from_training: its actor must hold")
+    assert {r["status"] for key, r in runs.items() if key != "pool-002"} == {"done"} and len(runs) == SMOKE.pool_size
+
+
 def test_an_agents_folder_of_another_store_or_study_is_refused(tmp_path):
     """Agents folders carry an owner file: a second store whose folder name coincides
     (results.sqlite and results.db share results-agents/) is refused before it writes."""

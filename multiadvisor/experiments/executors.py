@@ -160,8 +160,8 @@ def _execute_generic(job: BatchJob, on_progress: ProgressFn | None):
         env = job.family.make_env(spec.member)
         try:
             # the advice table is already Eq. 7's combination: one 'advisor', rho = 1 keeps it
-            advice = {"advisors": [np.asarray(table)], "rho": 1.0, "correction": spec.correction} if spec.advisors else {}
-            agent, log = learn(env, job.config, spec.episodes, spec.seed, **advice)
+            advice = {"advisors": [np.asarray(table)], "rho": 1.0} if spec.advisors else {}
+            agent, log = learn(env, job.config, spec.episodes, spec.seed, correction=spec.correction, **advice)
         finally:
             env.close()
         states.append(agent.state)

@@ -687,14 +687,20 @@ class StudyRunner:
         for k, spec in enumerate(job.specs):
             same = [(target, self._run_row(target, advisor_ids, wall if target is spec else 0.0))
                     for target in (spec, *(twins or {}).get(spec.run_key, ()))]
-            if outcome.error is not None:
+            error = outcome.error
+            if error is None:
+                state, log = outcome.states[k], outcome.logs[k]
+                try:  # an actor that diverged (NaN weights) is no agent to keep: that run fails, the study goes on
+                    agent = Agent.from_training(learner, state, doors=self.family.door_pair(spec.member),
+                                                seed=spec.seed, episodes=spec.episodes, family=self.family.name,
+                                                member=spec.member)
+                except ValueError as refused:
+                    error = f"the trained agent cannot be kept: {refused}"
+            if error is not None:
                 for _, run in same:
-                    self.store.record_run(study_id, {**run, "status": "failed", "error": outcome.error,
+                    self.store.record_run(study_id, {**run, "status": "failed", "error": error,
                                                      "env_steps": 0}, _no_episodes(), provenance=provenance)
                 continue
-            state, log = outcome.states[k], outcome.logs[k]
-            agent = Agent.from_training(learner, state, doors=self.family.door_pair(spec.member), seed=spec.seed,
-                                        episodes=spec.episodes, family=self.family.name, member=spec.member)
             # an advisor: its entropy lives in the store (experiments/entropy.py), written with the run
             entropy = (measure(self.family, spec.member, agent.advice_table()).as_row()
                        if spec.kind in ADVISOR_KINDS else None)

@@ -192,18 +192,22 @@ class Agent:
 
 
 def _door_pair(doors: Any) -> tuple | None:
-    """``doors`` as a tuple of ints (None: none), or a ValueError for what is not a pair of integers."""
+    """``doors`` as a tuple of ints (None: none), or a ValueError for what is not a pair of
+    integers (Python, NumPy or JAX)."""
     if doors is None:
         return None
-    if isinstance(doors, (str, bytes)) or not hasattr(doors, "__len__") or len(doors) != 2 \
-            or not all(isinstance(d, numbers.Integral) and not isinstance(d, bool) for d in doors):
+    pair = [_integer(d) for d in doors] if not isinstance(doors, (str, bytes)) and hasattr(doors, "__len__") else None
+    if pair is None or len(pair) != 2 or not all(isinstance(d, numbers.Integral) and not isinstance(d, bool) for d in pair):
         raise ValueError(f"doors must be a pair (i, j) of door indices, got {doors!r}")
-    return tuple(int(d) for d in doors)
+    return tuple(pair)
 
 
 def _integer(value: Any) -> Any:
-    """A NumPy integer as an int; anything else as it is (for the checks to name)."""
-    return int(value) if isinstance(value, np.integer) else value
+    """An integer scalar of NumPy or JAX (0-d, integer dtype) as an int; anything else as it is
+    (for the checks to name)."""
+    if getattr(value, "ndim", None) == 0 and np.issubdtype(getattr(value, "dtype", np.float32), np.integer):
+        return int(value)
+    return value
 
 
 def _meta_field(meta: dict, name: str, kinds: tuple[type, ...], where: Any, field: Callable[[str], str],

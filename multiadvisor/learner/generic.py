@@ -101,9 +101,8 @@ def learn(
     rho = equations.check_rho(rho)  # a Python float: Eq. 7 per step takes it as a static argument
     correction = check_flag(correction, "correction")
     check_advisor_sequence(advisors)
-    if advisors is None and (rho != DEFAULT_RHO or not correction):  # as `multiadvisor train` warns
-        given = f"rho={rho}" if rho != DEFAULT_RHO else "correction=False"
-        warnings.warn(f"learn: {given} has no effect without advisors (plain BDPI)", stacklevel=2)
+    if advisors is None and rho != DEFAULT_RHO:  # Eq. 7's rho acts on advisors only (as `train` warns)
+        warnings.warn(f"learn: rho={rho} has no effect without advisors (plain BDPI)", stacklevel=2)
     with opened(env) as env:
         return _learn(env, config or BDPIConfig(), episodes, seed, advisors, rho, correction, progress)
 
