@@ -646,24 +646,27 @@ class ResultsStore:
     def episodes(self, run_id: int) -> dict[str, np.ndarray]:
         """One run's episode log: each of EPISODE_FIELDS as a 1-D array ordered by episode
         (empty for a failed run); KeyError for a run id the store does not have."""
-        self._check_run_ids([int(run_id)])
+        self._episode_counts([int(run_id)])  # a KeyError for an id that is no run
         rows = self._conn.execute(
             f"SELECT {_EPISODE_COLUMNS} FROM episodes WHERE run_id = ? ORDER BY idx",
             (int(run_id),),
         ).fetchall()
         return _columns(rows, len(rows))
 
-    def _check_run_ids(self, ids: list[int]) -> None:
-        """KeyError naming the ids of ``ids`` that are no run of this store."""
-        found: set[int] = set()
+    def _episode_counts(self, ids: list[int]) -> dict[int, int]:
+        """Run id -> its number of episode rows (0 for a failed run), for every id of ``ids``;
+        KeyError naming the ids that are no run of this store."""
+        counts: dict[int, int] = {}
         for start in range(0, len(ids), _ID_CHUNK):
             chunk = ids[start : start + _ID_CHUNK]
-            found.update(r[0] for r in self._conn.execute(
-                f"SELECT id FROM runs WHERE id IN ({', '.join('?' * len(chunk))})", chunk).fetchall())
-        unknown = sorted(set(ids) - found)
+            counts.update(self._conn.execute(
+                f"SELECT runs.id, COUNT(episodes.run_id) FROM runs LEFT JOIN episodes ON episodes.run_id = runs.id "
+                f"WHERE runs.id IN ({', '.join('?' * len(chunk))}) GROUP BY runs.id", chunk).fetchall())
+        unknown = sorted(set(ids) - set(counts))
         if unknown:
             raise KeyError(f"no run with id {', '.join(map(str, unknown[:5]))}{' ...' if len(unknown) > 5 else ''} "
                            f"in {self.path}")
+        return counts
 
     def episode_table(self, run_ids: Iterable[int], n_episodes: int | None = None) -> dict[str, np.ndarray]:
         """Several runs' logs as (runs, episodes) arrays, rows in the order of ``run_ids``.
@@ -672,22 +675,12 @@ class ResultsStore:
         ids = [int(r) for r in run_ids]
         if n_episodes is not None and n_episodes < 0:
             raise ValueError(f"n_episodes must be at least 0, got {n_episodes}")
-        self._check_run_ids(ids)
-        counts: dict[int, int] = {}
-        for start in range(0, len(ids), _ID_CHUNK):
-            chunk = ids[start : start + _ID_CHUNK]
-            marks = ", ".join("?" * len(chunk))
-            counts.update(
-                self._conn.execute(
-                    f"SELECT run_id, COUNT(*) FROM episodes WHERE run_id IN ({marks}) GROUP BY run_id",
-                    chunk,
-                ).fetchall()
-            )
-        lengths = {counts.get(r, 0) for r in ids}
+        counts = self._episode_counts(ids)
+        lengths = {counts[r] for r in ids}
         width = n_episodes if n_episodes is not None else (lengths.pop() if len(lengths) == 1 else None)
         if width is None:
             raise ValueError(f"runs have different episode counts {sorted(lengths)}; pass n_episodes")
-        short = [r for r in ids if counts.get(r, 0) < width]
+        short = [r for r in ids if counts[r] < width]
         if short:
             raise ValueError(f"runs {short} have fewer than {width} episodes")
         table = {

@@ -49,9 +49,10 @@ def check_advice(values: np.ndarray, what: str, shape: tuple[int, ...]) -> np.nd
     if values.shape != shape:
         raise ValueError(f"{what} has shape {values.shape}, expected {shape}")
     check_finite_probabilities(values, what)
-    if np.any(values.sum(axis=-1) <= 0.0):
+    totals = values.sum(axis=-1)
+    if np.any(totals <= 0.0):
         raise ValueError(f"{what} gives probability 0 to every action somewhere")
-    if np.any(values.sum(axis=-1) < np.finfo(np.float32).tiny):  # XLA's CPU code flushes these to 0: 0 / 0
+    if np.any(totals < np.finfo(np.float32).tiny):  # XLA's CPU code flushes these to 0: 0 / 0
         raise ValueError(f"{what} gives every action a probability below float32's smallest normal number "
                          f"({np.finfo(np.float32).tiny:.3g}) somewhere, which computes as 0")
     return values

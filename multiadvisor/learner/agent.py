@@ -20,6 +20,7 @@ import numpy as np
 from . import checkpoint
 from .bdpi import AgentState, Learner, init_agent, make_learner
 from .config import BDPIConfig, check_seed
+from .equations import check_finite_probabilities
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -293,11 +294,11 @@ def _check_meta(meta: dict, where: Any, field: Callable[[str], str], noun: str =
 
 def _check_actor(actor: Any, backend: str, where: Any) -> None:
     """A tabular actor's table holds finite, non-negative probabilities; a network's weights are finite."""
-    leaves = [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(actor)]
-    if backend == "tabular" and not all(np.all(np.isfinite(leaf)) and not np.any(leaf < 0) for leaf in leaves):
-        raise ValueError(f"{where}: its actor must hold finite, non-negative probabilities")
-    if not all(np.all(np.isfinite(leaf)) for leaf in leaves):
-        raise ValueError(f"{where}: its actor's weights must be finite (not NaN or infinite)")
+    for leaf in jax.tree_util.tree_leaves(actor):
+        if backend == "tabular":
+            check_finite_probabilities(leaf, f"{where}: its actor")
+        elif not np.all(np.isfinite(np.asarray(leaf))):
+            raise ValueError(f"{where}: its actor's weights must be finite (not NaN or infinite)")
 
 
 def load_agent(path: str | os.PathLike) -> Agent:

@@ -66,8 +66,9 @@ def combine_advisors(advisor_policies: jax.Array, rho: float = 1.0) -> jax.Array
                          f"shape {advisor_policies.shape} (one advisor's policy: add the advisors' axis, x[None])")
     _validate_rho(rho)
     if not isinstance(advisor_policies, jax.core.Tracer):  # values given, not traced: checked here
-        check_finite_probabilities(advisor_policies, "advisor_policies")
-        if not isinstance(rho, jax.core.Tracer) and rho == 1.0 and np.any(np.sum(advisor_policies, axis=(0, -1)) <= 0.0):
+        values = np.asarray(advisor_policies)
+        check_finite_probabilities(values, "advisor_policies")
+        if not isinstance(rho, jax.core.Tracer) and rho == 1.0 and np.any(np.sum(values, axis=(0, -1)) <= 0.0):
             raise ValueError("advisor_policies: every advisor gives probability 0 to every action somewhere; "
                              "at rho = 1 their average there is 0 / 0")
     mixed = jnp.mean(advisor_policies + (1.0 - rho), axis=0)
