@@ -16,10 +16,15 @@ advisors' actors) and measures, over the cells of the target's shortest path fro
 - the share of 20 episodes (drawn actions, seed 0) that reach the goal when the executed
   policy runs alone, learning nothing, and when the actor does without the advice.
 
+With ``--windows K`` it reads the episode rows only (no checkpoint: it runs on a committed
+store) and measures, in each of K equal windows of the episodes, each run's bumps a step (its
+bumps over its steps in the window), the share of its episodes that reach the goal and its
+mean return: when during learning the two curves part.
+
 It prints each curve's means and the paired difference (with the correction minus without)
 with its percentile-bootstrap interval (20 000 resamples, 95 %, seed 0). The store is opened
-read-only; its agents' checkpoints must be where its agents table points. The last line
-printed is one JSON object.
+read-only; without ``--windows`` its agents' checkpoints must be where its agents table
+points. The last line printed is one JSON object.
 """
 
 from __future__ import annotations
@@ -53,9 +58,13 @@ def parse_args(argv=None):
     parser.add_argument("--advisors", type=int, default=30, help="the curves' advisor count (default 30)")
     parser.add_argument("--rho", type=float, default=1.0, help="the curves' rho (default 1.0)")
     parser.add_argument("--n-boot", type=int, default=stats.N_BOOT, help="bootstrap resamples")
+    parser.add_argument("--windows", type=int, default=None,
+                        help="measure the episode rows in this many equal windows instead of the final actors")
     args = parser.parse_args(argv)
     if args.n_boot < 1:
         parser.error("--n-boot must be at least 1")
+    if args.windows is not None and args.windows < 1:
+        parser.error("--windows must be at least 1")
     return args
 
 
@@ -120,9 +129,49 @@ def measure(store: ResultsStore, run: dict, family, by_id: dict, paths: dict, ta
     }
 
 
+def window_measures(store: ResultsStore, run_ids: list[int], family, windows: int) -> tuple[list, dict]:
+    """(the windows' episode ranges, measure -> (runs, windows) array) from the runs' episode rows."""
+    ep = store.episode_table(run_ids)
+    n = ep["return"].shape[1]
+    if n < windows:
+        raise SystemExit(f"{n} episodes a run cannot make {windows} windows")
+    edges = np.linspace(0, n, windows + 1).round().astype(int)
+    success = np.asarray(family.episode_success(ep["return"], ep["length"]), dtype=float)
+    by_window = {name: np.stack([reduce(lo, hi) for lo, hi in zip(edges[:-1], edges[1:])], axis=1)
+                 for name, reduce in (
+                     ("bumps a step", lambda lo, hi: ep["bumps"][:, lo:hi].sum(1) / np.maximum(1, ep["length"][:, lo:hi].sum(1))),
+                     ("goal reached", lambda lo, hi: success[:, lo:hi].mean(1)),
+                     ("mean return", lambda lo, hi: ep["return"][:, lo:hi].mean(1)))}
+    return [(int(lo) + 1, int(hi)) for lo, hi in zip(edges[:-1], edges[1:])], by_window
+
+
+def timeline(args, store: ResultsStore, family) -> int:
+    """The ``--windows`` mode: the curves' episode rows, window by window."""
+    found = pairs(store, args.study, args.advisors, args.rho)
+    ranges, with_ = window_measures(store, [a["id"] for a, _ in found], family, args.windows)
+    _, without = window_measures(store, [b["id"] for _, b in found], family, args.windows)
+    print(f"{args.study}: {len(found)} pairs, {args.advisors} advisors, rho = {args.rho}; with - without [95% CI]")
+    summary = {}
+    for name in with_:
+        print(f"{name}:")
+        summary[name] = []
+        for w, (lo, hi) in enumerate(ranges):
+            a, b = with_[name][:, w], without[name][:, w]
+            diff, low, high = stats.paired_bootstrap_difference(a, b, n_boot=args.n_boot)
+            summary[name].append({"episodes": [lo, hi], "with": float(a.mean()), "without": float(b.mean()),
+                                  "difference": [diff, low, high]})
+            print(f"  episodes {lo:3d}-{hi:3d} {a.mean():9.3f} {b.mean():9.3f}  {diff:+.3f} [{low:+.3f}, {high:+.3f}]")
+    print(json.dumps({"study": args.study, "advisors": args.advisors, "rho": args.rho, "pairs": len(found),
+                      "windows": summary}))
+    return 0
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     family = get_family("five_rooms")
+    if args.windows is not None:
+        with ResultsStore.open_existing(args.db) as store:
+            return timeline(args, store, family)
     env = family.jax_env()
     rollouts = jax.jit(lambda policy, params, key: rollout(env, policy, params, key, EPISODES))
     with ResultsStore.open_existing(args.db) as store:

@@ -183,3 +183,26 @@ def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path,
             assert 0.0 <= measure["with"] <= 1.0 and 0.0 <= measure["without"] <= 1.0, name
     with pytest.raises(SystemExit, match="no pair of runs with 4 advisors at rho = 1.0"):
         correction_effect.main([str(db), "--study", "fig9", "--advisors", "4"])
+
+    # --windows: the episode rows only, each window's bumps a step against the rows by hand
+    advisors_of_fig9 = summary["advisors"]
+    n = str(advisors_of_fig9)
+    assert correction_effect.main([str(db), "--study", "fig9", "--advisors", n, "--windows", "2", "--n-boot", "200"]) == 0
+    windows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["windows"]
+    with ResultsStore.open_existing(db) as store:
+        runs = [r for r in store.runs(kind="advised") if r["curve_json"]["n_advisors"] == advisors_of_fig9
+                and r["rho"] == 1.0]
+        ep = {flag: store.episode_table([r["id"] for r in sorted(runs, key=lambda r: r["run_key"].rsplit("-", 1)[-1])
+                                         if bool(r["correction"]) == flag]) for flag in (True, False)}
+    width = ep[True]["return"].shape[1]
+    half = round(width / 2)
+    assert [w["episodes"] for w in windows["bumps a step"]] == [[1, half], [half + 1, width]]
+    for w, (lo, hi) in enumerate(((0, half), (half, width))):
+        rates = {flag: ep[flag]["bumps"][:, lo:hi].sum(1) / np.maximum(1, ep[flag]["length"][:, lo:hi].sum(1))
+                 for flag in (True, False)}
+        got = windows["bumps a step"][w]
+        assert got["with"] == pytest.approx(rates[True].mean()) and got["without"] == pytest.approx(rates[False].mean())
+        assert got["difference"][0] == pytest.approx((rates[True] - rates[False]).mean())
+        assert 0.0 <= windows["goal reached"][w]["with"] <= 1.0
+    with pytest.raises(SystemExit, match="cannot make"):
+        correction_effect.main([str(db), "--study", "fig9", "--advisors", n, "--windows", str(width + 1)])
