@@ -13,8 +13,11 @@ advisors' actors) and measures, over the cells of the target's shortest path fro
   (Eq. 4 of the two) give the actions that lead to the goal fastest;
 - the same for the actor and the executed policy in the path cells where the advice gives those
   actions less than half its probability ("advice wrong") and in the others ("advice right");
+- the probability that the actor, the advice and the executed policy give the actions that
+  bump into a wall (leave the agent where it is), over the free cells that have such an action;
 - the share of 20 episodes (drawn actions, seed 0) that reach the goal when the executed
-  policy runs alone, learning nothing, and when the actor does without the advice.
+  policy runs alone, learning nothing, and when the actor does without the advice, and their
+  bumps a step (bumps over steps).
 
 With ``--windows K`` it reads the episode rows only (no checkpoint: it runs on a committed
 store) and measures, in each of K equal windows of the episodes, each run's bumps a step (its
@@ -48,7 +51,18 @@ from multiadvisor.learner.evaluation import executed_policy, rollout
 EPISODES = 20
 MEASURES = ("advice on the path", "actor on the path", "executed on the path",
             "actor, advice right", "actor, advice wrong", "executed, advice right", "executed, advice wrong",
-            "goal, executed alone", "goal, actor alone")
+            "advice into walls", "actor into walls", "executed into walls", "goal, executed alone", "goal, actor alone",
+            "bumps a step, executed alone", "bumps a step, actor alone")
+
+
+def into_walls(policy: np.ndarray, doors) -> float:
+    """The mean probability ``policy`` gives the actions that bump into a wall (their move leaves
+    the cell unchanged), over the free cells that have one."""
+    moves = five_rooms.transition_table(doors)
+    free = ~five_rooms.wall_mask(doors).reshape(-1)
+    bumps = moves == np.arange(moves.shape[0])[:, None]
+    cells = free & bumps.any(axis=1)
+    return float(np.sum(np.where(bumps, policy, 0.0), axis=1)[cells].mean())
 
 
 def parse_args(argv=None):
@@ -113,8 +127,10 @@ def measure(store: ResultsStore, run: dict, family, by_id: dict, paths: dict, ta
         return float(on_path(policy)[cells_of].mean()) if cells_of.any() else float("nan")
     params = five_rooms.make_params(doors)
     key = jax.random.PRNGKey(0)
-    goal = {name: float(np.mean(np.asarray(rollouts(policy, params, key)["terminated"])))
-            for name, policy in (("executed", executed), ("actor", executed_policy(actor, None)))}
+    episodes = {name: {field: np.asarray(values) for field, values in rollouts(policy, params, key).items()}
+                for name, policy in (("executed", executed), ("actor", executed_policy(actor, None)))}
+    goal = {name: float(np.mean(ep["terminated"])) for name, ep in episodes.items()}
+    bumps = {name: float(ep["bumps"].sum() / max(1, ep["length"].sum())) for name, ep in episodes.items()}
     return {
         "actor on the path": float(on_path(actor).mean()),
         "advice on the path": float(on_path(advice).mean()),
@@ -123,8 +139,13 @@ def measure(store: ResultsStore, run: dict, family, by_id: dict, paths: dict, ta
         "actor, advice wrong": where(actor, wrong),
         "executed, advice right": where(executed, ~wrong),
         "executed, advice wrong": where(executed, wrong),
+        "advice into walls": into_walls(advice, doors),
+        "actor into walls": into_walls(actor, doors),
+        "executed into walls": into_walls(executed, doors),
         "goal, executed alone": goal["executed"],
         "goal, actor alone": goal["actor"],
+        "bumps a step, executed alone": bumps["executed"],
+        "bumps a step, actor alone": bumps["actor"],
         "path cells where the advice is wrong": int(wrong.sum()),
     }
 

@@ -162,6 +162,26 @@ def test_same_rows_tells_apart_studies_of_one_name(tmp_path, capsys):
     assert f"runs only in {one}: 0; only in {both}: 1" in out
 
 
+def test_correction_effect_measures_the_actions_into_walls():
+    """A uniform policy gives the walled moves their share of each cell's four; a policy on the
+    optimal actions gives them nothing; the start cell (top left) has two walled moves."""
+    from multiadvisor.envs import five_rooms
+    from multiadvisor.envs.paths import optimal_policy
+
+    correction_effect = _script("correction_effect")
+    doors = (3, 17)
+    moves = five_rooms.transition_table(doors)
+    free = ~five_rooms.wall_mask(doors).reshape(-1)
+    stays = (moves == np.arange(len(moves))[:, None]).sum(axis=1)
+    assert stays[five_rooms.START_CELL] == 2
+    uniform = np.full(moves.shape, 0.25, dtype=np.float32)
+    assert correction_effect.into_walls(uniform, doors) == pytest.approx(stays[free & (stays > 0)].mean() / 4)
+    best = np.array(optimal_policy(doors))
+    goal_moves = np.flatnonzero(moves[five_rooms.GOAL_CELL] != five_rooms.GOAL_CELL)  # uniform there: one that moves
+    best[five_rooms.GOAL_CELL] = np.eye(4)[goal_moves[0]]
+    assert correction_effect.into_walls(best, doors) == 0.0
+
+
 def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path, capsys):
     """On a smoke Figure 9: every pair shares its advice (the difference exactly 0), shares lie
     in [0, 1], and a curve without its twin is refused by name."""
@@ -178,6 +198,7 @@ def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path,
     assert correction_effect.main([str(db), "--study", "fig9", "--advisors", str(advisors.pop()), "--n-boot", "200"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["pairs"] == 2 and summary["measures"]["advice on the path"]["difference"] == [0.0, 0.0, 0.0]
+    assert summary["measures"]["advice into walls"]["difference"] == [0.0, 0.0, 0.0]
     for name, measure in summary["measures"].items():
         if measure["pairs"]:  # a split without such cells in any run has none
             assert 0.0 <= measure["with"] <= 1.0 and 0.0 <= measure["without"] <= 1.0, name
