@@ -14,7 +14,8 @@ advisors' actors) and measures, over the cells of the target's shortest path fro
 - the same for the actor and the executed policy in the path cells where the advice gives those
   actions less than half its probability ("advice wrong") and in the others ("advice right");
 - the probability that the actor, the advice and the executed policy give the actions that
-  bump into a wall (leave the agent where it is), over the free cells that have such an action;
+  bump into a wall or the grid's edge (leave the agent where it is), over the free cells that
+  have such an action, the goal excluded;
 - the share of 20 episodes (drawn actions, seed 0) that reach the goal when the executed
   policy runs alone, learning nothing, and when the actor does without the advice, and their
   bumps a step (bumps over steps).
@@ -56,12 +57,13 @@ MEASURES = ("advice on the path", "actor on the path", "executed on the path",
 
 
 def into_walls(policy: np.ndarray, doors) -> float:
-    """The mean probability ``policy`` gives the actions that bump into a wall (their move leaves
-    the cell unchanged), over the free cells that have one."""
+    """The mean probability ``policy`` gives the actions that bump into a wall or the grid's edge
+    (their move leaves the cell unchanged), over the free cells that have one, the goal excluded
+    (an episode ends there: no action is taken in it)."""
     moves = five_rooms.transition_table(doors)
-    free = ~five_rooms.wall_mask(doors).reshape(-1)
-    bumps = moves == np.arange(moves.shape[0])[:, None]
-    cells = free & bumps.any(axis=1)
+    cell = np.arange(moves.shape[0])
+    bumps = moves == cell[:, None]
+    cells = ~five_rooms.wall_mask(doors).reshape(-1) & bumps.any(axis=1) & (cell != five_rooms.GOAL_CELL)
     return float(np.sum(np.where(bumps, policy, 0.0), axis=1)[cells].mean())
 
 
@@ -104,6 +106,13 @@ def pairs(store: ResultsStore, study: str, advisors: int, rho: float) -> list[tu
     return [(by_correction[True][k], by_correction[False][k]) for k in keys]
 
 
+def executed_alone(episodes: dict) -> tuple[float, float]:
+    """(the share of episodes that reach the goal, bumps a step: all bumps over all steps) of
+    ``rollout``'s episodes."""
+    steps = max(1, int(np.asarray(episodes["length"]).sum()))
+    return float(np.mean(np.asarray(episodes["terminated"]))), float(np.asarray(episodes["bumps"]).sum() / steps)
+
+
 def measure(store: ResultsStore, run: dict, family, by_id: dict, paths: dict, tables: dict, rollouts) -> dict:
     """The measures of one run (the module docstring); ``tables`` caches actors by run id."""
     def table(run_id: int) -> np.ndarray:
@@ -127,10 +136,10 @@ def measure(store: ResultsStore, run: dict, family, by_id: dict, paths: dict, ta
         return float(on_path(policy)[cells_of].mean()) if cells_of.any() else float("nan")
     params = five_rooms.make_params(doors)
     key = jax.random.PRNGKey(0)
-    episodes = {name: {field: np.asarray(values) for field, values in rollouts(policy, params, key).items()}
-                for name, policy in (("executed", executed), ("actor", executed_policy(actor, None)))}
-    goal = {name: float(np.mean(ep["terminated"])) for name, ep in episodes.items()}
-    bumps = {name: float(ep["bumps"].sum() / max(1, ep["length"].sum())) for name, ep in episodes.items()}
+    alone = {name: executed_alone(rollouts(policy, params, key))
+             for name, policy in (("executed", executed), ("actor", executed_policy(actor, None)))}
+    goal = {name: share for name, (share, _) in alone.items()}
+    bumps = {name: rate for name, (_, rate) in alone.items()}
     return {
         "actor on the path": float(on_path(actor).mean()),
         "advice on the path": float(on_path(advice).mean()),

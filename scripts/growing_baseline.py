@@ -9,8 +9,13 @@ study and for the baseline study's agents cut to the growing study's episode cou
 return over those episodes (AUC) with its percentile-bootstrap interval (20 000 resamples,
 95 %, seed 0, as the report's), each chain minus the baseline (unpaired: other targets), and
 one chain minus another, paired by agent (agent k of every chain has the same target and seed).
-``--seed`` picks the growing study of one seed, or, given several times, pools theirs.
-Both stores are opened read-only.
+On Five Rooms it also prints the mean shortest-path length of each curve's targets and each
+chain minus the baseline at equal paths: the difference less the baseline's slope of AUC on
+path length (least squares) times the difference in mean path length, its interval from the
+same resamples with the slope refitted in each.
+``--seed`` picks the growing study of one seed, or, given several times, pools theirs;
+``--baseline-curve`` picks the curve of agents from scratch of a baseline study that has
+several. Both stores are opened read-only.
 """
 
 from __future__ import annotations
@@ -19,13 +24,14 @@ import argparse
 
 import numpy as np
 
+from multiadvisor.envs.paths import shortest_path_length
 from multiadvisor.experiments import stats
 from multiadvisor.experiments.store import ResultsStore
 
 
 def _curves(path: str, study: str, seeds: list[int] | None = None) -> dict[str, list[dict]]:
     """Curve label -> runs of the study named ``study``: of its one seed, or of each of
-    ``seeds`` pooled (each run tagged with its study's seed)."""
+    ``seeds`` pooled (each run tagged with its study's seed and family)."""
     with ResultsStore.open_existing(path) as store:
         rows = [r for r in store.studies() if r["name"] == study and (seeds is None or r["seed"] in seeds)]
         if len(rows) != (1 if seeds is None else len(set(seeds))):
@@ -35,8 +41,35 @@ def _curves(path: str, study: str, seeds: list[int] | None = None) -> dict[str, 
         curves: dict[str, list[dict]] = {}
         for row in rows:
             for run in store.runs(study_id=int(row["id"])):
-                curves.setdefault(run["curve"], []).append({**run, "study_seed": row["seed"]})
+                curves.setdefault(run["curve"], []).append({**run, "study_seed": row["seed"], "study_family": row["family"]})
     return curves
+
+
+def path_adjusted_difference(a, a_paths, b, b_paths, n_boot: int, seed: int = 0, ci: float = 0.95):
+    """(diff, low, high): mean(a) - mean(b) less slope x (mean(a_paths) - mean(b_paths)), the slope
+    that of b's AUC on its targets' shortest-path lengths (least squares), refitted in every
+    resample; the two samples resampled independently. None where b's paths are all one length."""
+    a, a_paths, b, b_paths = (np.asarray(x, dtype=float) for x in (a, a_paths, b, b_paths))
+
+    def adjusted(ia, ib):  # rows of indices: one estimate per row
+        xb, pb = b[ib], b_paths[ib]
+        dp = pb - pb.mean(axis=-1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            slope = np.sum(dp * (xb - xb.mean(axis=-1, keepdims=True)), axis=-1) / np.sum(dp * dp, axis=-1)
+        return a[ia].mean(axis=-1) - xb.mean(axis=-1) - slope * (a_paths[ia].mean(axis=-1) - pb.mean(axis=-1))
+
+    if np.ptp(b_paths) == 0:
+        return None
+    point = float(adjusted(np.arange(a.size), np.arange(b.size)))
+    index_a, index_b = stats.independent_indices(a.size, b.size, n_boot, seed)
+    boot = adjusted(index_a, index_b)
+    low, high = stats.percentile_interval(boot[np.isfinite(boot)], ci)  # less resamples of one path length
+    return point, float(low), float(high)
+
+
+def _paths(runs: list[dict]) -> np.ndarray:
+    """The shortest-path length of each Five Rooms run's target."""
+    return np.array([shortest_path_length((r["member_i"], r["member_j"])) for r in runs], dtype=float)
 
 
 def _auc(path: str, runs: list[dict], episodes: int) -> np.ndarray:
@@ -53,6 +86,8 @@ def main(argv=None) -> int:
                              "runs are pooled")
     parser.add_argument("--baseline", required=True, help="a store with agents from scratch of the same learner")
     parser.add_argument("--baseline-study", default="pool", help="their study's name (default pool)")
+    parser.add_argument("--baseline-curve", help="the curve of agents from scratch, where that study has several "
+                                                 "(its label, e.g. 'no advice')")
     parser.add_argument("--n-boot", type=int, default=20_000)
     args = parser.parse_args(argv)
     if args.n_boot < 1:
@@ -66,10 +101,19 @@ def main(argv=None) -> int:
 def _compare(args) -> int:
     growing = _curves(args.store, args.study, args.seed)
     episodes = min(int(r["episodes"]) for runs in growing.values() for r in runs)
-    (base_label, base_runs), *more = _curves(args.baseline, args.baseline_study).items()
+    curves = _curves(args.baseline, args.baseline_study)
+    if args.baseline_curve is not None:
+        if args.baseline_curve not in curves:
+            raise SystemExit(f"{args.baseline}: study {args.baseline_study!r} has no curve {args.baseline_curve!r}; "
+                             f"its curves: {', '.join(map(repr, curves))}")
+        curves = {args.baseline_curve: curves[args.baseline_curve]}
+    (base_label, base_runs), *more = curves.items()
     if more:
-        raise SystemExit(f"{args.baseline}: study {args.baseline_study!r} has several curves; give one of agents "
-                         "from scratch")
+        raise SystemExit(f"{args.baseline}: study {args.baseline_study!r} has several curves ({', '.join(map(repr, curves))}); "
+                         "give one of agents from scratch with --baseline-curve")
+    if base_runs[0]["advisor_ids_json"]:
+        raise SystemExit(f"{args.baseline}: curve {base_label!r} of study {args.baseline_study!r} is advised; "
+                         "the baseline is agents from scratch")
     if min(int(r["episodes"]) for r in base_runs) < episodes:
         raise SystemExit(f"{args.baseline}: its runs are shorter than the growing study's {episodes} episodes")
     base = _auc(args.baseline, base_runs, episodes)
@@ -79,13 +123,24 @@ def _compare(args) -> int:
         mean, low, high = stats.bootstrap_ci(values, **boot)
         print(f"{label}: {values.size} runs, AUC over {episodes} episodes {mean:.1f} [{low:.1f}, {high:.1f}]")
 
+    five_rooms = all(r["study_family"] == "five_rooms" for runs in (base_runs, *growing.values()) for r in runs)
+    base_paths = _paths(base_runs) if five_rooms else None
     show(f"baseline ({args.baseline_study}: {base_label}, first {episodes} episodes)", base)
+    if five_rooms:
+        print(f"  its targets' shortest paths: {base_paths.mean():.1f} steps on average")
     chains = {}
     for label, runs in growing.items():
         values = _auc(args.store, runs, episodes)
         show(label, values)
         diff, low, high = stats.bootstrap_difference(values, base, **boot)
         print(f"  minus the baseline (unpaired): {diff:.1f} [{low:.1f}, {high:.1f}]")
+        if five_rooms:
+            paths = _paths(runs)
+            adjusted = path_adjusted_difference(values, paths, base, base_paths, args.n_boot)
+            print(f"  its targets' shortest paths: {paths.mean():.1f} steps on average; minus the baseline at equal "
+                  "paths (the baseline's AUC per step of path): "
+                  + ("n/a (the baseline's targets are all one length)" if adjusted is None else
+                     "{:.1f} [{:.1f}, {:.1f}]".format(*adjusted)))
         if len(runs) > 1 and runs[0]["advisor_ids_json"]:
             chains[label] = {(r["study_seed"], r["run_key"].rsplit("-", 1)[-1]): v for r, v in zip(runs, values)}
     labels = list(chains)

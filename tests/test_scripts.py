@@ -111,6 +111,34 @@ def test_growing_baseline_on_the_committed_paper_store(capsys):
                                "target): -38.0 [") and line.endswith("25 pairs") for line in out)
     with pytest.raises(SystemExit, match="several curves"):
         script.main([str(store), "--baseline", str(store), "--baseline-study", "fig3"])
+    # one curve of a study of several: fig3's agents without advice, whose mean is read by hand
+    assert script.main([str(store), "--baseline", str(store), "--baseline-study", "fig3", "--baseline-curve",
+                        "no advice", "--n-boot", "2000"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as conn:
+        runs, none = conn.execute('SELECT COUNT(DISTINCT r.id), AVG(e."return") FROM episodes e JOIN runs r ON '
+                                  "r.id = e.run_id JOIN studies s ON s.id = r.study_id WHERE s.name = 'fig3' AND "
+                                  "r.curve = 'no advice' AND e.idx < 60").fetchone()
+    assert out[0].startswith(f"baseline (fig3: no advice, first 60 episodes): {runs} runs, AUC over 60 episodes "
+                             f"{none:.1f} [")
+    with pytest.raises(SystemExit, match="is advised"):
+        script.main([str(store), "--baseline", str(store), "--baseline-study", "fig3", "--baseline-curve",
+                     "50 advisors, rho=0.8"])
+    with pytest.raises(SystemExit, match="has no curve 'none'"):
+        script.main([str(store), "--baseline", str(store), "--baseline-study", "fig3", "--baseline-curve", "none"])
+
+
+def test_growing_baseline_adjusts_for_the_targets_paths():
+    """A baseline losing exactly 4 of AUC a step of path, and a chain 90 above it on targets 10
+    steps shorter: 50 above it at equal paths (90 - 4 x 10), in every resample; a baseline of one
+    path length has no slope."""
+    script = _script("growing_baseline")
+    base_paths = np.array([60.0, 70.0, 80.0] * 4)
+    base = -60.0 - 4.0 * base_paths
+    diff, low, high = script.path_adjusted_difference([-250.0] * 5, [60.0] * 5, base, base_paths, n_boot=500)
+    assert diff == pytest.approx(90.0 - 40.0)
+    assert low == pytest.approx(50.0) and high == pytest.approx(50.0)  # exactly linear: 50 in every resample
+    assert script.path_adjusted_difference([-250.0] * 5, [60.0] * 5, base, [70.0] * 12, n_boot=50) is None
 
 
 def test_growing_baseline_pools_the_seeds_of_the_committed_neural_store(capsys):
@@ -164,7 +192,8 @@ def test_same_rows_tells_apart_studies_of_one_name(tmp_path, capsys):
 
 def test_correction_effect_measures_the_actions_into_walls():
     """A uniform policy gives the walled moves their share of each cell's four; a policy on the
-    optimal actions gives them nothing; the start cell (top left) has two walled moves."""
+    optimal actions gives them nothing (it is uniform at the goal, where no action is taken,
+    which is left out); the start cell (top left) has two walled moves."""
     from multiadvisor.envs import five_rooms
     from multiadvisor.envs.paths import optimal_policy
 
@@ -173,20 +202,29 @@ def test_correction_effect_measures_the_actions_into_walls():
     moves = five_rooms.transition_table(doors)
     free = ~five_rooms.wall_mask(doors).reshape(-1)
     stays = (moves == np.arange(len(moves))[:, None]).sum(axis=1)
-    assert stays[five_rooms.START_CELL] == 2
+    assert stays[five_rooms.START_CELL] == 2 and stays[five_rooms.GOAL_CELL] > 0
+    counted = free & (stays > 0) & (np.arange(len(moves)) != five_rooms.GOAL_CELL)  # no action at the goal
     uniform = np.full(moves.shape, 0.25, dtype=np.float32)
-    assert correction_effect.into_walls(uniform, doors) == pytest.approx(stays[free & (stays > 0)].mean() / 4)
-    best = np.array(optimal_policy(doors))
-    goal_moves = np.flatnonzero(moves[five_rooms.GOAL_CELL] != five_rooms.GOAL_CELL)  # uniform there: one that moves
-    best[five_rooms.GOAL_CELL] = np.eye(4)[goal_moves[0]]
-    assert correction_effect.into_walls(best, doors) == 0.0
+    assert correction_effect.into_walls(uniform, doors) == pytest.approx(stays[counted].mean() / 4)
+    assert correction_effect.into_walls(np.asarray(optimal_policy(doors)), doors) == 0.0  # uniform at the goal
+
+
+def test_correction_effect_counts_the_episodes_executed_alone():
+    """Goal share over episodes; bumps over steps, not a mean of the episodes' rates."""
+    correction_effect = _script("correction_effect")
+    episodes = {"terminated": np.array([True, False, False, True]), "length": np.array([100, 500, 500, 50]),
+                "bumps": np.array([10, 200, 100, 5]), "return": np.zeros(4)}
+    goal, rate = correction_effect.executed_alone(episodes)
+    assert goal == 0.5 and rate == pytest.approx(315 / 1150)
 
 
 def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path, capsys):
     """On a smoke Figure 9: every pair shares its advice (the difference exactly 0), shares lie
     in [0, 1], and a curve without its twin is refused by name."""
+    from multiadvisor.experiments import stats
     from multiadvisor.experiments.runner import StudyRunner
     from multiadvisor.experiments.store import ResultsStore
+    from multiadvisor.families import get_family
 
     correction_effect = _script("correction_effect")
     db = tmp_path / "fig9.sqlite"
@@ -218,12 +256,21 @@ def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path,
     width = ep[True]["return"].shape[1]
     half = round(width / 2)
     assert [w["episodes"] for w in windows["bumps a step"]] == [[1, half], [half + 1, width]]
+    family = get_family("five_rooms")
     for w, (lo, hi) in enumerate(((0, half), (half, width))):
-        rates = {flag: ep[flag]["bumps"][:, lo:hi].sum(1) / np.maximum(1, ep[flag]["length"][:, lo:hi].sum(1))
-                 for flag in (True, False)}
-        got = windows["bumps a step"][w]
-        assert got["with"] == pytest.approx(rates[True].mean()) and got["without"] == pytest.approx(rates[False].mean())
-        assert got["difference"][0] == pytest.approx((rates[True] - rates[False]).mean())
-        assert 0.0 <= windows["goal reached"][w]["with"] <= 1.0
+        by_hand = {
+            "bumps a step": {flag: ep[flag]["bumps"][:, lo:hi].sum(1) / np.maximum(1, ep[flag]["length"][:, lo:hi].sum(1))
+                             for flag in (True, False)},
+            "goal reached": {flag: np.asarray(family.episode_success(ep[flag]["return"], ep[flag]["length"]),
+                                              dtype=float)[:, lo:hi].mean(1) for flag in (True, False)},
+            "mean return": {flag: ep[flag]["return"][:, lo:hi].mean(1) for flag in (True, False)},
+        }
+        for name, values in by_hand.items():
+            got = windows[name][w]
+            assert got["with"] == pytest.approx(values[True].mean()), name
+            assert got["without"] == pytest.approx(values[False].mean()), name
+            # the interval is that of run r with the correction against run r without it
+            assert got["difference"] == pytest.approx(list(stats.paired_bootstrap_difference(
+                values[True], values[False], n_boot=200))), name
     with pytest.raises(SystemExit, match="cannot make"):
         correction_effect.main([str(db), "--study", "fig9", "--advisors", n, "--windows", str(width + 1)])
