@@ -15,7 +15,9 @@ path length (least squares) times the difference in mean path length, its interv
 same resamples with the slope refitted in each.
 ``--seed`` picks the growing study of one seed, or, given several times, pools theirs;
 ``--baseline-curve`` picks the curve of agents from scratch of a baseline study that has
-several. Both stores are opened read-only.
+several, ``--baseline-seed`` its seed(s). Where the baseline has agents of a chain's targets and
+JAX seeds (a growing study of the same name and seed with more agents from scratch), each chain
+is also compared with them paired. Both stores are opened read-only.
 """
 
 from __future__ import annotations
@@ -67,6 +69,18 @@ def path_adjusted_difference(a, a_paths, b, b_paths, n_boot: int, seed: int = 0,
     return point, float(low), float(high)
 
 
+def _same_task(runs: list[dict], values, base_runs: list[dict], base) -> tuple[list, list] | None:
+    """(values, baseline values) of the runs that have a baseline run of the same target and
+    JAX seed (a growing study of the same name and seed with more agents from scratch has them:
+    its targets and keys are drawn from the name and seed alone); None where none has."""
+    def task(run: dict) -> tuple:
+        return run["member_i"], run["member_j"], run["seed"]
+
+    by_task = {task(r): v for r, v in zip(base_runs, base)}
+    pairs = [(v, by_task[task(r)]) for r, v in zip(runs, values) if task(r) in by_task]
+    return ([a for a, _ in pairs], [b for _, b in pairs]) if pairs else None
+
+
 def _paths(runs: list[dict]) -> np.ndarray:
     """The shortest-path length of each Five Rooms run's target."""
     return np.array([shortest_path_length((r["member_i"], r["member_j"])) for r in runs], dtype=float)
@@ -88,6 +102,8 @@ def main(argv=None) -> int:
     parser.add_argument("--baseline-study", default="pool", help="their study's name (default pool)")
     parser.add_argument("--baseline-curve", help="the curve of agents from scratch, where that study has several "
                                                  "(its label, e.g. 'no advice')")
+    parser.add_argument("--baseline-seed", type=int, action="append",
+                        help="the baseline study's seed, where its store holds several; given again, pooled")
     parser.add_argument("--n-boot", type=int, default=20_000)
     args = parser.parse_args(argv)
     if args.n_boot < 1:
@@ -101,7 +117,7 @@ def main(argv=None) -> int:
 def _compare(args) -> int:
     growing = _curves(args.store, args.study, args.seed)
     episodes = min(int(r["episodes"]) for runs in growing.values() for r in runs)
-    curves = _curves(args.baseline, args.baseline_study)
+    curves = _curves(args.baseline, args.baseline_study, args.baseline_seed)
     if args.baseline_curve is not None:
         if args.baseline_curve not in curves:
             raise SystemExit(f"{args.baseline}: study {args.baseline_study!r} has no curve {args.baseline_curve!r}; "
@@ -141,6 +157,11 @@ def _compare(args) -> int:
                   "paths (the baseline's AUC per step of path): "
                   + ("n/a (the baseline's targets are all one length)" if adjusted is None else
                      "{:.1f} [{:.1f}, {:.1f}]".format(*adjusted)))
+        paired = _same_task(runs, values, base_runs, base)
+        if paired:
+            diff, low, high = stats.paired_bootstrap_difference(*paired, **boot)
+            print(f"  minus the baseline's agents of the same target and seed (paired): {diff:.1f} [{low:.1f}, "
+                  f"{high:.1f}], {len(paired[0])} pairs")
         if len(runs) > 1 and runs[0]["advisor_ids_json"]:
             chains[label] = {(r["study_seed"], r["run_key"].rsplit("-", 1)[-1]): v for r, v in zip(runs, values)}
     labels = list(chains)

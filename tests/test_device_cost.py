@@ -32,7 +32,7 @@ def test_paper_batches_hold_every_run_of_the_paper_profile():
         runs[b.study] = runs.get(b.study, 0) + b.width
         assert b.episodes == 60 and b.width <= 64
     # by hand: the pool, each figure's curves at their paper run counts, the growing pool
-    # (5 from scratch, then 25 stages of one agent per rho in (1.0, 0.8))
+    # (5 from scratch together, then 25 stages of one agent per rho in (1.0, 0.8))
     assert runs["pool"] == 100
     for study in ("fig3", "fig5", "fig7", "fig9"):
         assert runs[study] == sum(c.paper_runs for c in FIGURES[study])
@@ -41,7 +41,7 @@ def test_paper_batches_hold_every_run_of_the_paper_profile():
     assert (runs["fig3"], runs["fig5"], runs["fig7"], runs["fig9"]) == (100 + 3 * 25, 6 * 20, 6 * 20, 4 * 10)
     assert runs["growing"] == 5 + 25 * 2
     growing = [b for b in batches if b.study == "growing"]
-    assert [b.width for b in growing] == [1] * 5 + [2] * 25  # stages run one after another
+    assert [b.width for b in growing] == [5] + [2] * 25  # the agents from scratch together, then one stage a k
     assert [b.width for b in batches if b.study == "pool"] == [50, 50]
     assert dc.agent_steps(batches) == sum(runs.values()) * 60 * 500
 
@@ -99,7 +99,10 @@ def test_gpu_script_smoke_mode_writes_a_normal_store(tmp_path):
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     assert summary["smoke"] and summary["platform"] == "cpu"
-    assert set(summary["agent_steps_per_s"]) == {"1", "4"}
+    # the study's width is always timed; the next only while the 40 s budget lasts (a loaded
+    # machine compiles slower), and a width it skips is named in the log
+    assert "4" in summary["agent_steps_per_s"]
+    assert set(summary["agent_steps_per_s"]) == {"1", "4"} or "timing: K = 1 skipped" in done.stdout + done.stderr
     assert summary["paper_profile"]["runs"] == 610
     assert summary["study"]["pool"]["runs_done"] == 6 and summary["study"]["fig5"]["runs_done"] == 6
     assert json.loads((out / "summary.json").read_text()) == summary

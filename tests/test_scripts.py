@@ -124,6 +124,12 @@ def test_growing_baseline_on_the_committed_paper_store(capsys):
     with pytest.raises(SystemExit, match="is advised"):
         script.main([str(store), "--baseline", str(store), "--baseline-study", "fig3", "--baseline-curve",
                      "50 advisors, rho=0.8"])
+    # a baseline of the same targets and seeds is paired: the study's own agents from scratch
+    # against themselves, and none of the chains' agents (other targets) has a pair
+    assert script.main([str(store), "--baseline", str(store), "--baseline-study", "growing", "--baseline-curve",
+                        "growing pool: from scratch", "--n-boot", "200"]) == 0
+    paired = [line for line in capsys.readouterr().out.splitlines() if "(paired)" in line]
+    assert paired == ["  minus the baseline's agents of the same target and seed (paired): 0.0 [0.0, 0.0], 5 pairs"]
     with pytest.raises(SystemExit, match="has no curve 'none'"):
         script.main([str(store), "--baseline", str(store), "--baseline-study", "fig3", "--baseline-curve", "none"])
 

@@ -200,9 +200,9 @@ def plan_figure(study: str, profile: Profile, seed: int, pool: Sequence[RunSpec]
 
 
 def plan_growing(profile: Profile, seed: int, family=DEFAULT_FAMILY, study: str = "growing") -> list[list[RunSpec]]:
-    """Stages of the growing pool ``study``: stage k holds agent k of every chain (one chain
-    per rho); agent k is advised by agents 0..k-1 of its chain. The first agents come from
-    scratch and are shared by the chains."""
+    """Stages of the growing pool ``study``: the first stage holds its ``start`` agents from
+    scratch (shared by the chains, none advised by another: trained together), then stage k
+    holds agent k of every chain (one chain per rho), advised by agents 0..k-1 of its chain."""
     members = _family(family).num_members
     total, start = profile.growing_total, profile.growing_start
     if not 1 <= start < total <= members:
@@ -210,8 +210,8 @@ def plan_growing(profile: Profile, seed: int, family=DEFAULT_FAMILY, study: str 
     ids = np.random.default_rng(seed_for(seed, study, "targets")).choice(members, total, replace=False)
     scratch_label = "growing pool: from scratch"
     stages = [[RunSpec(f"scratch-{k:03d}", "growing", scratch_label, scratch_label, int(ids[k]), (),
-                       None, True, profile.episodes, seed_for(seed, study, k), study)]
-              for k in range(start)]
+                       None, True, profile.episodes, seed_for(seed, study, k), study)
+               for k in range(start)]]
     for k in range(start, total):
         stage = []
         for rho in profile.growing_rhos:
