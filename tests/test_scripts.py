@@ -170,6 +170,19 @@ def test_growing_baseline_pools_the_seeds_of_the_committed_neural_store(capsys):
         script.main(args + ["--seed", "0", "--seed", "7"])
 
 
+def test_growing_baseline_pairs_the_committed_chains_with_agents_from_scratch(capsys):
+    """docs/results/neural-no-biases-growing/README.md's paired table: both seeds' chains against
+    scratch.toml's agents of the same targets and keys; the growing study's own agents from
+    scratch pair with their copies there at a difference of exactly 0."""
+    script = _script("growing_baseline")
+    folder = pathlib.Path(__file__).parents[1] / "docs/results/neural-no-biases-growing"
+    assert script.main([str(folder / "neural-no-biases-growing.sqlite"), "--seed", "0", "--seed", "1", "--baseline",
+                        str(folder / "scratch.sqlite"), "--baseline-study", "growing", "--baseline-seed", "0",
+                        "--baseline-seed", "1", "--baseline-curve", "growing pool: from scratch", "--n-boot", "20000"]) == 0
+    paired = [line.split(": ", 1)[1] for line in capsys.readouterr().out.splitlines() if "(paired)" in line]
+    assert paired == ["0.0 [0.0, 0.0], 10 pairs", "37.7 [14.3, 61.7], 48 pairs", "26.6 [-4.1, 56.8], 48 pairs"]
+
+
 def test_same_rows_tells_apart_studies_of_one_name(tmp_path, capsys):
     """A store of two seeds' "growing" and a copy of one of them: matched by name alone the
     runs of both seeds interleaved, and 55 equal runs came out as 55 that differ."""
