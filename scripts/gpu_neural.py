@@ -3,7 +3,7 @@
 Run by ``scripts/gpu_neural.sh`` (docs/gpu.md), in two steps:
 
 - ``run``: prints ``jax.devices()``, times the fused training loop of
-  ``BDPIConfig(backend="neural")`` (its defaults: the paper's configuration) at K = 64, 1, 32,
+  ``BDPIConfig(backend="neural")`` (its defaults: the paper's configuration) at K = 64, 2, 32,
   8 and 16 vmapped agents while a time budget for timings lasts (``timing.json``), then
   runs the built-in fig5 with a pool of ``--pool`` agents (advisor counts capped at the
   pool) and ``--runs`` runs a curve, every agent trained the most episodes that fit the time
@@ -36,9 +36,9 @@ sys.path.insert(0, str(ROOT))
 
 STORE = "gpu-neural.sqlite"
 # the study's width first (the sizing needs it), then those the paper profile's batches need
-# most (growing stages of 1-2 agents, fig9's batches of 20), while the timing budget lasts
-WIDTHS = (64, 1, 32, 8, 16)
-SMOKE_WIDTHS = (4, 1)
+# most (the growing pool's stages of 2 agents, fig9's batches of 20), while the timing budget lasts
+WIDTHS = (64, 2, 32, 8, 16)
+SMOKE_WIDTHS = (4, 2)
 # The smoke run's network: small enough for a CPU (the smoke profile's shape, fewer steps).
 SMOKE_CONFIG = {"num_critics": 2, "critic_iterations": 1, "gradient_steps": 1, "hidden_units": 16,
                 "batch_size": 32, "buffer_size": 1000}

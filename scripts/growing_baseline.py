@@ -15,14 +15,16 @@ path length (least squares) times the difference in mean path length, its interv
 same resamples with the slope refitted in each.
 ``--seed`` picks the growing study of one seed, or, given several times, pools theirs;
 ``--baseline-curve`` picks the curve of agents from scratch of a baseline study that has
-several, ``--baseline-seed`` its seed(s). Where the baseline has agents of a chain's targets and
-JAX seeds (a growing study of the same name and seed with more agents from scratch), each chain
-is also compared with them paired. Both stores are opened read-only.
+several, ``--baseline-seed`` its seed(s). Where the baseline has agents of a chain's targets,
+JAX seeds, learner and episodes (a growing study of the same name, seed, family and size with
+more agents from scratch), each chain is also compared with them paired, over all pairs and
+over the first and the second half of the chain's agents. Both stores are opened read-only.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 
 import numpy as np
 
@@ -69,16 +71,17 @@ def path_adjusted_difference(a, a_paths, b, b_paths, n_boot: int, seed: int = 0,
     return point, float(low), float(high)
 
 
-def _same_task(runs: list[dict], values, base_runs: list[dict], base) -> tuple[list, list] | None:
-    """(values, baseline values) of the runs that have a baseline run of the same target and
-    JAX seed (a growing study of the same name and seed with more agents from scratch has them:
-    its targets and keys are drawn from the name and seed alone); None where none has."""
+def _same_task(runs: list[dict], values, base_runs: list[dict], base) -> list[tuple[int, float, float]]:
+    """(agent k, value, baseline value) for each run that has a baseline run of the same target,
+    JAX seed, learner and episodes (a growing study of the same name, seed, family and size with
+    more agents from scratch has them: plan_growing draws its targets and keys from these alone)."""
     def task(run: dict) -> tuple:
-        return run["member_i"], run["member_j"], run["seed"]
+        return (run["member_i"], run["member_j"], run["seed"], run["episodes"],
+                json.dumps(run["config_json"], sort_keys=True))
 
     by_task = {task(r): v for r, v in zip(base_runs, base)}
-    pairs = [(v, by_task[task(r)]) for r, v in zip(runs, values) if task(r) in by_task]
-    return ([a for a, _ in pairs], [b for _, b in pairs]) if pairs else None
+    return [(int(r["run_key"].rsplit("-", 1)[-1]), v, by_task[task(r)]) for r, v in zip(runs, values)
+            if task(r) in by_task]
 
 
 def _paths(runs: list[dict]) -> np.ndarray:
@@ -159,9 +162,21 @@ def _compare(args) -> int:
                      "{:.1f} [{:.1f}, {:.1f}]".format(*adjusted)))
         paired = _same_task(runs, values, base_runs, base)
         if paired:
-            diff, low, high = stats.paired_bootstrap_difference(*paired, **boot)
+            diff, low, high = stats.paired_bootstrap_difference([a for _, a, _ in paired], [b for _, _, b in paired], **boot)
             print(f"  minus the baseline's agents of the same target and seed (paired): {diff:.1f} [{low:.1f}, "
-                  f"{high:.1f}], {len(paired[0])} pairs")
+                  f"{high:.1f}], {len(paired)} pairs")
+            ks = sorted({k for k, _, _ in paired})
+            if runs[0]["advisor_ids_json"] and len(ks) >= 4:  # a chain's first and second half: does it gain with k?
+                middle = ks[len(ks) // 2]
+                for name, half in (("first", [p for p in paired if p[0] < middle]),
+                                   ("second", [p for p in paired if p[0] >= middle])):
+                    diff, low, high = stats.paired_bootstrap_difference([a for _, a, _ in half], [b for _, _, b in half],
+                                                                        **boot)
+                    k_range = f"{min(k for k, _, _ in half)}-{max(k for k, _, _ in half)}"
+                    print(f"    agents {k_range} ({name} half): {diff:.1f} [{low:.1f}, {high:.1f}], {len(half)} pairs")
+        elif all(r["kind"] == "growing" for r in base_runs):
+            print("  no agent of the baseline has a target, seed, learner and episodes of this curve's (a growing "
+                  "study pairs with one of the same name, seed, family and size)")
         if len(runs) > 1 and runs[0]["advisor_ids_json"]:
             chains[label] = {(r["study_seed"], r["run_key"].rsplit("-", 1)[-1]): v for r, v in zip(runs, values)}
     labels = list(chains)

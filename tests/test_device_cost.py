@@ -102,7 +102,7 @@ def test_gpu_script_smoke_mode_writes_a_normal_store(tmp_path):
     # the study's width is always timed; the next only while the 40 s budget lasts (a loaded
     # machine compiles slower), and a width it skips is named in the log
     assert "4" in summary["agent_steps_per_s"]
-    assert set(summary["agent_steps_per_s"]) == {"1", "4"} or "timing: K = 1 skipped" in done.stdout + done.stderr
+    assert set(summary["agent_steps_per_s"]) == {"2", "4"} or "timing: K = 2 skipped" in done.stdout + done.stderr
     assert summary["paper_profile"]["runs"] == 610
     assert summary["study"]["pool"]["runs_done"] == 6 and summary["study"]["fig5"]["runs_done"] == 6
     assert json.loads((out / "summary.json").read_text()) == summary

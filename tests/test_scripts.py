@@ -146,6 +146,39 @@ def test_growing_baseline_adjusts_for_the_targets_paths():
     assert low == pytest.approx(50.0) and high == pytest.approx(50.0)  # exactly linear: 50 in every resample
     assert script.path_adjusted_difference([-250.0] * 5, [60.0] * 5, base, [70.0] * 12, n_boot=50) is None
 
+    # noisy: every resample of both samples refits the baseline's slope (by hand, np.polyfit)
+    from multiadvisor.experiments import stats
+
+    rng = np.random.default_rng(3)
+    chain, chain_paths = rng.normal(-300.0, 60.0, 9), rng.choice([55.0, 61.0, 75.0], 9)
+    noisy = base + rng.normal(0.0, 40.0, base.size)
+    got = script.path_adjusted_difference(chain, chain_paths, noisy, base_paths, n_boot=300, seed=0)
+    ia, ib = stats.independent_indices(chain.size, noisy.size, 300, 0)
+    by_hand = []
+    for a_rows, b_rows in zip(ia, ib):
+        if np.ptp(base_paths[b_rows]) == 0:
+            continue
+        slope = np.polyfit(base_paths[b_rows], noisy[b_rows], 1)[0]
+        by_hand.append(chain[a_rows].mean() - noisy[b_rows].mean()
+                       - slope * (chain_paths[a_rows].mean() - base_paths[b_rows].mean()))
+    slope = np.polyfit(base_paths, noisy, 1)[0]
+    assert got[0] == pytest.approx(chain.mean() - noisy.mean() - slope * (chain_paths.mean() - base_paths.mean()))
+    assert got[1:] == pytest.approx(tuple(np.percentile(by_hand, [2.5, 97.5])))
+
+
+def test_growing_baseline_pairs_a_run_only_with_its_own_task():
+    """A baseline run pairs with a chain's run of the same target, seed, episodes and learner,
+    and with no other: a run of the same seed on another target, or of another learner, does not."""
+    script = _script("growing_baseline")
+
+    def run(k, doors=(3, 7), seed=11, config=None):
+        return {"run_key": f"growing-pool--rho=1.0-{k:03d}", "member_i": doors[0], "member_j": doors[1], "seed": seed,
+                "episodes": 60, "config_json": config or {"hidden_units": 64}}
+
+    chain = [run(5), run(6, seed=12), run(7, seed=13)]
+    base = [run(5), run(6, doors=(4, 7), seed=12), run(7, seed=13, config={"hidden_units": 16})]
+    assert script._same_task(chain, [1.0, 2.0, 3.0], base, [10.0, 20.0, 30.0]) == [(5, 1.0, 10.0)]
+
 
 def test_growing_baseline_pools_the_seeds_of_the_committed_neural_store(capsys):
     """docs/results/neural-growing/README.md's pooled row: the 50 runs of a chain over seeds 0
