@@ -136,10 +136,8 @@ def measure(store: ResultsStore, run: dict, family, by_id: dict, paths: dict, ta
         return float(on_path(policy)[cells_of].mean()) if cells_of.any() else float("nan")
     params = five_rooms.make_params(doors)
     key = jax.random.PRNGKey(0)
-    alone = {name: executed_alone(rollouts(policy, params, key))
-             for name, policy in (("executed", executed), ("actor", executed_policy(actor, None)))}
-    goal = {name: share for name, (share, _) in alone.items()}
-    bumps = {name: rate for name, (_, rate) in alone.items()}
+    (goal_executed, bumps_executed), (goal_actor, bumps_actor) = (
+        executed_alone(rollouts(policy, params, key)) for policy in (executed, executed_policy(actor, None)))
     return {
         "actor on the path": float(on_path(actor).mean()),
         "advice on the path": float(on_path(advice).mean()),
@@ -151,10 +149,10 @@ def measure(store: ResultsStore, run: dict, family, by_id: dict, paths: dict, ta
         "advice into walls": into_walls(advice, doors),
         "actor into walls": into_walls(actor, doors),
         "executed into walls": into_walls(executed, doors),
-        "goal, executed alone": goal["executed"],
-        "goal, actor alone": goal["actor"],
-        "bumps a step, executed alone": bumps["executed"],
-        "bumps a step, actor alone": bumps["actor"],
+        "goal, executed alone": goal_executed,
+        "goal, actor alone": goal_actor,
+        "bumps a step, executed alone": bumps_executed,
+        "bumps a step, actor alone": bumps_actor,
         "path cells where the advice is wrong": int(wrong.sum()),
     }
 

@@ -84,6 +84,11 @@ def _same_task(runs: list[dict], values, base_runs: list[dict], base) -> list[tu
             if task(r) in by_task]
 
 
+def _paired_difference(pairs: list[tuple[int, float, float]], boot: dict) -> tuple[float, float, float]:
+    """The paired difference (run minus its baseline run) of ``_same_task``'s pairs, with its interval."""
+    return stats.paired_bootstrap_difference([a for _, a, _ in pairs], [b for _, _, b in pairs], **boot)
+
+
 def _paths(runs: list[dict]) -> np.ndarray:
     """The shortest-path length of each Five Rooms run's target."""
     return np.array([shortest_path_length((r["member_i"], r["member_j"])) for r in runs], dtype=float)
@@ -162,7 +167,7 @@ def _compare(args) -> int:
                      "{:.1f} [{:.1f}, {:.1f}]".format(*adjusted)))
         paired = _same_task(runs, values, base_runs, base)
         if paired:
-            diff, low, high = stats.paired_bootstrap_difference([a for _, a, _ in paired], [b for _, _, b in paired], **boot)
+            diff, low, high = _paired_difference(paired, boot)
             print(f"  minus the baseline's agents of the same target and seed (paired): {diff:.1f} [{low:.1f}, "
                   f"{high:.1f}], {len(paired)} pairs")
             ks = sorted({k for k, _, _ in paired})
@@ -170,8 +175,7 @@ def _compare(args) -> int:
                 middle = ks[len(ks) // 2]
                 for name, half in (("first", [p for p in paired if p[0] < middle]),
                                    ("second", [p for p in paired if p[0] >= middle])):
-                    diff, low, high = stats.paired_bootstrap_difference([a for _, a, _ in half], [b for _, _, b in half],
-                                                                        **boot)
+                    diff, low, high = _paired_difference(half, boot)
                     k_range = f"{min(k for k, _, _ in half)}-{max(k for k, _, _ in half)}"
                     print(f"    agents {k_range} ({name} half): {diff:.1f} [{low:.1f}, {high:.1f}], {len(half)} pairs")
         elif all(r["kind"] == "growing" for r in base_runs):
