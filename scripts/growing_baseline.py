@@ -18,7 +18,9 @@ same resamples with the slope refitted in each.
 several, ``--baseline-seed`` its seed(s). Where the baseline has agents of a chain's targets,
 JAX seeds, learner and episodes (a growing study of the same name, seed, family and size with
 more agents from scratch), each chain is also compared with them paired, over all pairs and
-over the first and the second half of the chain's agents. Both stores are opened read-only.
+over the first and the second half of the chain's agents, and the second half's gain less the
+first's (the halves' pairs resampled apart), which is above 0 where later agents, advised by
+more earlier ones, gain more. Both stores are opened read-only.
 """
 
 from __future__ import annotations
@@ -173,11 +175,14 @@ def _compare(args) -> int:
             ks = sorted({k for k, _, _ in paired})
             if runs[0]["advisor_ids_json"] and len(ks) >= 4:  # a chain's first and second half: does it gain with k?
                 middle = ks[len(ks) // 2]
-                for name, half in (("first", [p for p in paired if p[0] < middle]),
-                                   ("second", [p for p in paired if p[0] >= middle])):
+                halves = {"first": [p for p in paired if p[0] < middle], "second": [p for p in paired if p[0] >= middle]}
+                for name, half in halves.items():
                     diff, low, high = _paired_difference(half, boot)
                     k_range = f"{min(k for k, _, _ in half)}-{max(k for k, _, _ in half)}"
                     print(f"    agents {k_range} ({name} half): {diff:.1f} [{low:.1f}, {high:.1f}], {len(half)} pairs")
+                diff, low, high = stats.bootstrap_difference(*([a - b for _, a, b in halves[h]] for h in ("second", "first")),
+                                                             **boot)  # other agents: the halves resampled apart
+                print(f"    second half's gain minus the first's: {diff:.1f} [{low:.1f}, {high:.1f}]")
         elif all(r["kind"] == "growing" for r in base_runs):
             print("  no agent of the baseline has a target, seed, learner and episodes of this curve's (a growing "
                   "study pairs with one of the same name, seed, family and size)")

@@ -216,6 +216,33 @@ def test_growing_baseline_pairs_the_committed_chains_with_agents_from_scratch(ca
     assert paired == ["0.0 [0.0, 0.0], 10 pairs", "37.7 [14.3, 61.7], 48 pairs", "26.6 [-4.1, 56.8], 48 pairs"]
 
 
+def test_growing_baseline_splits_the_committed_tabular_chains_by_half(capsys):
+    """docs/results/growing/README.md's tables: five seeds' chains against scratch.toml's agents
+    of the same targets and keys, over all pairs and by half of the chain; the second half's
+    gain less the first's is the difference of the two halves' mean paired gains."""
+    import re
+
+    script = _script("growing_baseline")
+    folder = pathlib.Path(__file__).parents[1] / "docs/results/growing"
+    seeds = [x for s in range(5) for x in ("--seed", str(s))]
+    assert script.main([str(folder / "growing.sqlite"), *seeds, "--baseline", str(folder / "scratch.sqlite"),
+                        "--baseline-study", "growing", *[x.replace("--seed", "--baseline-seed") for x in seeds],
+                        "--baseline-curve", "growing pool: from scratch", "--n-boot", "20000"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    paired = [line.split(": ", 1)[1] for line in lines if "(paired)" in line]
+    assert paired == ["0.0 [0.0, 0.0], 25 pairs", "-3.5 [-23.0, 13.9], 120 pairs", "20.1 [14.2, 26.1], 120 pairs"]
+    halves = [line.strip() for line in lines if "half" in line]
+    assert halves == ["agents 5-16 (first half): -26.5 [-62.8, 4.9], 60 pairs",
+                      "agents 17-28 (second half): 19.5 [7.9, 31.3], 60 pairs",
+                      "second half's gain minus the first's: 46.1 [12.4, 83.9]",
+                      "agents 5-16 (first half): 14.4 [6.9, 22.0], 60 pairs",
+                      "agents 17-28 (second half): 25.7 [17.0, 34.6], 60 pairs",
+                      "second half's gain minus the first's: 11.3 [-0.1, 22.8]"]
+    for chain in (halves[:3], halves[3:]):
+        first, second, difference = (float(re.search(r": (-?[\d.]+) ", line).group(1)) for line in chain)
+        assert difference == pytest.approx(second - first, abs=0.15)  # three roundings to 0.1
+
+
 def test_same_rows_tells_apart_studies_of_one_name(tmp_path, capsys):
     """A store of two seeds' "growing" and a copy of one of them: matched by name alone the
     runs of both seeds interleaved, and 55 equal runs came out as 55 that differ."""
