@@ -243,6 +243,66 @@ def test_growing_baseline_splits_the_committed_tabular_chains_by_half(capsys):
         assert difference == pytest.approx(second - first, abs=0.15)  # three roundings to 0.1
 
 
+GROWING_TINY = """
+name = "g"
+episodes = 2
+seed = 0
+[growing]
+start = 2
+total = 4
+rho = 1.0
+[config]
+num_critics = 2
+critic_iterations = 1
+batch_size = 32
+buffer_size = 2000
+"""
+
+
+def test_growing_ablation_trains_the_chain_again_with_advisors_left_out(tmp_path, capsys, monkeypatch):
+    """scripts/growing_ablation.py on a chain of 2 agents from scratch and 2 advised ones, with
+    scratch-001 taken as trapped: each variant's advisors; trained again with all of them, the
+    agents give the store's AUC; and a store whose rows those runs do not give again stops it."""
+    import sqlite3
+
+    from multiadvisor.cli import main
+
+    script = _script("growing_ablation")
+    study, db = tmp_path / "g.toml", tmp_path / "g.sqlite"
+    study.write_text(GROWING_TINY)
+    assert main(["study", "--file", str(study), "--db", str(db), "--out", str(tmp_path), "--no-report",
+                 "--no-progress"]) == 0
+    capsys.readouterr()
+    chain = script._chain
+    monkeypatch.setattr(script, "_chain", lambda *args: {**chain(*args), "trapped": {"scratch-001"}})
+    with script.ResultsStore.open_existing(db) as store:
+        found = script._chain(store, db, "g", 0, "growing pool, rho=1.0")
+        stored = store.episode_table([int(found["runs"][k]["id"]) for k in ("growing-pool--rho=1.0-002",
+                                                                                "growing-pool--rho=1.0-003")])
+    sets = {k: script._advisor_sets(found, found["runs"][k]) for k in ("growing-pool--rho=1.0-002",
+                                                                        "growing-pool--rho=1.0-003")}
+    assert sets["growing-pool--rho=1.0-002"] == {"as stored": ("scratch-000", "scratch-001"),
+                                                 "without the trapped": ("scratch-000",),
+                                                 "from scratch and trapped only": ("scratch-000", "scratch-001")}
+    assert sets["growing-pool--rho=1.0-003"] == {
+        "as stored": ("scratch-000", "scratch-001", "growing-pool--rho=1.0-002"),
+        "without the trapped": ("scratch-000", "growing-pool--rho=1.0-002"),
+        "from scratch and trapped only": ("scratch-000", "scratch-001")}
+    args = ["--study", "g", "--seed", "0", "--curve", "growing pool, rho=1.0", "--from-k", "2", "--n-boot", "200"]
+    assert script.main([str(db), *args]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == ("seed 0: agents 002-003, trapped advisors: scratch-001")
+    assert lines[1].startswith(f"as stored: 2 agents, AUC {stored['return'].mean():.1f} [")
+    assert [line.split(":")[0] for line in lines[2:]] == ["without the trapped", "from scratch and trapped only"]
+    other = tmp_path / "other.sqlite"
+    with sqlite3.connect(db) as source, sqlite3.connect(other) as conn:
+        source.backup(conn)  # one episode's bumps that the learner did not make
+        conn.execute("UPDATE episodes SET bumps = bumps + 1 WHERE idx = 1 AND run_id = "
+                     "(SELECT id FROM runs WHERE run_key = 'growing-pool--rho=1.0-003')")
+    with pytest.raises(SystemExit, match="do not give the store's 'bumps' rows"):
+        script.main([str(other), *args])
+
+
 def test_same_rows_tells_apart_studies_of_one_name(tmp_path, capsys):
     """A store of two seeds' "growing" and a copy of one of them: matched by name alone the
     runs of both seeds interleaved, and 55 equal runs came out as 55 that differ."""
