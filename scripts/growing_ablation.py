@@ -3,7 +3,7 @@
     .venv/bin/python scripts/growing_ablation.py out/tg/growing.sqlite --seed 1 --seed 2 \
         --curve "growing pool, rho=1.0" --from-k 8
 
-An advisor is *trapped* when its run reached its goal in none of its episodes (every return
+An advisor is *trapped* when its run reaches its goal in none of its episodes (every return
 the family's worst, -500 on Five Rooms). For each agent k >= ``--from-k`` of the chain
 ``--curve`` at each seed ``--seed``, on its own target with its own JAX key, learner, rho,
 correction and episodes, the script trains it again three ways, each seed's agents in one
@@ -38,8 +38,8 @@ VARIANTS = ("as stored", "without the trapped", "from scratch and trapped only")
 
 
 def _chain(store: ResultsStore, path: pathlib.Path, study: str, seed: int, curve: str) -> dict:
-    """One seed's chain: its runs by agent index, the runs from scratch, which runs are
-    trapped, the checkpoint of each, its family and the worst return."""
+    """One seed's growing study: its runs by run key, run ids to run keys, the checkpoint of each
+    done run, its family and its trapped runs' keys."""
     rows = [r for r in store.studies() if r["name"] == study and r["seed"] == seed]
     if len(rows) != 1:
         raise SystemExit(f"{path}: {len(rows)} studies named {study!r} of seed {seed}; need one")
@@ -59,6 +59,8 @@ def _chain(store: ResultsStore, path: pathlib.Path, study: str, seed: int, curve
     from multiadvisor.families import get_family
 
     family = get_family(rows[0]["family"])
+    if not family.has_jax_core:
+        raise SystemExit(f"family {family.name!r} has no JAX core: its runs are not trained in batches here")
     if family.worst_return is None:
         raise SystemExit(f"family {family.name!r} has no worst return: a trapped run cannot be told")
     best = store.episode_table([int(r["id"]) for r in runs.values()])["return"].max(axis=1)
@@ -94,7 +96,7 @@ def _train(chain: dict, keys: list[str], variant: str) -> list[dict]:
     for key, run in zip(keys, runs):
         advisors = _advisor_sets(chain, run)[variant]
         if not advisors:
-            raise SystemExit(f"{key}: no advisor left {variant}")
+            raise SystemExit(f"{key}: no advisor is left for the variant {variant!r}")
         member = chain["family"].member_from_columns(run["member_i"], run["member_j"])
         specs.append(RunSpec(key, run["kind"], run["curve"], run["curve"], member, advisors,
                              float(run["rho"]), bool(run["correction"]), int(run["episodes"]), int(run["seed"])))

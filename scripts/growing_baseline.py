@@ -19,8 +19,9 @@ several, ``--baseline-seed`` its seed(s). Where the baseline has agents of a cha
 JAX seeds, learner and episodes (a growing study of the same name, seed, family and size with
 more agents from scratch), each chain is also compared with them paired, over all pairs and
 over the first and the second half of the chain's agents, and the second half's gain less the
-first's (the halves' pairs resampled apart), which is above 0 where later agents, advised by
-more earlier ones, gain more. Both stores are opened read-only.
+first's (the halves' pairs resampled apart), above 0 where the later agents gain more (from more
+advisors, or from what some earlier ones are: a trapped agent of the first half lowers it).
+Both stores are opened read-only.
 """
 
 from __future__ import annotations

@@ -260,9 +260,12 @@ buffer_size = 2000
 
 
 def test_growing_ablation_trains_the_chain_again_with_advisors_left_out(tmp_path, capsys, monkeypatch):
-    """scripts/growing_ablation.py on a chain of 2 agents from scratch and 2 advised ones, with
-    scratch-001 taken as trapped: each variant's advisors; trained again with all of them, the
-    agents give the store's AUC; and a store whose rows those runs do not give again stops it."""
+    """scripts/growing_ablation.py on a chain of 2 agents from scratch and 2 advised ones: the
+    trapped runs are those that never reach the goal; each variant's advisors (scratch-001 taken
+    as trapped); trained again, a variant with the stored advisors gives the stored rows and one
+    with others does not; and a store whose rows the agents do not give again stops it, field
+    by field."""
+    import re
     import sqlite3
 
     from multiadvisor.cli import main
@@ -273,34 +276,50 @@ def test_growing_ablation_trains_the_chain_again_with_advisors_left_out(tmp_path
     assert main(["study", "--file", str(study), "--db", str(db), "--out", str(tmp_path), "--no-report",
                  "--no-progress"]) == 0
     capsys.readouterr()
+    chain_keys = ["growing-pool--rho=1.0-002", "growing-pool--rho=1.0-003"]
+    free = tmp_path / "free.sqlite"
+    with sqlite3.connect(db) as source, sqlite3.connect(free) as conn:
+        source.backup(conn)
+        never = {key for key, top in conn.execute('SELECT r.run_key, MAX(e."return") FROM runs r JOIN episodes e '
+                                                  "ON e.run_id = r.id GROUP BY r.id") if top <= -500}
+        conn.execute("UPDATE episodes SET \"return\" = -400 WHERE idx = 0 AND run_id = "
+                     "(SELECT id FROM runs WHERE run_key = 'scratch-000')")  # it reaches the goal
+    with script.ResultsStore.open_existing(db) as store:
+        assert script._chain(store, db, "g", 0, "growing pool, rho=1.0")["trapped"] == never
+    with script.ResultsStore.open_existing(free) as store:
+        assert script._chain(store, free, "g", 0, "growing pool, rho=1.0")["trapped"] == never - {"scratch-000"}
     chain = script._chain
     monkeypatch.setattr(script, "_chain", lambda *args: {**chain(*args), "trapped": {"scratch-001"}})
     with script.ResultsStore.open_existing(db) as store:
         found = script._chain(store, db, "g", 0, "growing pool, rho=1.0")
-        stored = store.episode_table([int(found["runs"][k]["id"]) for k in ("growing-pool--rho=1.0-002",
-                                                                                "growing-pool--rho=1.0-003")])
-    sets = {k: script._advisor_sets(found, found["runs"][k]) for k in ("growing-pool--rho=1.0-002",
-                                                                        "growing-pool--rho=1.0-003")}
-    assert sets["growing-pool--rho=1.0-002"] == {"as stored": ("scratch-000", "scratch-001"),
-                                                 "without the trapped": ("scratch-000",),
-                                                 "from scratch and trapped only": ("scratch-000", "scratch-001")}
-    assert sets["growing-pool--rho=1.0-003"] == {
-        "as stored": ("scratch-000", "scratch-001", "growing-pool--rho=1.0-002"),
-        "without the trapped": ("scratch-000", "growing-pool--rho=1.0-002"),
-        "from scratch and trapped only": ("scratch-000", "scratch-001")}
+        stored = store.episode_table([int(found["runs"][k]["id"]) for k in chain_keys])
+    sets = {k: script._advisor_sets(found, found["runs"][k]) for k in chain_keys}
+    assert sets[chain_keys[0]] == {"as stored": ("scratch-000", "scratch-001"),
+                                   "without the trapped": ("scratch-000",),
+                                   "from scratch and trapped only": ("scratch-000", "scratch-001")}
+    assert sets[chain_keys[1]] == {"as stored": ("scratch-000", "scratch-001", chain_keys[0]),
+                                   "without the trapped": ("scratch-000", chain_keys[0]),
+                                   "from scratch and trapped only": ("scratch-000", "scratch-001")}
+    logs = script._train(found, chain_keys, "from scratch and trapped only")
+    assert all(np.array_equal(logs[0][f], stored[f][0]) for f in stored)  # agent 2's advisors as stored
+    assert not all(np.array_equal(logs[1][f], stored[f][1]) for f in stored)  # agent 3 without its agent 2
     args = ["--study", "g", "--seed", "0", "--curve", "growing pool, rho=1.0", "--from-k", "2", "--n-boot", "200"]
     assert script.main([str(db), *args]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0] == ("seed 0: agents 002-003, trapped advisors: scratch-001")
-    assert lines[1].startswith(f"as stored: 2 agents, AUC {stored['return'].mean():.1f} [")
+    assert lines[0] == "seed 0: agents 002-003, trapped advisors: scratch-001"
+    stuck = sum(key in never for key in chain_keys)
+    assert re.fullmatch(rf"as stored: 2 agents, AUC {stored['return'].mean():.1f} \[-?[\d.]+, -?[\d.]+\], "
+                        rf"{stuck} reach no goal", lines[1]), lines[1]
     assert [line.split(":")[0] for line in lines[2:]] == ["without the trapped", "from scratch and trapped only"]
-    other = tmp_path / "other.sqlite"
-    with sqlite3.connect(db) as source, sqlite3.connect(other) as conn:
-        source.backup(conn)  # one episode's bumps that the learner did not make
-        conn.execute("UPDATE episodes SET bumps = bumps + 1 WHERE idx = 1 AND run_id = "
-                     "(SELECT id FROM runs WHERE run_key = 'growing-pool--rho=1.0-003')")
-    with pytest.raises(SystemExit, match="do not give the store's 'bumps' rows"):
-        script.main([str(other), *args])
+    for field, change in (("bumps", "bumps = bumps + 1"), ("length", "length = length - 1"),
+                          ("return", '"return" = "return" + 1')):
+        other = tmp_path / f"other-{field}.sqlite"
+        with sqlite3.connect(db) as source, sqlite3.connect(other) as conn:
+            source.backup(conn)
+            conn.execute(f"UPDATE episodes SET {change} WHERE idx = 1 AND run_id = "
+                         f"(SELECT id FROM runs WHERE run_key = '{chain_keys[1]}')")
+        with pytest.raises(SystemExit, match=f"do not give the store's '{field}' rows"):
+            script.main([str(other), *args])
 
 
 def test_same_rows_tells_apart_studies_of_one_name(tmp_path, capsys):
