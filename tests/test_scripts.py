@@ -204,16 +204,22 @@ def test_growing_baseline_pools_the_seeds_of_the_committed_neural_store(capsys):
 
 
 def test_growing_baseline_pairs_the_committed_chains_with_agents_from_scratch(capsys):
-    """docs/results/neural-no-biases-growing/README.md's paired table: both seeds' chains against
-    scratch.toml's agents of the same targets and keys; the growing study's own agents from
-    scratch pair with their copies there at a difference of exactly 0."""
+    """docs/results/neural-no-biases-growing/README.md's paired table: the chains of seeds 0 and 1,
+    2 and 3, and all four against scratch.toml's agents of the same targets and keys; the growing
+    study's own agents from scratch pair with their copies there at a difference of exactly 0."""
     script = _script("growing_baseline")
     folder = pathlib.Path(__file__).parents[1] / "docs/results/neural-no-biases-growing"
-    assert script.main([str(folder / "neural-no-biases-growing.sqlite"), "--seed", "0", "--seed", "1", "--baseline",
-                        str(folder / "scratch.sqlite"), "--baseline-study", "growing", "--baseline-seed", "0",
-                        "--baseline-seed", "1", "--baseline-curve", "growing pool: from scratch", "--n-boot", "20000"]) == 0
-    paired = [line.split(": ", 1)[1] for line in capsys.readouterr().out.splitlines() if "(paired)" in line]
-    assert paired == ["0.0 [0.0, 0.0], 10 pairs", "37.7 [14.3, 61.7], 48 pairs", "26.6 [-4.1, 56.8], 48 pairs"]
+    expected = {(0, 1): ["0.0 [0.0, 0.0], 10 pairs", "37.7 [14.3, 61.7], 48 pairs", "26.6 [-4.1, 56.8], 48 pairs"],
+                (2, 3): ["0.0 [0.0, 0.0], 10 pairs", "43.1 [10.1, 74.4], 48 pairs", "43.5 [19.5, 68.9], 48 pairs"],
+                (0, 1, 2, 3): ["0.0 [0.0, 0.0], 20 pairs", "40.4 [20.0, 60.2], 96 pairs", "35.0 [15.6, 54.9], 96 pairs"]}
+    for seeds, lines in expected.items():
+        picks = [x for seed in seeds for x in ("--seed", str(seed))]
+        assert script.main([str(folder / "neural-no-biases-growing.sqlite"), *picks, "--baseline",
+                            str(folder / "scratch.sqlite"), "--baseline-study", "growing",
+                            *[x.replace("--seed", "--baseline-seed") for x in picks],
+                            "--baseline-curve", "growing pool: from scratch", "--n-boot", "20000"]) == 0
+        paired = [line.split(": ", 1)[1] for line in capsys.readouterr().out.splitlines() if "(paired)" in line]
+        assert paired == lines, seeds
 
 
 def test_growing_baseline_splits_the_committed_tabular_chains_by_half(capsys):
