@@ -37,6 +37,11 @@ from multiadvisor.experiments.store import ResultsStore
 VARIANTS = ("as stored", "without the trapped", "from scratch and trapped only")
 
 
+def _reach_no_goal(returns: np.ndarray, worst: float) -> np.ndarray:
+    """Per run (a row of episode returns): whether it reached its goal in none of its episodes."""
+    return returns.max(axis=1) <= worst
+
+
 def _chain(store: ResultsStore, path: pathlib.Path, study: str, seed: int, curve: str) -> dict:
     """One seed's growing study: its runs by run key, run ids to run keys, the checkpoint of each
     done run, its family and its trapped runs' keys."""
@@ -63,8 +68,8 @@ def _chain(store: ResultsStore, path: pathlib.Path, study: str, seed: int, curve
         raise SystemExit(f"family {family.name!r} has no JAX core: its runs are not trained in batches here")
     if family.worst_return is None:
         raise SystemExit(f"family {family.name!r} has no worst return: a trapped run cannot be told")
-    best = store.episode_table([int(r["id"]) for r in runs.values()])["return"].max(axis=1)
-    trapped = {key for key, top in zip(runs, best) if top <= family.worst_return}
+    returns = store.episode_table([int(r["id"]) for r in runs.values()])["return"]
+    trapped = {key for key, never in zip(runs, _reach_no_goal(returns, family.worst_return)) if never}
     return dict(runs=runs, by_id=by_id, checkpoints=checkpoints, family=family, trapped=trapped)
 
 
@@ -76,19 +81,12 @@ def _advisor_sets(chain: dict, run: dict) -> dict[str, tuple[str, ...]]:
             "from scratch and trapped only": tuple(a for a in advisors if a.startswith("scratch-") or a in trapped)}
 
 
-def _train(chain: dict, keys: list[str], variant: str) -> list[dict]:
-    """Episode rows of the chain's agents ``keys`` trained again with the variant's advisors."""
+def _train(chain: dict, keys: list[str], variant: str, tables: dict[str, np.ndarray]) -> list[dict]:
+    """Episode rows of the chain's agents ``keys`` trained again with the variant's advisors,
+    whose actors ``tables`` holds by run key."""
     from multiadvisor.experiments.executors import execute_batch
-    from multiadvisor.learner.agent import load_agent
     from multiadvisor.learner.config import BDPIConfig
     from multiadvisor.learner.equations import combine_advisors
-
-    tables: dict[str, np.ndarray] = {}
-
-    def table(key: str) -> np.ndarray:
-        if key not in tables:
-            tables[key] = load_agent(chain["checkpoints"][key]).advice_table()
-        return tables[key]
 
     runs = [chain["runs"][k] for k in keys]
     (config_json,) = {json.dumps(r["config_json"], sort_keys=True) for r in runs}
@@ -100,7 +98,7 @@ def _train(chain: dict, keys: list[str], variant: str) -> list[dict]:
         member = chain["family"].member_from_columns(run["member_i"], run["member_j"])
         specs.append(RunSpec(key, run["kind"], run["curve"], run["curve"], member, advisors,
                              float(run["rho"]), bool(run["correction"]), int(run["episodes"]), int(run["seed"])))
-        advice.append(np.asarray(combine_advisors(np.stack([table(a) for a in advisors]), float(run["rho"]))))
+        advice.append(np.asarray(combine_advisors(np.stack([tables[a] for a in advisors]), float(run["rho"]))))
     _, logs = execute_batch(chain["family"], BDPIConfig.from_json(config_json), specs,
                             np.stack(advice).astype(np.float32), parallel_agents=len(specs))
     return logs
@@ -129,16 +127,19 @@ def main(argv=None) -> int:
                           if r["curve"] == args.curve and int(k.rsplit("-", 1)[-1]) >= args.from_k)
             if not keys:
                 raise SystemExit(f"{path}: no agent of {args.curve!r} from k = {args.from_k} at seed {seed}")
-            missing = sorted({a for k in keys for a in _advisor_sets(chain, chain["runs"][k])["as stored"]}
-                             - {k for k, p in chain["checkpoints"].items() if p.exists()})
+            needed = sorted({a for k in keys for a in _advisor_sets(chain, chain["runs"][k])["as stored"]})
+            missing = [a for a in needed if a not in chain["checkpoints"] or not chain["checkpoints"][a].exists()]
             if missing:
                 raise SystemExit(f"{path}: seed {seed}: {len(missing)} advisor checkpoints are missing "
                                  f"(first: {missing[0]}); agents are not committed with stores")
+            from multiadvisor.learner.agent import load_agent
+
+            tables = {a: load_agent(chain["checkpoints"][a]).advice_table() for a in needed}  # once for all variants
             stored = store.episode_table([int(chain["runs"][k]["id"]) for k in keys])
             print(f"seed {seed}: agents {keys[0].rsplit('-', 1)[-1]}-{keys[-1].rsplit('-', 1)[-1]}, trapped "
                   f"advisors: {', '.join(sorted(chain['trapped'])) or 'none'}", flush=True)
             for variant in VARIANTS:
-                logs = _train(chain, keys, variant)
+                logs = _train(chain, keys, variant, tables)
                 returns = np.stack([log["return"] for log in logs]).astype(np.float64)
                 if variant == "as stored":
                     for field, column in stored.items():
@@ -148,7 +149,7 @@ def main(argv=None) -> int:
                                              f"not give the store's {field!r} rows: this code or machine does not "
                                              "compute the stored runs")
                 auc[variant].extend(returns.mean(axis=1))
-                stuck[variant] += int((returns.max(axis=1) <= chain["family"].worst_return).sum())
+                stuck[variant] += int(_reach_no_goal(returns, chain["family"].worst_return).sum())
     boot = dict(n_boot=args.n_boot, ci=0.95, seed=0)
     base = np.asarray(auc["as stored"])
     for variant in VARIANTS:

@@ -181,8 +181,9 @@ def _compare(args) -> int:
                     diff, low, high = _paired_difference(half, boot)
                     k_range = f"{min(k for k, _, _ in half)}-{max(k for k, _, _ in half)}"
                     print(f"    agents {k_range} ({name} half): {diff:.1f} [{low:.1f}, {high:.1f}], {len(half)} pairs")
-                diff, low, high = stats.bootstrap_difference(*([a - b for _, a, b in halves[h]] for h in ("second", "first")),
-                                                             **boot)  # other agents: the halves resampled apart
+                gains = {name: [a - b for _, a, b in half] for name, half in halves.items()}
+                # other agents: the halves resampled apart
+                diff, low, high = stats.bootstrap_difference(gains["second"], gains["first"], **boot)
                 print(f"    second half's gain minus the first's: {diff:.1f} [{low:.1f}, {high:.1f}]")
         elif all(r["kind"] == "growing" for r in base_runs):
             print("  no agent of the baseline has a target, seed, learner and episodes of this curve's (a growing "

@@ -203,6 +203,15 @@ def test_growing_baseline_pools_the_seeds_of_the_committed_neural_store(capsys):
         script.main(args + ["--seed", "0", "--seed", "7"])
 
 
+def _paired_with_scratch(folder: pathlib.Path, store: str, seeds) -> list[str]:
+    """growing_baseline.py's arguments for a committed growing store's chains at ``seeds``
+    against its folder's scratch.sqlite, agents from scratch of the same seeds."""
+    picks = [x for seed in seeds for x in ("--seed", str(seed))]
+    return [str(folder / store), *picks, "--baseline", str(folder / "scratch.sqlite"), "--baseline-study", "growing",
+            *[x.replace("--seed", "--baseline-seed") for x in picks], "--baseline-curve", "growing pool: from scratch",
+            "--n-boot", "20000"]
+
+
 def test_growing_baseline_pairs_the_committed_chains_with_agents_from_scratch(capsys):
     """docs/results/neural-no-biases-growing/README.md's paired table: the chains of seeds 0 and 1,
     2 and 3, and all four against scratch.toml's agents of the same targets and keys; the growing
@@ -213,11 +222,7 @@ def test_growing_baseline_pairs_the_committed_chains_with_agents_from_scratch(ca
                 (2, 3): ["0.0 [0.0, 0.0], 10 pairs", "43.1 [10.1, 74.4], 48 pairs", "43.5 [19.5, 68.9], 48 pairs"],
                 (0, 1, 2, 3): ["0.0 [0.0, 0.0], 20 pairs", "40.4 [20.0, 60.2], 96 pairs", "35.0 [15.6, 54.9], 96 pairs"]}
     for seeds, lines in expected.items():
-        picks = [x for seed in seeds for x in ("--seed", str(seed))]
-        assert script.main([str(folder / "neural-no-biases-growing.sqlite"), *picks, "--baseline",
-                            str(folder / "scratch.sqlite"), "--baseline-study", "growing",
-                            *[x.replace("--seed", "--baseline-seed") for x in picks],
-                            "--baseline-curve", "growing pool: from scratch", "--n-boot", "20000"]) == 0
+        assert script.main(_paired_with_scratch(folder, "neural-no-biases-growing.sqlite", seeds)) == 0
         paired = [line.split(": ", 1)[1] for line in capsys.readouterr().out.splitlines() if "(paired)" in line]
         assert paired == lines, seeds
 
@@ -230,10 +235,7 @@ def test_growing_baseline_splits_the_committed_tabular_chains_by_half(capsys):
 
     script = _script("growing_baseline")
     folder = pathlib.Path(__file__).parents[1] / "docs/results/growing"
-    seeds = [x for s in range(5) for x in ("--seed", str(s))]
-    assert script.main([str(folder / "growing.sqlite"), *seeds, "--baseline", str(folder / "scratch.sqlite"),
-                        "--baseline-study", "growing", *[x.replace("--seed", "--baseline-seed") for x in seeds],
-                        "--baseline-curve", "growing pool: from scratch", "--n-boot", "20000"]) == 0
+    assert script.main(_paired_with_scratch(folder, "growing.sqlite", range(5))) == 0
     lines = capsys.readouterr().out.splitlines()
     paired = [line.split(": ", 1)[1] for line in lines if "(paired)" in line]
     assert paired == ["0.0 [0.0, 0.0], 25 pairs", "-3.5 [-23.0, 13.9], 120 pairs", "20.1 [14.2, 26.1], 120 pairs"]
@@ -275,6 +277,7 @@ def test_growing_ablation_trains_the_chain_again_with_advisors_left_out(tmp_path
     import sqlite3
 
     from multiadvisor.cli import main
+    from multiadvisor.learner.agent import load_agent
 
     script = _script("growing_ablation")
     study, db = tmp_path / "g.toml", tmp_path / "g.sqlite"
@@ -306,7 +309,8 @@ def test_growing_ablation_trains_the_chain_again_with_advisors_left_out(tmp_path
     assert sets[chain_keys[1]] == {"as stored": ("scratch-000", "scratch-001", chain_keys[0]),
                                    "without the trapped": ("scratch-000", chain_keys[0]),
                                    "from scratch and trapped only": ("scratch-000", "scratch-001")}
-    logs = script._train(found, chain_keys, "from scratch and trapped only")
+    tables = {k: load_agent(found["checkpoints"][k]).advice_table() for k in ("scratch-000", "scratch-001")}
+    logs = script._train(found, chain_keys, "from scratch and trapped only", tables)
     assert all(np.array_equal(logs[0][f], stored[f][0]) for f in stored)  # agent 2's advisors as stored
     assert not all(np.array_equal(logs[1][f], stored[f][1]) for f in stored)  # agent 3 without its agent 2
     args = ["--study", "g", "--seed", "0", "--curve", "growing pool, rho=1.0", "--from-k", "2", "--n-boot", "200"]
