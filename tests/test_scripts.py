@@ -8,8 +8,11 @@ import numpy as np
 import pytest
 
 
+SCRIPTS = pathlib.Path(__file__).parents[1] / "scripts"
+
+
 def _script(name):
-    path = pathlib.Path(__file__).parents[1] / "scripts" / f"{name}.py"
+    path = SCRIPTS / f"{name}.py"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -213,18 +216,27 @@ def _paired_with_scratch(folder: pathlib.Path, store: str, seeds) -> list[str]:
 
 
 def test_growing_baseline_pairs_the_committed_chains_with_agents_from_scratch(capsys):
-    """docs/results/neural-no-biases-growing/README.md's paired table: the chains of seeds 0 and 1,
-    2 and 3, and all four against scratch.toml's agents of the same targets and keys; the growing
-    study's own agents from scratch pair with their copies there at a difference of exactly 0."""
+    """The paired tables of docs/results/neural-no-biases-growing/README.md (the chains of seeds 0
+    and 1, 2 and 3, and all four) and of docs/results/neural-growing/README.md (seed 3, all four)
+    against scratch.toml's agents of the same targets and keys; the growing study's own agents
+    from scratch pair with their copies there at a difference of exactly 0."""
     script = _script("growing_baseline")
-    folder = pathlib.Path(__file__).parents[1] / "docs/results/neural-no-biases-growing"
-    expected = {(0, 1): ["0.0 [0.0, 0.0], 10 pairs", "37.7 [14.3, 61.7], 48 pairs", "26.6 [-4.1, 56.8], 48 pairs"],
-                (2, 3): ["0.0 [0.0, 0.0], 10 pairs", "43.1 [10.1, 74.4], 48 pairs", "43.5 [19.5, 68.9], 48 pairs"],
-                (0, 1, 2, 3): ["0.0 [0.0, 0.0], 20 pairs", "40.4 [20.0, 60.2], 96 pairs", "35.0 [15.6, 54.9], 96 pairs"]}
-    for seeds, lines in expected.items():
-        assert script.main(_paired_with_scratch(folder, "neural-no-biases-growing.sqlite", seeds)) == 0
+    results = pathlib.Path(__file__).parents[1] / "docs/results"
+    expected = {
+        ("neural-no-biases-growing", (0, 1)): ["0.0 [0.0, 0.0], 10 pairs", "37.7 [14.3, 61.7], 48 pairs",
+                                               "26.6 [-4.1, 56.8], 48 pairs"],
+        ("neural-no-biases-growing", (2, 3)): ["0.0 [0.0, 0.0], 10 pairs", "43.1 [10.1, 74.4], 48 pairs",
+                                               "43.5 [19.5, 68.9], 48 pairs"],
+        ("neural-no-biases-growing", (0, 1, 2, 3)): ["0.0 [0.0, 0.0], 20 pairs", "40.4 [20.0, 60.2], 96 pairs",
+                                                     "35.0 [15.6, 54.9], 96 pairs"],
+        ("neural-growing", (3,)): ["0.0 [0.0, 0.0], 5 pairs", "22.9 [-2.6, 55.1], 24 pairs", "21.7 [2.9, 47.0], 24 pairs"],
+        ("neural-growing", (0, 1, 2, 3)): ["0.0 [0.0, 0.0], 20 pairs", "6.3 [-12.9, 25.6], 96 pairs",
+                                           "26.3 [3.9, 48.7], 96 pairs"],
+    }
+    for (folder, seeds), lines in expected.items():
+        assert script.main(_paired_with_scratch(results / folder, f"{folder}.sqlite", seeds)) == 0
         paired = [line.split(": ", 1)[1] for line in capsys.readouterr().out.splitlines() if "(paired)" in line]
-        assert paired == lines, seeds
+        assert paired == lines, (folder, seeds)
 
 
 def test_growing_baseline_splits_the_committed_tabular_chains_by_half(capsys):
@@ -442,3 +454,122 @@ def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path,
                 values[True], values[False], n_boot=200))), name
     with pytest.raises(SystemExit, match="cannot make"):
         correction_effect.main([str(db), "--study", "fig9", "--advisors", n, "--windows", str(width + 1)])
+
+
+def test_correction_early_measures_a_step_by_hand(monkeypatch):
+    """At a cell beside one wall: the executed, actor and advice mass on the bumping action,
+    the critics' greedy actions and Eq. 6's weight of each, against a hand computation."""
+    from multiadvisor.envs import five_rooms
+
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    early = _script("correction_early")
+    doors = (3, 7)
+    moves = five_rooms.transition_table(doors)
+    stays = moves == np.arange(moves.shape[0])[:, None]
+    cell = int(np.flatnonzero(stays.sum(1) == 1)[0])  # a cell with exactly one action into a wall
+    (wall,) = np.flatnonzero(stays[cell])
+    free = int((wall + 1) % 4)
+    advice = np.full((moves.shape[0], 4), 0.25, np.float32)
+    advice[cell] = 0.3
+    advice[cell, wall] = 0.1
+    actor = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
+    q = np.zeros((2, 4), np.float32)
+    q[0, wall] = 1.0  # critic 0's greedy action bumps, critic 1's moves
+    q[1, free] = 1.0
+    probes = {"obs": np.array([[cell]]), "actor": actor[None, None], "q": q[None, None], "episode": np.array([[0]])}
+    got = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True)
+    plain = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=False)
+    product = actor * advice[cell]
+    agreement = product.sum()
+    w_wall, w_free = agreement / (0.1 + 1e-6), agreement / (0.3 + 1e-6)
+    by_hand = {
+        "expected bumps a step": product[wall] / agreement,
+        "actor into walls": actor[wall],
+        "advice into walls": 0.1,
+        "greedy into walls": 0.5,
+        "corrected target into walls": w_wall / 2,
+        "target into walls, as learned": w_wall / 2,
+        "advice of the greedy action": 0.2,
+        "Eq. 6 weight of the greedy action": (w_wall + w_free) / 2,
+        "Eq. 6 weight, greedy bumps": w_wall,
+        "Eq. 6 weight, greedy moves": w_free,
+    }
+    for name, value in by_hand.items():
+        total, count = got[name]
+        assert total[0] / count[0] == pytest.approx(value, rel=1e-5), name
+    assert set(by_hand) == set(early.MEASURES[1:])
+    for name, value in by_hand.items():  # without the correction its target is the plain one
+        total, count = plain[name]
+        assert total[0] / count[0] == pytest.approx(0.5 if name == "target into walls, as learned" else value,
+                                                    rel=1e-5), name
+
+
+def test_correction_early_trains_the_stored_runs_again(tmp_path, capsys, monkeypatch):
+    """On a smoke Figure 9 (tables: numbers that do not depend on the batch): the runs trained
+    again make the store's bumps in every window, the advice's mass into walls is computed from
+    one advice table for both curves, and a missing advisor is named."""
+    from multiadvisor.experiments.runner import StudyRunner
+    from multiadvisor.experiments.store import ResultsStore
+
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    early = _script("correction_early")
+    db = tmp_path / "fig9.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
+        runner.run("fig9")
+    with ResultsStore.open_existing(db) as store:
+        runs = [r for r in store.runs(kind="advised") if r["rho"] == 1.0]
+        (n,) = {r["curve_json"]["n_advisors"] for r in runs}
+        ordered = sorted(runs, key=lambda r: (r["run_key"].rsplit("-", 1)[-1], not r["correction"]))
+        ep = store.episode_table([r["id"] for r in ordered])
+    args = [str(db), "--study", "fig9", "--advisors", str(n), "--n-boot", "200"]
+    assert early.main(args + ["--windows", "2", "--windows", "4"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["pairs"] == 2 and summary["episodes"] == ep["bumps"].shape[1] == 4
+    assert summary["leading episodes equal to the store's"] == [4, 4, 4, 4]  # tables: the stored runs
+    bumps = summary["measures"]["bumps a step"]
+    assert [w["episodes"] for w in bumps] == [[1, 2], [3, 4], [1, 1], [2, 2], [3, 3], [4, 4]]
+    for window in bumps:
+        lo, hi = window["episodes"][0] - 1, window["episodes"][1]
+        rate = ep["bumps"][:, lo:hi].sum(1) / np.maximum(1, ep["length"][:, lo:hi].sum(1))
+        assert window["with"] == pytest.approx(rate[0::2].mean()) and window["without"] == pytest.approx(rate[1::2].mean())
+    for name in early.MEASURES[1:4] + ("greedy into walls", "advice of the greedy action"):
+        for window in summary["measures"][name]:
+            assert 0.0 <= window["with"] <= 1.0 and 0.0 <= window["without"] <= 1.0, name
+    with pytest.raises(SystemExit, match="cannot make 5 windows"):
+        early.main(args + ["--windows", "5"])
+    with ResultsStore.open_existing(db) as store:
+        advisor = runs[0]["advisor_ids_json"][0]
+        (path,) = [pathlib.Path(a["path"]) for a in store.agents() if a["run_id"] == advisor]
+    (path if path.is_absolute() else db.parent / path).unlink()
+    with pytest.raises(SystemExit, match=f"advisor run {advisor} is missing"):
+        early.main(args)
+
+
+def test_correction_early_pools_each_window_over_its_steps(monkeypatch):
+    """A window's measure is its steps' sum over their count (finished steps, episode past the
+    last, left out); its bumps a step are the log's bumps over its steps."""
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    early = _script("correction_early")
+    episode = np.array([0, 0, 1, 1, 1, 2])  # the last step is after the run's 2 episodes
+    per_step = {name: (np.arange(6.0), np.ones(6)) for name in early.MEASURES[1:]}
+    per_step["episode"] = episode
+    per_step["Eq. 6 weight, greedy bumps"] = (np.array([2.0, 0.0, 0.0, 3.0, 1.0, 9.0]), np.array([1, 0, 0, 2, 1, 1]))
+    log = {"bumps": np.array([[3, 1]]), "length": np.array([[2, 3]])}
+    got = early.windowed(per_step, log, 0, np.array([0, 1, 2]))
+    assert got["advice into walls"] == [0.5, 3.0]
+    assert got["Eq. 6 weight, greedy bumps"] == [2.0, 4.0 / 3.0]
+    assert got["bumps a step"] == [1.5, 1.0 / 3.0]
+    per_step["Eq. 6 weight, greedy bumps"] = (np.zeros(6), np.zeros(6))
+    assert np.isnan(early.windowed(per_step, log, 0, np.array([0, 2]))["Eq. 6 weight, greedy bumps"][0])
+
+
+def test_correction_early_counts_the_leading_episodes_equal_to_the_store(monkeypatch):
+    """Episodes equal in every field, counted up to the first that differs in any."""
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    early = _script("correction_early")
+    log = {"return": np.array([[-500.0, -500.0, 20.0], [1.0, 2.0, 3.0]], np.float32),
+           "bumps": np.array([[4, 5, 6], [0, 0, 0]], np.int32)}
+    stored = {"return": np.array([-500.0, -500.0, 20.0]), "bumps": np.array([4, 7, 6])}
+    assert early.leading_equal(log, 0, stored) == 1  # the bumps of episode 2 differ
+    assert early.leading_equal(log, 0, {"return": stored["return"]}) == 3
+    assert early.leading_equal(log, 1, {"return": np.array([1.0, 2.0, 3.5])}) == 2

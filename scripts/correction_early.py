@@ -1,0 +1,233 @@
+"""What makes the learning correction's agents bump into walls more in their first episodes.
+
+    .venv/bin/python scripts/correction_early.py out/nnb/neural-no-biases.sqlite \
+        --study neural-no-biases-early --advisors 30 --rho 1.0 --windows 2 --windows 10
+
+Two curves of one study that differ only in the correction (Eq. 6; the same advisors, rho,
+targets and seeds, run r of each a pair, as in ``correction_effect.py``) are trained again
+for their episodes (or ``--episodes``), each curve's runs in one vmapped batch, each on its
+own target with its own JAX key and its advisors' advice (Eq. 7 of their stored actors). Before each step the
+script reads the agent at the state it is in: its actor pi_L(s), its critics' Q^A(s, .) and
+the advice pi_E(s). From these it measures, per run and window of episodes, means over the
+steps taken:
+
+- the expected bumps a step: the probability that the executed policy (Eq. 4) gives the
+  actions that leave the agent where it is (a wall or the grid's edge). It is what the bumps
+  a step are made of, without the noise of the draw;
+- that probability under the actor alone and under the advice alone, at the states visited.
+  The advice is the same table in both curves, so a difference there comes from where the
+  agents go;
+- the share of the critics whose greedy action (argmax Q^A(s, .), the plain target of Eq. 2)
+  bumps, and the mass the corrected target of Eq. 6 gives the actions that bump (over the
+  critics: Gamma(Q^A(s)) * (pi_L(s) . pi_E(s)) / (pi_E(s) + eps) summed over those actions;
+  computed in both curves, where it is counterfactual without the correction), and the mass
+  on those actions of the target each curve learns from (the corrected one with the
+  correction, the plain one without);
+- the advice's probability of the critics' greedy action (uniform advice: 0.25) and its
+  Eq. 6 weight, (pi_L . pi_E) / (pi_E(g) + eps).
+
+The batch is vmapped, not run at the study's fixed shape, so on the neural backend its float
+roundings can differ from the stored runs' and their trajectories part: the script prints
+how many leading episodes of each run equal the store's rows, and the bumps a step of both. It prints each curve's means and the
+paired difference (with the correction minus without) with its percentile-bootstrap interval
+(95 %, seed 0). The store is opened read-only; the advisors' checkpoints must be where its
+agents table points. The last line printed is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from correction_effect import pairs
+from multiadvisor.envs import five_rooms
+from multiadvisor.experiments import stats
+from multiadvisor.experiments.checkpoints import checkpoint_paths, load_run_agent
+from multiadvisor.experiments.executors import trainer_for
+from multiadvisor.experiments.store import ResultsStore
+from multiadvisor.families import get_family
+from multiadvisor.learner import equations
+from multiadvisor.learner.config import BDPIConfig
+from multiadvisor.learner.episodes import as_rows
+
+MEASURES = ("bumps a step", "expected bumps a step", "actor into walls", "advice into walls",
+            "greedy into walls", "corrected target into walls", "target into walls, as learned",
+            "advice of the greedy action",
+            "Eq. 6 weight of the greedy action", "Eq. 6 weight, greedy bumps", "Eq. 6 weight, greedy moves")
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[1].split()))
+    parser.add_argument("db", help="results store")
+    parser.add_argument("--study", required=True, help="the study of the two curves")
+    parser.add_argument("--advisors", type=int, default=30, help="the curves' advisor count (default 30)")
+    parser.add_argument("--rho", type=float, default=1.0, help="the curves' rho (default 1.0)")
+    parser.add_argument("--episodes", type=int, default=None, help="episodes a run (default: the runs')")
+    parser.add_argument("--windows", type=int, action="append",
+                        help="equal windows of the episodes (default 2); given again, each set is measured")
+    parser.add_argument("--n-boot", type=int, default=stats.N_BOOT, help="bootstrap resamples")
+    args = parser.parse_args(argv)
+    args.windows = args.windows or [2]
+    for name, values in (("episodes", [args.episodes]), ("windows", args.windows), ("n-boot", [args.n_boot])):
+        if any(v is not None and v < 1 for v in values):
+            parser.error(f"--{name} must be at least 1")
+    return args
+
+
+def traced_training(trainer, keys, params, advice) -> tuple[dict, dict]:
+    """Trains the batch to its last episode; returns (per-step probes, each leaf (steps, runs,
+    ...): the state, the actor and critics there and the episode; the episode rows, each
+    (runs, episodes), named as in the store)."""
+    learner = trainer.learner
+
+    def probe(carry) -> dict:
+        obs = carry.obs
+        q = jax.vmap(lambda p: learner.critic.apply(p, obs[None])[0])(carry.agent.critics.q_a)
+        return {"obs": obs, "actor": learner.actor_probabilities(carry.agent, obs[None])[0], "q": q,
+                "episode": carry.counters.episode}
+
+    def one(carry):
+        return trainer.step(carry), probe(carry)
+
+    chunk = jax.jit(lambda c: jax.lax.scan(lambda c, _: jax.vmap(one)(c), c, None, length=trainer.chunk_steps))
+    carry = jax.jit(jax.vmap(trainer.init))(keys, params, advice)
+    probes = []
+    while not bool(jnp.all(jax.vmap(trainer.finished)(carry))):
+        carry, p = chunk(carry)
+        probes.append(jax.device_get(p))
+    joined = {k: np.concatenate([p[k] for p in probes]) for k in probes[0]}
+    return joined, as_rows(jax.device_get(carry.log))
+
+
+def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float, correction: bool) -> dict[str, tuple]:
+    """Per step of run ``run`` (every step, the finished ones too): each of the module
+    docstring's measures as (sum, count) over the step's critics or the step itself, and the
+    episode the step is in. The weights of greedy actions that bump and that move are pooled
+    over the (step, critic) entries of their kind."""
+    moves = five_rooms.transition_table(doors)
+    stays = moves == np.arange(moves.shape[0])[:, None]  # (cells, actions): the action bumps
+    obs = probes["obs"][:, run]
+    wall, pi_l, pi_e = stays[obs], probes["actor"][:, run], advice[obs]
+    executed = np.asarray(equations.shape_policy(pi_l, pi_e))
+    greedy = probes["q"][:, run].argmax(axis=-1)  # (steps, critics)
+    agreement = np.sum(pi_l * pi_e, axis=-1, keepdims=True)
+    advice_of_greedy = np.take_along_axis(pi_e, greedy, axis=-1)
+    weight = agreement / (advice_of_greedy + eps)
+    greedy_bumps = np.take_along_axis(wall, greedy, axis=-1)
+    one = np.ones(obs.shape)
+    return {
+        "episode": probes["episode"][:, run],
+        "expected bumps a step": (np.sum(np.where(wall, executed, 0.0), axis=-1), one),
+        "actor into walls": (np.sum(np.where(wall, pi_l, 0.0), axis=-1), one),
+        "advice into walls": (np.sum(np.where(wall, pi_e, 0.0), axis=-1), one),
+        "greedy into walls": (greedy_bumps.mean(axis=-1), one),
+        "corrected target into walls": (np.where(greedy_bumps, weight, 0.0).mean(axis=-1), one),
+        "target into walls, as learned": (np.where(greedy_bumps, weight if correction else 1.0, 0.0).mean(axis=-1), one),
+        "advice of the greedy action": (advice_of_greedy.mean(axis=-1), one),
+        "Eq. 6 weight of the greedy action": (weight.mean(axis=-1), one),
+        "Eq. 6 weight, greedy bumps": (np.where(greedy_bumps, weight, 0.0).sum(-1), greedy_bumps.sum(-1)),
+        "Eq. 6 weight, greedy moves": (np.where(greedy_bumps, 0.0, weight).sum(-1), (~greedy_bumps).sum(-1)),
+    }
+
+
+def windowed(per_step: dict, log: dict, run: int, edges: np.ndarray) -> dict[str, list[float]]:
+    """Each measure's mean over the steps of each window of episodes; the bumps a step from the
+    episode log (its bumps over its steps)."""
+    out = {name: [] for name in MEASURES}
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        steps = (per_step["episode"] >= lo) & (per_step["episode"] < hi)
+        for name in MEASURES[1:]:
+            total, count = (x[steps].sum() for x in per_step[name])
+            out[name].append(float(total / count) if count else float("nan"))
+        out["bumps a step"].append(float(log["bumps"][run, lo:hi].sum() / max(1, log["length"][run, lo:hi].sum())))
+    return out
+
+
+def leading_equal(log: dict, run: int, stored: dict) -> int:
+    """How many of the first episodes of run ``run`` of the batch's rows ``log`` equal the
+    stored rows ``stored`` (field -> that run's episodes) in every field."""
+    equal = np.all([np.asarray(log[field][run, :column.size]).astype(column.dtype) == column
+                    for field, column in stored.items()], axis=0)
+    return int(equal.size if equal.all() else np.argmin(equal))
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    import multiadvisor
+
+    multiadvisor.use_all_cores()
+    family = get_family("five_rooms")
+    with ResultsStore.open_existing(args.db) as store:
+        found = pairs(store, args.study, args.advisors, args.rho)
+        runs = [r for pair in found for r in pair]  # with, without, with, without, ...
+        by_id, paths, tables = {r["id"]: r for r in store.runs(status="done")}, checkpoint_paths(store), {}
+
+        def table(run_id: int) -> np.ndarray:
+            if run_id not in tables:
+                if run_id not in paths or not paths[run_id].exists():
+                    raise SystemExit(f"{args.db}: the checkpoint of advisor run {run_id} is missing; agents are "
+                                     "not committed with stores")
+                tables[run_id] = np.asarray(load_run_agent(store, by_id[run_id], paths[run_id], family).advice_table())
+            return tables[run_id]
+
+        advice = np.stack([np.asarray(equations.combine_advisors(np.stack([table(i) for i in r["advisor_ids_json"]]),
+                                                                 r["rho"])) for r in runs]).astype(np.float32)
+        stored = store.episode_table([r["id"] for r in runs])
+    (config_json,) = {json.dumps(r["config_json"], sort_keys=True) for r in runs}
+    config = BDPIConfig.from_json(config_json)
+    episodes = int(runs[0]["episodes"]) if args.episodes is None else args.episodes
+    if episodes < max(args.windows):
+        raise SystemExit(f"{episodes} episodes a run cannot make {max(args.windows)} windows")
+    keys = jnp.stack([jax.random.key(int(r["seed"])) for r in runs])
+    members = [family.member_from_columns(r["member_i"], r["member_j"]) for r in runs]
+    params = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[family.params(m) for m in members])
+    traced = {}  # run index -> (its per-step measures, its batch's episode log, its place in the batch)
+    for correction in (True, False):  # a trainer is of one correction: each curve in its own batch
+        index = [i for i, r in enumerate(runs) if bool(r["correction"]) == correction]
+        probes, log = traced_training(trainer_for(family, config, episodes, correction), keys[np.array(index)],
+                                      jax.tree_util.tree_map(lambda x: x[np.array(index)], params), advice[index])
+        for j, i in enumerate(index):
+            doors = (runs[i]["member_i"], runs[i]["member_j"])
+            traced[i] = (step_measures(probes, j, advice[i], doors, config.correction_eps, correction), log, j)
+    n = len(found)
+    first = min(episodes, stored["bumps"].shape[1])
+    same = [leading_equal(traced[i][1], traced[i][2], {k: v[i, :first] for k, v in stored.items()}) for i in range(2 * n)]
+    stored_bumps = stored["bumps"][:, :first].sum(1) / np.maximum(1, stored["length"][:, :first].sum(1))
+    print(f"{args.study}: {n} pairs, {args.advisors} advisors, rho = {args.rho}, {episodes} episodes trained again; "
+          f"the store's bumps a step over episodes 1-{first}: {stored_bumps[0::2].mean():.3f} with the correction, "
+          f"{stored_bumps[1::2].mean():.3f} without")
+    print(f"episode rows equal to the store's in every field: all {first} in {sum(k == first for k in same)} of "
+          f"{2 * n} runs; the leading ones equal, median {np.median(same):.0f} ({min(same)} to {max(same)})")
+    print(f"{'measure':34s} {'episodes':>9s} {'with':>8s} {'without':>8s}  with - without [95% CI]")
+    summary = {name: [] for name in MEASURES}
+    for windows in args.windows:
+        edges = np.linspace(0, episodes, windows + 1).round().astype(int)
+        measured = {i: windowed(*traced[i], edges) for i in traced}
+        for name in MEASURES:
+            for w, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+                a = np.array([measured[2 * p][name][w] for p in range(n)])
+                b = np.array([measured[2 * p + 1][name][w] for p in range(n)])
+                keep = ~(np.isnan(a) | np.isnan(b))  # a run whose critics never chose an action of that kind
+                line = {"episodes": [int(lo) + 1, int(hi)], "pairs": int(keep.sum())}
+                if not keep.any():
+                    summary[name].append(line | {"with": None, "without": None, "difference": None})
+                    print(f"{name:34s} {f'{lo + 1}-{hi}':>9s}  no pair has such steps")
+                    continue
+                diff, low, high = stats.paired_bootstrap_difference(a[keep], b[keep], n_boot=args.n_boot)
+                summary[name].append(line | {"with": float(a[keep].mean()), "without": float(b[keep].mean()),
+                                             "difference": [diff, low, high]})
+                print(f"{name:34s} {f'{lo + 1}-{hi}':>9s} {a[keep].mean():8.3f} {b[keep].mean():8.3f}  "
+                      f"{diff:+.3f} [{low:+.3f}, {high:+.3f}]" + ("" if keep.all() else f" ({keep.sum()} pairs)"))
+    print(json.dumps({"study": args.study, "advisors": args.advisors, "rho": args.rho, "pairs": n, "episodes": episodes,
+                      "stored bumps a step": {"with": float(stored_bumps[0::2].mean()),
+                                              "without": float(stored_bumps[1::2].mean())},
+                      "leading episodes equal to the store's": same, "measures": summary}))
+    return 0
+
+if __name__ == "__main__":
+    sys.exit(main())
