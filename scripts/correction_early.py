@@ -36,7 +36,6 @@ agents table points. The last line printed is one JSON object.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
@@ -44,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from correction_effect import pairs
+from correction_effect import pair_arguments, pairs
 from multiadvisor.envs import five_rooms
 from multiadvisor.experiments import stats
 from multiadvisor.experiments.checkpoints import checkpoint_paths, load_run_agent
@@ -62,15 +61,10 @@ MEASURES = ("bumps a step", "expected bumps a step", "actor into walls", "advice
 
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[1].split()))
-    parser.add_argument("db", help="results store")
-    parser.add_argument("--study", required=True, help="the study of the two curves")
-    parser.add_argument("--advisors", type=int, default=30, help="the curves' advisor count (default 30)")
-    parser.add_argument("--rho", type=float, default=1.0, help="the curves' rho (default 1.0)")
+    parser = pair_arguments(__doc__)
     parser.add_argument("--episodes", type=int, default=None, help="episodes a run (default: the runs')")
     parser.add_argument("--windows", type=int, action="append",
                         help="equal windows of the episodes (default 2); given again, each set is measured")
-    parser.add_argument("--n-boot", type=int, default=stats.N_BOOT, help="bootstrap resamples")
     args = parser.parse_args(argv)
     args.windows = args.windows or [2]
     for name, values in (("episodes", [args.episodes]), ("windows", args.windows), ("n-boot", [args.n_boot])):

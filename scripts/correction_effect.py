@@ -67,13 +67,20 @@ def into_walls(policy: np.ndarray, doors) -> float:
     return float(np.sum(np.where(bumps, policy, 0.0), axis=1)[cells].mean())
 
 
-def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[1].split()))
+def pair_arguments(doc: str) -> argparse.ArgumentParser:
+    """A parser of the arguments that pick two curves' pairs (``pairs``) and their bootstrap,
+    described by the second paragraph of ``doc``."""
+    parser = argparse.ArgumentParser(description=" ".join(doc.split("\n\n")[1].split()))
     parser.add_argument("db", help="results store")
     parser.add_argument("--study", required=True, help="the study of the two curves")
     parser.add_argument("--advisors", type=int, default=30, help="the curves' advisor count (default 30)")
     parser.add_argument("--rho", type=float, default=1.0, help="the curves' rho (default 1.0)")
     parser.add_argument("--n-boot", type=int, default=stats.N_BOOT, help="bootstrap resamples")
+    return parser
+
+
+def parse_args(argv=None):
+    parser = pair_arguments(__doc__)
     parser.add_argument("--windows", type=int, default=None,
                         help="measure the episode rows in this many equal windows instead of the final actors")
     args = parser.parse_args(argv)
