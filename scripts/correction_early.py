@@ -6,9 +6,9 @@
 Two curves of one study that differ only in the correction (Eq. 6; the same advisors, rho,
 targets and seeds, run r of each a pair, as in ``correction_effect.py``) are trained again
 for their episodes (or ``--episodes``), each curve's runs in one vmapped batch, each on its
-own target with its own JAX key and its advisors' advice (Eq. 7 of their stored actors). Before each step the
-script reads the agent at the state it is in: its actor pi_L(s), its critics' Q^A(s, .) and
-the advice pi_E(s). From these it measures, per run and window of episodes, means over the
+own target with its own JAX key and its advisors' advice (Eq. 7 of their stored actors).
+Before each step the script reads the agent at the state it is in: its actor pi_L(s), its
+critics' Q^A(s, .) and the advice pi_E(s). From these it measures, per run and window of episodes, means over the
 steps taken:
 
 - the expected bumps a step: the probability that the executed policy (Eq. 4) gives the
@@ -17,21 +17,27 @@ steps taken:
 - that probability under the actor alone and under the advice alone, at the states visited.
   The advice is the same table in both curves, so a difference there comes from where the
   agents go;
-- the share of the critics whose greedy action (argmax Q^A(s, .), the plain target of Eq. 2)
-  bumps, and the mass the corrected target of Eq. 6 gives the actions that bump (over the
-  critics: Gamma(Q^A(s)) * (pi_L(s) . pi_E(s)) / (pi_E(s) + eps) summed over those actions;
-  computed in both curves, where it is counterfactual without the correction), and the mass
-  on those actions of the target each curve learns from (the corrected one with the
-  correction, the plain one without);
+- the share of the critics whose greedy action g (argmax Q^A(s, .)) bumps, and the mass that
+  Gamma, the greedy target of Eq. 2, gives the actions that bump, over the critics: corrected
+  by Eq. 6, Gamma(Q^A(s)) * (pi_L(s) . pi_E(s)) / (pi_E(s) + eps) (the plain Gamma where
+  pi_L . pi_E = 0, the learner's fallback), in both curves (without the correction: what it
+  would give), and as each curve uses it (corrected with the correction, plain without).
+  These are read at the visited state with the agent of before the step: the learner fits
+  on batches replayed from the buffer those states fill, with its critics after their
+  update, and regresses its actor on (1 - lambda) pi_L + lambda Gamma, which does not sum to
+  1 when Gamma is corrected;
 - the advice's probability of the critics' greedy action (uniform advice: 0.25) and its
   Eq. 6 weight, (pi_L . pi_E) / (pi_E(g) + eps).
 
 The batch is vmapped, not run at the study's fixed shape, so on the neural backend its float
 roundings can differ from the stored runs' and their trajectories part: the script prints
-how many leading episodes of each run equal the store's rows, and the bumps a step of both. It prints each curve's means and the
-paired difference (with the correction minus without) with its percentile-bootstrap interval
-(95 %, seed 0). The store is opened read-only; the advisors' checkpoints must be where its
-agents table points. The last line printed is one JSON object.
+how many leading episodes of each run equal the store's rows, and the bumps a step of both
+over the episodes trained. It stops if the steps it read of a run are not its episodes'
+steps. It prints each curve's means and the paired difference (with the correction minus
+without) with its percentile-bootstrap interval (95 %, seed 0). The store is opened
+read-only; the advisors' checkpoints must be where its agents table points. Run it as a
+script: it splits the batch over the cores, which must be set before JAX starts. The last
+line printed is one JSON object.
 """
 
 from __future__ import annotations
@@ -55,7 +61,7 @@ from multiadvisor.learner.config import BDPIConfig
 from multiadvisor.learner.episodes import as_rows
 
 MEASURES = ("bumps a step", "expected bumps a step", "actor into walls", "advice into walls",
-            "greedy into walls", "corrected target into walls", "target into walls, as learned",
+            "greedy into walls", "corrected Gamma into walls", "Gamma into walls, as learned",
             "advice of the greedy action",
             "Eq. 6 weight of the greedy action", "Eq. 6 weight, greedy bumps", "Eq. 6 weight, greedy moves")
 
@@ -111,7 +117,7 @@ def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float,
     greedy = probes["q"][:, run].argmax(axis=-1)  # (steps, critics)
     agreement = np.sum(pi_l * pi_e, axis=-1, keepdims=True)
     advice_of_greedy = np.take_along_axis(pi_e, greedy, axis=-1)
-    weight = agreement / (advice_of_greedy + eps)
+    weight = np.where(agreement > 0.0, agreement / (advice_of_greedy + eps), 1.0)  # Eq. 6, its fallback
     greedy_bumps = np.take_along_axis(wall, greedy, axis=-1)
     one = np.ones(obs.shape)
     return {
@@ -120,13 +126,23 @@ def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float,
         "actor into walls": (np.sum(np.where(wall, pi_l, 0.0), axis=-1), one),
         "advice into walls": (np.sum(np.where(wall, pi_e, 0.0), axis=-1), one),
         "greedy into walls": (greedy_bumps.mean(axis=-1), one),
-        "corrected target into walls": (np.where(greedy_bumps, weight, 0.0).mean(axis=-1), one),
-        "target into walls, as learned": (np.where(greedy_bumps, weight if correction else 1.0, 0.0).mean(axis=-1), one),
+        "corrected Gamma into walls": (np.where(greedy_bumps, weight, 0.0).mean(axis=-1), one),
+        "Gamma into walls, as learned": (np.where(greedy_bumps, weight if correction else 1.0, 0.0).mean(axis=-1), one),
         "advice of the greedy action": (advice_of_greedy.mean(axis=-1), one),
         "Eq. 6 weight of the greedy action": (weight.mean(axis=-1), one),
         "Eq. 6 weight, greedy bumps": (np.where(greedy_bumps, weight, 0.0).sum(-1), greedy_bumps.sum(-1)),
         "Eq. 6 weight, greedy moves": (np.where(greedy_bumps, 0.0, weight).sum(-1), (~greedy_bumps).sum(-1)),
     }
+
+
+def check_steps(episode: np.ndarray, log: dict, run: int) -> None:
+    """Stops unless the steps read of run ``run`` (their episodes, ``episode``) are the
+    episodes' steps of its log: each episode's count its length."""
+    lengths = np.asarray(log["length"][run])
+    counts = np.bincount(episode[episode < lengths.size], minlength=lengths.size)
+    if not np.array_equal(counts, lengths):
+        raise SystemExit(f"run {run} of a batch: {counts.tolist()} steps read an episode, but its episodes are "
+                         f"{lengths.tolist()} steps long")
 
 
 def windowed(per_step: dict, log: dict, run: int, edges: np.ndarray) -> dict[str, list[float]]:
@@ -187,7 +203,9 @@ def main(argv=None) -> int:
                                       jax.tree_util.tree_map(lambda x: x[np.array(index)], params), advice[index])
         for j, i in enumerate(index):
             doors = (runs[i]["member_i"], runs[i]["member_j"])
-            traced[i] = (step_measures(probes, j, advice[i], doors, config.correction_eps, correction), log, j)
+            per_step = step_measures(probes, j, advice[i], doors, config.correction_eps, correction)
+            check_steps(per_step["episode"], log, j)
+            traced[i] = (per_step, log, j)
     n = len(found)
     first = min(episodes, stored["bumps"].shape[1])
     same = [leading_equal(traced[i][1], traced[i][2], {k: v[i, :first] for k, v in stored.items()}) for i in range(2 * n)]

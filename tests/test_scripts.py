@@ -457,8 +457,9 @@ def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path,
 
 
 def test_correction_early_measures_a_step_by_hand(monkeypatch):
-    """At a cell beside one wall: the executed, actor and advice mass on the bumping action,
-    the critics' greedy actions and Eq. 6's weight of each, against a hand computation."""
+    """At a corner (two actions into walls): the executed, actor and advice mass on both, the
+    critics' greedy actions, Eq. 6's weight of each and Gamma's mass as each curve learns it,
+    against a hand computation; where pi_L . pi_E = 0 the weight is the fallback's 1."""
     from multiadvisor.envs import five_rooms
 
     monkeypatch.syspath_prepend(str(SCRIPTS))
@@ -466,48 +467,88 @@ def test_correction_early_measures_a_step_by_hand(monkeypatch):
     doors = (3, 7)
     moves = five_rooms.transition_table(doors)
     stays = moves == np.arange(moves.shape[0])[:, None]
-    cell = int(np.flatnonzero(stays.sum(1) == 1)[0])  # a cell with exactly one action into a wall
-    (wall,) = np.flatnonzero(stays[cell])
-    free = int((wall + 1) % 4)
+    cell, other = (int(c) for c in np.flatnonzero(stays.sum(1) == 2)[:2])  # two corners
+    walls, frees = np.flatnonzero(stays[cell]), np.flatnonzero(~stays[cell])
     advice = np.full((moves.shape[0], 4), 0.25, np.float32)
-    advice[cell] = 0.3
-    advice[cell, wall] = 0.1
+    advice[cell] = 0.4
+    advice[cell, walls] = 0.1
+    advice[other] = [0.0, 0.5, 0.5, 0.0]
     actor = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
     q = np.zeros((2, 4), np.float32)
-    q[0, wall] = 1.0  # critic 0's greedy action bumps, critic 1's moves
-    q[1, free] = 1.0
+    q[0, walls[1]] = 1.0  # critic 0's greedy action bumps, critic 1's moves
+    q[1, frees[0]] = 1.0
     probes = {"obs": np.array([[cell]]), "actor": actor[None, None], "q": q[None, None], "episode": np.array([[0]])}
     got = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True)
     plain = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=False)
     product = actor * advice[cell]
     agreement = product.sum()
-    w_wall, w_free = agreement / (0.1 + 1e-6), agreement / (0.3 + 1e-6)
+    w_wall, w_free = agreement / (0.1 + 1e-6), agreement / (0.4 + 1e-6)
     by_hand = {
-        "expected bumps a step": product[wall] / agreement,
-        "actor into walls": actor[wall],
-        "advice into walls": 0.1,
+        "expected bumps a step": product[walls].sum() / agreement,
+        "actor into walls": actor[walls].sum(),
+        "advice into walls": 0.2,
         "greedy into walls": 0.5,
-        "corrected target into walls": w_wall / 2,
-        "target into walls, as learned": w_wall / 2,
-        "advice of the greedy action": 0.2,
+        "corrected Gamma into walls": w_wall / 2,
+        "Gamma into walls, as learned": w_wall / 2,
+        "advice of the greedy action": 0.25,
         "Eq. 6 weight of the greedy action": (w_wall + w_free) / 2,
         "Eq. 6 weight, greedy bumps": w_wall,
         "Eq. 6 weight, greedy moves": w_free,
     }
+    assert set(by_hand) == set(early.MEASURES[1:])
     for name, value in by_hand.items():
         total, count = got[name]
         assert total[0] / count[0] == pytest.approx(value, rel=1e-5), name
-    assert set(by_hand) == set(early.MEASURES[1:])
-    for name, value in by_hand.items():  # without the correction its target is the plain one
-        total, count = plain[name]
-        assert total[0] / count[0] == pytest.approx(0.5 if name == "target into walls, as learned" else value,
+        total, count = plain[name]  # without the correction its Gamma is the plain one
+        assert total[0] / count[0] == pytest.approx(0.5 if name == "Gamma into walls, as learned" else value,
                                                     rel=1e-5), name
+    probes.update(obs=np.array([[other]]), actor=np.array([[[0.5, 0.0, 0.0, 0.5]]], np.float32))
+    total, count = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True)[
+        "Eq. 6 weight of the greedy action"]
+    assert total[0] / count[0] == 1.0  # the actor and the advice share no action
+
+
+def test_correction_early_reads_the_agent_before_each_step(monkeypatch):
+    """Step t's reading is the agent and state before step t: its critics' Q^A (not Q^B) and its
+    actor at its state, at steps 0 and 1, and each episode's steps read are its length."""
+    import jax
+    import jax.numpy as jnp
+
+    from multiadvisor.experiments.executors import trainer_for
+    from multiadvisor.families import get_family
+    from multiadvisor.learner.config import BDPIConfig
+    from multiadvisor.learner.train import uniform_advice
+
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    early = _script("correction_early")
+    family = get_family("five_rooms")
+    trainer = trainer_for(family, BDPIConfig(num_critics=2, critic_iterations=2, batch_size=32, buffer_size=2000),
+                          2, True)
+    keys = jnp.stack([jax.random.key(3)])
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], family.params(family.member_from_columns(3, 7)))
+    advice = uniform_advice(family.num_observations, family.num_actions)[None]
+    probes, log = early.traced_training(trainer, keys, params, advice)
+    carry = jax.vmap(trainer.init)(keys, params, advice)
+    learner = trainer.learner
+    for t in (0, 1):
+        obs = carry.obs[0]
+        q_a = [learner.critic.apply(jax.tree_util.tree_map(lambda x: x[0, c], carry.agent.critics.q_a), obs[None])[0]
+               for c in range(2)]
+        assert probes["obs"][t, 0] == obs
+        np.testing.assert_array_equal(probes["q"][t, 0], np.stack(q_a))
+        actor = learner.actor_probabilities(jax.tree_util.tree_map(lambda x: x[0], carry.agent), obs[None])[0]
+        np.testing.assert_array_equal(probes["actor"][t, 0], actor)
+        carry = jax.vmap(trainer.step)(carry)
+    early.check_steps(probes["episode"][:, 0], log, 0)
+    assert np.bincount(probes["episode"][:, 0])[:2].tolist() == log["length"][0].tolist()
+    with pytest.raises(SystemExit, match="steps read an episode"):
+        early.check_steps(probes["episode"][:, 0] + 1, log, 0)  # each step put in the next episode
 
 
 def test_correction_early_trains_the_stored_runs_again(tmp_path, capsys, monkeypatch):
     """On a smoke Figure 9 (tables: numbers that do not depend on the batch): the runs trained
-    again make the store's bumps in every window, the advice's mass into walls is computed from
-    one advice table for both curves, and a missing advisor is named."""
+    again give the store's episodes and bumps in every window, the shares lie in [0, 1], and a
+    missing advisor is named."""
     from multiadvisor.experiments.runner import StudyRunner
     from multiadvisor.experiments.store import ResultsStore
 
