@@ -49,9 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from correction_effect import pair_arguments, pairs
-from multiadvisor.envs import five_rooms
-from multiadvisor.experiments import stats
+from correction_effect import bump_actions, pair_arguments, paired_summary, paired_text, pairs
 from multiadvisor.experiments.checkpoints import checkpoint_paths, load_run_agent
 from multiadvisor.experiments.executors import trainer_for
 from multiadvisor.experiments.store import ResultsStore
@@ -109,10 +107,8 @@ def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float,
     docstring's measures as (sum, count) over the step's critics or the step itself, and the
     episode the step is in. The weights of greedy actions that bump and that move are pooled
     over the (step, critic) entries of their kind."""
-    moves = five_rooms.transition_table(doors)
-    stays = moves == np.arange(moves.shape[0])[:, None]  # (cells, actions): the action bumps
     obs = probes["obs"][:, run]
-    wall, pi_l, pi_e = stays[obs], probes["actor"][:, run], advice[obs]
+    wall, pi_l, pi_e = bump_actions(doors)[obs], probes["actor"][:, run], advice[obs]
     executed = np.asarray(equations.shape_policy(pi_l, pi_e))
     greedy = probes["q"][:, run].argmax(axis=-1)  # (steps, critics)
     agreement = np.sum(pi_l * pi_e, axis=-1, keepdims=True)
@@ -222,19 +218,12 @@ def main(argv=None) -> int:
         measured = {i: windowed(*traced[i], edges) for i in traced}
         for name in MEASURES:
             for w, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
-                a = np.array([measured[2 * p][name][w] for p in range(n)])
-                b = np.array([measured[2 * p + 1][name][w] for p in range(n)])
-                keep = ~(np.isnan(a) | np.isnan(b))  # a run whose critics never chose an action of that kind
-                line = {"episodes": [int(lo) + 1, int(hi)], "pairs": int(keep.sum())}
-                if not keep.any():
-                    summary[name].append(line | {"with": None, "without": None, "difference": None})
-                    print(f"{name:34s} {f'{lo + 1}-{hi}':>9s}  no pair has such steps")
-                    continue
-                diff, low, high = stats.paired_bootstrap_difference(a[keep], b[keep], n_boot=args.n_boot)
-                summary[name].append(line | {"with": float(a[keep].mean()), "without": float(b[keep].mean()),
-                                             "difference": [diff, low, high]})
-                print(f"{name:34s} {f'{lo + 1}-{hi}':>9s} {a[keep].mean():8.3f} {b[keep].mean():8.3f}  "
-                      f"{diff:+.3f} [{low:+.3f}, {high:+.3f}]" + ("" if keep.all() else f" ({keep.sum()} pairs)"))
+                # NaN: a run whose critics never chose an action of that kind in the window
+                line = paired_summary(np.array([measured[2 * p][name][w] for p in range(n)]),
+                                      np.array([measured[2 * p + 1][name][w] for p in range(n)]), args.n_boot)
+                summary[name].append({"episodes": [int(lo) + 1, int(hi)]} | line)
+                print(f"{name:34s} {f'{lo + 1}-{hi}':>9s} "
+                      + (paired_text(line, n) if line["pairs"] else " no pair has such steps"))
     print(json.dumps({"study": args.study, "advisors": args.advisors, "rho": args.rho, "pairs": n, "episodes": episodes,
                       "stored bumps a step": {"with": float(stored_bumps[0::2].mean()),
                                               "without": float(stored_bumps[1::2].mean())},

@@ -56,15 +56,41 @@ MEASURES = ("advice on the path", "actor on the path", "executed on the path",
             "bumps a step, executed alone", "bumps a step, actor alone")
 
 
+def bump_actions(doors) -> np.ndarray:
+    """(cells, actions): whether the action bumps into a wall or the grid's edge (its move
+    leaves the cell unchanged)."""
+    moves = five_rooms.transition_table(doors)
+    return moves == np.arange(moves.shape[0])[:, None]
+
+
 def into_walls(policy: np.ndarray, doors) -> float:
     """The mean probability ``policy`` gives the actions that bump into a wall or the grid's edge
-    (their move leaves the cell unchanged), over the free cells that have one, the goal excluded
-    (an episode ends there: no action is taken in it)."""
-    moves = five_rooms.transition_table(doors)
-    cell = np.arange(moves.shape[0])
-    bumps = moves == cell[:, None]
+    (``bump_actions``), over the free cells that have one, the goal excluded (an episode ends
+    there: no action is taken in it)."""
+    bumps = bump_actions(doors)
+    cell = np.arange(bumps.shape[0])
     cells = ~five_rooms.wall_mask(doors).reshape(-1) & bumps.any(axis=1) & (cell != five_rooms.GOAL_CELL)
     return float(np.sum(np.where(bumps, policy, 0.0), axis=1)[cells].mean())
+
+
+def paired_summary(a: np.ndarray, b: np.ndarray, n_boot: int) -> dict:
+    """The means of ``a`` (with the correction) and ``b`` (without) and their paired difference
+    with its interval, over the pairs where neither is NaN (a run without cells or steps of the
+    kind measured), and how many pairs those are; None for each where no pair is left."""
+    keep = ~(np.isnan(a) | np.isnan(b))
+    if not keep.any():
+        return {"with": None, "without": None, "difference": None, "pairs": 0}
+    diff, low, high = stats.paired_bootstrap_difference(a[keep], b[keep], n_boot=n_boot)
+    return {"with": float(a[keep].mean()), "without": float(b[keep].mean()), "difference": [diff, low, high],
+            "pairs": int(keep.sum())}
+
+
+def paired_text(summary: dict, pairs: int) -> str:
+    """A ``paired_summary`` (with some pairs left) as printed: both means, the difference and
+    its interval, and the pairs used where fewer than ``pairs``."""
+    diff, low, high = summary["difference"]
+    return (f"{summary['with']:8.3f} {summary['without']:8.3f}  {diff:+.3f} [{low:+.3f}, {high:+.3f}]"
+            + ("" if summary["pairs"] == pairs else f" ({summary['pairs']} pairs)"))
 
 
 def pair_arguments(doc: str) -> argparse.ArgumentParser:
@@ -220,18 +246,12 @@ def main(argv=None) -> int:
     print(f"{'measure':34s} {'with':>8s} {'without':>8s}  with - without [95% CI]")
     summary = {}
     for name in MEASURES:
-        a = np.array([row[0][name] for row in rows])
-        b = np.array([row[1][name] for row in rows])
-        keep = ~(np.isnan(a) | np.isnan(b))
-        if not keep.any():  # no run has path cells of that kind (advice right, or wrong, everywhere)
-            summary[name] = {"with": None, "without": None, "difference": None, "pairs": 0}
+        summary[name] = paired_summary(np.array([row[0][name] for row in rows]),
+                                       np.array([row[1][name] for row in rows]), args.n_boot)
+        if not summary[name]["pairs"]:  # no run has path cells of that kind (advice right, or wrong, everywhere)
             print(f"{name:34s} {'-':>8s} {'-':>8s}  no pair has such cells")
             continue
-        diff, low, high = stats.paired_bootstrap_difference(a[keep], b[keep], n_boot=args.n_boot)
-        summary[name] = {"with": float(a[keep].mean()), "without": float(b[keep].mean()), "difference": [diff, low, high],
-                         "pairs": int(keep.sum())}
-        print(f"{name:34s} {a[keep].mean():8.3f} {b[keep].mean():8.3f}  {diff:+.3f} [{low:+.3f}, {high:+.3f}]"
-              + ("" if keep.all() else f" ({keep.sum()} pairs)"))
+        print(f"{name:34s} {paired_text(summary[name], len(rows))}")
     print(json.dumps({"study": args.study, "advisors": args.advisors, "rho": args.rho, "pairs": len(rows),
                       "measures": summary}))
     return 0

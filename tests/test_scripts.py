@@ -456,14 +456,19 @@ def test_correction_effect_pairs_the_two_curves_and_reads_their_agents(tmp_path,
         correction_effect.main([str(db), "--study", "fig9", "--advisors", n, "--windows", str(width + 1)])
 
 
-def test_correction_early_measures_a_step_by_hand(monkeypatch):
+@pytest.fixture
+def early(monkeypatch):
+    """scripts/correction_early.py, which imports its sibling correction_effect.py."""
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    return _script("correction_early")
+
+
+def test_correction_early_measures_a_step_by_hand(early):
     """At a corner (two actions into walls): the executed, actor and advice mass on both, the
     critics' greedy actions, Eq. 6's weight of each and Gamma's mass as each curve learns it,
     against a hand computation; where pi_L . pi_E = 0 the weight is the fallback's 1."""
     from multiadvisor.envs import five_rooms
 
-    monkeypatch.syspath_prepend(str(SCRIPTS))
-    early = _script("correction_early")
     doors = (3, 7)
     moves = five_rooms.transition_table(doors)
     stays = moves == np.arange(moves.shape[0])[:, None]
@@ -508,7 +513,7 @@ def test_correction_early_measures_a_step_by_hand(monkeypatch):
     assert total[0] / count[0] == 1.0  # the actor and the advice share no action
 
 
-def test_correction_early_reads_the_agent_before_each_step(monkeypatch):
+def test_correction_early_reads_the_agent_before_each_step(early):
     """Step t's reading is the agent and state before step t: its critics' Q^A (not Q^B) and its
     actor at its state, at steps 0 and 1, and each episode's steps read are its length."""
     import jax
@@ -519,8 +524,6 @@ def test_correction_early_reads_the_agent_before_each_step(monkeypatch):
     from multiadvisor.learner.config import BDPIConfig
     from multiadvisor.learner.train import uniform_advice
 
-    monkeypatch.syspath_prepend(str(SCRIPTS))
-    early = _script("correction_early")
     family = get_family("five_rooms")
     trainer = trainer_for(family, BDPIConfig(num_critics=2, critic_iterations=2, batch_size=32, buffer_size=2000),
                           2, True)
@@ -545,15 +548,13 @@ def test_correction_early_reads_the_agent_before_each_step(monkeypatch):
         early.check_steps(probes["episode"][:, 0] + 1, log, 0)  # each step put in the next episode
 
 
-def test_correction_early_trains_the_stored_runs_again(tmp_path, capsys, monkeypatch):
+def test_correction_early_trains_the_stored_runs_again(tmp_path, capsys, early):
     """On a smoke Figure 9 (tables: numbers that do not depend on the batch): the runs trained
     again give the store's episodes and bumps in every window, the shares lie in [0, 1], and a
     missing advisor is named."""
     from multiadvisor.experiments.runner import StudyRunner
     from multiadvisor.experiments.store import ResultsStore
 
-    monkeypatch.syspath_prepend(str(SCRIPTS))
-    early = _script("correction_early")
     db = tmp_path / "fig9.sqlite"
     with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
         runner.run("fig9")
@@ -586,11 +587,9 @@ def test_correction_early_trains_the_stored_runs_again(tmp_path, capsys, monkeyp
         early.main(args)
 
 
-def test_correction_early_pools_each_window_over_its_steps(monkeypatch):
+def test_correction_early_pools_each_window_over_its_steps(early):
     """A window's measure is its steps' sum over their count (finished steps, episode past the
     last, left out); its bumps a step are the log's bumps over its steps."""
-    monkeypatch.syspath_prepend(str(SCRIPTS))
-    early = _script("correction_early")
     episode = np.array([0, 0, 1, 1, 1, 2])  # the last step is after the run's 2 episodes
     per_step = {name: (np.arange(6.0), np.ones(6)) for name in early.MEASURES[1:]}
     per_step["episode"] = episode
@@ -604,10 +603,8 @@ def test_correction_early_pools_each_window_over_its_steps(monkeypatch):
     assert np.isnan(early.windowed(per_step, log, 0, np.array([0, 2]))["Eq. 6 weight, greedy bumps"][0])
 
 
-def test_correction_early_counts_the_leading_episodes_equal_to_the_store(monkeypatch):
+def test_correction_early_counts_the_leading_episodes_equal_to_the_store(early):
     """Episodes equal in every field, counted up to the first that differs in any."""
-    monkeypatch.syspath_prepend(str(SCRIPTS))
-    early = _script("correction_early")
     log = {"return": np.array([[-500.0, -500.0, 20.0], [1.0, 2.0, 3.0]], np.float32),
            "bumps": np.array([[4, 5, 6], [0, 0, 0]], np.int32)}
     stored = {"return": np.array([-500.0, -500.0, 20.0]), "bumps": np.array([4, 7, 6])}
