@@ -25,7 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("multiadvisor.commands.train", "train one (advised) BDPI agent"),
     "evaluate": ("multiadvisor.commands.evaluate", "execute an agent, advice or both on one task, learning nothing"),
     "pool": ("multiadvisor.commands.pool", "train a pool of advisors from scratch"),
-    "study": ("multiadvisor.commands.study", "run one of the paper's studies"),
+    "study": ("multiadvisor.commands.study", "run a study: one of the paper's, or a study file of your own"),
     "report": ("multiadvisor.commands.report", "write the claims report from a results database"),
     "export": ("multiadvisor.commands.export", "write every episode of a results database to a CSV file"),
     "horizon": ("multiadvisor.commands.horizon", "learning curves of the paper's neural configuration"),

@@ -27,7 +27,12 @@ steps taken:
   update, and regresses its actor on (1 - lambda) pi_L + lambda Gamma, which does not sum to
   1 when Gamma is corrected;
 - the advice's probability of the critics' greedy action (uniform advice: 0.25) and its
-  Eq. 6 weight, (pi_L . pi_E) / (pi_E(g) + eps).
+  Eq. 6 weight, (pi_L . pi_E) / (pi_E(g) + eps);
+- what the run has tried: the share of the critics whose greedy action bumps split by
+  whether the run took that action at that state at an earlier step (the actions taken are
+  read from its replay buffer after each chunk), the share of the state's actions into walls
+  it has taken there before, and the critics' mean Q^A of the actions into walls less that
+  of the actions that move, at states with both.
 
 The batch is vmapped, not run at the study's fixed shape, so on the neural backend its float
 roundings can differ from the stored runs' and their trajectories part: the script prints
@@ -55,11 +60,13 @@ from multiadvisor.experiments.executors import trainer_for
 from multiadvisor.experiments.store import ResultsStore
 from multiadvisor.families import get_family
 from multiadvisor.learner import equations
+from multiadvisor.learner.buffer import buffer_contents
 from multiadvisor.learner.config import BDPIConfig
 from multiadvisor.learner.episodes import as_rows
 
 MEASURES = ("bumps a step", "expected bumps a step", "actor into walls", "advice into walls",
-            "greedy into walls", "corrected Gamma into walls", "Gamma into walls, as learned",
+            "greedy into walls", "greedy into walls, tried there", "greedy into walls, never tried there",
+            "actions into walls tried there", "Q^A into walls less moves", "corrected Gamma into walls", "Gamma into walls, as learned",
             "advice of the greedy action",
             "Eq. 6 weight of the greedy action", "Eq. 6 weight, greedy bumps", "Eq. 6 weight, greedy moves")
 
@@ -79,15 +86,18 @@ def parse_args(argv=None):
 
 def traced_training(trainer, keys, params, advice) -> tuple[dict, dict]:
     """Trains the batch to its last episode; returns (per-step probes, each leaf (steps, runs,
-    ...): the state, the actor and critics there and the episode; the episode rows, each
-    (runs, episodes), named as in the store)."""
+    ...): the state, the actor and critics there, the episode and the action taken; the episode
+    rows, each (runs, episodes), named as in the store)."""
     learner = trainer.learner
+    if trainer.chunk_steps > learner.config.buffer_size:
+        raise SystemExit(f"chunks of {trainer.chunk_steps} steps outrun the replay buffer's "
+                         f"{learner.config.buffer_size} slots the actions taken are read from")
 
     def probe(carry) -> dict:
         obs = carry.obs
         q = jax.vmap(lambda p: learner.critic.apply(p, obs[None])[0])(carry.agent.critics.q_a)
         return {"obs": obs, "actor": learner.actor_probabilities(carry.agent, obs[None])[0], "q": q,
-                "episode": carry.counters.episode}
+                "episode": carry.counters.episode, "slot": carry.buffer.insert}  # where the step stores its action
 
     def one(carry):
         return trainer.step(carry), probe(carry)
@@ -97,12 +107,25 @@ def traced_training(trainer, keys, params, advice) -> tuple[dict, dict]:
     probes = []
     while not bool(jnp.all(jax.vmap(trainer.finished)(carry))):
         carry, p = chunk(carry)
-        probes.append(jax.device_get(p))
+        p = jax.device_get(p)
+        stored = np.asarray(jax.vmap(buffer_contents)(carry.buffer).action)  # (runs, slots), the chunk's steps last
+        p["action"] = stored[np.arange(stored.shape[0]), p.pop("slot")]  # an inactive step's: not its own, unused
+        probes.append(p)
     joined = {k: np.concatenate([p[k] for p in probes]) for k in probes[0]}
     return joined, as_rows(jax.device_get(carry.log))
 
 
-def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float, correction: bool) -> dict[str, tuple]:
+def tried_before(obs: np.ndarray, action: np.ndarray, live: np.ndarray, num_actions: int) -> np.ndarray:
+    """(steps, actions): whether the run took action a at step t's state at some earlier live
+    step (``live``: the steps of its episodes, not those after its last)."""
+    steps = np.arange(obs.size)
+    first = np.full((int(obs.max()) + 1, num_actions), obs.size, np.int64)  # the first step (s, a) is taken at; never
+    np.minimum.at(first, (obs[live], action[live]), steps[live])
+    return first[obs] < steps[:, None]
+
+
+def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float, correction: bool,
+                  episodes: int) -> dict[str, tuple]:
     """Per step of run ``run`` (every step, the finished ones too): each of the module
     docstring's measures as (sum, count) over the step's critics or the step itself, and the
     episode the step is in. The weights of greedy actions that bump and that move are pooled
@@ -115,6 +138,12 @@ def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float,
     advice_of_greedy = np.take_along_axis(pi_e, greedy, axis=-1)
     weight = np.where(agreement > 0.0, agreement / (advice_of_greedy + eps), 1.0)  # Eq. 6, its fallback
     greedy_bumps = np.take_along_axis(wall, greedy, axis=-1)
+    tried = tried_before(obs, probes["action"][:, run], probes["episode"][:, run] < episodes, wall.shape[-1])
+    greedy_tried = np.take_along_axis(tried, greedy, axis=-1)
+    q, kinds = probes["q"][:, run], wall[:, None, :]  # (steps, critics, actions), (steps, 1, actions)
+    q_gap = (np.where(kinds, q, 0.0).sum(-1) / np.maximum(1, kinds.sum(-1))
+             - np.where(kinds, 0.0, q).sum(-1) / np.maximum(1, (~kinds).sum(-1))).mean(axis=-1)
+    both = wall.any(-1) & ~wall.all(-1)  # a state with actions of both kinds
     one = np.ones(obs.shape)
     return {
         "episode": probes["episode"][:, run],
@@ -122,6 +151,10 @@ def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float,
         "actor into walls": (np.sum(np.where(wall, pi_l, 0.0), axis=-1), one),
         "advice into walls": (np.sum(np.where(wall, pi_e, 0.0), axis=-1), one),
         "greedy into walls": (greedy_bumps.mean(axis=-1), one),
+        "greedy into walls, tried there": ((greedy_bumps & greedy_tried).mean(axis=-1), one),
+        "greedy into walls, never tried there": ((greedy_bumps & ~greedy_tried).mean(axis=-1), one),
+        "actions into walls tried there": (np.sum(wall & tried, axis=-1), wall.sum(-1)),
+        "Q^A into walls less moves": (np.where(both, q_gap, 0.0), both.astype(float)),
         "corrected Gamma into walls": (np.where(greedy_bumps, weight, 0.0).mean(axis=-1), one),
         "Gamma into walls, as learned": (np.where(greedy_bumps, weight if correction else 1.0, 0.0).mean(axis=-1), one),
         "advice of the greedy action": (advice_of_greedy.mean(axis=-1), one),
@@ -199,7 +232,7 @@ def main(argv=None) -> int:
                                       jax.tree_util.tree_map(lambda x: x[np.array(index)], params), advice[index])
         for j, i in enumerate(index):
             doors = (runs[i]["member_i"], runs[i]["member_j"])
-            per_step = step_measures(probes, j, advice[i], doors, config.correction_eps, correction)
+            per_step = step_measures(probes, j, advice[i], doors, config.correction_eps, correction, episodes)
             check_steps(per_step["episode"], log, j)
             traced[i] = (per_step, log, j)
     n = len(found)

@@ -101,8 +101,8 @@ def describe_devices(allow_cpu: bool) -> dict:
         pass
     if info["platform"] != "gpu" and not allow_cpu:
         raise SystemExit(f"gpu_neural: JAX sees no GPU (devices: {devices}); this Python's JAX "
-                         f"({jax.__version__}) is not a CUDA build or finds no driver. Use the device "
-                         "machine's python3, or --allow-cpu / --smoke to run on the CPU")
+                         f"({jax.__version__}) is not a CUDA build or finds no driver. Use a Python "
+                         "with JAX's CUDA build (PYTHON=...), or --allow-cpu / --smoke to run on the CPU")
     return info
 
 

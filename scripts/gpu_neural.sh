@@ -16,7 +16,7 @@
 # (store and agents, kept between runs: a second run resumes; default out/gpu-neural, smoke
 # out/gpu-neural-smoke),
 # GPU_NEURAL_ARGS (more options for scripts/gpu_neural.py run, e.g. "--pool 32 --runs 5"),
-# PYTHON (default python3).
+# PYTHON (default python3; for the smoke run .venv/bin/python where scripts/setup.sh made it).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 WHEELS=.gpu-wheels
@@ -32,7 +32,7 @@ if [ "${1:-}" = "--prepare" ]; then
     --python-version 3.12 --implementation cp --platform manylinux2014_x86_64 -d "$WHEELS"
   rm -f "$req"
   ls -l "$WHEELS"
-  echo "gpu_neural: wheels in $WHEELS; on the device: run(command=\"bash scripts/gpu_neural.sh\", carry=[\"$WHEELS\"], timeout_s=540)"
+  echo "gpu_neural: wheels in $WHEELS; copy the checkout with $WHEELS/ to the GPU machine and run 'bash scripts/gpu_neural.sh' there"
   exit 0
 fi
 [ $# -eq 0 ] || { echo "gpu_neural: unknown argument(s) $*; use --prepare, or none" >&2; exit 2; }
@@ -47,7 +47,7 @@ OUTDIR=${OUT:-$WORK/collected}
 mkdir -p "$WORK" "$OUTDIR"
 
 main() {
-PY=${PYTHON:-python3}
+PY=${PYTHON:-$([ "$smoke" = 1 ] && [ -x .venv/bin/python ] && echo .venv/bin/python || echo python3)}
 case "$WORK" in /*) cache=$WORK/jax-cache ;; *) cache=$PWD/$WORK/jax-cache ;; esac  # an absolute work folder as it is
 export PYTHONUNBUFFERED=1 MULTIADVISOR_DEVICES=1 MULTIADVISOR_JAX_CACHE="$cache"
 extra=()
@@ -68,14 +68,14 @@ print(" ".join(m for m in sys.argv[1:] if importlib.util.find_spec(m) is None))'
 }
 lacking=$(missing jax optax numpy tqdm)
 if [ -n "$lacking" ]; then
-  echo "gpu_neural: $PY lacks $lacking: use a Python with JAX (the device machine's python3 has its CUDA" \
-       "build; here: bash scripts/setup.sh, then PYTHON=.venv/bin/python)" >&2
+  echo "gpu_neural: $PY lacks $lacking: use a Python with JAX (PYTHON=...: on the GPU machine one with" \
+       "JAX's CUDA build; on a CPU, after bash scripts/setup.sh, PYTHON=.venv/bin/python)" >&2
   return 1
 fi
 lacking=$(missing gymnasium)
 if [ -n "$lacking" ]; then
-  echo "gpu_neural: $PY lacks $lacking and no wheels are in $WHEELS: on the development machine run" \
-       "'bash scripts/gpu_neural.sh --prepare' and carry them (run(..., carry=[\"$WHEELS\"]))" >&2
+  echo "gpu_neural: $PY lacks $lacking and no wheels are in $WHEELS: on a machine with network run" \
+       "'bash scripts/gpu_neural.sh --prepare' and copy $WHEELS/ beside this script's checkout" >&2
   return 1
 fi
 echo "gpu_neural: $($PY --version) at $(command -v "$PY"); budget ${budget} s; work $WORK; results $OUTDIR"

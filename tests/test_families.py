@@ -248,6 +248,23 @@ def test_a_broken_family_module_is_named(tmp_path, monkeypatch, capsys):
     assert "cannot load task family 'broken_syntax:X': SyntaxError" in err and "Traceback" not in err
 
 
+def test_a_family_module_in_the_current_folder_is_found(tmp_path, monkeypatch):
+    """As ``python -m`` would: a module beside the user, not on sys.path, is imported from the
+    current folder; a module found nowhere is named with where it was looked for, and the
+    folder is not left on sys.path."""
+    import sys
+
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "family_here.py").write_text("from test_families import GoalRooms\nclass Here(GoalRooms):\n    name = 'rooms_here'\n")
+    with pytest.raises(ValueError, match=r"'nowhere_here:X': ModuleNotFoundError: .*installed, on PYTHONPATH or in "
+                                         r"the current folder"):
+        get_family("nowhere_here:X")
+    assert str(tmp_path) not in sys.path
+    assert get_family("family_here:Here").name == "rooms_here"
+    assert sys.path[-1] == str(tmp_path)
+
+
 def test_a_relative_module_name_is_refused(tmp_path, capsys):
     from multiadvisor.cli import main
 

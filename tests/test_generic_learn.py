@@ -259,6 +259,11 @@ def test_advice_table_accepts_agents_callables_and_arrays():
         advice_table([lambda s: oracle[s]])
     with pytest.raises(ValueError, match=r"advisor 1's advice has shape \(16, 3\)"):
         advice_table([oracle, oracle[:, :3]])
+    from multiadvisor.families import get_family
+
+    office, _ = learn(get_family("offices").make_env(3), episodes=1, seed=0)  # an agent that says its family
+    with pytest.raises(ValueError, match=r"advisor 1 \(an agent of the offices family\)'s advice has shape \(256, 4\)"):
+        advice_table([oracle, office])
     with pytest.raises(ValueError, match=r"^b\.npz's advice must hold finite, non-negative probabilities"):
         advice_table([oracle, -oracle], names=["a.npz", "b.npz"])  # named as the caller knows them
     with pytest.raises(ValueError, match="1 names for 2 advisors"):

@@ -69,3 +69,21 @@ def test_ctrl_c_ends_a_command_with_one_line_and_status_130(tmp_path, monkeypatc
     err = capsys.readouterr().err
     assert err.strip() == ("multiadvisor render: interrupted; what was written stays, and the same command resumes a "
                            "study or a training run from there")
+
+
+def test_no_option_help_is_broken_mid_sentence():
+    """tyro keeps the line breaks of a field docstring written over several lines, which then
+    cut an option's --help mid-sentence: every command's field docstrings are one string of
+    one line (long ones as implicit concatenations in parentheses)."""
+    import ast
+
+    broken, paths = [], sorted((REPO / "multiadvisor" / "commands").glob("*.py"))
+    assert len(paths) > 5
+    for path in paths:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef):
+                for field, doc in zip(node.body, node.body[1:]):
+                    if (isinstance(field, ast.AnnAssign) and isinstance(doc, ast.Expr)
+                            and isinstance(doc.value, ast.Constant) and "\n" in str(doc.value.value)):
+                        broken.append(f"{path.name}: {field.target.id}")
+    assert not broken, broken

@@ -558,3 +558,33 @@ def test_returns_of_a_small_scale_are_written_with_the_decimals_they_need():
     large = "\n".join(_comparison_table([comparison((-76.72, -93.9, -60.5), (-64.0, -81.0, -46.3),
                                                     (-12.72, -30.1, 4.4))], 95))
     assert "| -76.7 [-93.9, -60.5] (6) | -64.0 [-81.0, -46.3] (6) | -12.7 [-30.1, 4.4] (paired, 6 pairs) |" in large
+
+
+def test_a_partial_study_is_reported_as_incomplete_with_its_missing_curves(tmp_path):
+    """A study stopped part-way: its curves say how many of their planned runs are done, the
+    curves without a run are named, and the study is marked incomplete; a whole one is not."""
+    from multiadvisor.experiments.runner import StudyRunner
+
+    db = tmp_path / "partial.sqlite"
+    with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
+        runner.run("fig5")
+    write_report(db, tmp_path / "whole", n_boot=100)
+    whole = (tmp_path / "whole" / "report.md").read_text()
+    assert "incomplete" not in whole and "Not yet run" not in whole
+    with sqlite3.connect(db) as conn:
+        conn.execute("PRAGMA foreign_keys = ON")
+        (study,) = conn.execute("SELECT id FROM studies WHERE name = 'fig5'").fetchone()
+        curves = dict(conn.execute("SELECT curve, COUNT(*) FROM runs WHERE study_id = ? GROUP BY curve", (study,)))
+        gone, cut = sorted(curves)[:2]
+        conn.execute("DELETE FROM runs WHERE study_id = ? AND curve = ?", (study, gone))
+        conn.execute("DELETE FROM runs WHERE id = (SELECT MAX(id) FROM runs WHERE study_id = ? AND curve = ?)",
+                     (study, cut))
+    md = write_report(db, tmp_path / "out", n_boot=100).read_text()
+    total = sum(curves.values())
+    left = total - curves[gone] - 1
+    assert f"**incomplete**, {left} of {total} planned runs done" in md
+    assert f"| {cut} | {curves[cut] - 1} of {curves[cut]} |" in md
+    assert f"Not yet run: {gone} ({curves[gone]} runs)." in md
+    summary = json.loads((tmp_path / "out" / "report.json").read_text())
+    (fig5,) = [s for s in summary["studies"] if s["name"] == "fig5"]
+    assert fig5["not_yet_run"] == {gone: curves[gone]} and fig5["curves"][cut]["planned"] == curves[cut]

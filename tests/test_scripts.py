@@ -481,10 +481,11 @@ def test_correction_early_measures_a_step_by_hand(early):
     actor = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
     q = np.zeros((2, 4), np.float32)
     q[0, walls[1]] = 1.0  # critic 0's greedy action bumps, critic 1's moves
-    q[1, frees[0]] = 1.0
-    probes = {"obs": np.array([[cell]]), "actor": actor[None, None], "q": q[None, None], "episode": np.array([[0]])}
-    got = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True)
-    plain = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=False)
+    q[1, frees[0]] = 2.0
+    probes = {"obs": np.array([[cell]]), "actor": actor[None, None], "q": q[None, None], "episode": np.array([[0]]),
+              "action": np.array([[walls[0]]])}
+    got = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True, episodes=1)
+    plain = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=False, episodes=1)
     product = actor * advice[cell]
     agreement = product.sum()
     w_wall, w_free = agreement / (0.1 + 1e-6), agreement / (0.4 + 1e-6)
@@ -493,6 +494,10 @@ def test_correction_early_measures_a_step_by_hand(early):
         "actor into walls": actor[walls].sum(),
         "advice into walls": 0.2,
         "greedy into walls": 0.5,
+        "greedy into walls, tried there": 0.0,  # the first step: nothing tried before it
+        "greedy into walls, never tried there": 0.5,
+        "actions into walls tried there": 0.0,
+        "Q^A into walls less moves": ((1.0 - 0.0) / 2 + (0.0 - 2.0 / 2)) / 2,  # critic 0, critic 1
         "corrected Gamma into walls": w_wall / 2,
         "Gamma into walls, as learned": w_wall / 2,
         "advice of the greedy action": 0.25,
@@ -508,9 +513,42 @@ def test_correction_early_measures_a_step_by_hand(early):
         assert total[0] / count[0] == pytest.approx(0.5 if name == "Gamma into walls, as learned" else value,
                                                     rel=1e-5), name
     probes.update(obs=np.array([[other]]), actor=np.array([[[0.5, 0.0, 0.0, 0.5]]], np.float32))
-    total, count = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True)[
+    total, count = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True, episodes=1)[
         "Eq. 6 weight of the greedy action"]
     assert total[0] / count[0] == 1.0  # the actor and the advice share no action
+
+
+def test_correction_early_counts_the_actions_tried_before_each_step(early):
+    """At a corner visited four times: an action counts as tried at a step once the run took it
+    there at an earlier step of its episodes; the critics' greedy actions into walls are split
+    by it, and the share of the corner's two wall actions tried follows it."""
+    from multiadvisor.envs import five_rooms
+
+    doors = (3, 7)
+    moves = five_rooms.transition_table(doors)
+    stays = moves == np.arange(moves.shape[0])[:, None]
+    cell = int(np.flatnonzero(stays.sum(1) == 2)[0])
+    walls, frees = np.flatnonzero(stays[cell]), np.flatnonzero(~stays[cell])
+    q = np.zeros((4, 2, 4), np.float32)
+    q[:, 0, walls[0]] = 1.0  # critic 0's greedy action: the first wall, critic 1's: the second
+    q[:, 1, walls[1]] = 1.0
+    probes = {"obs": np.full((4, 1), cell), "actor": np.full((4, 1, 4), 0.25, np.float32), "q": q[:, None],
+              "episode": np.array([[0], [0], [1], [2]]), "action": np.array([[walls[0]], [frees[0]], [walls[1]], [frees[1]]])}
+    advice = np.full((moves.shape[0], 4), 0.25, np.float32)
+    got = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True, episodes=2)
+    share = {name: got[name][0] / got[name][1] for name in
+             ("greedy into walls, tried there", "greedy into walls, never tried there", "actions into walls tried there")}
+    np.testing.assert_allclose(share["greedy into walls, tried there"], [0.0, 0.5, 0.5, 1.0])
+    np.testing.assert_allclose(share["greedy into walls, never tried there"], [1.0, 0.5, 0.5, 0.0])
+    np.testing.assert_allclose(share["actions into walls tried there"], [0.0, 0.5, 0.5, 1.0])
+    # step 2 (episode 1) is past the run's 1 episode: its action is not counted as tried
+    one = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True, episodes=1)
+    np.testing.assert_allclose(one["actions into walls tried there"][0] / one["actions into walls tried there"][1],
+                               [0.0, 0.5, 0.5, 0.5])
+    np.testing.assert_array_equal(early.tried_before(np.array([5, 5, 6, 5]), np.array([1, 2, 1, 3]),
+                                                     np.ones(4, bool), 4)[[1, 2, 3]],
+                                  [[False, True, False, False], [False, False, False, False],
+                                   [False, True, True, False]])
 
 
 def test_correction_early_reads_the_agent_before_each_step(early):
@@ -519,6 +557,7 @@ def test_correction_early_reads_the_agent_before_each_step(early):
     import jax
     import jax.numpy as jnp
 
+    from multiadvisor.envs import five_rooms
     from multiadvisor.experiments.executors import trainer_for
     from multiadvisor.families import get_family
     from multiadvisor.learner.config import BDPIConfig
@@ -544,6 +583,12 @@ def test_correction_early_reads_the_agent_before_each_step(early):
         carry = jax.vmap(trainer.step)(carry)
     early.check_steps(probes["episode"][:, 0], log, 0)
     assert np.bincount(probes["episode"][:, 0])[:2].tolist() == log["length"][0].tolist()
+    # the action read at each step is the one taken: it moves the agent from its state to the next
+    obs, action, episode = probes["obs"][:, 0], probes["action"][:, 0], probes["episode"][:, 0]
+    within = np.flatnonzero((episode[:-1] == episode[1:]) & (episode[1:] < 2))  # the next step in the same episode
+    assert within.size > 500 and np.unique(action[within]).size == 4
+    moves = five_rooms.transition_table((3, 7))
+    np.testing.assert_array_equal(moves[obs[within], action[within]], obs[within + 1])
     with pytest.raises(SystemExit, match="steps read an episode"):
         early.check_steps(probes["episode"][:, 0] + 1, log, 0)  # each step put in the next episode
 
@@ -574,7 +619,7 @@ def test_correction_early_trains_the_stored_runs_again(tmp_path, capsys, early):
         lo, hi = window["episodes"][0] - 1, window["episodes"][1]
         rate = ep["bumps"][:, lo:hi].sum(1) / np.maximum(1, ep["length"][:, lo:hi].sum(1))
         assert window["with"] == pytest.approx(rate[0::2].mean()) and window["without"] == pytest.approx(rate[1::2].mean())
-    for name in early.MEASURES[1:4] + ("greedy into walls", "advice of the greedy action"):
+    for name in early.MEASURES[1:8] + ("advice of the greedy action",):
         for window in summary["measures"][name]:
             assert 0.0 <= window["with"] <= 1.0 and 0.0 <= window["without"] <= 1.0, name
     with pytest.raises(SystemExit, match="cannot make 5 windows"):

@@ -474,6 +474,33 @@ def test_a_store_busy_past_the_timeout_is_retried_with_a_message(tmp_path, monke
         assert [s["name"] for s in store.studies()] == ["fig5"]
 
 
+def test_a_reader_of_a_store_locked_by_another_process_waits_and_says_so(tmp_path, monkeypatch, capsys):
+    """A store another connection holds in an exclusive lock is busy, not unreadable: the reader
+    says so and tries again, and past its retries the error names the lock."""
+    import threading
+
+    from multiadvisor.experiments import store as store_module
+
+    monkeypatch.setattr(store_module, "BUSY_TIMEOUT_S", 0.2)
+    path = tmp_path / "locked.db"
+    with ResultsStore(path) as store:
+        store.ensure_study("fig5", "smoke", "tabular", 0, DEFINITION)
+    other = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+    other.execute("PRAGMA locking_mode = EXCLUSIVE")
+    other.execute("BEGIN EXCLUSIVE")
+    monkeypatch.setattr(store_module, "BUSY_RETRIES", 1)
+    with pytest.raises(ValueError, match=r"stayed busy \(database is locked\) while reading it.*another process"):
+        ResultsStore.open_existing(path)
+    assert "is busy" in capsys.readouterr().err
+    monkeypatch.setattr(store_module, "BUSY_RETRIES", 20)
+    release = threading.Timer(0.5, lambda: (other.execute("COMMIT"), other.close()))
+    release.start()
+    with ResultsStore.open_existing(path) as store:  # waits for the lock, then reads
+        assert [s["name"] for s in store.studies()] == ["fig5"]
+    release.join()
+    assert "trying again (1 of 20)" in capsys.readouterr().err
+
+
 def test_readers_refuse_a_misspelt_filter_and_a_run_the_store_does_not_have(store):
     """A typo in a filter, or a wrong run id, is an error, not a store without such runs."""
     sid = store.ensure_study("s", "quick", "five_rooms", 0, DEFINITION)

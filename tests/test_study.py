@@ -152,6 +152,42 @@ def test_bad_study_profile_and_pool_size_write_nothing(tmp_path, capsys):
     assert not db.exists()
 
 
+def test_the_pool_command_trains_the_pool_the_profiles_studies_advise_with(tmp_path, capsys):
+    """Without --size and --episodes, ``multiadvisor pool`` trains the profile's pool: the one its
+    figure studies plan, so a study's runner finds it stored (a pool of other episodes is refused
+    as another definition) and trains none of it again."""
+    db = tmp_path / "p.sqlite"
+    assert main(["pool", "--profile", "smoke", "--db", str(db), "--no-progress"]) == 0
+    profile = PROFILES["smoke"]
+    assert f"pool of {profile.pool_size} agents ({profile.pool_episodes} episodes each)" in capsys.readouterr().out
+
+    def runs():
+        with sqlite3.connect(db) as conn:
+            return conn.execute("SELECT id, run_key, episodes, created_at FROM runs").fetchall()
+
+    before = runs()
+    assert len(before) == profile.pool_size and {r[2] for r in before} == {profile.pool_episodes}
+    with StudyRunner(db, "smoke", seed=0, progress=False) as runner:
+        runner.run_pool()  # the figure studies' own pool
+    assert runs() == before
+    other = tmp_path / "other.sqlite"
+    assert main(["pool", "--profile", "smoke", "--episodes", "3", "--db", str(other), "--no-progress"]) == 0
+    assert main(["study", "fig5", "--profile", "smoke", "--db", str(other), "--no-progress"]) == 2
+    assert "different definition (episodes: stored 3, given 4)" in capsys.readouterr().err
+
+
+def test_a_pool_that_makes_curves_alike_says_so(tmp_path, capsys):
+    """--pool-size 2 caps fig5's 100 and 4 advisors at 2 each, at both rho: the command notes
+    it; the profile's own pool (6) caps 100 at 6 only, and no note is printed."""
+    args = ["study", "fig5", "--profile", "smoke", "--no-progress", "--no-report"]
+    assert main(args + ["--pool-size", "2", "--db", str(tmp_path / "two.sqlite")]) == 0
+    err = capsys.readouterr().err
+    assert ("note: fig5: a pool of 2 advisors caps the curves 100 advisors, rho=1.0 and 4 advisors, rho=1.0 at 2 "
+            "advisors each (and 1 more such group): comparisons between them compare the same runs") in err
+    assert main(args + ["--db", str(tmp_path / "six.sqlite")]) == 0
+    assert "note:" not in capsys.readouterr().err
+
+
 def test_foreign_database_is_refused_and_left_alone(tmp_path, capsys):
     db = tmp_path / "foreign.sqlite"
     with sqlite3.connect(db) as conn:

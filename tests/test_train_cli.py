@@ -241,3 +241,12 @@ def test_a_run_started_again_replaces_its_own_files(first_run, tmp_path):
     assert main(["train", "--episodes", "1", "--no-progress", "--doors", "3,20", "--out", str(tmp_path / "made.npz"),
                  "--log", str(tmp_path / "made.csv")]) == 0
     assert load_agent(tmp_path / "made.npz").episodes == 1
+
+
+def test_the_progress_bar_shows_the_steps_of_every_chunk(tmp_path, capsys):
+    """Before its first chunk the bar says it compiles; after each chunk (500 steps) it shows the
+    steps taken, so a neural run whose episodes take minutes still shows it is working."""
+    out = tmp_path / "p.npz"
+    assert main(["train", "--doors", "3,20", "--episodes", "2", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "compiling" in err and "steps=500" in err and "steps=1000" in err

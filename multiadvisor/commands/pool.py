@@ -12,10 +12,12 @@ from multiadvisor.learner.config import check_positive, check_seed  # light: no 
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    size: int = 100
-    """Agents in the pool, each on a member drawn without replacement from the family (Five Rooms: 676)."""
-    episodes: int = 100
-    """Episodes per agent."""
+    size: int | None = None
+    ("Agents in the pool, each on a member drawn without replacement from the family (Five Rooms: 676); "
+     "default: the profile's (paper: 100), the pool its studies advise with.")
+    episodes: int | None = None
+    ("Episodes per agent; default: the profile's (paper: 60). A pool of other sizes or episodes is "
+     "another study from the profile's, so the profile's figure studies refuse a store that holds it.")
     seed: int = 0
     """Seed: the configurations and the agents' keys derive from it."""
     db: pathlib.Path = pathlib.Path("out/results.sqlite")
@@ -29,8 +31,8 @@ class Args:
     family: str = "five_rooms"
     """Task family: five_rooms, offices, frozen_lake, or your own as package.module:ClassName."""
     allow_mixed: bool = False
-    """Resume a pool even where its recorded runs came from other numerics (another JAX,
-    jaxlib, NumPy, device or XLA flags); the report then marks it mixed."""
+    ("Resume a pool even where its recorded runs came from other numerics (another JAX, "
+     "jaxlib, NumPy, device or XLA flags); the report then marks it mixed.")
     retry_failed: bool = False
     """Run the pool's failed runs again (a failed run is a result: it stays until asked for again)."""
 
@@ -41,14 +43,15 @@ def run(args: Args) -> int:
     get_profile(args.profile)
     backend = profile_backend(args.profile, args.backend)
     check_seed(args.seed, "--seed")
-    check_positive(args.episodes, "--episodes")
-    if args.size < 1:
+    if args.episodes is not None:
+        check_positive(args.episodes, "--episodes")
+    if args.size is not None and args.size < 1:
         raise ValueError(f"--size must be at least 1, got {args.size}")  # before the store is made
     from multiadvisor.experiments.runner import StudyRunner
     from multiadvisor.families import get_family
 
     family = get_family(args.family)
-    if args.size > family.num_members:  # a pool is drawn without replacement; before the store is made
+    if args.size is not None and args.size > family.num_members:  # a pool is drawn without replacement; before the store is made
         raise ValueError(f"--size must be at most {family.num_members} (the {family.name} family's members), got {args.size}")
 
     with StudyRunner(args.db, args.profile, args.seed, backend, args.progress, family=args.family,
@@ -57,5 +60,5 @@ def run(args: Args) -> int:
             runner.discard_failed()
         study_id, specs = runner.run_pool(args.size, args.episodes)
         failed = runner.failed_runs()  # this pool's: the runner's one pool study
-    print(f"pool of {len(specs)} agents ({args.episodes} episodes each) recorded in {args.db} as study {study_id}")
+    print(f"pool of {len(specs)} agents ({specs[0].episodes} episodes each) recorded in {args.db} as study {study_id}")
     return report_failed(failed)

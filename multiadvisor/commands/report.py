@@ -18,8 +18,8 @@ class Args:
     out: pathlib.Path
     """Folder for report.md, report.json and the figures (created if missing)."""
     family: tuple[str, ...] = ()
-    """Task families of your own that the store's studies use, as package.module:Class (the
-    store records a family by its name only)."""
+    ("Task families of your own that the store's studies use, as package.module:Class (the "
+     "store records a family by its name only).")
 
 
 def run(args: Args) -> int:

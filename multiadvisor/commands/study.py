@@ -22,58 +22,58 @@ class Args:
     name: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="NAME", help_behavior_hint="")] = None
     """Built-in study: fig3, fig5, fig7, fig9, growing, rho-map, or all (the paper's five)."""
     file: pathlib.Path | None = None
-    """A study file (TOML, docs/study-files.md) to run instead of a built-in study; it sets
-    its own scale, family, backend and seed (--seed overrides the file's)."""
+    ("A study file (TOML, docs/study-files.md) to run instead of a built-in study; it sets "
+     "its own scale, family, backend and seed (--seed overrides the file's).")
     profile: str | None = None
-    """Scale of a built-in study: smoke (tests), quick (the README's main job; taken when none
-    is given), paper (the paper's run counts) or neural (neural advisors on 2 cores,
-    docs/results/neural/). Refused with --file: a study file sets its own."""
+    ("Scale of a built-in study: smoke (tests), quick (the README's main job; taken when none "
+     "is given), paper (the paper's run counts) or neural (neural advisors on 2 cores, "
+     "docs/results/neural/). Refused with --file: a study file sets its own.")
     db: pathlib.Path = pathlib.Path("out/results.sqlite")
     """The SQLite results store (created if missing; a study already in it resumes)."""
     out: pathlib.Path = pathlib.Path("out/study")
     """Folder for the figures, report.md and the advice executed alone (zero-shot.md, .json, .png)."""
     seed: int | None = None
-    """Seed of the study: pool, targets, advisor subsets and agents' keys derive from it
-    (default: the study file's, else 0)."""
+    ("Seed of the study: pool, targets, advisor subsets and agents' keys derive from it "
+     "(default: the study file's, else 0).")
     backend: str | None = None
-    """Function approximator: tabular or neural (default: the profile's: neural for the
-    neural profile, tabular for the others; a study file's)."""
+    ("Function approximator: tabular or neural (default: the profile's: neural for the "
+     "neural profile, tabular for the others; a study file's).")
     progress: bool = True
     """Show progress bars (--no-progress to hide)."""
     report: bool = True
     """Write report.md and the figures when the study is done (--no-report to skip)."""
     zero_shot: bool = True
-    """With the report: execute each run's advice alone and write zero-shot.md/.json/.png
-    (multiadvisor zero-shot's defaults: 20 episodes a run, seed 0, drawn; --no-zero-shot to skip)."""
+    ("With the report: execute each run's advice alone and write zero-shot.md/.json/.png "
+     "(multiadvisor zero-shot's defaults: 20 episodes a run, seed 0, drawn; --no-zero-shot to skip).")
     pool_size: int | None = None
     """Advisors in the pool (default: the profile's: 100 for paper, 30 for quick and neural, 6 for smoke)."""
     family: str | None = None
-    """Task family: five_rooms (the paper's; taken when none is given), offices, frozen_lake, or
-    your own as package.module:ClassName (a multiadvisor.families.TaskFamily subclass). With
-    --file it must be the file's."""
+    ("Task family: five_rooms (the paper's; taken when none is given), offices, frozen_lake, or "
+     "your own as package.module:ClassName (a multiadvisor.families.TaskFamily subclass). With "
+     "--file it must be the file's.")
     executor: str = "local"
     """Where batches run: local (in this process) or ray (pip install multiadvisor[ray])."""
     ray_address: str | None = None
-    """With --executor ray: the cluster to join (e.g. 'auto' or 'ray://head:10001'); default:
-    a cluster started on this machine."""
+    ("With --executor ray: the cluster to join (e.g. 'auto' or 'ray://head:10001'); default: "
+     "a cluster started on this machine.")
     max_retries: int | None = None
     """With --executor ray: how often Ray retries a task whose worker died (default 3)."""
     num_cpus: float | None = None
-    """With --executor ray: CPUs per task, a whole number (default 1); a task splits its batch
-    over as many XLA CPU devices."""
+    ("With --executor ray: CPUs per task, a whole number (default 1); a task splits its batch "
+     "over as many XLA CPU devices.")
     num_gpus: float | None = None
     """With --executor ray: GPUs per task (for the neural backend on a GPU cluster)."""
     parallel_agents: int | None = None
-    """Agents trained side by side, vmapped in one batch (one Ray task); default: the
-    profile's (64, smoke 8). Fewer spread a study over more Ray workers; results do not
-    depend on it."""
+    ("Agents trained side by side, vmapped in one batch (one Ray task); default: the "
+     "profile's (64, smoke 8). Fewer spread a study over more Ray workers; results do not "
+     "depend on it.")
     batch_size: int | None = None
     """Deprecated: the old spelling of --parallel-agents."""
     retry_failed: bool = False
     """Run again the runs recorded as failed (they are kept, with their error, otherwise)."""
     allow_mixed: bool = False
-    """Resume even where the recorded runs came from other numerics (another JAX, jaxlib,
-    NumPy, device or XLA flags); the report then marks the study mixed."""
+    ("Resume even where the recorded runs came from other numerics (another JAX, jaxlib, "
+     "NumPy, device or XLA flags); the report then marks the study mixed.")
 
 
 def run(args: Args) -> int:
@@ -156,7 +156,8 @@ def study_setup(args: Args) -> dict:
 
         family = args.family or "five_rooms"
         profile = resolve_profile(args.profile or "quick", args.pool_size, family)
-        check_study(args.name, profile, family)
+        for study in check_study(args.name, profile, family):
+            note_alike_curves(study, profile)
         backend = profile_backend(profile.name, args.backend)
         BDPIConfig(backend=backend)
         return {"name": args.name, "profile": profile, "seed": 0 if args.seed is None else args.seed,
@@ -175,6 +176,24 @@ def study_setup(args: Args) -> dict:
     return {"name": study.name, "profile": study.profile, "seed": study.seed if args.seed is None else args.seed,
             "backend": study.backend, "family": study.family, "studies": study.studies,
             "comparisons": {study.name: study.comparisons}}
+
+
+def note_alike_curves(study: str, profile) -> None:
+    """A note on stderr where the profile's pool caps curves of a built-in figure to one advisor
+    count (docs/experiments.md): each keeps its label, and their comparisons compare alike runs."""
+    import sys
+
+    from multiadvisor.experiments.definitions import BUILTIN_STUDIES
+
+    alike: dict[tuple, list[str]] = {}
+    for curve in BUILTIN_STUDIES[study] or ():
+        alike.setdefault((profile.advisors(curve), curve.rho, curve.correction), []).append(curve.role)
+    groups = [roles for roles in alike.values() if len(roles) > 1]
+    if groups:
+        more = f" (and {len(groups) - 1} more such group{'s' if len(groups) > 2 else ''})" if len(groups) > 1 else ""
+        print(f"multiadvisor study: note: {study}: a pool of {profile.pool_size} advisors caps the curves "
+              f"{' and '.join(groups[0])} at {profile.pool_size} advisors each{more}: comparisons between "
+              "them compare the same runs", file=sys.stderr)
 
 
 def write_study_report(runner, name: str, out: pathlib.Path, zero_shot: bool = True) -> pathlib.Path:

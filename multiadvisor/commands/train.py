@@ -58,8 +58,8 @@ class Args:
     advisors: str | None = None
     """comma-separated advisor checkpoints (.npz written by this command); none: plain BDPI"""
     rho: float = 0.99
-    """Eq. 7's rho in [0, 1]: 1 averages the advisors, lower values raise the advice's entropy
-    (default 0.99: advice then never forbids an action; docs/advice-defaults.md)"""
+    ("Eq. 7's rho in [0, 1]: 1 averages the advisors, lower values raise the advice's entropy "
+     "(default 0.99: advice then never forbids an action; docs/advice-defaults.md)")
     correction: bool = True
     """apply the learning correction of Eq. 6 to the actor update (--no-correction: off)"""
     save_critics: bool = False
@@ -147,14 +147,20 @@ def run(args: Args) -> int:
     started, first = time.perf_counter(), [None]
     with tqdm(total=args.episodes, disable=not args.progress, unit="episode", desc=f"train {doors or label}") as bar:
 
-        def show(carry):
+        def show(carry):  # after every chunk: a neural chunk can take a minute, and an episode several
             done = min(int(carry.counters.episode[0]), args.episodes)
             steps = int(carry.counters.env_steps[0])
             first[0] = steps if first[0] is None else first[0]
-            if done > bar.n:
-                rate = (steps - first[0]) / (time.perf_counter() - started)
-                bar.set_postfix({"return": f"{float(carry.log.returns[0, done - 1]):.0f}", "steps/s": f"{rate:.0f}"})
-                bar.update(done - bar.n)
+            shown = {"steps": steps}
+            if done:
+                shown["return"] = f"{float(carry.log.returns[0, done - 1]):.0f}"
+            if steps > first[0]:
+                shown["steps/s"] = f"{(steps - first[0]) / (time.perf_counter() - started):.0f}"
+            bar.set_postfix(shown, refresh=False)
+            bar.update(done - bar.n)
+            bar.refresh()
+
+        bar.set_postfix_str("compiling")
 
         # one agent on one device, vmapped alone: on the neural backend the fixed shape of
         # MULTIADVISOR_DEVICES=1 MULTIADVISOR_AGENT_GROUP=1, at the cost of one agent

@@ -32,13 +32,13 @@ class Args:
     out: pathlib.Path | None = None
     """Folder for zero-shot.md, zero-shot.json and zero-shot.png (none: print the table only)."""
     skip_missing: bool = False
-    """Leave out the runs whose checkpoints are missing (their own, or their advisors'), and
-    say how many, instead of stopping; a store with no checkpoint there still stops."""
+    ("Leave out the runs whose checkpoints are missing (their own, or their advisors'), and "
+     "say how many, instead of stopping; a store with no checkpoint there still stops.")
     progress: bool = True
     """Show a progress bar (--no-progress to hide)."""
     family: tuple[str, ...] = ()
-    """Task families of your own that the store's studies use, as package.module:Class (the
-    store records a family by its name only)."""
+    ("Task families of your own that the store's studies use, as package.module:Class (the "
+     "store records a family by its name only).")
 
 
 def run(args: Args) -> int:

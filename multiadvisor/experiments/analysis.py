@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from multiadvisor.experiments import entropy, rho_map, stats
-from multiadvisor.experiments.claims import CLAIMS, NOT_RUN, Claim, claim_verdict, curve_label
+from multiadvisor.experiments.claims import CLAIMS, NOT_RUN, POOL_CURVE, Claim, claim_verdict, curve_label
 from multiadvisor.experiments.comparisons import compare, interval as _interval, iqm_interval as _iqm_interval
 from multiadvisor.experiments.comparisons import judge, pair_runs
 from multiadvisor.experiments.provenance import summary as provenance_summary
@@ -229,12 +229,30 @@ def _comparison(study: _Study, label_a: str, label_b: str, metric_name: str, pri
     return entry, []
 
 
+def planned_runs(definition: dict | None) -> dict[str, int]:
+    """Runs a curve label's stored definition plans: a pool's, or a figure study's curves (by
+    their labels, ``curve_roles``); empty for a growing study and for a definition that does
+    not say (written by hand, or without its profile)."""
+    definition = definition or {}
+    try:
+        if "curves" not in definition:
+            return {POOL_CURVE: int(definition["size"])} if "size" in definition else {}
+        roles, per_curve = definition.get("curve_roles", {}), definition["profile"]["runs_per_curve"]
+        return {roles.get(role, role): int(curve["paper_runs"] if per_curve is None else per_curve)
+                for curve in definition["curves"]
+                for role in [curve_label(curve["n_advisors"], curve["rho"], curve["correction"])]}
+    except (KeyError, TypeError, ValueError):
+        return {}
+
+
 def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoothing) -> dict:
     curves = {}
     family = study.family
+    planned = planned_runs(study.row.get("definition_json"))
     for label, curve in study.curves.items():
         entry: dict[str, Any] = {"runs": len(curve.runs), "failed": curve.failed,
-                                 "episodes": curve.n_episodes, "cut_to_shortest": curve.cut_to_shortest}
+                                 "episodes": curve.n_episodes, "cut_to_shortest": curve.cut_to_shortest,
+                                 "planned": planned.get(label)}
         if _usable(curve):
             ep = curve.episodes
             success = None if family is None else family.episode_success(ep["return"], ep["length"])
@@ -263,7 +281,8 @@ def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoo
     return {"id": row["id"], "name": row["name"], "profile": row["profile"], "family": row["family"],
             "backend": study.backend, "seed": row["seed"], "worst_return": worst,
             "definition": row["definition_json"], "figures": study.figures,
-            "curves": curves, **({"growing": growing} if growing else {}),
+            "curves": curves, "not_yet_run": {k: n for k, n in planned.items() if k not in curves},
+            **({"growing": growing} if growing else {}),
             **({"comparisons": compared} if compared else {}), "plots": plots}
 
 

@@ -16,6 +16,9 @@ from multiadvisor.learner.config import check_rho
 HOLDS, CONTRADICTED, NOT_SHOWN, NOT_RUN = "holds", "contradicted", "not shown", "not run"
 
 
+POOL_CURVE = "pool (no advice)"  # the label of the advisors' pool's runs
+
+
 def curve_label(n_advisors: int | str, rho: float | None, correction: bool = True) -> str:
     """The label of a curve: "no advice", "1 advisor, rho=0.8", "50 advisors, rho=1.0",
     "best advisor, rho=1.0", "100 advisors, rho=1.0, no correction".

@@ -154,9 +154,13 @@ def markdown(data: dict, out: Path) -> str:
     if not data["studies"]:
         lines += ["The store holds no studies.", ""]
     for study in data["studies"]:
+        missing = study.get("not_yet_run", {})
+        planned = [c["planned"] for c in study["curves"].values() if c.get("planned")] + list(missing.values())
+        done = sum(c["runs"] for c in study["curves"].values() if c.get("planned"))
+        incomplete = f": **incomplete**, {done} of {sum(planned)} planned runs done" if done < sum(planned) else ""
         lines += [
             f"**{study['name']}** (id {study['id']}, profile `{study['profile']}`, family "
-            f"`{study['family']}`, backend `{study['backend']}`, seed {study['seed']})",
+            f"`{study['family']}`, backend `{study['backend']}`, seed {study['seed']}){incomplete}",
             "",
             f"| curve | runs done | failed | episodes | mean return over all episodes [{pct}% CI] | "
             f"IQM [{pct}% CI] | goal reached |",
@@ -166,9 +170,13 @@ def markdown(data: dict, out: Path) -> str:
         for label, c in study["curves"].items():
             episodes = f"{c['episodes']}" + (" (cut to shortest)" if c["cut_to_shortest"] else "")
             reached = f"{100 * c['goal_reached']:.1f}%" if c.get("goal_reached") is not None else "n/a"
-            lines.append(f"| {label} | {c['runs']} | {c['failed']} | {episodes} | "
+            runs = f"{c['runs']}" + (f" of {c['planned']}" if c.get("planned") and c["runs"] < c["planned"] else "")
+            lines.append(f"| {label} | {runs} | {c['failed']} | {episodes} | "
                          f"{_fmt_interval(c.get('auc'), digits)} | {_fmt_interval(c.get('iqm_auc'), digits)} | "
                          f"{reached} |")
+        if missing:
+            lines += ["", "Not yet run: " + ", ".join(f"{label} ({n} runs)" for label, n in missing.items())
+                      + ". Running the study again computes only the runs it lacks."]
         lines.append("")
 
     embedded: set[str] = set()  # a study's figures are shown under its first claim only

@@ -32,7 +32,7 @@ import numpy as np
 
 from multiadvisor.learner.config import check_positive, check_seed
 
-from .claims import curve_label
+from .claims import POOL_CURVE, curve_label
 from .definitions import BUILTIN_STUDIES, Profile, expand_studies, get_profile, required_pool_size
 from .entropy import ADVISOR_KINDS, measure
 from .store import ResultsStore
@@ -147,7 +147,7 @@ def plan_pool(profile: Profile, seed: int, size: int | None = None, episodes: in
         raise ValueError(f"pool size must lie in 1..{members}, got {size}")
     # The same draws for every family of the same size; Five Rooms' plans predate families.
     ids = np.random.default_rng(seed_for(seed, "pool", size)).choice(members, size, replace=False)
-    label = "pool (no advice)"
+    label = POOL_CURVE
     return [
         RunSpec(f"pool-{k:03d}", "pool", label, label, int(c), (), None, True, episodes,
                 seed_for(seed, "pool", k))

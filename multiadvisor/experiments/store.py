@@ -282,6 +282,11 @@ def _check_header(path: Path) -> None:
         raise ValueError(f"{path}: not an SQLite database (refusing to touch it)")
 
 
+def _busy(error: sqlite3.Error) -> bool:
+    """Whether ``error`` says another connection holds the lock the statement waited for."""
+    return isinstance(error, sqlite3.OperationalError) and ("locked" in str(error) or "busy" in str(error))
+
+
 def _inspect(conn: sqlite3.Connection, path: Path, read_only: bool = False) -> str:
     """'empty' for a database with no tables, 'ours' for a store of this schema; else raise
     (``read_only``: for a reader, whose refusal of another program's database says so)."""
@@ -291,6 +296,8 @@ def _inspect(conn: sqlite3.Connection, path: Path, read_only: bool = False) -> s
             return "empty"
         meta = dict(conn.execute("SELECT key, value FROM meta")) if "meta" in tables else {}
     except sqlite3.DatabaseError as error:
+        if _busy(error):  # a lock held by another process, not a broken file: the caller waits again
+            raise
         raise ValueError(f"{path}: unreadable as an SQLite database ({error})") from None
     if meta.get("application") != APPLICATION:
         raise ValueError(
@@ -350,7 +357,7 @@ class ResultsStore:
             # Inspect through a read-only connection, so a foreign or newer file is not touched.
             probe = self._connect(read_only=True)
             try:
-                state = _inspect(probe, self.path, read_only)
+                state = self._when_free(lambda: _inspect(probe, self.path, read_only), "reading it")
             finally:
                 probe.close()
             if read_only and state == "empty":
@@ -455,7 +462,7 @@ class ResultsStore:
             try:
                 return action()
             except sqlite3.OperationalError as error:
-                if "locked" not in str(error) and "busy" not in str(error):
+                if not _busy(error):
                     raise
                 if attempt == BUSY_RETRIES:
                     raise ValueError(

@@ -34,6 +34,7 @@ COMPARE_KEYS = ("a", "b", "metric")
 COMPARE_METRICS = ("jumpstart", "long_run", "auc")  # stats.METRICS, named here to keep numpy out of parsing
 GROWING_KEYS = ("start", "total", "rho")
 DEFAULT_PARALLEL_AGENTS = 64
+MAX_RUNS = 100_000  # runs of one curve, each an agent trained: far past any study, short of planning's memory
 POOL_STUDY = "pool"  # the study of the advisors' pool (StudyRunner.run_pool), not a file's name
 
 
@@ -288,7 +289,7 @@ def parse_curves(tables: Any, source: str, pool_size: int | None = None) -> tupl
         for values in itertools.product(*(fields[k] for k in keys)):
             item = dict(zip(keys, values))
             n, rho, correction = _curve_fields(item, source, where, pool_size)
-            runs = _integer(item["runs"], source, where + "runs", low=1)
+            runs = _integer(item["runs"], source, where + "runs", low=1, high=MAX_RUNS)
             curve = Curve(n, rho, correction, paper_runs=runs)
             if curve.role in seen:
                 raise StudyFileError(source, where[:-1], f"gives the curve {curve.role!r} twice (its lists repeat a "

@@ -269,6 +269,28 @@ def get_family(family: str | TaskFamily) -> TaskFamily:
     return _INSTANCES[family]
 
 
+def _import_here_too(module_name: str):
+    """``importlib.import_module``, and where its package is nowhere on ``sys.path``, again with
+    the current folder last on it: ``multiadvisor ...`` then finds a family beside the user,
+    as ``python -m multiadvisor ...`` does, and an installed module of that name still wins."""
+    import importlib
+    import os
+    import sys
+
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        here = os.getcwd()
+        if error.name != module_name.partition(".")[0] or here in sys.path or "" in sys.path:
+            raise
+        sys.path.append(here)
+        try:
+            return importlib.import_module(module_name)
+        except BaseException:
+            sys.path.remove(here)
+            raise
+
+
 def _import_family(spec: str) -> TaskFamily:
     import importlib
 
@@ -279,9 +301,11 @@ def _import_family(spec: str) -> TaskFamily:
         raise ValueError(f"a task family outside the registry is written package.module:ClassName with an "
                          f"absolute module name, got the relative {spec!r}")
     try:
-        module = importlib.import_module(module_name)
+        module = _import_here_too(module_name)
     except Exception as error:  # the user's module: whatever stops its import (a SyntaxError too)
-        raise ValueError(f"cannot load task family {spec!r}: {type(error).__name__}: {error}") from None
+        hint = (" (a family's module is imported as Python imports it: installed, on PYTHONPATH or in the "
+                "current folder)") if isinstance(error, ModuleNotFoundError) else ""
+        raise ValueError(f"cannot load task family {spec!r}: {type(error).__name__}: {error}{hint}") from None
     try:
         value = getattr(module, attribute)
     except AttributeError as error:

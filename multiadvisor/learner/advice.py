@@ -80,7 +80,8 @@ def advice_table(
         raise ValueError("advice_table needs at least one advisor (an empty advisor list was given)")
     num_observations, num_actions = (None if n is None else check_positive(n, what)
                                      for n, what in ((num_observations, "num_observations"), (num_actions, "num_actions")))
-    names = [f"advisor {k}" for k in range(len(advisors))] if names is None else list(names)
+    names = [f"advisor {k}" + (f" (an agent of the {a.family} family)" if isinstance(a, Agent) and a.family else "")
+             for k, a in enumerate(advisors)] if names is None else list(names)
     if len(names) != len(advisors):
         raise ValueError(f"advice_table: {len(names)} names for {len(advisors)} advisors")
     is_function = [callable(a) and not isinstance(a, Agent) for a in advisors]
