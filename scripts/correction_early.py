@@ -129,7 +129,8 @@ def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float,
     """Per step of run ``run`` (every step, the finished ones too): each of the module
     docstring's measures as (sum, count) over the step's critics or the step itself, and the
     episode the step is in. The weights of greedy actions that bump and that move are pooled
-    over the (step, critic) entries of their kind."""
+    over the (step, critic) entries of their kind, the share of actions into walls tried over
+    the state's actions into walls, and the Q^A gap over the steps at states with both kinds."""
     obs = probes["obs"][:, run]
     wall, pi_l, pi_e = bump_actions(doors)[obs], probes["actor"][:, run], advice[obs]
     executed = np.asarray(equations.shape_policy(pi_l, pi_e))

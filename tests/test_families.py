@@ -261,6 +261,11 @@ def test_a_family_module_in_the_current_folder_is_found(tmp_path, monkeypatch):
                                          r"the current folder"):
         get_family("nowhere_here:X")
     assert str(tmp_path) not in sys.path
+    # a module found that lacks a package of its own: that package is named, without the hint
+    (tmp_path / "needs_more.py").write_text("import no_such_dependency_here\n")
+    with pytest.raises(ValueError, match=r"No module named 'no_such_dependency_here'$"):
+        get_family("needs_more:X")
+    assert str(tmp_path) not in sys.path
     assert get_family("family_here:Here").name == "rooms_here"
     assert sys.path[-1] == str(tmp_path)
 
@@ -302,10 +307,18 @@ def test_members_are_checked():
             family.check_member(bad)
 
 
-def test_a_pool_as_large_as_the_family_is_refused(tmp_path):
+def test_a_pool_as_large_as_the_family_is_refused(tmp_path, capsys):
+    from multiadvisor.cli import main
+
     with pytest.raises(ValueError, match="pool size must lie in 1..19"):
         StudyRunner(tmp_path / "r.sqlite", "smoke", pool_size=20, family=GoalRooms())
     assert not (tmp_path / "r.sqlite").exists()
+    # the pool command's default size, the profile's, is checked as a given one is: before the store
+    assert main(["pool", "--profile", "quick", "--family", "test_families:GoalRooms", "--db",
+                 str(tmp_path / "p.sqlite"), "--no-progress"]) == 2
+    assert ("--size must be at most 20 (the goal_rooms family's members), the quick profile's pool is 30"
+            in capsys.readouterr().err)
+    assert not (tmp_path / "p.sqlite").exists()
 
 
 def test_the_command_line_takes_a_family_by_import_path(tmp_path, capsys):

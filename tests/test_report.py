@@ -588,3 +588,22 @@ def test_a_partial_study_is_reported_as_incomplete_with_its_missing_curves(tmp_p
     summary = json.loads((tmp_path / "out" / "report.json").read_text())
     (fig5,) = [s for s in summary["studies"] if s["name"] == "fig5"]
     assert fig5["not_yet_run"] == {gone: curves[gone]} and fig5["curves"][cut]["planned"] == curves[cut]
+
+
+def test_the_planned_runs_are_read_from_each_kind_of_stored_definition():
+    """The paper's run counts (the profile sets none), a profile's own count, labels a capped
+    pool gave (``curve_roles``), a pool's size; nothing for a growing study or a definition
+    written without its profile."""
+    from multiadvisor.experiments.analysis import planned_runs
+
+    curves = [{"n_advisors": 0, "rho": None, "correction": True, "paper_runs": 100},
+              {"n_advisors": 50, "rho": 1.0, "correction": True, "paper_runs": 25}]
+    paper = {"curves": curves, "curve_roles": {}, "profile": {"runs_per_curve": None}}
+    assert planned_runs(paper) == {"no advice": 100, "50 advisors, rho=1.0": 25}
+    capped = {"curves": curves, "profile": {"runs_per_curve": 3},
+              "curve_roles": {"no advice": "no advice", "50 advisors, rho=1.0": "30 advisors, rho=1.0"}}
+    assert planned_runs(capped) == {"no advice": 3, "30 advisors, rho=1.0": 3}
+    assert planned_runs({"size": 30, "episodes": 100, "config": "{}", "backend": "tabular"}) == {"pool (no advice)": 30}
+    assert planned_runs({"curve_roles": {}, "profile": {"runs_per_curve": None}}) == {}  # a growing study's
+    assert planned_runs({"curves": curves, "episodes": 40}) == {}
+    assert planned_runs(None) == {}

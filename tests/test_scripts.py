@@ -541,6 +541,10 @@ def test_correction_early_counts_the_actions_tried_before_each_step(early):
     np.testing.assert_allclose(share["greedy into walls, tried there"], [0.0, 0.5, 0.5, 1.0])
     np.testing.assert_allclose(share["greedy into walls, never tried there"], [1.0, 0.5, 0.5, 0.0])
     np.testing.assert_allclose(share["actions into walls tried there"], [0.0, 0.5, 0.5, 1.0])
+    free = int(np.flatnonzero(stays.sum(1) == 0)[0])  # a cell with no wall: no Q^A gap to read
+    open_cell = dict(probes, obs=np.full((4, 1), free))
+    assert early.step_measures(open_cell, 0, advice, doors, eps=1e-6, correction=True,
+                               episodes=2)["Q^A into walls less moves"][1].sum() == 0
     # step 2 (episode 1) is past the run's 1 episode: its action is not counted as tried
     one = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True, episodes=1)
     np.testing.assert_allclose(one["actions into walls tried there"][0] / one["actions into walls tried there"][1],
@@ -564,8 +568,8 @@ def test_correction_early_reads_the_agent_before_each_step(early):
     from multiadvisor.learner.train import uniform_advice
 
     family = get_family("five_rooms")
-    trainer = trainer_for(family, BDPIConfig(num_critics=2, critic_iterations=2, batch_size=32, buffer_size=2000),
-                          2, True)
+    trainer = trainer_for(family, BDPIConfig(num_critics=2, critic_iterations=2, batch_size=32, buffer_size=600),
+                          2, True)  # a ring of 600 slots wraps within the run's up to 1 000 steps
     keys = jnp.stack([jax.random.key(3)])
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], family.params(family.member_from_columns(3, 7)))
     advice = uniform_advice(family.num_observations, family.num_actions)[None]
@@ -589,6 +593,10 @@ def test_correction_early_reads_the_agent_before_each_step(early):
     assert within.size > 500 and np.unique(action[within]).size == 4
     moves = five_rooms.transition_table((3, 7))
     np.testing.assert_array_equal(moves[obs[within], action[within]], obs[within + 1])
+    assert log["length"][0].sum() > 600  # the actions were read past the ring's first pass
+    small = trainer_for(family, BDPIConfig(num_critics=2, critic_iterations=2, batch_size=32, buffer_size=400), 2, True)
+    with pytest.raises(SystemExit, match="chunks of 500 steps outrun the replay buffer's 400 slots"):
+        early.traced_training(small, keys, params, advice)
     with pytest.raises(SystemExit, match="steps read an episode"):
         early.check_steps(probes["episode"][:, 0] + 1, log, 0)  # each step put in the next episode
 

@@ -492,6 +492,14 @@ def test_a_reader_of_a_store_locked_by_another_process_waits_and_says_so(tmp_pat
     with pytest.raises(ValueError, match=r"stayed busy \(database is locked\) while reading it.*another process"):
         ResultsStore.open_existing(path)
     assert "is busy" in capsys.readouterr().err
+    # the check of the store's folder before it does not wait out a timeout of its own in silence
+    monkeypatch.setattr(store_module, "BUSY_TIMEOUT_S", 5.0)
+    probe = sqlite3.connect(path.resolve().as_uri() + "?mode=ro", uri=True, timeout=5.0)
+    started = time.monotonic()
+    assert store_module._unreadable_for_its_folder(probe, path) is False
+    assert time.monotonic() - started < 2.0
+    probe.close()
+    monkeypatch.setattr(store_module, "BUSY_TIMEOUT_S", 0.2)
     monkeypatch.setattr(store_module, "BUSY_RETRIES", 20)
     release = threading.Timer(0.5, lambda: (other.execute("COMMIT"), other.close()))
     release.start()

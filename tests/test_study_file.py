@@ -91,7 +91,7 @@ BAD = [
     ("[[curve]]\nadvisors = [1, 4]\nrho = [0.9, -0.1]\nruns = 2\n", "curve[2].rho"),
     ("[[curve]]\nadvisors = 6\nrho = 0.9\nruns = 2\n", "curve[2].advisors"),
     ("[[curve]]\nadvisors = 1\nrho = 0.9\nruns = 0\n", "curve[2].runs"),
-    ("[[curve]]\nadvisors = 1\nrho = 0.9\nruns = 100000000000\n", "curve[2].runs"),  # once 745 GiB planned
+    ("[[curve]]\nadvisors = 1\nrho = 0.9\nruns = 100000000000\n", "curve[2].runs"),  # planning it would take 745 GiB
     ("[[curve]]\nadvisors = 1\nrho = 0.9\nruns = 2\nshade = 3\n", "curve[2].shade"),
     ("[[curve]]\nadvisors = 1\nruns = 2\n", "curve[2].rho"),
     ("[[curve]]\nadvisors = 1\nrho = nan\nruns = 2\n", "curve[2].rho"),

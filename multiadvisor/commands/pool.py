@@ -40,7 +40,7 @@ class Args:
 def run(args: Args) -> int:
     from multiadvisor.experiments.definitions import get_profile, profile_backend
 
-    get_profile(args.profile)
+    profile = get_profile(args.profile)
     backend = profile_backend(args.profile, args.backend)
     check_seed(args.seed, "--seed")
     if args.episodes is not None:
@@ -51,8 +51,10 @@ def run(args: Args) -> int:
     from multiadvisor.families import get_family
 
     family = get_family(args.family)
-    if args.size is not None and args.size > family.num_members:  # a pool is drawn without replacement; before the store is made
-        raise ValueError(f"--size must be at most {family.num_members} (the {family.name} family's members), got {args.size}")
+    size = profile.pool_size if args.size is None else args.size
+    if size > family.num_members:  # a pool is drawn without replacement; before the store is made
+        given = f"got {size}" if args.size is not None else f"the {profile.name} profile's pool is {size}"
+        raise ValueError(f"--size must be at most {family.num_members} (the {family.name} family's members), {given}")
 
     with StudyRunner(args.db, args.profile, args.seed, backend, args.progress, family=args.family,
                      allow_mixed=args.allow_mixed) as runner:

@@ -325,6 +325,7 @@ def _unreadable_for_its_folder(conn: sqlite3.Connection, path: Path) -> bool:
     ``-wal`` file holds pages the main file lacks: the file alone is then the whole store,
     read as immutable (``immutable=1``: no locks, no side files). A ``-wal`` file with
     content there is a ValueError: its writes cannot be read without the ``-shm`` file."""
+    conn.execute("PRAGMA busy_timeout = 0")  # a lock held elsewhere answers at once: _inspect waits for it, saying so
     try:
         conn.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchall()
         return False
@@ -333,6 +334,8 @@ def _unreadable_for_its_folder(conn: sqlite3.Connection, path: Path) -> bool:
         reasons = ("SQLITE_READONLY_DIRECTORY", "SQLITE_READONLY_CANTINIT", "SQLITE_CANTOPEN")
         if getattr(error, "sqlite_errorname", "") not in reasons or os.access(path.absolute().parent, os.W_OK):
             return False
+    finally:
+        conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
     wal = path.with_name(path.name + "-wal")
     if wal.exists() and wal.stat().st_size > 0:
         conn.close()

@@ -303,8 +303,9 @@ def _import_family(spec: str) -> TaskFamily:
     try:
         module = _import_here_too(module_name)
     except Exception as error:  # the user's module: whatever stops its import (a SyntaxError too)
+        itself = isinstance(error, ModuleNotFoundError) and error.name == module_name.partition(".")[0]
         hint = (" (a family's module is imported as Python imports it: installed, on PYTHONPATH or in the "
-                "current folder)") if isinstance(error, ModuleNotFoundError) else ""
+                "current folder)") if itself else ""
         raise ValueError(f"cannot load task family {spec!r}: {type(error).__name__}: {error}{hint}") from None
     try:
         value = getattr(module, attribute)
