@@ -87,3 +87,21 @@ def test_no_option_help_is_broken_mid_sentence():
                             and isinstance(doc.value, ast.Constant) and "\n" in str(doc.value.value)):
                         broken.append(f"{path.name}: {field.target.id}")
     assert not broken, broken
+
+
+def test_no_option_states_its_default_twice(capsys):
+    """An option whose help says its default (``OWN_DEFAULT``) gets no "(default: None)" from tyro."""
+    import re
+
+    import pytest
+
+    from multiadvisor.cli import main
+
+    doubled = []
+    for name in COMMANDS:
+        with pytest.raises(SystemExit):
+            main([name, "--help"])
+        text = " ".join(capsys.readouterr().out.replace("│", " ").split())
+        options = re.split(r" (?=--[a-z])", text)  # one option's flags and help each
+        doubled += [f"{name}: {o}" for o in options if o.count("(default") > 1]
+    assert not doubled, doubled

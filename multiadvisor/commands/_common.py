@@ -8,6 +8,11 @@ import csv
 import pathlib
 import sys
 
+import tyro
+
+#: for an option whose help says its default itself: tyro would add "(default: None)" after it
+OWN_DEFAULT = tyro.conf.arg(help_behavior_hint="")
+
 
 def advisor_paths(text: str | None, command: str = "train") -> list[pathlib.Path]:
     """The files of a comma-separated --advisors (none: []); warns of a file given twice."""

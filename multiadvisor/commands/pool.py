@@ -5,17 +5,18 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+from typing import Annotated
 
-from multiadvisor.commands._common import report_failed
+from multiadvisor.commands._common import OWN_DEFAULT, report_failed
 from multiadvisor.learner.config import check_positive, check_seed  # light: no JAX
 
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    size: int | None = None
+    size: Annotated[int | None, OWN_DEFAULT] = None
     ("Agents in the pool, each on a member drawn without replacement from the family (Five Rooms: 676); "
      "default: the profile's (paper: 100), the pool its studies advise with.")
-    episodes: int | None = None
+    episodes: Annotated[int | None, OWN_DEFAULT] = None
     ("Episodes per agent; default: the profile's (paper: 60). A pool of other sizes or episodes is "
      "another study from the profile's, so the profile's figure studies refuse a store that holds it.")
     seed: int = 0
@@ -24,7 +25,7 @@ class Args:
     """The SQLite results store."""
     profile: str = "paper"
     """Profile whose learner settings and parallel agents are used (smoke changes the learner)."""
-    backend: str | None = None
+    backend: Annotated[str | None, OWN_DEFAULT] = None
     """Function approximator: tabular or neural (default: the profile's: neural for the neural profile, tabular for the others)."""
     progress: bool = True
     """Show a progress bar (--no-progress to hide)."""

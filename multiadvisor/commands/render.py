@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+from typing import Annotated
+
+from multiadvisor.commands._common import OWN_DEFAULT
 
 
 @dataclasses.dataclass(frozen=True)
 class Args:
     out: pathlib.Path
     """where to write the PNG (folders are created)"""
-    doors: str | None = None
+    doors: Annotated[str | None, OWN_DEFAULT] = None
     """one configuration 'i,j', each in 0..25 (default without --sheet: the original 12,12)"""
     sheet: int | None = None
     """draw this many configurations side by side with their shortest paths: (12,12), then short to long"""
@@ -23,7 +26,7 @@ class Args:
     """draw this member (0..999) of the Offices family instead"""
     path: bool = False
     """with --doors or --office: also draw the shortest path"""
-    seed: int | None = None
+    seed: Annotated[int | None, OWN_DEFAULT] = None
     """with --sheet: the seed that picks among configurations of equal path length (default 0)"""
 
 

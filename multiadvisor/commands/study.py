@@ -10,7 +10,7 @@ from typing import Annotated
 
 import tyro
 
-from multiadvisor.commands._common import report_failed
+from multiadvisor.commands._common import OWN_DEFAULT, report_failed
 
 
 #: the path options that take a folder (cli.folder_as_file: the others take files)
@@ -32,10 +32,10 @@ class Args:
     """The SQLite results store (created if missing; a study already in it resumes)."""
     out: pathlib.Path = pathlib.Path("out/study")
     """Folder for the figures, report.md and the advice executed alone (zero-shot.md, .json, .png)."""
-    seed: int | None = None
+    seed: Annotated[int | None, OWN_DEFAULT] = None
     ("Seed of the study: pool, targets, advisor subsets and agents' keys derive from it "
      "(default: the study file's, else 0).")
-    backend: str | None = None
+    backend: Annotated[str | None, OWN_DEFAULT] = None
     ("Function approximator: tabular or neural (default: the profile's: neural for the "
      "neural profile, tabular for the others; a study file's).")
     progress: bool = True
@@ -45,7 +45,7 @@ class Args:
     zero_shot: bool = True
     ("With the report: execute each run's advice alone and write zero-shot.md/.json/.png "
      "(multiadvisor zero-shot's defaults: 20 episodes a run, seed 0, drawn; --no-zero-shot to skip).")
-    pool_size: int | None = None
+    pool_size: Annotated[int | None, OWN_DEFAULT] = None
     """Advisors in the pool (default: the profile's: 100 for paper, 30 for quick and neural, 6 for smoke)."""
     family: str | None = None
     ("Task family: five_rooms (the paper's; taken when none is given), offices, frozen_lake, or "
@@ -53,17 +53,17 @@ class Args:
      "--file it must be the file's.")
     executor: str = "local"
     """Where batches run: local (in this process) or ray (pip install multiadvisor[ray])."""
-    ray_address: str | None = None
+    ray_address: Annotated[str | None, OWN_DEFAULT] = None
     ("With --executor ray: the cluster to join (e.g. 'auto' or 'ray://head:10001'); default: "
      "a cluster started on this machine.")
-    max_retries: int | None = None
+    max_retries: Annotated[int | None, OWN_DEFAULT] = None
     """With --executor ray: how often Ray retries a task whose worker died (default 3)."""
-    num_cpus: float | None = None
+    num_cpus: Annotated[float | None, OWN_DEFAULT] = None
     ("With --executor ray: CPUs per task, a whole number (default 1); a task splits its batch "
      "over as many XLA CPU devices.")
     num_gpus: float | None = None
     """With --executor ray: GPUs per task (for the neural backend on a GPU cluster)."""
-    parallel_agents: int | None = None
+    parallel_agents: Annotated[int | None, OWN_DEFAULT] = None
     ("Agents trained side by side, vmapped in one batch (one Ray task); default: the "
      "profile's (64, smoke 8). Fewer spread a study over more Ray workers; results do not "
      "depend on it.")

@@ -19,8 +19,10 @@ import dataclasses
 import pathlib
 import sys
 import time
+from typing import Annotated
 
 from multiadvisor.commands._common import (
+    OWN_DEFAULT,
     advisor_paths,
     check_checkpoint_files,
     check_csv_replaceable,
@@ -57,7 +59,7 @@ class Args:
     """seed of the agent's initialisation, acting and batches"""
     advisors: str | None = None
     """comma-separated advisor checkpoints (.npz written by this command); none: plain BDPI"""
-    rho: float = 0.99
+    rho: Annotated[float, OWN_DEFAULT] = 0.99
     ("Eq. 7's rho in [0, 1]: 1 averages the advisors, lower values raise the advice's entropy "
      "(default 0.99: advice then never forbids an action; docs/advice-defaults.md)")
     correction: bool = True
@@ -66,7 +68,7 @@ class Args:
     """also save the critics and optimiser states (about 40 MB for the neural backend)"""
     progress: bool = True
     """show a progress bar on stderr"""
-    checkpoint: pathlib.Path | None = None
+    checkpoint: Annotated[pathlib.Path | None, OWN_DEFAULT] = None
     """the resumable training state (default: beside --out, NAME.resume.npz); removed when the run ends"""
     checkpoint_every: float = 300.0
     """seconds between saves of the training state (at the first chunk boundary after each; 0: every chunk)"""
