@@ -206,6 +206,24 @@ def test_growing_baseline_pools_the_seeds_of_the_committed_neural_store(capsys):
         script.main(args + ["--seed", "0", "--seed", "7"])
 
 
+def test_growing_baseline_gives_the_committed_unpaired_rows_of_all_four_seeds(capsys):
+    """The "all four" rows of the unpaired tables of docs/results/neural-growing/README.md and
+    neural-no-biases-growing/README.md: each chain's 100 agents against its profile's pool of 30."""
+    script = _script("growing_baseline")
+    results = pathlib.Path(__file__).parents[1] / "docs/results"
+    seeds = [x for seed in range(4) for x in ("--seed", str(seed))]
+    for store, baseline, expected in (
+            ("neural-growing/neural-growing.sqlite", "neural-rho-map/neural-rho-map.sqlite",
+             ("3.1 [-41.6, 45.4]", "19.3 [-26.9, 62.5]")),
+            ("neural-no-biases-growing/neural-no-biases-growing.sqlite", "neural-no-biases/neural-no-biases.sqlite",
+             ("68.4 [28.2, 108.1]", "60.4 [18.9, 100.9]"))):
+        assert script.main([str(results / store), *seeds, "--baseline", str(results / baseline)]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        unpaired = [lines[i + 1] for i, x in enumerate(lines) if x.startswith(("growing pool, rho=1.0: 100 runs",
+                                                                               "growing pool, rho=0.8: 100 runs"))]
+        assert [x.split("(unpaired): ")[1] for x in unpaired] == list(expected), store
+
+
 def _paired_with_scratch(folder: pathlib.Path, store: str, seeds) -> list[str]:
     """growing_baseline.py's arguments for a committed growing store's chains at ``seeds``
     against its folder's scratch.sqlite, agents from scratch of the same seeds."""
