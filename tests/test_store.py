@@ -102,6 +102,26 @@ def test_newer_schema_is_refused(tmp_path):
         ResultsStore(path)
 
 
+@pytest.mark.parametrize("edited", ["1", "2"])
+def test_a_schema_version_row_that_disagrees_with_the_tables_is_refused_untouched(tmp_path, edited):
+    """A version-3 store whose schema_version row was set back: reading it would misread its
+    tables and migrating it would add columns it has; both are refused, the file unchanged."""
+    path = tmp_path / "edited.db"
+    with ResultsStore(path) as store:
+        store.ensure_study("fig5", "smoke", "five_rooms", 0, DEFINITION)
+    conn = sqlite3.connect(path)
+    conn.execute("PRAGMA journal_mode = DELETE")
+    conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (edited,))
+    conn.commit()
+    conn.close()
+    before = path.read_bytes()
+    for read_only in (True, False):
+        with pytest.raises(ValueError, match=rf"edited.db: its schema_version says {edited}, but its tables are of "
+                                             "version 3"):
+            ResultsStore(path, read_only=read_only)
+    assert path.read_bytes() == before
+
+
 def test_a_database_sqlite_cannot_open_is_named(tmp_path, monkeypatch):
     def refuse(*args, **kwargs):
         raise sqlite3.OperationalError("unable to open database file")  # as sqlite says it: no file named

@@ -316,7 +316,19 @@ def _inspect(conn: sqlite3.Connection, path: Path, read_only: bool = False) -> s
         )
     if version < 1:
         raise ValueError(f"{path}: invalid results schema_version {version}")
+    shown = _version_of_tables(conn) if "runs" in tables else version
+    if shown != version:  # a hand-edited meta row: reading or migrating it would misread the tables
+        raise ValueError(f"{path}: its schema_version says {version}, but its tables are of version {shown} "
+                         "(the store was edited or damaged); set the schema_version back, or copy its rows "
+                         "into a new store")
     return "ours"
+
+
+def _version_of_tables(conn: sqlite3.Connection) -> int:
+    """The schema version the runs table's columns show: 3 names the task columns member_*, 2
+    adds provenance_id, 1 has neither."""
+    columns = {r[1] for r in conn.execute("PRAGMA table_info(runs)")}
+    return 3 if "member_i" in columns else 2 if "provenance_id" in columns else 1
 
 
 def _unreadable_for_its_folder(conn: sqlite3.Connection, path: Path) -> bool:
