@@ -191,9 +191,12 @@ def test_a_store_without_its_checkpoints_is_not_written(tmp_path, capsys):
     import shutil
 
     db = _pool(tmp_path)
-    conn = sqlite3.connect(db, isolation_level=None)  # an older store: opening it for writing would migrate it
+    conn = sqlite3.connect(db, isolation_level=None)  # a version-2 store: opening it for writing would migrate it
     conn.execute("DROP TABLE advisor_entropy")
-    conn.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
+    for table in ("runs", "agents"):  # migration 3 undone
+        for c in "ij":
+            conn.execute(f"ALTER TABLE {table} RENAME COLUMN member_{c} TO doors_{c}")
+    conn.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
     conn.execute("PRAGMA journal_mode = DELETE")  # one file, its bytes the whole store
     conn.close()
     shutil.rmtree(tmp_path / "r-agents")
@@ -205,7 +208,7 @@ def test_a_store_without_its_checkpoints_is_not_written(tmp_path, capsys):
     assert "their 2 pool and growing-pool checkpoints are missing" in out
     assert hashlib.sha256(db.read_bytes()).hexdigest() == before  # neither migrated nor written
     with ResultsStore.open_existing(db) as store:
-        assert store.schema_version == 1
+        assert store.schema_version == 2
 
 
 def test_a_failed_write_of_the_out_files_leaves_the_earlier_ones_whole(tmp_path, capsys, monkeypatch):
