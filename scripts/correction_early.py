@@ -66,8 +66,8 @@ from multiadvisor.learner.episodes import as_rows
 
 MEASURES = ("bumps a step", "expected bumps a step", "actor into walls", "advice into walls",
             "greedy into walls", "greedy into walls, tried there", "greedy into walls, never tried there",
-            "actions into walls tried there", "Q^A into walls less moves", "corrected Gamma into walls", "Gamma into walls, as learned",
-            "advice of the greedy action",
+            "actions into walls tried there", "Q^A into walls less moves",
+            "corrected Gamma into walls", "Gamma into walls, as learned", "advice of the greedy action",
             "Eq. 6 weight of the greedy action", "Eq. 6 weight, greedy bumps", "Eq. 6 weight, greedy moves")
 
 

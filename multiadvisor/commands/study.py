@@ -184,10 +184,12 @@ def note_alike_curves(study: str, profile) -> None:
     import sys
 
     from multiadvisor.experiments.definitions import BUILTIN_STUDIES
+    from multiadvisor.experiments.runner import run_labels
 
-    alike: dict[tuple, list[str]] = {}
-    for curve in BUILTIN_STUDIES[study] or ():
-        alike.setdefault((profile.advisors(curve), curve.rho, curve.correction), []).append(curve.role)
+    curves = BUILTIN_STUDIES[study] or ()
+    alike: dict[str, list[str]] = {}
+    for curve, label in zip(curves, run_labels(curves, profile)):
+        alike.setdefault(label, []).append(curve.role)
     groups = [roles for roles in alike.values() if len(roles) > 1]
     if groups:
         more = f" (and {len(groups) - 1} more such group{'s' if len(groups) > 2 else ''})" if len(groups) > 1 else ""

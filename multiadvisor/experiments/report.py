@@ -155,9 +155,10 @@ def markdown(data: dict, out: Path) -> str:
         lines += ["The store holds no studies.", ""]
     for study in data["studies"]:
         missing = study.get("not_yet_run", {})
-        planned = [c["planned"] for c in study["curves"].values() if c.get("planned")] + list(missing.values())
-        done = sum(c["runs"] for c in study["curves"].values() if c.get("planned"))
-        incomplete = f": **incomplete**, {done} of {sum(planned)} planned runs done" if done < sum(planned) else ""
+        counted = [c for c in study["curves"].values() if c.get("planned")]
+        planned = sum(c["planned"] for c in counted) + sum(missing.values())
+        done = sum(c["runs"] for c in counted)
+        incomplete = f": **incomplete**, {done} of {planned} planned runs done" if done < planned else ""
         lines += [
             f"**{study['name']}** (id {study['id']}, profile `{study['profile']}`, family "
             f"`{study['family']}`, backend `{study['backend']}`, seed {study['seed']}){incomplete}",

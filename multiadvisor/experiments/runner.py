@@ -155,6 +155,12 @@ def plan_pool(profile: Profile, seed: int, size: int | None = None, episodes: in
     ]
 
 
+def run_labels(curves: Sequence, profile: Profile) -> list[str]:
+    """Each curve's label as the profile runs it: its advisor count capped by the profile's
+    pool, so two curves the cap makes alike share one."""
+    return [curve_label(profile.advisors(c), c.rho, c.correction) for c in curves]
+
+
 def plan_figure(study: str, profile: Profile, seed: int, pool: Sequence[RunSpec],
                 family=DEFAULT_FAMILY, curves=None) -> list[RunSpec]:
     """The runs of figure ``study``: its curves (default: the built-in figure's), paired."""
@@ -175,7 +181,7 @@ def plan_figure(study: str, profile: Profile, seed: int, pool: Sequence[RunSpec]
         raise ValueError(f"every member of the {family.name} family is in the pool: no target is left to advise")
     rng = np.random.default_rng(seed_for(seed, study, "targets"))
     targets = rng.choice(candidates, max_runs, replace=max_runs > len(candidates))
-    labels = [curve_label(profile.advisors(c), c.rho, c.correction) for c in curves]
+    labels = run_labels(curves, profile)
     specs = []
     for curve, label in zip(curves, labels):
         n = profile.advisors(curve)

@@ -269,6 +269,12 @@ def get_family(family: str | TaskFamily) -> TaskFamily:
     return _INSTANCES[family]
 
 
+def _lacks_itself(error: BaseException, module_name: str) -> bool:
+    """Whether ``error`` says the module's own top-level package is not found (not a package
+    the module imports)."""
+    return isinstance(error, ModuleNotFoundError) and error.name == module_name.partition(".")[0]
+
+
 def _import_here_too(module_name: str):
     """``importlib.import_module``, and where its package is nowhere on ``sys.path``, again with
     the current folder last on it: ``multiadvisor ...`` then finds a family beside the user,
@@ -281,7 +287,7 @@ def _import_here_too(module_name: str):
         return importlib.import_module(module_name)
     except ModuleNotFoundError as error:
         here = os.getcwd()
-        if error.name != module_name.partition(".")[0] or here in sys.path or "" in sys.path:
+        if not _lacks_itself(error, module_name) or here in sys.path or "" in sys.path:
             raise
         sys.path.append(here)
         try:
@@ -303,9 +309,8 @@ def _import_family(spec: str) -> TaskFamily:
     try:
         module = _import_here_too(module_name)
     except Exception as error:  # the user's module: whatever stops its import (a SyntaxError too)
-        itself = isinstance(error, ModuleNotFoundError) and error.name == module_name.partition(".")[0]
         hint = (" (a family's module is imported as Python imports it: installed, on PYTHONPATH or in the "
-                "current folder)") if itself else ""
+                "current folder)") if _lacks_itself(error, module_name) else ""
         raise ValueError(f"cannot load task family {spec!r}: {type(error).__name__}: {error}{hint}") from None
     try:
         value = getattr(module, attribute)
