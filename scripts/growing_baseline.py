@@ -21,6 +21,10 @@ more agents from scratch), each chain is also compared with them paired, over al
 over the first and the second half of the chain's agents, and the second half's gain less the
 first's (the halves' pairs resampled apart), above 0 where the later agents gain more (from more
 advisors, or from what some earlier ones are: a trapped agent of the first half lowers it).
+``--quantity bumps`` compares the wall bumps per episode instead of the return (the paper's
+"safer": a difference below 0 is bumps a chain saves), ``--quantity bump-rate`` the bumps per
+step (a run's bumps over its steps: an agent that reaches its goal sooner has fewer steps to
+bump in, which this takes out), with the same intervals and pairs.
 Both stores are opened read-only.
 """
 
@@ -54,8 +58,9 @@ def _curves(path: str, study: str, seeds: list[int] | None = None) -> dict[str, 
 
 def path_adjusted_difference(a, a_paths, b, b_paths, n_boot: int, seed: int = 0, ci: float = 0.95):
     """(diff, low, high): mean(a) - mean(b) less slope x (mean(a_paths) - mean(b_paths)), the slope
-    that of b's AUC on its targets' shortest-path lengths (least squares), refitted in every
-    resample; the two samples resampled independently. None where b's paths are all one length."""
+    that of b's values (AUC, or bumps) on its targets' shortest-path lengths (least squares),
+    refitted in every resample; the two samples resampled independently. None where b's paths
+    are all one length."""
     a, a_paths, b, b_paths = (np.asarray(x, dtype=float) for x in (a, a_paths, b, b_paths))
 
     def adjusted(ia, ib):  # rows of indices: one estimate per row
@@ -97,9 +102,18 @@ def _paths(runs: list[dict]) -> np.ndarray:
     return np.array([shortest_path_length((r["member_i"], r["member_j"])) for r in runs], dtype=float)
 
 
-def _auc(path: str, runs: list[dict], episodes: int) -> np.ndarray:
+#: what ``--quantity`` compares, and the words its lines say it in
+QUANTITIES = {"return": "AUC", "bumps": "bumps per episode", "bump-rate": "bumps per step"}
+
+
+def _per_run(path: str, runs: list[dict], episodes: int, quantity: str = "return") -> np.ndarray:
+    """Each run's mean of ``quantity`` (an episode column) over its first ``episodes``, or for
+    "bump-rate" its bumps over its steps in them."""
     with ResultsStore.open_existing(path) as store:
-        return store.episode_table([r["id"] for r in runs], episodes)["return"].mean(axis=1)
+        table = store.episode_table([r["id"] for r in runs], episodes)
+    if quantity == "bump-rate":
+        return table["bumps"].sum(axis=1) / table["length"].sum(axis=1)
+    return table[quantity].mean(axis=1)
 
 
 def main(argv=None) -> int:
@@ -115,6 +129,9 @@ def main(argv=None) -> int:
                                                  "(its label, e.g. 'no advice')")
     parser.add_argument("--baseline-seed", type=int, action="append",
                         help="the baseline study's seed, where its store holds several; given again, pooled")
+    parser.add_argument("--quantity", choices=tuple(QUANTITIES), default="return",
+                        help="the episodes' return (default; its mean is the AUC), their wall bumps, or the "
+                             "bumps per step")
     parser.add_argument("--n-boot", type=int, default=20_000)
     args = parser.parse_args(argv)
     if args.n_boot < 1:
@@ -143,12 +160,17 @@ def _compare(args) -> int:
                          "the baseline is agents from scratch")
     if min(int(r["episodes"]) for r in base_runs) < episodes:
         raise SystemExit(f"{args.baseline}: its runs are shorter than the growing study's {episodes} episodes")
-    base = _auc(args.baseline, base_runs, episodes)
+    base = _per_run(args.baseline, base_runs, episodes, args.quantity)
+    measure = QUANTITIES[args.quantity]
+    digits = 4 if args.quantity == "bump-rate" else 1  # bumps per step are about 0.1
+
+    def interval(value: float, low: float, high: float) -> str:
+        return f"{value:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
     boot = dict(n_boot=args.n_boot, ci=0.95, seed=0)
 
     def show(label: str, values: np.ndarray) -> None:
         mean, low, high = stats.bootstrap_ci(values, **boot)
-        print(f"{label}: {values.size} runs, AUC over {episodes} episodes {mean:.1f} [{low:.1f}, {high:.1f}]")
+        print(f"{label}: {values.size} runs, {measure} over {episodes} episodes {interval(mean, low, high)}")
 
     five_rooms = all(r["study_family"] == "five_rooms" for runs in (base_runs, *growing.values()) for r in runs)
     base_paths = _paths(base_runs) if five_rooms else None
@@ -157,22 +179,22 @@ def _compare(args) -> int:
         print(f"  its targets' shortest paths: {base_paths.mean():.1f} steps on average")
     chains = {}
     for label, runs in growing.items():
-        values = _auc(args.store, runs, episodes)
+        values = _per_run(args.store, runs, episodes, args.quantity)
         show(label, values)
         diff, low, high = stats.bootstrap_difference(values, base, **boot)
-        print(f"  minus the baseline (unpaired): {diff:.1f} [{low:.1f}, {high:.1f}]")
+        print(f"  minus the baseline (unpaired): {interval(diff, low, high)}")
         if five_rooms:
             paths = _paths(runs)
             adjusted = path_adjusted_difference(values, paths, base, base_paths, args.n_boot)
             print(f"  its targets' shortest paths: {paths.mean():.1f} steps on average; minus the baseline at equal "
-                  "paths (the baseline's AUC per step of path): "
+                  f"paths (the baseline's {measure} per step of path): "
                   + ("n/a (the baseline's targets are all one length)" if adjusted is None else
-                     "{:.1f} [{:.1f}, {:.1f}]".format(*adjusted)))
+                     interval(*adjusted)))
         paired = _same_task(runs, values, base_runs, base)
         if paired:
             diff, low, high = _paired_difference(paired, boot)
-            print(f"  minus the baseline's agents of the same target and seed (paired): {diff:.1f} [{low:.1f}, "
-                  f"{high:.1f}], {len(paired)} pairs")
+            print(f"  minus the baseline's agents of the same target and seed (paired): "
+                  f"{interval(diff, low, high)}, {len(paired)} pairs")
             ks = sorted({k for k, _, _ in paired})
             if runs[0]["advisor_ids_json"] and len(ks) >= 4:  # a chain's first and second half: does it gain with k?
                 middle = ks[len(ks) // 2]
@@ -180,11 +202,11 @@ def _compare(args) -> int:
                 for name, half in halves.items():
                     diff, low, high = _paired_difference(half, boot)
                     k_range = f"{min(k for k, _, _ in half)}-{max(k for k, _, _ in half)}"
-                    print(f"    agents {k_range} ({name} half): {diff:.1f} [{low:.1f}, {high:.1f}], {len(half)} pairs")
+                    print(f"    agents {k_range} ({name} half): {interval(diff, low, high)}, {len(half)} pairs")
                 gains = {name: [a - b for _, a, b in half] for name, half in halves.items()}
                 # other agents: the halves resampled apart
                 diff, low, high = stats.bootstrap_difference(gains["second"], gains["first"], **boot)
-                print(f"    second half's gain minus the first's: {diff:.1f} [{low:.1f}, {high:.1f}]")
+                print(f"    second half's gain minus the first's: {interval(diff, low, high)}")
         elif all(r["kind"] == "growing" for r in base_runs):
             print("  no agent of the baseline has a target, seed, learner and episodes of this curve's (a growing "
                   "study pairs with one of the same name, seed, family and size)")
@@ -196,7 +218,7 @@ def _compare(args) -> int:
             keys = sorted(set(chains[a]) & set(chains[b]))
             diff, low, high = stats.paired_bootstrap_difference([chains[a][i] for i in keys],
                                                                 [chains[b][i] for i in keys], **boot)
-            print(f"{a} minus {b} (paired by agent: the same target): {diff:.1f} [{low:.1f}, {high:.1f}], "
+            print(f"{a} minus {b} (paired by agent: the same target): {interval(diff, low, high)}, "
                   f"{len(keys)} pairs")
     return 0
 

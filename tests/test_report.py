@@ -21,10 +21,11 @@ N_EPISODES = 40
 
 
 def add_curve(store, study_id, label, returns, rho=1.0, correction=True, n_advisors=100, kind="advised",
-              seed_offset=0, length=120, backend="tabular"):
+              seed_offset=0, length=120, backend="tabular", bumps=None):
     """One run per row of ``returns`` (runs, episodes), with made-up but consistent logs. Run k
     is keyed ``...-00k`` and has doors (k % 26, 3k % 26) and seed k + seed_offset, as the
-    planner pairs the runs of one figure."""
+    planner pairs the runs of one figure; it bumps 7 + k times an episode, or row k of
+    ``bumps``."""
     slug = "".join(ch if ch.isalnum() else "-" for ch in label)
     for k, row in enumerate(np.asarray(returns, dtype=float)):
         n = row.size
@@ -37,7 +38,7 @@ def add_curve(store, study_id, label, returns, rho=1.0, correction=True, n_advis
         }
         store.record_run(study_id, run, {
             "return": row, "length": length, "env_steps": np.cumsum(length),
-            "bumps": np.full(n, 7 + k), "fallbacks": (np.arange(n) % 4 == 0).astype(int),
+            "bumps": np.full(n, 7 + k) if bumps is None else np.asarray(bumps[k]), "fallbacks": (np.arange(n) % 4 == 0).astype(int),
             "correction_fallbacks": np.full(n, k % 2),
         })
 
@@ -282,6 +283,60 @@ def test_fig3_claims_use_their_own_windows_and_draw_figures(tmp_path):
     for name in ("fig3_return.png", "fig3_normalised.png", "fig3_bumps.png", "fig3_profile.png"):
         assert (out / name).stat().st_size > 1000
         assert f"]({name})" in md
+
+
+def test_advised_curves_are_safer_where_they_bump_less_than_no_advice(tmp_path):
+    """The paper's "safer": each curve's bumps against the curve without advice, paired by run,
+    per episode over all episodes and over the first 10% (4 of 40), and per step, by hand."""
+    rng = np.random.default_rng(4)
+    runs, early = 8, np.arange(N_EPISODES) < 4
+    none = rng.integers(10, 30, size=(runs, N_EPISODES))
+    fewer = np.maximum(none - 5 + rng.integers(-1, 2, size=none.shape), 0)  # saves about 5 a episode
+    more = none + 40 + rng.integers(0, 3, size=none.shape)
+    late_only = np.where(early, none, none - 6)  # the same bumps in the first 4 episodes
+    returns = np.full((runs, N_EPISODES), -200.0)  # the same returns: only the bumps differ
+    # fewer bumps an episode in episodes of half the steps: more bumps a step
+    lengths = {"none": 100, "fewer": 50, "more": 110, "late_only": 120}
+    db = tmp_path / "r.db"
+    with ResultsStore(db) as store:
+        sid = store.ensure_study("fig3", "smoke", "five_rooms", 0, {"episodes": N_EPISODES})
+        add_curve(store, sid, curve_label(0, None), returns, n_advisors=0, kind="pool", bumps=none,
+                  length=lengths["none"])
+        add_curve(store, sid, curve_label(50, 0.8), returns, rho=0.8, bumps=fewer, length=lengths["fewer"])
+        add_curve(store, sid, curve_label(50, 1.0), returns, bumps=more, length=lengths["more"])
+        add_curve(store, sid, curve_label(50, 0.7), returns, rho=0.7, bumps=late_only, length=lengths["late_only"])
+        sid9 = store.ensure_study("fig9", "smoke", "five_rooms", 0, {"episodes": N_EPISODES})
+        add_curve(store, sid9, WITH, returns)
+    md = write_report(db, tmp_path / "out", n_boot=600, seed=2).read_text()
+    fig3, fig9 = json.loads((tmp_path / "out" / "report.json").read_text())["studies"]
+    assert "safety" not in fig9  # no curve without advice to set the others against
+    safety = fig3["safety"]
+    assert list(safety) == [curve_label(50, 0.8), curve_label(50, 1.0), curve_label(50, 0.7)]
+    index = np.random.default_rng(2).integers(0, runs, size=(600, runs))  # the pairs, resampled together
+    for label, bumps, length in ((curve_label(50, 0.8), fewer, lengths["fewer"]),
+                                 (curve_label(50, 1.0), more, lengths["more"])):
+        for key, diff in (("auc", none.mean(axis=1) - bumps.mean(axis=1)),
+                          ("jumpstart", none[:, :4].mean(axis=1) - bumps[:, :4].mean(axis=1)),
+                          ("per_step", none.mean(axis=1) / lengths["none"] - bumps.mean(axis=1) / length)):
+            comp = safety[label][key]
+            assert comp["quantity"] == ("bumps per step" if key == "per_step" else "bumps")
+            assert comp["paired"] and comp["pairs"] == runs
+            assert comp["diff"]["value"] == pytest.approx(diff.mean(), rel=1e-12)
+            assert (comp["diff"]["low"], comp["diff"]["high"]) == pytest.approx(
+                tuple(np.percentile(diff[index].mean(axis=1), [2.5, 97.5])), rel=1e-12)
+    assert {m: c["outcome"] for m, c in safety[curve_label(50, 0.8)].items()} == {
+        "auc": "holds", "jumpstart": "holds", "per_step": "contradicted"}
+    assert {m: c["outcome"] for m, c in safety[curve_label(50, 1.0)].items()} == {
+        "auc": "contradicted", "jumpstart": "contradicted", "per_step": "contradicted"}
+    late = safety[curve_label(50, 0.7)]
+    assert late["auc"]["outcome"] == "holds" and late["auc"]["diff"]["value"] == pytest.approx(6 * 36 / 40)
+    assert late["jumpstart"]["outcome"] == "not shown" and late["jumpstart"]["diff"]["value"] == 0.0
+    # the report's table: one row a curve, the outcome in its own words
+    row = next(line for line in md.splitlines() if line.startswith(f"| {curve_label(50, 1.0)} | -"))
+    assert row.count("less safe") == 3 and "(paired, 8 pairs)" in row
+    row = next(line for line in md.splitlines() if line.startswith(f"| {curve_label(50, 0.7)} | 5.4 ["))
+    assert "| safer | 0.0 [0.0, 0.0] (paired, 8 pairs) | not shown | " in row
+    assert late["per_step"]["outcome"] == "holds" and row.endswith("| safer |")
 
 
 def test_claims_are_data_with_labels_from_one_function():

@@ -137,6 +137,27 @@ def test_growing_baseline_on_the_committed_paper_store(capsys):
         script.main([str(store), "--baseline", str(store), "--baseline-study", "fig3", "--baseline-curve", "none"])
 
 
+def test_growing_baseline_compares_bumps_and_their_rate(capsys):
+    """``--quantity bumps`` and ``bump-rate`` on the committed paper store: the pool's first 60
+    episodes, each run's mean bumps and its bumps over its steps, read by hand."""
+    import sqlite3
+
+    script = _script("growing_baseline")
+    store = pathlib.Path(__file__).parents[1] / "docs/results/paper.sqlite"
+    with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as conn:
+        per_run = np.array(conn.execute(
+            "SELECT AVG(e.bumps), 1.0 * SUM(e.bumps) / SUM(e.length) FROM episodes e JOIN runs r ON r.id = e.run_id "
+            "JOIN studies s ON s.id = r.study_id WHERE s.name = 'pool' AND e.idx < 60 GROUP BY r.id").fetchall())
+    for quantity, words, column, digits in (("bumps", "bumps per episode", 0, 1), ("bump-rate", "bumps per step", 1, 4)):
+        assert script.main([str(store), "--baseline", str(store), "--quantity", quantity, "--n-boot", "2000"]) == 0
+        out = capsys.readouterr().out.splitlines()
+        assert per_run.shape == (100, 2)
+        assert out[0].startswith(f"baseline (pool: pool (no advice), first 60 episodes): 100 runs, {words} over 60 "
+                                 f"episodes {per_run[:, column].mean():.{digits}f} ["), quantity
+        assert any(line.startswith(f"growing pool, rho=0.8: 25 runs, {words} over 60 episodes ") for line in out)
+        assert f"(the baseline's {words} per step of path)" in "\n".join(out)
+
+
 def test_growing_baseline_adjusts_for_the_targets_paths():
     """A baseline losing exactly 4 of AUC a step of path, and a chain 90 above it on targets 10
     steps shorter: 50 above it at equal paths (90 - 4 x 10), in every resample; a baseline of one

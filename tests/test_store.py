@@ -388,6 +388,24 @@ def _as_version_2(path: Path) -> None:
         conn.close()
 
 
+def test_the_committed_stores_are_read_without_side_files():
+    """A committed store in WAL mode gets -wal and -shm files beside it whenever it is read: they
+    are kept in SQLite's rollback-journal mode (byte 18 of the header is 1), and a report of one
+    leaves its folder as it was."""
+    import subprocess
+
+    listed = subprocess.run(["git", "ls-files", "*.sqlite"], cwd=REPO, capture_output=True, text=True)
+    stores = listed.stdout.split()
+    if listed.returncode != 0 or not stores:
+        pytest.skip("not a git checkout")
+    assert [s for s in stores if (REPO / s).read_bytes()[18] != 1] == []
+    folder = REPO / "docs/results/rho-map"
+    before = sorted(p.name for p in folder.iterdir())
+    with ResultsStore.open_existing(folder / "rho-map.sqlite") as store:
+        assert store.runs(status="done")
+        assert sorted(p.name for p in folder.iterdir()) == before
+
+
 @pytest.mark.parametrize("version", [1, 2])
 @pytest.mark.parametrize("committed", ["docs/results/paper.sqlite", "docs/results/offices/offices.sqlite"])
 def test_older_stores_open_read_only_untouched_and_migrate_on_a_copy(committed, version, tmp_path):

@@ -2,8 +2,9 @@
 holds. Nothing here draws or writes; ``report`` renders this data as markdown and figures.
 
 Per study: its curves' runs, metrics with bootstrap intervals, goal-reached shares (read by
-the study's task family), safety counts, the figures' learning curves and bands, and the
-performance profiles of the runs' normalised scores. Per claim: each comparison's mean
+the study's task family), safety counts and each curve's bumps against no advice, the
+figures' learning curves and bands, and the performance profiles of the runs' normalised
+scores. Per claim: each comparison's mean
 difference with a paired (where the planner paired the runs) or unpaired bootstrap interval,
 which decides the verdict, and beside it the interquartile means and the probability of
 improvement (rliable's statistics, ``stats``).
@@ -207,19 +208,21 @@ def _check_claim(claim: Claim, loaded: list[_Study], boot: dict) -> dict:
 
 
 def _comparison(study: _Study, label_a: str, label_b: str, metric_name: str, primary: bool,
-                boot: dict) -> tuple[dict, list[str]]:
-    """A > B on ``metric_name`` between two curves of ``study``: the intervals, the difference
-    (paired where the runs are the planner's pairs) and its outcome; and the labels of the
-    curves that have no done runs (then the outcome is not run)."""
+                boot: dict, quantity: str = "return") -> tuple[dict, list[str]]:
+    """A > B on ``metric_name`` of the episodes' ``quantity`` (``_per_run``: the return, or for
+    the safety comparisons the bumps or their rate) between two curves of ``study``: the
+    intervals, the difference (paired where the runs are the planner's pairs) and its outcome;
+    and the labels of the curves that have no done runs (then the outcome is not run)."""
     entry: dict[str, Any] = {"a": label_a, "b": label_b, "metric": metric_name, "primary": primary}
+    if quantity != "return":
+        entry["quantity"] = quantity
     curve_a, curve_b = study.curves.get(label_a), study.curves.get(label_b)
     absent = [lbl for c, lbl in ((curve_a, label_a), (curve_b, label_b)) if not _usable(c)]
     if absent:
         entry.update(outcome=NOT_RUN, note="no done runs of " + ", ".join(absent))
         return entry, absent
-    metric = METRICS[metric_name]
-    values_a = metric(curve_a.episodes["return"])
-    values_b = metric(curve_b.episodes["return"])
+    values_a = _per_run(curve_a, metric_name, quantity)
+    values_b = _per_run(curve_b, metric_name, quantity)
     rows_a, rows_b, why_unpaired = pair_runs(curve_a, curve_b)
     entry.update(A=_interval(values_a, boot), B=_interval(values_b, boot),
                  iqm_A=_iqm_interval(values_a, boot), iqm_B=_iqm_interval(values_b, boot),
@@ -227,6 +230,20 @@ def _comparison(study: _Study, label_a: str, label_b: str, metric_name: str, pri
                  unpaired_because=why_unpaired)
     judge(entry, values_a.size, values_b.size)
     return entry, []
+
+
+#: the quantity of a safety comparison that is a run's bumps over its steps, not an episode column
+BUMP_RATE = "bumps per step"
+
+
+def _per_run(curve: _Curve, metric_name: str, quantity: str) -> np.ndarray:
+    """Per run: ``metric_name`` (``stats.METRICS``) of the episodes' ``quantity`` column, or for
+    ``BUMP_RATE`` the run's bumps over its steps in the metric's episodes (all, for "auc")."""
+    if quantity != BUMP_RATE:
+        return METRICS[metric_name](curve.episodes[quantity])
+    window = {"auc": slice(None), "jumpstart": slice(0, stats.metric_window(curve.n_episodes))}[metric_name]
+    steps = curve.episodes["length"][:, window].sum(axis=1)
+    return curve.episodes["bumps"][:, window].sum(axis=1) / np.maximum(steps, 1)
 
 
 def planned_runs(definition: dict | None) -> dict[str, int]:
@@ -275,6 +292,7 @@ def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoo
     # a study file's [[compare]] tables, each checked as a claim's comparison is
     compared = [_comparison(study, c["a"], c["b"], c["metric"], True, boot)[0]
                 for c in (study.row.get("definition_json") or {}).get("comparisons", [])]
+    safety = _safety(study, boot)
     plots, worst = _plots(study, boot, optimal_return, worst_return, smoothing, growing)
     study.figures = list(plots)
     row = study.row
@@ -283,7 +301,26 @@ def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoo
             "definition": row["definition_json"], "figures": study.figures,
             "curves": curves, "not_yet_run": {k: n for k, n in planned.items() if k not in curves},
             **({"growing": growing} if growing else {}),
-            **({"comparisons": compared} if compared else {}), "plots": plots}
+            **({"comparisons": compared} if compared else {}),
+            **({"safety": safety} if safety else {}), "plots": plots}
+
+
+#: the safety comparisons, key -> (quantity, metric): bumps per episode over all of a run's
+#: episodes and over its first 10%, and its bumps per step (an agent that reaches its goal
+#: sooner has fewer steps to bump in; the rate takes that out)
+SAFETY_MEASURES = {"auc": ("bumps", "auc"), "jumpstart": ("bumps", "jumpstart"), "per_step": (BUMP_RATE, "auc")}
+
+
+def _safety(study: _Study, boot: dict) -> dict:
+    """The paper's "safer", per curve of a study that has a "no advice" curve: no advice > the
+    curve on wall bumps (``SAFETY_MEASURES``), so a difference above 0 is the bumps the advice
+    saves; paired where the planner paired the runs, as the claims are."""
+    none = curve_label(0, None)
+    if not _usable(study.curves.get(none)):
+        return {}
+    return {label: {key: _comparison(study, none, label, metric, True, boot, quantity=quantity)[0]
+                    for key, (quantity, metric) in SAFETY_MEASURES.items()}
+            for label, curve in study.curves.items() if label != none and _usable(curve)}
 
 
 def _growing(study: _Study, boot: dict) -> dict | None:

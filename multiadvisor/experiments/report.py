@@ -18,7 +18,7 @@ import numpy as np
 from multiadvisor._paths import write_text
 from multiadvisor.experiments import entropy, figures, provenance, rho_map_render, stats
 from multiadvisor.experiments.analysis import analyse, figure_slug
-from multiadvisor.experiments.claims import NOT_RUN
+from multiadvisor.experiments.claims import CONTRADICTED, HOLDS, NOT_RUN, NOT_SHOWN
 
 
 def write_report(
@@ -243,7 +243,37 @@ def _pairing(comp: dict) -> str:
     return f"(unpaired: {comp['unpaired_because']})"
 
 
+#: a safety comparison's outcome (no advice bumps more than the curve), in the safety table's words
+_SAFER = {HOLDS: "safer", CONTRADICTED: "less safe", NOT_SHOWN: "not shown", NOT_RUN: "not run"}
+
+
+def _safer_lines(safety: dict, pct: int) -> list[str]:
+    """The table of a study's safety comparisons (``analysis._safety``): each curve's bumps
+    against no advice, per episode over all episodes and over the first 10%, and per step."""
+    if not safety:
+        return []
+    lines = [f"Against no advice: the bumps of no advice less the curve's [{pct}% CI]; above 0 the advice "
+             "saves bumps and the curve is *safer* (the claims' rule for an interval above 0), below 0 "
+             "*less safe*. Per step, the bumps over the steps taken: an agent that reaches its goal sooner "
+             "has fewer steps to bump in.", "",
+             "| curve | fewer bumps / episode | outcome | fewer bumps / episode, first 10% | outcome | "
+             "fewer bumps / step | outcome |",
+             "|---|---:|---|---:|---|---:|---|"]
+    for label, measures in safety.items():
+        cells = []
+        for key, digits in (("auc", 1), ("jumpstart", 1), ("per_step", 4)):
+            comp = measures[key]
+            if comp["outcome"] == NOT_RUN:
+                cells += ["", f"not run ({comp['note']})"]
+                continue
+            cells += [f"{_fmt_interval(comp['diff'], digits)} {_pairing(comp)}",
+                      _SAFER[comp["outcome"]] + (f" ({comp['note']})" if comp.get("note") else "")]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def _safety_section(data: dict) -> list[str]:
+    pct = int(round(100 * data["bootstrap"]["ci"]))
     lines = [
         "## Safety: wall bumps, and the zero fallback",
         "",
@@ -251,7 +281,8 @@ def _safety_section(data: dict) -> list[str]:
         "grid's edge (the agent stays in place). The zero fallbacks: an acting fallback is a step "
         "acted on the advice alone because the Eq.-4 product of actor and advice vanished; a "
         "correction fallback is an actor update whose Eq.-6 weight fell back. Many fallbacks mean "
-        "the advice forbids what the actor wants.",
+        "the advice forbids what the actor wants. Where a study has a curve without advice, each "
+        "other curve's bumps are set against it, paired where the runs are pairs.",
         "",
     ]
     stuck = []
@@ -277,6 +308,7 @@ def _safety_section(data: dict) -> list[str]:
             if c.get("goal_reached") == 0.0:
                 stuck.append((study, label, c))
         lines.append("")
+        lines += _safer_lines(study.get("safety", {}), pct)
     if stuck:
         lines += [
             "Curves whose agents never reached the goal in any episode: "
