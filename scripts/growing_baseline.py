@@ -22,9 +22,10 @@ over the first and the second half of the chain's agents, and the second half's 
 first's (the halves' pairs resampled apart), above 0 where the later agents gain more (from more
 advisors, or from what some earlier ones are: a trapped agent of the first half lowers it).
 ``--quantity bumps`` compares the wall bumps per episode instead of the return (the paper's
-"safer": a difference below 0 is bumps a chain saves), ``--quantity bump-rate`` the bumps per
-step (a run's bumps over its steps: an agent that reaches its goal sooner has fewer steps to
-bump in, which this takes out), with the same intervals and pairs.
+"safer": a difference below 0 is bumps a chain saves, and the halves' line is above 0 where the
+later agents bump more), ``--quantity bump-rate`` the bumps per step (a run's bumps over its
+steps: an agent that reaches its goal sooner has fewer steps to bump in, which this takes
+out), with the same intervals and pairs.
 Both stores are opened read-only.
 """
 
@@ -112,7 +113,7 @@ def _per_run(path: str, runs: list[dict], episodes: int, quantity: str = "return
     with ResultsStore.open_existing(path) as store:
         table = store.episode_table([r["id"] for r in runs], episodes)
     if quantity == "bump-rate":
-        return table["bumps"].sum(axis=1) / table["length"].sum(axis=1)
+        return table["bumps"].sum(axis=1) / np.maximum(table["length"].sum(axis=1), 1)
     return table[quantity].mean(axis=1)
 
 
@@ -187,7 +188,7 @@ def _compare(args) -> int:
             paths = _paths(runs)
             adjusted = path_adjusted_difference(values, paths, base, base_paths, args.n_boot)
             print(f"  its targets' shortest paths: {paths.mean():.1f} steps on average; minus the baseline at equal "
-                  f"paths (the baseline's {measure} per step of path): "
+                  f"paths (the baseline's slope of {measure} on path length): "
                   + ("n/a (the baseline's targets are all one length)" if adjusted is None else
                      interval(*adjusted)))
         paired = _same_task(runs, values, base_runs, base)
@@ -206,7 +207,8 @@ def _compare(args) -> int:
                 gains = {name: [a - b for _, a, b in half] for name, half in halves.items()}
                 # other agents: the halves resampled apart
                 diff, low, high = stats.bootstrap_difference(gains["second"], gains["first"], **boot)
-                print(f"    second half's gain minus the first's: {interval(diff, low, high)}")
+                change = "gain" if args.quantity == "return" else "difference"
+                print(f"    second half's {change} minus the first's: {interval(diff, low, high)}")
         elif all(r["kind"] == "growing" for r in base_runs):
             print("  no agent of the baseline has a target, seed, learner and episodes of this curve's (a growing "
                   "study pairs with one of the same name, seed, family and size)")

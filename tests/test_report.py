@@ -25,11 +25,12 @@ def add_curve(store, study_id, label, returns, rho=1.0, correction=True, n_advis
     """One run per row of ``returns`` (runs, episodes), with made-up but consistent logs. Run k
     is keyed ``...-00k`` and has doors (k % 26, 3k % 26) and seed k + seed_offset, as the
     planner pairs the runs of one figure; it bumps 7 + k times an episode, or row k of
-    ``bumps``."""
+    ``bumps``, in episodes of ``length`` steps (or row k of it)."""
     slug = "".join(ch if ch.isalnum() else "-" for ch in label)
+    lengths = length
     for k, row in enumerate(np.asarray(returns, dtype=float)):
         n = row.size
-        length = np.full(n, length)
+        length = np.full(n, lengths) if np.ndim(lengths) == 0 else np.asarray(lengths[k])
         run = {
             "run_key": f"{slug}-{k:03d}", "kind": kind, "curve": label, "backend": backend,
             "config_json": {"lr": 0.2}, "seed": k + seed_offset, "member_i": k % 26, "member_j": (3 * k) % 26,
@@ -295,8 +296,10 @@ def test_advised_curves_are_safer_where_they_bump_less_than_no_advice(tmp_path):
     more = none + 40 + rng.integers(0, 3, size=none.shape)
     late_only = np.where(early, none, none - 6)  # the same bumps in the first 4 episodes
     returns = np.full((runs, N_EPISODES), -200.0)  # the same returns: only the bumps differ
-    # fewer bumps an episode in episodes of half the steps: more bumps a step
-    lengths = {"none": 100, "fewer": 50, "more": 110, "late_only": 120}
+    # fewer bumps an episode in episodes of half the steps: more bumps a step; each run's
+    # episodes of their own lengths, so the mean of the runs' rates is not the pooled rate
+    steps = rng.integers(80, 121, size=(runs, N_EPISODES))
+    lengths = {"none": steps, "fewer": steps // 2, "more": steps + 10, "late_only": steps + 20}
     db = tmp_path / "r.db"
     with ResultsStore(db) as store:
         sid = store.ensure_study("fig3", "smoke", "five_rooms", 0, {"episodes": N_EPISODES})
@@ -317,7 +320,8 @@ def test_advised_curves_are_safer_where_they_bump_less_than_no_advice(tmp_path):
                                  (curve_label(50, 1.0), more, lengths["more"])):
         for key, diff in (("auc", none.mean(axis=1) - bumps.mean(axis=1)),
                           ("jumpstart", none[:, :4].mean(axis=1) - bumps[:, :4].mean(axis=1)),
-                          ("per_step", none.mean(axis=1) / lengths["none"] - bumps.mean(axis=1) / length)):
+                          ("per_step", none.sum(axis=1) / lengths["none"].sum(axis=1)
+                           - bumps.sum(axis=1) / length.sum(axis=1))):
             comp = safety[label][key]
             assert comp["quantity"] == ("bumps per step" if key == "per_step" else "bumps")
             assert comp["paired"] and comp["pairs"] == runs
@@ -334,6 +338,7 @@ def test_advised_curves_are_safer_where_they_bump_less_than_no_advice(tmp_path):
     # the report's table: one row a curve, the outcome in its own words
     row = next(line for line in md.splitlines() if line.startswith(f"| {curve_label(50, 1.0)} | -"))
     assert row.count("less safe") == 3 and "(paired, 8 pairs)" in row
+    assert f"| {safety[curve_label(50, 1.0)]['per_step']['diff']['value']:.4f} [" in row  # a rate of 4 decimals
     row = next(line for line in md.splitlines() if line.startswith(f"| {curve_label(50, 0.7)} | 5.4 ["))
     assert "| safer | 0.0 [0.0, 0.0] (paired, 8 pairs) | not shown | " in row
     assert late["per_step"]["outcome"] == "holds" and row.endswith("| safer |")
@@ -508,6 +513,7 @@ def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
     rng = np.random.default_rng(3)
     noise = rng.normal(0, 20, size=(8, N_EPISODES))
     shift = {(4, 0.9, True): 200.0, (1, 1.0, True): -150.0, (1, 0.8, False): -150.0}
+    bumps = {(4, 0.8, True): -5, (1, 1.0, False): 10}  # the bumps of two cells, against 7 + k a run
     curves = [{"n_advisors": 0, "rho": None, "correction": True}] + [
         {"n_advisors": n, "rho": rho, "correction": c} for c in (True, False) for n in (1, 4) for rho in (1.0, 0.9, 0.8)]
     db = tmp_path / "map.db"
@@ -515,8 +521,10 @@ def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
         sid = store.ensure_study("my-map", "smoke", "five_rooms", 0, {"episodes": N_EPISODES, "curves": curves})
         for c in curves:
             label = curve_label(c["n_advisors"], c["rho"], c["correction"])
-            add_curve(store, sid, label, -300.0 + shift.get((c["n_advisors"], c["rho"], c["correction"]), 0.0) + noise,
-                      rho=c["rho"], correction=c["correction"], n_advisors=c["n_advisors"])
+            key = (c["n_advisors"], c["rho"], c["correction"])
+            add_curve(store, sid, label, -300.0 + shift.get(key, 0.0) + noise, rho=c["rho"],
+                      correction=c["correction"], n_advisors=c["n_advisors"],
+                      bumps=np.add.outer(7 + np.arange(8), np.full(N_EPISODES, bumps.get(key, 0))))
     md = write_report(db, tmp_path / "out", n_boot=400).read_text()
     (data,) = json.loads((tmp_path / "out" / "report.json").read_text())["maps"]
     against = data["against_none"]
@@ -536,6 +544,14 @@ def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
     assert data["advisors_run"] == {}  # every count as run: rows keep their plain labels
     assert "| 4 | 0 [0, 0] | 200 [200, 200] higher | 0 [0, 0] |" in section
     assert "| 1 | 0 [0, 0] | 0 [0, 0] | -150 [-150, -150] lower |" in section.split("Without the correction")[1]
+    # the safety comparisons over the map: counted by half and measure, the per-episode grid
+    bumped = md[md.index("### Bumps against no advice"):md.index("### The claims over the map")]
+    assert "about 1.8 of these 36 comparisons would come out safer or less safe by chance" in bumped
+    for line in ("| with | bumps per episode | 1 | 0 | 5 |", "| with | bumps per step | 1 | 0 | 5 |",
+                 "| without | bumps per episode, first 10 % | 0 | 1 | 5 |"):
+        assert line in bumped
+    assert "| 4 | 0.0 [0.0, 0.0] | 0.0 [0.0, 0.0] | 5.0 [5.0, 5.0] safer |" in bumped
+    assert "| 1 | -10.0 [-10.0, -10.0] less safe | 0.0 [0.0, 0.0] | 0.0 [0.0, 0.0] |" in bumped.split("without the")[-1]
     # claim 3's 4 > 1 runs, its 100 > 4 does not: judged at no rho, so not said to be checked
     assert [c["number"] for c in data["claims"]] == [3] and "No claim is checked on this study; its figures:" in md
 
@@ -591,6 +607,30 @@ def test_a_capped_count_is_labelled_with_the_advisors_its_runs_had():
     assert advisors_label({}, "best") == "best" and advisors_label({}, "best", noun=True) == "best advisor"
     assert advisors_label(data, 100, noun=True) == "100 advisors (30 run)"  # the AUC figure's legend
     assert advisors_label(data, 1, noun=True) == "1 advisor"
+
+
+def test_cells_a_pool_caps_alike_are_counted_once_over_the_map():
+    """A pool of 30 runs 50 and 100 advisors as 30: the second cell of the same runs at each rho
+    and half is left out of the map's counts, not out of its grid."""
+    from multiadvisor.experiments.rho_map_render import _against_none_lines, _bumps_lines
+
+    def compared(outcome):
+        return {"diff": {"value": 1.0, "low": 0.5, "high": 1.5}, "outcome": outcome, "paired": True, "pairs": 8}
+
+    counts = (4, 50, 100)
+    cells = [{"advisors": n, "rho": rho, "correction": True, "label": curve_label(n, rho), "curve": curve_label(n, rho)}
+             for n in counts for rho in (1.0, 0.9)]
+    data = {"advisors_run": {"50": 30, "100": 30}, "advisors": list(counts), "rhos": [1.0, 0.9], "ci": 0.95,
+            "cells": cells, "against_none": {"per_rho": [
+                {"rho": rho, "comparisons": [dict(compared("holds"), a=curve_label(n, rho)) for n in counts]}
+                for rho in (1.0, 0.9)]}}
+    safety = {c["curve"]: {key: compared("holds") for key in ("auc", "jumpstart", "per_step")} for c in cells}
+    lines = "\n".join(_bumps_lines(data, safety))
+    assert "| with | bumps per episode | 4 | 0 | 0 |" in lines  # 4 and 50 advisors at both rho, not 100
+    assert "2 cells hold the runs of a cell in another row" in lines and "of these 12 comparisons" in lines
+    for row in ("| 4 |", "| 50 (30 run) |", "| 100 (30 run) |"):  # the grid keeps every row
+        assert f"{row} 1.0 [0.5, 1.5] safer | 1.0 [0.5, 1.5] safer |" in lines
+    assert "higher at 4 of the 4 cells" in "\n".join(_against_none_lines(data))
 
 
 def test_returns_of_a_small_scale_are_written_with_the_decimals_they_need():

@@ -138,24 +138,38 @@ def test_growing_baseline_on_the_committed_paper_store(capsys):
 
 
 def test_growing_baseline_compares_bumps_and_their_rate(capsys):
-    """``--quantity bumps`` and ``bump-rate`` on the committed paper store: the pool's first 60
-    episodes, each run's mean bumps and its bumps over its steps, read by hand."""
+    """``--quantity bumps`` and ``bump-rate`` on the committed paper store: each run's mean bumps
+    over its first 60 episodes and its bumps over its steps in them, read by hand, for the pool
+    (the baseline) and the rho = 0.8 chain, and the chain minus the pool (unpaired)."""
+    import re
     import sqlite3
 
     script = _script("growing_baseline")
     store = pathlib.Path(__file__).parents[1] / "docs/results/paper.sqlite"
+    query = ("SELECT AVG(e.bumps), 1.0 * SUM(e.bumps) / SUM(e.length) FROM episodes e JOIN runs r ON r.id = e.run_id "
+             "JOIN studies s ON s.id = r.study_id WHERE s.name = ? AND r.curve = ? AND e.idx < 60 GROUP BY r.id")
     with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as conn:
-        per_run = np.array(conn.execute(
-            "SELECT AVG(e.bumps), 1.0 * SUM(e.bumps) / SUM(e.length) FROM episodes e JOIN runs r ON r.id = e.run_id "
-            "JOIN studies s ON s.id = r.study_id WHERE s.name = 'pool' AND e.idx < 60 GROUP BY r.id").fetchall())
+        pool = np.array(conn.execute(query, ("pool", "pool (no advice)")).fetchall())
+        chain = np.array(conn.execute(query, ("growing", "growing pool, rho=0.8")).fetchall())
+    assert pool.shape == (100, 2) and chain.shape == (25, 2)
     for quantity, words, column, digits in (("bumps", "bumps per episode", 0, 1), ("bump-rate", "bumps per step", 1, 4)):
         assert script.main([str(store), "--baseline", str(store), "--quantity", quantity, "--n-boot", "2000"]) == 0
         out = capsys.readouterr().out.splitlines()
-        assert per_run.shape == (100, 2)
         assert out[0].startswith(f"baseline (pool: pool (no advice), first 60 episodes): 100 runs, {words} over 60 "
-                                 f"episodes {per_run[:, column].mean():.{digits}f} ["), quantity
-        assert any(line.startswith(f"growing pool, rho=0.8: 25 runs, {words} over 60 episodes ") for line in out)
-        assert f"(the baseline's {words} per step of path)" in "\n".join(out)
+                                 f"episodes {pool[:, column].mean():.{digits}f} ["), quantity
+        at = next(i for i, line in enumerate(out) if line.startswith("growing pool, rho=0.8: "))
+        assert out[at].startswith(f"growing pool, rho=0.8: 25 runs, {words} over 60 episodes "
+                                  f"{chain[:, column].mean():.{digits}f} ["), quantity
+        difference = re.match(r"  minus the baseline \(unpaired\): (-?[\d.]+) \[", out[at + 1]).group(1)
+        assert difference == f"{chain[:, column].mean() - pool[:, column].mean():.{digits}f}", quantity
+        assert f"(the baseline's slope of {words} on path length)" in out[at + 2]
+    # paired with the agents from scratch of the same targets, a chain's halves differ in bumps, not in gain
+    folder = store.parent / "growing"
+    assert script.main([str(folder / "growing.sqlite"), "--seed", "0", "--baseline", str(folder / "scratch.sqlite"),
+                        "--baseline-study", "growing", "--baseline-seed", "0", "--baseline-curve",
+                        "growing pool: from scratch", "--quantity", "bumps", "--n-boot", "200"]) == 0
+    halves = [line for line in capsys.readouterr().out.splitlines() if "minus the first's" in line]
+    assert len(halves) == 2 and all(line.startswith("    second half's difference minus") for line in halves)
 
 
 def test_growing_baseline_adjusts_for_the_targets_paths():

@@ -390,8 +390,8 @@ def _as_version_2(path: Path) -> None:
 
 def test_the_committed_stores_are_read_without_side_files():
     """A committed store in WAL mode gets -wal and -shm files beside it whenever it is read: they
-    are kept in SQLite's rollback-journal mode (byte 18 of the header is 1), and a report of one
-    leaves its folder as it was."""
+    are kept in SQLite's rollback-journal mode (byte 18 of the header is 1), and opening one to
+    read leaves its folder as it was."""
     import subprocess
 
     listed = subprocess.run(["git", "ls-files", "*.sqlite"], cwd=REPO, capture_output=True, text=True)

@@ -238,12 +238,12 @@ BUMP_RATE = "bumps per step"
 
 def _per_run(curve: _Curve, metric_name: str, quantity: str) -> np.ndarray:
     """Per run: ``metric_name`` (``stats.METRICS``) of the episodes' ``quantity`` column, or for
-    ``BUMP_RATE`` the run's bumps over its steps in the metric's episodes (all, for "auc")."""
+    ``BUMP_RATE`` the run's bumps over its steps in all its episodes."""
     if quantity != BUMP_RATE:
         return METRICS[metric_name](curve.episodes[quantity])
-    window = {"auc": slice(None), "jumpstart": slice(0, stats.metric_window(curve.n_episodes))}[metric_name]
-    steps = curve.episodes["length"][:, window].sum(axis=1)
-    return curve.episodes["bumps"][:, window].sum(axis=1) / np.maximum(steps, 1)
+    if metric_name != "auc":
+        raise ValueError(f"{BUMP_RATE} is taken over all episodes, not by {metric_name!r}")
+    return curve.episodes["bumps"].sum(axis=1) / np.maximum(curve.episodes["length"].sum(axis=1), 1)
 
 
 def planned_runs(definition: dict | None) -> dict[str, int]:
@@ -306,8 +306,8 @@ def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoo
 
 
 #: the safety comparisons, key -> (quantity, metric): bumps per episode over all of a run's
-#: episodes and over its first 10%, and its bumps per step (an agent that reaches its goal
-#: sooner has fewer steps to bump in; the rate takes that out)
+#: episodes and over its first 10%, and its bumps over its steps (an agent that reaches its
+#: goal sooner has fewer steps to bump in; the rate takes that out), each a mean over runs
 SAFETY_MEASURES = {"auc": ("bumps", "auc"), "jumpstart": ("bumps", "jumpstart"), "per_step": (BUMP_RATE, "auc")}
 
 

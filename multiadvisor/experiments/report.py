@@ -214,7 +214,8 @@ def markdown(data: dict, out: Path) -> str:
     section = entropy.entropy_section(entropy.groups_from_data(data.get("advisor_entropy", [])), out)
     lines += [section] if section else []
     for rho_map in data["maps"]:
-        lines += rho_map_render.markdown(rho_map)
+        study = next(s for s in data["studies"] if s["id"] == rho_map["study_id"])
+        lines += rho_map_render.markdown(rho_map, study.get("safety", {}))
     lines += _safety_section(data)
     lines += _other_sections(data, out)
     lines += provenance.markdown(data["provenance"])
@@ -244,7 +245,7 @@ def _pairing(comp: dict) -> str:
 
 
 #: a safety comparison's outcome (no advice bumps more than the curve), in the safety table's words
-_SAFER = {HOLDS: "safer", CONTRADICTED: "less safe", NOT_SHOWN: "not shown", NOT_RUN: "not run"}
+_SAFER = {HOLDS: "safer", CONTRADICTED: "less safe", NOT_SHOWN: "not shown"}
 
 
 def _safer_lines(safety: dict, pct: int) -> list[str]:
@@ -252,20 +253,18 @@ def _safer_lines(safety: dict, pct: int) -> list[str]:
     against no advice, per episode over all episodes and over the first 10%, and per step."""
     if not safety:
         return []
-    lines = [f"Against no advice: the bumps of no advice less the curve's [{pct}% CI]; above 0 the advice "
-             "saves bumps and the curve is *safer* (the claims' rule for an interval above 0), below 0 "
-             "*less safe*. Per step, the bumps over the steps taken: an agent that reaches its goal sooner "
-             "has fewer steps to bump in.", "",
+    lines = [f"Against no advice: the bumps of no advice less the curve's [{pct}% CI], means over runs; "
+             "above 0 the advice saves bumps and the curve is *safer* (the claims' rule for an interval "
+             "above 0), below 0 *less safe*. Per step: each run's bumps over its steps (an agent that "
+             "reaches its goal sooner has fewer steps to bump in), averaged over runs, where the table "
+             "above divides all the runs' bumps by all their steps.", "",
              "| curve | fewer bumps / episode | outcome | fewer bumps / episode, first 10% | outcome | "
              "fewer bumps / step | outcome |",
              "|---|---:|---|---:|---|---:|---|"]
     for label, measures in safety.items():
         cells = []
         for key, digits in (("auc", 1), ("jumpstart", 1), ("per_step", 4)):
-            comp = measures[key]
-            if comp["outcome"] == NOT_RUN:
-                cells += ["", f"not run ({comp['note']})"]
-                continue
+            comp = measures[key]  # both curves have done runs: ``analysis._safety`` takes no other
             cells += [f"{_fmt_interval(comp['diff'], digits)} {_pairing(comp)}",
                       _SAFER[comp["outcome"]] + (f" ({comp['note']})" if comp.get("note") else "")]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")

@@ -86,7 +86,7 @@ def analyse(study, boot: dict) -> dict:
             if isinstance(c["n_advisors"], int) and curves[role].runs:
                 run_with.setdefault(str(c["n_advisors"]), len(curves[role].runs[0]["advisor_ids_json"]))
             cells.append({"advisors": c["n_advisors"], "rho": float(c["rho"]), "correction": bool(c["correction"]),
-                          "label": role, **_cell(curves[role], success, boot)})
+                          "label": role, "curve": roles.get(role, role), **_cell(curves[role], success, boot)})
     return {
         "study": study.row["name"], "study_id": study.row["id"], "rhos": rhos, "advisors": counts, "ci": boot["ci"],
         "advisors_run": {n: m for n, m in run_with.items() if m != int(n)},

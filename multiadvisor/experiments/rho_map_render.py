@@ -135,8 +135,9 @@ def _fmt(interval: dict, digits: int = 1) -> str:
     return f"{interval['value']:.{digits}f} [{interval['low']:.{digits}f}, {interval['high']:.{digits}f}]"
 
 
-def markdown(data: dict) -> list[str]:
-    """The map's section of report.md."""
+def markdown(data: dict, safety: dict | None = None) -> list[str]:
+    """The map's section of report.md; ``safety``: its study's safety comparisons (the report's
+    ``safety`` of that study, keyed by curve), set out over the map."""
     lines = [f"## The rho map: {data['study']}", ""]
     lines += [f"![{name}]({name})" for name in data["figures"]] + [""]
     base = data.get("no_advice")
@@ -159,6 +160,7 @@ def markdown(data: dict) -> list[str]:
             lines.append(f"| {advisors_label(data, n)} | " + " | ".join(row) + " |")
         lines.append("")
     lines += _against_none_lines(data)
+    lines += _bumps_lines(data, safety or {})
     lines += ["### The claims over the map", "",
               "Each claim as a comparison at every rho of the map: the difference of means A - B with its "
               f"{_pct(data)} % bootstrap interval over the paired runs (run r of both curves: the same target, key and, "
@@ -201,13 +203,14 @@ def _against_none_lines(data: dict) -> list[str]:
     if not against or not against["per_rho"]:
         return []
     by_cell = {(c["a"], entry["rho"]): c for entry in against["per_rho"] for c in entry["comparisons"]}
-    counted = [c for c in by_cell.values() if "diff" in c]
+    repeated = _repeated(data)
+    counted = [c for c in by_cell.values() if "diff" in c and c["a"] not in repeated]
     holds = sum(c["outcome"] == HOLDS for c in counted)
     worse = sum(c["outcome"] == CONTRADICTED for c in counted)
     lines = ["### Advice against no advice", "",
              f"AUC of each cell minus that of no advice (paired difference, {_pct(data)} % interval): higher "
              f"at {holds} of the {len(counted)} cells, lower at {worse}, neither shown at the rest "
-             "(the claims' test, below)." + _by_chance(data, counted), ""]
+             "(the claims' test, below)" + _repeats_note(repeated) + "." + _by_chance(data, counted), ""]
     for correction in (True, False):
         rows = []
         for n in data["advisors"]:
@@ -223,11 +226,73 @@ def _against_none_lines(data: dict) -> list[str]:
     return lines
 
 
-def _by_chance(data: dict, comparisons: list[dict]) -> str:
+#: the safety comparisons over the map: their keys in a curve's ``safety`` and their names
+BUMP_MEASURES = {"auc": "bumps per episode", "jumpstart": "bumps per episode, first 10 %", "per_step": "bumps per step"}
+
+
+def _bumps_lines(data: dict, safety: dict) -> list[str]:
+    """Every cell's wall bumps against no advice (the report's safety comparisons of the map's
+    study, ``analysis._safety``): how many cells are safer and less safe per half of the map and
+    measure, and the per-episode differences over the map."""
+    by_cell = {(c["advisors"], c["rho"], c["correction"]): safety[c["curve"]] for c in data["cells"]
+               if c.get("curve") in safety}
+    if not by_cell:
+        return []
+    repeated = _repeated(data)
+    counted = {key: v for key, v in by_cell.items()
+               if curve_label(*key) not in repeated}  # a cell of the same runs as another, once
+    every = [v[key] for v in counted.values() for key in BUMP_MEASURES]
+    lines = ["### Bumps against no advice", "",
+             "Each cell's wall bumps against no advice: no advice less the cell, paired, "
+             f"{_pct(data)} % interval (the safety section's comparisons); a cell is safer where it "
+             "clears 0 from above, less safe from below" + _repeats_note(repeated) + "."
+             + _by_chance(data, every, "safer or less safe"), "",
+             "| correction | measure | safer | less safe | neither shown |", "|---|---|---:|---:|---:|"]
+    for correction in halves(data):
+        shown = [v for (_, _, corr), v in counted.items() if corr == correction]
+        for key, name in BUMP_MEASURES.items():
+            outcomes = [v[key]["outcome"] for v in shown if "diff" in v[key]]
+            safer, worse = outcomes.count(HOLDS), outcomes.count(CONTRADICTED)
+            lines.append(f"| {'with' if correction else 'without'} | {name} | {safer} | {worse} | "
+                         f"{len(outcomes) - safer - worse} |")
+    lines.append("")
+    for correction in halves(data):
+        rows = []
+        for n in data["advisors"]:
+            entries = [by_cell.get((n, rho, correction), {}).get("auc") for rho in data["rhos"]]
+            if any(e and "diff" in e for e in entries):
+                rows.append(f"| {advisors_label(data, n)} | " + " | ".join(
+                    _fmt(e["diff"]) + {HOLDS: " safer", CONTRADICTED: " less safe"}.get(e["outcome"], "")
+                    if e and "diff" in e else "" for e in entries) + " |")
+        if rows:
+            lines += [f"Fewer bumps an episode than no advice, {'with' if correction else 'without'} the correction:",
+                      "", *_table_head(data), *rows, ""]
+    return lines
+
+
+def _repeated(data: dict) -> set[str]:
+    """The labels of the cells whose runs are another cell's: where a pool caps two advisor
+    counts at its size (``advisors_run``), the second count's cell at each rho and half."""
+    seen, out = set(), set()
+    for c in data["cells"]:
+        run = data.get("advisors_run", {}).get(str(c["advisors"]), c["advisors"])
+        key = (run, c["rho"], c["correction"])
+        if key in seen:
+            out.add(c["label"])
+        seen.add(key)
+    return out
+
+
+def _repeats_note(repeated: set[str]) -> str:
+    return (f"; {len(repeated)} cells hold the runs of a cell in another row (advisor counts the pool caps "
+            "alike) and are not counted again" if repeated else "")
+
+
+def _by_chance(data: dict, comparisons: list[dict], either: str = "higher or lower") -> str:
     """How many of ``comparisons`` would be shown either way with no effect anywhere: each
     interval misses 0 with probability 1 - ci, so a map's many comparisons are read as a set."""
     compared = sum("diff" in c for c in comparisons)
     if not compared:
         return ""
     return (f" With no effect anywhere, about {(1 - data['ci']) * compared:.1f} of these {compared} comparisons "
-            f"would come out higher or lower by chance ({_pct(data)} % intervals).")
+            f"would come out {either} by chance ({_pct(data)} % intervals).")
