@@ -344,6 +344,33 @@ def test_advised_curves_are_safer_where_they_bump_less_than_no_advice(tmp_path):
     assert late["per_step"]["outcome"] == "holds" and row.endswith("| safer |")
 
 
+def test_a_study_files_comparison_on_bumps_reads_the_bumps(tmp_path):
+    """A [[compare]] table with ``quantity`` "bumps" or "bumps per step" (stored in the study's
+    definition, as ``study`` stores a file's tables): A > B where A bumps more, by hand."""
+    returns = np.full((6, N_EPISODES), -200.0)
+    rng = np.random.default_rng(8)
+    bumps_a, bumps_b = rng.integers(20, 40, size=(6, N_EPISODES)), rng.integers(0, 10, size=(6, N_EPISODES))
+    steps = rng.integers(90, 130, size=(6, N_EPISODES))
+    a, b = curve_label(4, 1.0, correction=True), curve_label(4, 1.0, correction=False)
+    tables = [{"a": a, "b": b, "metric": metric, "primary": True, "quantity": quantity}
+              for metric, quantity in (("jumpstart", "bumps"), ("auc", "bumps per step"), ("auc", "return"))]
+    db = tmp_path / "r.db"
+    with ResultsStore(db) as store:
+        sid = store.ensure_study("mine", "smoke", "five_rooms", 0, {"episodes": N_EPISODES, "comparisons": tables})
+        add_curve(store, sid, a, returns, bumps=bumps_a, length=steps)
+        add_curve(store, sid, b, returns, correction=False, bumps=bumps_b, length=steps)
+    md = write_report(db, tmp_path / "out", n_boot=400).read_text()
+    (study,) = json.loads((tmp_path / "out" / "report.json").read_text())["studies"]
+    early, rate, on_returns = study["comparisons"]
+    assert early["quantity"] == "bumps" and early["outcome"] == "holds"
+    assert early["diff"]["value"] == pytest.approx((bumps_a[:, :4].mean(axis=1) - bumps_b[:, :4].mean(axis=1)).mean())
+    per_step = bumps_a.sum(axis=1) / steps.sum(axis=1) - bumps_b.sum(axis=1) / steps.sum(axis=1)
+    assert rate["quantity"] == "bumps per step" and rate["diff"]["value"] == pytest.approx(per_step.mean())
+    assert "quantity" not in on_returns and on_returns["diff"]["value"] == 0.0  # the returns are equal
+    assert f"| {a} > {b} | jumpstart of bumps | " in md
+    assert f"| {a} > {b} | auc of bumps per step | {rate['A']['value']:.4f} [" in md
+
+
 def test_claims_are_data_with_labels_from_one_function():
     assert [c.number for c in CLAIMS] == [1, 2, 3, 4, 5]
     assert {c.study for c in CLAIMS} == {"fig3", "fig5", "fig7", "fig9"}

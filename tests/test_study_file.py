@@ -148,6 +148,12 @@ def test_bad_curves_are_refused_naming_the_field_and_the_file(tmp_path, extra, f
      'runs = 1\n[[compare]]\na = { advisors = 4, rho = 1.0 }\nb = { advisors = 0 }\n', "compare[1].a"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
      'runs = 1\n[[compare]]\na = { advisors = 2, rho = 1.0 }\nb = { advisors = 0 }\nmetric = "median"\n', "compare[1].metric"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
+     'runs = 1\n[[compare]]\na = { advisors = 2, rho = 1.0 }\nb = { advisors = 0 }\nquantity = "length"\n',
+     "compare[1].quantity"),
+    ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n[[curve]]\nadvisors = 2\nrho = 1.0\n'
+     'runs = 1\n[[compare]]\na = { advisors = 2, rho = 1.0 }\nb = { advisors = 0 }\nquantity = "bumps per step"\n'
+     'metric = "jumpstart"\n', "compare[1].metric"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 2\nrho = 1.0\nruns = 1\n[[compare]]\n'
      'a = { advisors = 2, rho = 1.0 }\nb = { advisors = 2, rho = 1.0 }\n', "compare[1].b"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 2\nrho = 1.0\nruns = 1\n[[compare]]\n'
@@ -278,6 +284,18 @@ def test_a_file_study_runs_every_expanded_curve(tmp_path, capsys):
     assert main(args) == 0
     assert "advice map 'many' not drawn" in capsys.readouterr().err
     assert (tmp_path / "out" / "report.md").exists()
+
+
+def test_a_comparison_names_its_quantity_and_is_stored_with_it(tmp_path):
+    """``quantity`` defaults to the return; "bumps" is kept on the comparison and in its
+    ``dataclasses.asdict``, the form the runner stores in the study's definition for the report."""
+    import dataclasses
+
+    study = load_study_file(_write(tmp_path, TINY + '[[compare]]\na = { advisors = 1, rho = 1.0 }\nb = { advisors = 0 }\n'
+                                   'quantity = "bumps"\n[[compare]]\na = { advisors = 5, rho = 1.0 }\n'
+                                   'b = { advisors = 0 }\n'))
+    assert [(c.quantity, c.metric) for c in study.comparisons] == [("bumps", "auc"), ("return", "auc")]
+    assert dataclasses.asdict(study.comparisons[0])["quantity"] == "bumps"
 
 
 def test_each_process_reports_its_own_comparisons(tmp_path):

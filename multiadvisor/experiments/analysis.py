@@ -290,7 +290,7 @@ def _study_summary(study: _Study, boot: dict, optimal_return, worst_return, smoo
         curves[label] = entry
     growing = _growing(study, boot)
     # a study file's [[compare]] tables, each checked as a claim's comparison is
-    compared = [_comparison(study, c["a"], c["b"], c["metric"], True, boot)[0]
+    compared = [_comparison(study, c["a"], c["b"], c["metric"], True, boot, c.get("quantity", "return"))[0]
                 for c in (study.row.get("definition_json") or {}).get("comparisons", [])]
     safety = _safety(study, boot)
     plots, worst = _plots(study, boot, optimal_return, worst_return, smoothing, growing)

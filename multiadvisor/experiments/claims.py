@@ -44,13 +44,16 @@ def curve_label(n_advisors: int | str, rho: float | None, correction: bool = Tru
 
 @dataclass(frozen=True)
 class Comparison:
-    """Expected: curve ``a`` > curve ``b`` on ``metric`` (a key of ``stats.METRICS``).
-    A secondary comparison is reported beside the claim but does not decide its verdict."""
+    """Expected: curve ``a`` > curve ``b`` on ``metric`` (a key of ``stats.METRICS``) of the
+    episodes' ``quantity``: their return (the claims'), "bumps" or "bumps per step" (a study
+    file's [[compare]] table on wall bumps: a > b where a bumps more). A secondary comparison is
+    reported beside the claim but does not decide its verdict."""
 
     a: str
     b: str
     metric: str
     primary: bool = True
+    quantity: str = "return"
 
 
 @dataclass(frozen=True)

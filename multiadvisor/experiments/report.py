@@ -339,15 +339,20 @@ def _comparison_table(comparisons: list[dict], pct: int) -> list[str]:
         f"A - B [{pct}% CI] | IQM A | IQM B | IQM A - B | P(A > B) | outcome |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
-    digits = _digits(entry for comp in comparisons for entry in (comp.get("A"), comp.get("B")))
+    on_returns = [comp for comp in comparisons if comp.get("quantity", "return") == "return"]
+    scale = _digits(entry for comp in on_returns for entry in (comp.get("A"), comp.get("B")))
     for comp in comparisons:
         name = f"{comp['a']} > {comp['b']}" + ("" if comp["primary"] else " (secondary)")
+        quantity = comp.get("quantity", "return")
+        metric = comp["metric"] if quantity == "return" else f"{comp['metric']} of {quantity}"
+        # bumps: one decimal, as the safety table's; their rate a step: four
+        digits = scale if quantity == "return" else 4 if quantity == "bumps per step" else 1
         if comp["outcome"] == NOT_RUN:
-            lines.append(f"| {name} | {comp['metric']} | | | | | | | | not run ({comp['note']}) |")
+            lines.append(f"| {name} | {metric} | | | | | | | | not run ({comp['note']}) |")
             continue
         outcome = comp["outcome"] + (f" ({comp['note']})" if comp.get("note") else "")
         lines.append(
-            f"| {name} | {comp['metric']} | {_fmt_interval(comp['A'], digits)} ({comp['A']['runs']}) | "
+            f"| {name} | {metric} | {_fmt_interval(comp['A'], digits)} ({comp['A']['runs']}) | "
             f"{_fmt_interval(comp['B'], digits)} ({comp['B']['runs']}) | {_fmt_interval(comp['diff'], digits)} "
             f"{_pairing(comp)} | {_fmt_interval(comp['iqm_A'], digits)} | {_fmt_interval(comp['iqm_B'], digits)} | "
             f"{_fmt_interval(comp['iqm_diff'], digits)} | {_fmt_interval(comp['probability_of_improvement'], 2)} | "

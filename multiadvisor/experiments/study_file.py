@@ -30,8 +30,11 @@ TOP_KEYS = ("name", "family", "backend", "episodes", "seed", "profile", "paralle
             "config", "curve", "growing", "compare")
 POOL_KEYS = ("size", "episodes")
 CURVE_KEYS = ("advisors", "rho", "correction", "runs")
-COMPARE_KEYS = ("a", "b", "metric")
+COMPARE_KEYS = ("a", "b", "metric", "quantity")
 COMPARE_METRICS = ("jumpstart", "long_run", "auc")  # stats.METRICS, named here to keep numpy out of parsing
+#: what a [[compare]] table compares: the return, the wall bumps per episode, or a run's bumps
+#: over its steps (``analysis.BUMP_RATE``, over all episodes: metric auc only)
+COMPARE_QUANTITIES = ("return", "bumps", "bumps per step")
 GROWING_KEYS = ("start", "total", "rho")
 DEFAULT_PARALLEL_AGENTS = 64
 MAX_RUNS = 100_000  # runs of one curve, each an agent trained: far past any study, short of planning's memory
@@ -231,7 +234,8 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
 def parse_comparisons(tables: Any, curves: tuple[Curve, ...], source: str) -> tuple[Comparison, ...]:
     """The ``[[compare]]`` tables: ``a`` and ``b`` each name a curve of the file by its fields
     (``advisors``, ``rho``, ``correction``), ``metric`` one of ``COMPARE_METRICS`` (default
-    auc). Each becomes the claim-like comparison "A > B"."""
+    auc) and ``quantity`` one of ``COMPARE_QUANTITIES`` (default return). Each becomes the
+    claim-like comparison "A > B"."""
     if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
         raise StudyFileError(source, "compare", "must be [[compare]] tables")
     roles = [c.role for c in curves]
@@ -257,7 +261,14 @@ def parse_comparisons(tables: Any, curves: tuple[Curve, ...], source: str) -> tu
         metric = table.get("metric", "auc")
         if metric not in COMPARE_METRICS:
             raise StudyFileError(source, where + "metric", f"must be one of {', '.join(COMPARE_METRICS)}, got {metric!r}")
-        comparison = Comparison(labels[0], labels[1], metric)
+        quantity = table.get("quantity", "return")
+        if quantity not in COMPARE_QUANTITIES:
+            raise StudyFileError(source, where + "quantity",
+                                 f"must be one of {', '.join(map(repr, COMPARE_QUANTITIES))}, got {quantity!r}")
+        if quantity == "bumps per step" and metric != "auc":
+            raise StudyFileError(source, where + "metric", f"bumps per step are a run's bumps over all its steps: "
+                                 f"metric auc only, got {metric!r}")
+        comparison = Comparison(labels[0], labels[1], metric, quantity=quantity)
         if comparison in out:
             raise StudyFileError(source, where[:-1], f"repeats compare[{out.index(comparison) + 1}]")
         out.append(comparison)
