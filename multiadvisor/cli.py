@@ -110,10 +110,12 @@ def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(module.Args, args=rest, prog=f"multiadvisor {name}")
     try:
         return int(module.run(args) or 0)
-    except KeyboardInterrupt:  # Ctrl-C: what was recorded stays (every write is atomic), no traceback
+    except KeyboardInterrupt as error:  # Ctrl-C: what was recorded stays (every write is atomic), no traceback
+        from multiadvisor.experiments.executors import Terminated  # SIGTERM, where the Ray executor made it one
+
         print(f"\nmultiadvisor {name}: interrupted; what was written stays, and the same command resumes "
               "a study or a training run from there", file=sys.stderr)
-        return 130
+        return Terminated.exit_status if isinstance(error, Terminated) or Terminated.received else 130
     except (ValueError, OSError, sqlite3.DatabaseError) as error:
         # bad input, or a file that cannot be read or written: a clear message, no traceback;
         # an OSError naming no file or a misused database is a defect: its traceback stays

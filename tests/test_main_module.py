@@ -71,6 +71,31 @@ def test_ctrl_c_ends_a_command_with_one_line_and_status_130(tmp_path, monkeypatc
                            "study or a training run from there")
 
 
+def test_sigterm_made_an_interrupt_ends_a_command_with_status_143(tmp_path, monkeypatch, capsys):
+    """Under Ray, SIGTERM is raised as an interrupt (``executors.raise_terminated``, where Ray's own
+    handler exited 1, the status of failed runs, after a crash report); Ray's wait hands it on as
+    a plain KeyboardInterrupt, so the handler's mark decides the status: 143, as the signal's."""
+    import signal
+
+    from multiadvisor.cli import main
+    from multiadvisor.commands import render
+    from multiadvisor.experiments.executors import Terminated, raise_terminated
+
+    def terminated_in_a_wait(args):
+        try:
+            raise_terminated(signal.SIGTERM, None)
+        except Terminated:
+            raise KeyboardInterrupt from None
+
+    monkeypatch.setattr(Terminated, "received", False)
+    monkeypatch.setattr(render, "run", terminated_in_a_wait)
+    assert main(["render", "--out", str(tmp_path / "x.png")]) == 143
+    assert "multiadvisor render: interrupted; what was written stays" in capsys.readouterr().err
+    monkeypatch.setattr(Terminated, "received", False)
+    monkeypatch.setattr(render, "run", lambda args: raise_terminated(signal.SIGTERM, None))
+    assert main(["render", "--out", str(tmp_path / "x.png")]) == 143
+
+
 def test_no_option_help_is_broken_mid_sentence():
     """tyro keeps the line breaks of a field docstring written over several lines, which then
     cut an option's --help mid-sentence: every command's field docstrings are one string of
@@ -105,3 +130,13 @@ def test_no_option_states_its_default_twice(capsys):
         options = re.split(r" (?=--[a-z])", text)  # one option's flags and help each
         doubled += [f"{name}: {o}" for o in options if o.count("(default") > 1]
     assert not doubled, doubled
+
+
+def test_the_failed_runs_line_ends_an_error_of_one_sentence_once(capsys):
+    """An error line that ends in a period was followed by another ("...information.. --retry")."""
+    from multiadvisor.commands._common import report_failed
+
+    assert report_failed([("fig3", "fig3-x-000", "RayTaskError: see the log for more information.")]) == 1
+    assert capsys.readouterr().err.strip().endswith("see the log for more information. --retry-failed computes "
+                                                    "them again")
+    assert report_failed([]) == 0

@@ -44,11 +44,13 @@ def ray_executor():
     from multiadvisor.experiments.ray_executor import RayExecutor
 
     assert not ray.is_initialized()
+    before = signal.getsignal(signal.SIGTERM)
     executor = RayExecutor(init_options={"num_cpus": 2})
     assert ray.cluster_resources()["CPU"] == 2
     yield executor
     executor.close()
     assert not ray.is_initialized()
+    assert signal.getsignal(signal.SIGTERM) is before  # the caller's SIGTERM handler, put back
 
 
 def _statuses(db):
@@ -309,6 +311,51 @@ def test_study_command_refuses_a_bad_num_cpus(tmp_path, capsys):
     assert not db.exists()
 
 
+def test_an_address_that_answers_but_not_as_a_ray_cluster_is_refused(monkeypatch):
+    """A port where something accepts and stays silent made ray.init wait for some twenty
+    minutes; one that answers in another protocol is refused too. One that sends an HTTP/2
+    SETTINGS frame first, as both ports of a Ray head do, is let through to Ray."""
+    import socket
+    import threading
+
+    from multiadvisor.experiments.ray_executor import HTTP2_PREFACE, RayUnavailable, _check_reachable
+
+    received: list[bytes] = []
+
+    def serve(reply: bytes | None) -> str:
+        server = socket.socket()
+        server.bind(("127.0.0.1", 0))
+        server.listen(4)
+
+        def answer():
+            conn, _ = server.accept()
+            with conn, server:
+                if reply is not None:
+                    received.append(conn.recv(len(HTTP2_PREFACE)))
+                    conn.sendall(reply)
+                try:
+                    conn.recv(1)  # held open until the client closes
+                except ConnectionResetError:  # closed with our reply unread
+                    pass
+
+        threading.Thread(target=answer, daemon=True).start()
+        return f"127.0.0.1:{server.getsockname()[1]}"
+
+    settings = bytes(2) + b"\x18\x04" + bytes(5) + bytes(24)  # a SETTINGS frame of 24 bytes, as Ray's GCS sends
+    _check_reachable(serve(settings), timeout_s=2)
+    _check_reachable("ray://" + serve(settings), timeout_s=2)
+    for reply in (None, b"HTTP/1.1 400 Bad Request\r\n\r\n", bytes(2) + b"\x08\x06" + bytes(5) + bytes(8)):
+        address = serve(reply)  # silent; HTTP/1.1; an HTTP/2 PING, not SETTINGS
+        started = time.perf_counter()
+        with pytest.raises(RayUnavailable, match=f"at '{re.escape(address)}': {re.escape(address)} answers, but not "
+                                                 r"as a Ray cluster \(no gRPC reply within 0.5 s\)"):
+            _check_reachable(address, timeout_s=0.5)
+        assert time.perf_counter() - started < 3
+    assert received and all(got == HTTP2_PREFACE for got in received)
+    monkeypatch.setenv("RAY_USE_TLS", "1")  # a TLS handshake comes first there: the connection alone is tested
+    _check_reachable(serve(None), timeout_s=0.5)
+
+
 @needs_ray
 def test_resources_no_node_has_and_an_address_where_nothing_answers_are_refused(ray_executor):
     """A task asking for more than any node has waited for ever without a word; an address of
@@ -320,6 +367,9 @@ def test_resources_no_node_has_and_an_address_where_nothing_answers_are_refused(
                                              r"for \(--num-cpus, --num-gpus\): its nodes have 2 CPUs, 0 GPUs"):
             RayExecutor(**options)  # in the fixture's session (2 CPUs, no GPU), left running
     assert RayExecutor(num_cpus=2).num_cpus == 2
+    from multiadvisor.experiments.executors import raise_terminated
+
+    assert signal.getsignal(signal.SIGTERM) is raise_terminated  # the fixture's executor started Ray here
     started = time.perf_counter()
     for address in ("127.0.0.1:1", "ray://127.0.0.1:1"):
         with pytest.raises(RayUnavailable, match=f"cannot reach the Ray cluster at '{re.escape(address)}': nothing "

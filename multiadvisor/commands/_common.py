@@ -127,6 +127,6 @@ def report_failed(failed: list[tuple[str, str, str]]) -> int:
         return 0
     study, run_key, line = failed[0]
     print(f"{len(failed)} run{'s' if len(failed) > 1 else ''} failed, recorded with {'their errors' if len(failed) > 1 else 'its error'} "
-          f"(the runs table's error column); the first, {run_key} of study {study!r}: {line}. "
+          f"(the runs table's error column); the first, {run_key} of study {study!r}: {line.rstrip('.')}. "
           "--retry-failed computes them again", file=sys.stderr)
     return 1

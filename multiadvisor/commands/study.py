@@ -55,7 +55,7 @@ class Args:
     """Where batches run: local (in this process) or ray (pip install multiadvisor[ray])."""
     ray_address: Annotated[str | None, OWN_DEFAULT] = None
     ("With --executor ray: the cluster to join (e.g. 'auto' or 'ray://head:10001'); default: "
-     "a cluster started on this machine.")
+     "$RAY_ADDRESS where set, else a cluster started on this machine.")
     max_retries: Annotated[int | None, OWN_DEFAULT] = None
     """With --executor ray: how often Ray retries a task whose worker died (default 3)."""
     num_cpus: Annotated[float | None, OWN_DEFAULT] = None

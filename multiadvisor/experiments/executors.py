@@ -32,6 +32,23 @@ import numpy as np
 ProgressFn = Callable[[int], None]
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as an interrupt where an executor's library would end the process from a
+    handler of its own (Ray prints a crash report and exits 1, the status of failed runs): the
+    command stops as on Ctrl-C, what was recorded stays, and it exits with ``exit_status``.
+    ``received`` stays set once the signal came: Ray's wait for its tasks turns an exception a
+    signal handler raises into a plain KeyboardInterrupt."""
+
+    exit_status = 128 + 15
+    received = False
+
+
+def raise_terminated(signum, frame) -> None:
+    """A SIGTERM handler: raise ``Terminated`` in the main thread."""
+    Terminated.received = True
+    raise Terminated()
+
+
 @dataclasses.dataclass(frozen=True)
 class BatchJob:
     """Runs of one family with the same episodes and correction, trained together.

@@ -29,14 +29,16 @@ import logging
 import math
 import os
 import shlex
+import signal
 import socket
+import threading
 import warnings
 from typing import Any, Iterator, Sequence
 
 import numpy as np
 
 from .._xla import DEVICE_COUNT_FLAG, OPT_IN_ENV, user_xla_flags
-from .executors import BatchJob, BatchOutcome, ProgressFn, run_job
+from .executors import BatchJob, BatchOutcome, ProgressFn, raise_terminated, run_job
 
 INSTALL_HINT = "--executor ray needs Ray: pip install 'multiadvisor[ray]'"
 
@@ -62,18 +64,40 @@ def _import_ray():
     return ray
 
 
+#: an HTTP/2 client's first bytes, its connection preface and an empty SETTINGS frame: both ports
+#: of a Ray head that an address names (the GCS, the Ray Client server) speak gRPC over HTTP/2
+#: and send a SETTINGS frame of their own first
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes(3) + b"\x04" + bytes(5)
+
+
 def _check_reachable(address: str, timeout_s: float = 10.0) -> None:
     """RayUnavailable where nothing answers at a ``HOST:PORT`` (or ``ray://HOST:PORT``)
-    address: ``ray.init`` would wait for a cluster there for minutes. Other addresses
-    (``auto``) are left to Ray."""
+    address, or where what answers does not speak gRPC (no HTTP/2 SETTINGS frame within the
+    timeout): ``ray.init`` would wait for a cluster there for minutes, up to some twenty at a
+    port that accepts and stays silent. A cluster with TLS (``RAY_USE_TLS``) is only tested for
+    the connection. Other addresses (``auto``) are left to Ray."""
     host, sep, port = address.removeprefix("ray://").rpartition(":")
     if not sep or not port.isdigit() or not host:
         return
+    where = f"cannot reach the Ray cluster at {address!r}"
     try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+        conn = socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s)
     except OSError as error:
-        raise RayUnavailable(f"cannot reach the Ray cluster at {address!r}: nothing answers at {host}:{port} "
-                             f"({error.strerror or error})") from None
+        raise RayUnavailable(f"{where}: nothing answers at {host}:{port} ({error.strerror or error})") from None
+    with conn:
+        if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+            return
+        try:
+            conn.sendall(HTTP2_PREFACE)
+            frame = b""
+            while len(frame) < 9 and (chunk := conn.recv(9 - len(frame))):
+                frame += chunk
+        except OSError:  # a timeout, or a reset
+            frame = b""
+    if len(frame) < 9 or frame[3] != 0x04 or frame[5:9] != bytes(4):  # type SETTINGS, on stream 0
+        raise RayUnavailable(f"{where}: {host}:{port} answers, but not as a Ray cluster (no gRPC reply within "
+                             f"{timeout_s:g} s); a head listens on its GCS port (6379 by default) and, for "
+                             "ray://, on its Ray Client port (10001)")
 
 
 class RayExecutor:
@@ -105,6 +129,7 @@ class RayExecutor:
         self.num_gpus = float(num_gpus)
         self.max_retries = int(max_retries)
         self._started = False
+        self._caller_sigterm: Any = None  # the SIGTERM handler before ray.init, where this object started Ray
         self._families: dict[str, Any] = {}  # family digest -> ObjectRef of its pickle
         if not ray.is_initialized():
             self._init(address or os.environ.get("RAY_ADDRESS") or None, dict(init_options or {}))
@@ -145,6 +170,8 @@ class RayExecutor:
             _check_reachable(address)
             options["address"] = address
         options.update(init_options)
+        main = threading.current_thread() is threading.main_thread()
+        caller_sigterm = signal.getsignal(signal.SIGTERM) if main else None
         try:
             with warnings.catch_warnings():  # Ray starts its processes by fork+exec: JAX's
                 warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)  # fork warning is moot
@@ -152,6 +179,9 @@ class RayExecutor:
         except ConnectionError as error:
             raise RayUnavailable(f"cannot reach the Ray cluster at {address!r}: {error}") from error
         self._started = True
+        if main:  # ray.init's own handler exits 1 after a crash report; close() puts the caller's back
+            self._caller_sigterm = caller_sigterm
+            signal.signal(signal.SIGTERM, raise_terminated)
 
     # -- running -------------------------------------------------------------------------
     def run(self, jobs: Sequence[BatchJob], on_progress: ProgressFn | None = None) -> Iterator[tuple[int, BatchOutcome]]:
@@ -212,6 +242,9 @@ class RayExecutor:
             self._started = False
             self._families.clear()
             self._ray.shutdown()
+            if self._caller_sigterm is not None and threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, self._caller_sigterm)
+                self._caller_sigterm = None
 
     def __enter__(self):
         return self
