@@ -30,9 +30,11 @@ steps taken:
   Eq. 6 weight, (pi_L . pi_E) / (pi_E(g) + eps);
 - what the run has tried: the share of the critics whose greedy action bumps split by
   whether the run took that action at that state at an earlier step (the actions taken are
-  read from its replay buffer after each chunk), the share of the state's actions into walls
-  it has taken there before, and the critics' mean Q^A of the actions into walls less that
-  of the actions that move, at states with both.
+  read from its replay buffer after each chunk), how many times it took such a greedy action
+  there before (over the critics' greedy actions into walls it had taken), the share of the
+  state's actions into walls it has taken there before and how many times on average, and
+  the critics' mean Q^A of the actions into walls less that of the actions that move, at
+  states with both.
 
 The batch is vmapped, not run at the study's fixed shape, so on the neural backend its float
 roundings can differ from the stored runs' and their trajectories part: the script prints
@@ -66,7 +68,8 @@ from multiadvisor.learner.episodes import as_rows
 
 MEASURES = ("bumps a step", "expected bumps a step", "actor into walls", "advice into walls",
             "greedy into walls", "greedy into walls, tried there", "greedy into walls, never tried there",
-            "actions into walls tried there", "Q^A into walls less moves",
+            "actions into walls tried there", "times taken there, greedy into walls tried",
+            "times taken there, actions into walls", "Q^A into walls less moves",
             "corrected Gamma into walls", "Gamma into walls, as learned", "advice of the greedy action",
             "Eq. 6 weight of the greedy action", "Eq. 6 weight, greedy bumps", "Eq. 6 weight, greedy moves")
 
@@ -115,13 +118,14 @@ def traced_training(trainer, keys, params, advice) -> tuple[dict, dict]:
     return joined, as_rows(jax.device_get(carry.log))
 
 
-def tried_before(obs: np.ndarray, action: np.ndarray, live: np.ndarray, num_actions: int) -> np.ndarray:
-    """(steps, actions): whether the run took action a at step t's state at some earlier live
-    step (``live``: the steps of its episodes, not those after its last)."""
+def taken_before(obs: np.ndarray, action: np.ndarray, live: np.ndarray, num_actions: int) -> np.ndarray:
+    """(steps, actions): how many times the run took action a at step t's state at earlier live
+    steps (``live``: the steps of its episodes, not those after its last)."""
     steps = np.arange(obs.size)
-    first = np.full((int(obs.max()) + 1, num_actions), obs.size, np.int64)  # the first step (s, a) is taken at; never
-    np.minimum.at(first, (obs[live], action[live]), steps[live])
-    return first[obs] < steps[:, None]
+    # each live (state, action) as one number, then its step: sorted, a count of earlier takes is a search
+    taken = np.sort((obs[live] * num_actions + action[live]) * obs.size + steps[live])
+    pair = (obs[:, None] * num_actions + np.arange(num_actions)) * obs.size
+    return np.searchsorted(taken, pair + steps[:, None]) - np.searchsorted(taken, pair)
 
 
 def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float, correction: bool,
@@ -139,8 +143,10 @@ def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float,
     advice_of_greedy = np.take_along_axis(pi_e, greedy, axis=-1)
     weight = np.where(agreement > 0.0, agreement / (advice_of_greedy + eps), 1.0)  # Eq. 6, its fallback
     greedy_bumps = np.take_along_axis(wall, greedy, axis=-1)
-    tried = tried_before(obs, probes["action"][:, run], probes["episode"][:, run] < episodes, wall.shape[-1])
-    greedy_tried = np.take_along_axis(tried, greedy, axis=-1)
+    taken = taken_before(obs, probes["action"][:, run], probes["episode"][:, run] < episodes, wall.shape[-1])
+    tried = taken > 0
+    greedy_taken = np.take_along_axis(taken, greedy, axis=-1)
+    greedy_tried = greedy_taken > 0
     q, kinds = probes["q"][:, run], wall[:, None, :]  # (steps, critics, actions), (steps, 1, actions)
     q_gap = (np.where(kinds, q, 0.0).sum(-1) / np.maximum(1, kinds.sum(-1))
              - np.where(kinds, 0.0, q).sum(-1) / np.maximum(1, (~kinds).sum(-1))).mean(axis=-1)
@@ -155,6 +161,9 @@ def step_measures(probes: dict, run: int, advice: np.ndarray, doors, eps: float,
         "greedy into walls, tried there": ((greedy_bumps & greedy_tried).mean(axis=-1), one),
         "greedy into walls, never tried there": ((greedy_bumps & ~greedy_tried).mean(axis=-1), one),
         "actions into walls tried there": (np.sum(wall & tried, axis=-1), wall.sum(-1)),
+        "times taken there, greedy into walls tried": (np.where(greedy_bumps & greedy_tried, greedy_taken, 0).sum(-1),
+                                                       (greedy_bumps & greedy_tried).sum(-1)),
+        "times taken there, actions into walls": (np.where(wall, taken, 0).sum(-1), wall.sum(-1)),
         "Q^A into walls less moves": (np.where(both, q_gap, 0.0), both.astype(float)),
         "corrected Gamma into walls": (np.where(greedy_bumps, weight, 0.0).mean(axis=-1), one),
         "Gamma into walls, as learned": (np.where(greedy_bumps, weight if correction else 1.0, 0.0).mean(axis=-1), one),

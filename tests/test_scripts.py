@@ -550,6 +550,7 @@ def test_correction_early_measures_a_step_by_hand(early):
         "greedy into walls, tried there": 0.0,  # the first step: nothing tried before it
         "greedy into walls, never tried there": 0.5,
         "actions into walls tried there": 0.0,
+        "times taken there, actions into walls": 0.0,
         "Q^A into walls less moves": ((1.0 - 0.0) / 2 + (0.0 - 2.0 / 2)) / 2,  # critic 0, critic 1
         "corrected Gamma into walls": w_wall / 2,
         "Gamma into walls, as learned": w_wall / 2,
@@ -558,7 +559,9 @@ def test_correction_early_measures_a_step_by_hand(early):
         "Eq. 6 weight, greedy bumps": w_wall,
         "Eq. 6 weight, greedy moves": w_free,
     }
-    assert set(by_hand) == set(early.MEASURES[1:])
+    # no greedy action into a wall taken there before: the mean of its times over no entries
+    assert got["times taken there, greedy into walls tried"][1].tolist() == [0]
+    assert set(by_hand) | {"times taken there, greedy into walls tried"} == set(early.MEASURES[1:])
     for name, value in by_hand.items():
         total, count = got[name]
         assert total[0] / count[0] == pytest.approx(value, rel=1e-5), name
@@ -602,10 +605,19 @@ def test_correction_early_counts_the_actions_tried_before_each_step(early):
     one = early.step_measures(probes, 0, advice, doors, eps=1e-6, correction=True, episodes=1)
     np.testing.assert_allclose(one["actions into walls tried there"][0] / one["actions into walls tried there"][1],
                                [0.0, 0.5, 0.5, 0.5])
-    np.testing.assert_array_equal(early.tried_before(np.array([5, 5, 6, 5]), np.array([1, 2, 1, 3]),
-                                                     np.ones(4, bool), 4)[[1, 2, 3]],
-                                  [[False, True, False, False], [False, False, False, False],
-                                   [False, True, True, False]])
+    # how many times: at step 3 the corner's first wall was taken once (step 0), the second
+    # once (step 2); the critic choosing the first at step 1 reads 1, as both at step 3
+    times = {name: got[name][0] / np.maximum(got[name][1], 1) for name in
+             ("times taken there, greedy into walls tried", "times taken there, actions into walls")}
+    np.testing.assert_allclose(times["times taken there, actions into walls"], [0.0, 0.5, 0.5, 1.0])
+    np.testing.assert_allclose(times["times taken there, greedy into walls tried"], [0.0, 1.0, 1.0, 1.0])
+    assert got["times taken there, greedy into walls tried"][1].tolist() == [0, 1, 1, 2]
+    # a state taken again: counts of earlier takes, not whether; the steps past the run's end not at all
+    obs, action = np.array([5, 5, 6, 5, 5, 5]), np.array([1, 1, 1, 3, 1, 2])
+    np.testing.assert_array_equal(early.taken_before(obs, action, np.ones(6, bool), 4),
+                                  [[0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 2, 0, 0], [0, 2, 0, 1], [0, 3, 0, 1]])
+    np.testing.assert_array_equal(early.taken_before(obs, action, np.array([1, 1, 1, 1, 0, 0], bool), 4)[5],
+                                  [0, 2, 0, 1])
 
 
 def test_correction_early_reads_the_agent_before_each_step(early):
