@@ -110,12 +110,13 @@ def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(module.Args, args=rest, prog=f"multiadvisor {name}")
     try:
         return int(module.run(args) or 0)
-    except KeyboardInterrupt as error:  # Ctrl-C: what was recorded stays (every write is atomic), no traceback
+    except KeyboardInterrupt:  # Ctrl-C: what was recorded stays (every write is atomic), no traceback
         from multiadvisor.experiments.executors import Terminated  # SIGTERM, where the Ray executor made it one
 
+        terminated, Terminated.received = Terminated.received, False  # read once: a later Ctrl-C is its own
         print(f"\nmultiadvisor {name}: interrupted; what was written stays, and the same command resumes "
               "a study or a training run from there", file=sys.stderr)
-        return Terminated.exit_status if isinstance(error, Terminated) or Terminated.received else 130
+        return Terminated.exit_status if terminated else 130
     except (ValueError, OSError, sqlite3.DatabaseError) as error:
         # bad input, or a file that cannot be read or written: a clear message, no traceback;
         # an OSError naming no file or a misused database is a defect: its traceback stays

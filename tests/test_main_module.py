@@ -91,9 +91,15 @@ def test_sigterm_made_an_interrupt_ends_a_command_with_status_143(tmp_path, monk
     monkeypatch.setattr(render, "run", terminated_in_a_wait)
     assert main(["render", "--out", str(tmp_path / "x.png")]) == 143
     assert "multiadvisor render: interrupted; what was written stays" in capsys.readouterr().err
-    monkeypatch.setattr(Terminated, "received", False)
     monkeypatch.setattr(render, "run", lambda args: raise_terminated(signal.SIGTERM, None))
     assert main(["render", "--out", str(tmp_path / "x.png")]) == 143
+    assert not Terminated.received  # read once: a later Ctrl-C of the same process is its own, 130
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(render, "run", interrupted)
+    assert main(["render", "--out", str(tmp_path / "x.png")]) == 130
 
 
 def test_no_option_help_is_broken_mid_sentence():

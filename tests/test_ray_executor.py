@@ -322,7 +322,8 @@ def test_an_address_that_answers_but_not_as_a_ray_cluster_is_refused(monkeypatch
 
     received: list[bytes] = []
 
-    def serve(reply: bytes | None) -> str:
+    def serve(reply: bytes | None, *more: bytes, pause: float = 0.0) -> str:
+        """A server that answers the preface with ``reply``, then each of ``more`` ``pause`` s apart."""
         server = socket.socket()
         server.bind(("127.0.0.1", 0))
         server.listen(4)
@@ -330,12 +331,14 @@ def test_an_address_that_answers_but_not_as_a_ray_cluster_is_refused(monkeypatch
         def answer():
             conn, _ = server.accept()
             with conn, server:
-                if reply is not None:
-                    received.append(conn.recv(len(HTTP2_PREFACE)))
-                    conn.sendall(reply)
                 try:
+                    if reply is not None:
+                        received.append(conn.recv(len(HTTP2_PREFACE)))
+                        for k, chunk in enumerate((reply, *more)):
+                            time.sleep(pause if k else 0.0)
+                            conn.sendall(chunk)
                     conn.recv(1)  # held open until the client closes
-                except ConnectionResetError:  # closed with our reply unread
+                except (ConnectionResetError, BrokenPipeError):  # closed by the client, our reply unread
                     pass
 
         threading.Thread(target=answer, daemon=True).start()
@@ -344,16 +347,61 @@ def test_an_address_that_answers_but_not_as_a_ray_cluster_is_refused(monkeypatch
     settings = bytes(2) + b"\x18\x04" + bytes(5) + bytes(24)  # a SETTINGS frame of 24 bytes, as Ray's GCS sends
     _check_reachable(serve(settings), timeout_s=2)
     _check_reachable("ray://" + serve(settings), timeout_s=2)
-    for reply in (None, b"HTTP/1.1 400 Bad Request\r\n\r\n", bytes(2) + b"\x08\x06" + bytes(5) + bytes(8)):
-        address = serve(reply)  # silent; HTTP/1.1; an HTTP/2 PING, not SETTINGS
+    _check_reachable(serve(settings[:4], settings[4:], pause=0.1), timeout_s=2)  # the header in two reads
+    on_stream_1 = settings[:5] + b"\x00\x00\x00\x01" + settings[9:]
+    trickled = [settings[k:k + 1] for k in range(9)]  # a byte each 0.2 s: past the one deadline of 0.5 s
+    for reply, more in ((None, ()), (b"HTTP/1.1 400 Bad Request\r\n\r\n", ()), (on_stream_1, ()),
+                        (bytes(2) + b"\x08\x06" + bytes(5) + bytes(8), ()), (trickled[0], trickled[1:])):
+        address = serve(reply, *more, pause=0.2)  # silent; HTTP/1.1; SETTINGS on a stream; a PING; too slow
         started = time.perf_counter()
-        with pytest.raises(RayUnavailable, match=f"at '{re.escape(address)}': {re.escape(address)} answers, but not "
-                                                 r"as a Ray cluster \(no gRPC reply within 0.5 s\)"):
+        with pytest.raises(RayUnavailable, match=f"at '{re.escape(address)}': {re.escape(address)} answers, but sends "
+                                                 r"no gRPC reply within 0.5 s: not a Ray head's port"):
             _check_reachable(address, timeout_s=0.5)
-        assert time.perf_counter() - started < 3
+        assert time.perf_counter() - started < 1.5
     assert received and all(got == HTTP2_PREFACE for got in received)
-    monkeypatch.setenv("RAY_USE_TLS", "1")  # a TLS handshake comes first there: the connection alone is tested
+    _check_reachable(serve(None), timeout_s=0.5, tls=True)  # a TLS handshake comes first: the connection alone
+    monkeypatch.setenv("RAY_USE_TLS", "1")
     _check_reachable(serve(None), timeout_s=0.5)
+
+
+def test_the_callers_sigterm_handler_is_back_after_close_and_after_a_failed_start():
+    """The executor's SIGTERM handler (an interrupt, where ray.init's exits 1) is in place
+    while it holds the Ray session it started; close() puts the caller's back, and so does a
+    ray.init that fails after setting a handler of its own. A fake Ray stands in for the real."""
+    from multiadvisor.experiments.executors import raise_terminated
+    from multiadvisor.experiments.ray_executor import RayExecutor, RayUnavailable
+
+    class FakeRay:
+        fail = False
+
+        def init(self, **options):
+            signal.signal(signal.SIGTERM, lambda signum, frame: None)  # as ray.init sets its own first
+            if self.fail:
+                raise ConnectionError("no cluster there")
+
+        def shutdown(self):
+            pass
+
+    def executor(fake):
+        made = RayExecutor.__new__(RayExecutor)  # without Ray: only its start and close are at stake
+        made._ray, made._started, made._caller_sigterm, made._families = fake, False, None, {}
+        return made
+
+    caller = lambda signum, frame: None  # noqa: E731
+    before = signal.signal(signal.SIGTERM, caller)
+    try:
+        started = executor(FakeRay())
+        started._init(None, {})
+        assert signal.getsignal(signal.SIGTERM) is raise_terminated
+        started.close()
+        assert signal.getsignal(signal.SIGTERM) is caller
+        failing = FakeRay()
+        failing.fail = True
+        with pytest.raises(RayUnavailable, match="cannot reach the Ray cluster at None: no cluster there"):
+            executor(failing)._init(None, {})
+        assert signal.getsignal(signal.SIGTERM) is caller
+    finally:
+        signal.signal(signal.SIGTERM, before)
 
 
 @needs_ray

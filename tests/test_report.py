@@ -367,7 +367,7 @@ def test_a_study_files_comparison_on_bumps_reads_the_bumps(tmp_path):
     per_step = bumps_a.sum(axis=1) / steps.sum(axis=1) - bumps_b.sum(axis=1) / steps.sum(axis=1)
     assert rate["quantity"] == "bumps per step" and rate["diff"]["value"] == pytest.approx(per_step.mean())
     assert "quantity" not in on_returns and on_returns["diff"]["value"] == 0.0  # the returns are equal
-    assert f"| {a} > {b} | jumpstart of bumps | " in md
+    assert f"| {a} > {b} | jumpstart of bumps | {early['A']['value']:.1f} [" in md  # bumps: one decimal
     assert f"| {a} > {b} | auc of bumps per step | {rate['A']['value']:.4f} [" in md
 
 

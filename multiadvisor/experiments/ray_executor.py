@@ -32,6 +32,7 @@ import shlex
 import signal
 import socket
 import threading
+import time
 import warnings
 from typing import Any, Iterator, Sequence
 
@@ -70,33 +71,41 @@ def _import_ray():
 HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes(3) + b"\x04" + bytes(5)
 
 
-def _check_reachable(address: str, timeout_s: float = 10.0) -> None:
+def _check_reachable(address: str, timeout_s: float = 10.0, tls: bool = False) -> None:
     """RayUnavailable where nothing answers at a ``HOST:PORT`` (or ``ray://HOST:PORT``)
-    address, or where what answers does not speak gRPC (no HTTP/2 SETTINGS frame within the
-    timeout): ``ray.init`` would wait for a cluster there for minutes, up to some twenty at a
-    port that accepts and stays silent. A cluster with TLS (``RAY_USE_TLS``) is only tested for
-    the connection. Other addresses (``auto``) are left to Ray."""
+    address, or where what answers does not speak gRPC (no HTTP/2 SETTINGS frame), each within
+    ``timeout_s`` in all: ``ray.init`` would wait for a cluster there for minutes, up to some
+    twenty at a port that accepts and stays silent. A service that speaks HTTP/2 passes (the
+    head's other port among them, where Ray fails within half a minute). With TLS (``tls``,
+    or ``RAY_USE_TLS``) the handshake comes first: only the connection is tested. Other
+    addresses (``auto``) are left to Ray."""
     host, sep, port = address.removeprefix("ray://").rpartition(":")
     if not sep or not port.isdigit() or not host:
         return
     where = f"cannot reach the Ray cluster at {address!r}"
+    deadline = time.monotonic() + timeout_s
     try:
         conn = socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s)
     except OSError as error:
         raise RayUnavailable(f"{where}: nothing answers at {host}:{port} ({error.strerror or error})") from None
     with conn:
-        if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+        if tls or os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
             return
+        frame = b""
         try:
+            conn.settimeout(max(deadline - time.monotonic(), 0.01))
             conn.sendall(HTTP2_PREFACE)
-            frame = b""
-            while len(frame) < 9 and (chunk := conn.recv(9 - len(frame))):
+            while len(frame) < 9:
+                conn.settimeout(max(deadline - time.monotonic(), 0.01))  # one deadline, however it trickles
+                chunk = conn.recv(9 - len(frame))
+                if not chunk:
+                    break
                 frame += chunk
         except OSError:  # a timeout, or a reset
-            frame = b""
+            pass
     if len(frame) < 9 or frame[3] != 0x04 or frame[5:9] != bytes(4):  # type SETTINGS, on stream 0
-        raise RayUnavailable(f"{where}: {host}:{port} answers, but not as a Ray cluster (no gRPC reply within "
-                             f"{timeout_s:g} s); a head listens on its GCS port (6379 by default) and, for "
+        raise RayUnavailable(f"{where}: {host}:{port} answers, but sends no gRPC reply within {timeout_s:g} s: "
+                             "not a Ray head's port; a head listens on its GCS port (6379 by default) and, for "
                              "ray://, on its Ray Client port (10001)")
 
 
@@ -167,20 +176,26 @@ class RayExecutor:
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
             options.update(address="local", include_dashboard=False, object_store_memory=object_store_bytes())
         else:
-            _check_reachable(address)
+            _check_reachable(address, tls="_credentials" in init_options)  # a Ray Client's TLS
             options["address"] = address
         options.update(init_options)
         main = threading.current_thread() is threading.main_thread()
-        caller_sigterm = signal.getsignal(signal.SIGTERM) if main else None
+        # ray.init sets a SIGTERM handler that exits 1 after a crash report: ours raises an
+        # interrupt, and close() (or a failed ray.init) puts the caller's back
+        caller = (signal.getsignal(signal.SIGTERM) or signal.SIG_DFL) if main else None
         try:
             with warnings.catch_warnings():  # Ray starts its processes by fork+exec: JAX's
                 warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)  # fork warning is moot
                 ray.init(**options)
-        except ConnectionError as error:
-            raise RayUnavailable(f"cannot reach the Ray cluster at {address!r}: {error}") from error
+        except BaseException as error:
+            if caller is not None:
+                signal.signal(signal.SIGTERM, caller)
+            if isinstance(error, ConnectionError):
+                raise RayUnavailable(f"cannot reach the Ray cluster at {address!r}: {error}") from error
+            raise
         self._started = True
-        if main:  # ray.init's own handler exits 1 after a crash report; close() puts the caller's back
-            self._caller_sigterm = caller_sigterm
+        if caller is not None:
+            self._caller_sigterm = caller
             signal.signal(signal.SIGTERM, raise_terminated)
 
     # -- running -------------------------------------------------------------------------
@@ -242,9 +257,10 @@ class RayExecutor:
             self._started = False
             self._families.clear()
             self._ray.shutdown()
-            if self._caller_sigterm is not None and threading.current_thread() is threading.main_thread():
-                signal.signal(signal.SIGTERM, self._caller_sigterm)
-                self._caller_sigterm = None
+        # on the main thread only, as signal.signal asks: a close() elsewhere leaves it to a later one there
+        if self._caller_sigterm is not None and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, self._caller_sigterm)
+            self._caller_sigterm = None
 
     def __enter__(self):
         return self
