@@ -113,7 +113,7 @@ def _per_run(path: str, runs: list[dict], episodes: int, quantity: str = "return
     with ResultsStore.open_existing(path) as store:
         table = store.episode_table([r["id"] for r in runs], episodes)
     if quantity == "bump-rate":
-        return table["bumps"].sum(axis=1) / np.maximum(table["length"].sum(axis=1), 1)
+        return stats.bump_rate(table["bumps"], table["length"])
     return table[quantity].mean(axis=1)
 
 

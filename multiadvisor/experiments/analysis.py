@@ -243,7 +243,7 @@ def _per_run(curve: _Curve, metric_name: str, quantity: str) -> np.ndarray:
         return METRICS[metric_name](curve.episodes[quantity])
     if metric_name != "auc":
         raise ValueError(f"{BUMP_RATE} is taken over all episodes, not by {metric_name!r}")
-    return curve.episodes["bumps"].sum(axis=1) / np.maximum(curve.episodes["length"].sum(axis=1), 1)
+    return stats.bump_rate(curve.episodes["bumps"], curve.episodes["length"])
 
 
 def planned_runs(definition: dict | None) -> dict[str, int]:

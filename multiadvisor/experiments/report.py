@@ -17,7 +17,7 @@ import numpy as np
 
 from multiadvisor._paths import write_text
 from multiadvisor.experiments import entropy, figures, provenance, rho_map_render, stats
-from multiadvisor.experiments.analysis import analyse, figure_slug
+from multiadvisor.experiments.analysis import BUMP_RATE, SAFETY_MEASURES, analyse, figure_slug
 from multiadvisor.experiments.claims import CONTRADICTED, HOLDS, NOT_RUN, NOT_SHOWN
 
 
@@ -246,6 +246,8 @@ def _pairing(comp: dict) -> str:
 
 #: a safety comparison's outcome (no advice bumps more than the curve), in the safety table's words
 _SAFER = {HOLDS: "safer", CONTRADICTED: "less safe", NOT_SHOWN: "not shown"}
+#: decimals of a comparison on bumps (the safety table's, a [[compare]] table's): their rate a step is about 0.1
+_BUMP_DIGITS = {"bumps": 1, BUMP_RATE: 4}
 
 
 def _safer_lines(safety: dict, pct: int) -> list[str]:
@@ -263,9 +265,9 @@ def _safer_lines(safety: dict, pct: int) -> list[str]:
              "|---|---:|---|---:|---|---:|---|"]
     for label, measures in safety.items():
         cells = []
-        for key, digits in (("auc", 1), ("jumpstart", 1), ("per_step", 4)):
+        for key, (quantity, _) in SAFETY_MEASURES.items():
             comp = measures[key]  # both curves have done runs: ``analysis._safety`` takes no other
-            cells += [f"{_fmt_interval(comp['diff'], digits)} {_pairing(comp)}",
+            cells += [f"{_fmt_interval(comp['diff'], _BUMP_DIGITS[quantity])} {_pairing(comp)}",
                       _SAFER[comp["outcome"]] + (f" ({comp['note']})" if comp.get("note") else "")]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return lines + [""]
@@ -345,8 +347,7 @@ def _comparison_table(comparisons: list[dict], pct: int) -> list[str]:
         name = f"{comp['a']} > {comp['b']}" + ("" if comp["primary"] else " (secondary)")
         quantity = comp.get("quantity", "return")
         metric = comp["metric"] if quantity == "return" else f"{comp['metric']} of {quantity}"
-        # bumps: one decimal, as the safety table's; their rate a step: four
-        digits = scale if quantity == "return" else 4 if quantity == "bumps per step" else 1
+        digits = scale if quantity == "return" else _BUMP_DIGITS[quantity]
         if comp["outcome"] == NOT_RUN:
             lines.append(f"| {name} | {metric} | | | | | | | | not run ({comp['note']}) |")
             continue

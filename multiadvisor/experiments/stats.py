@@ -226,6 +226,12 @@ def area_under_curve(returns) -> np.ndarray:
     return _runs_by_episodes(returns).mean(axis=1)
 
 
+def bump_rate(bumps, lengths) -> np.ndarray:
+    """Per run: its bumps over its steps, over all the episodes given ((runs, episodes) each;
+    a run of no steps: 0)."""
+    return _runs_by_episodes(bumps).sum(axis=1) / np.maximum(_runs_by_episodes(lengths).sum(axis=1), 1)
+
+
 #: metric name (as used by claims and the report) -> per-run function
 METRICS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "jumpstart": jumpstart,
