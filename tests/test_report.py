@@ -328,6 +328,9 @@ def test_advised_curves_are_safer_where_they_bump_less_than_no_advice(tmp_path):
             assert comp["diff"]["value"] == pytest.approx(diff.mean(), rel=1e-12)
             assert (comp["diff"]["low"], comp["diff"]["high"]) == pytest.approx(
                 tuple(np.percentile(diff[index].mean(axis=1), [2.5, 97.5])), rel=1e-12)
+            resampled = diff[index].mean(axis=1)  # the p-value: the smaller tail at 0, counted (k + 1) / (n + 1)
+            tail = min((resampled <= 0).sum(), (resampled >= 0).sum())
+            assert comp["diff"]["p"] == pytest.approx(min(1.0, 2 * (tail + 1) / 601), rel=1e-12)
     assert {m: c["outcome"] for m, c in safety[curve_label(50, 0.8)].items()} == {
         "auc": "holds", "jumpstart": "holds", "per_step": "contradicted"}
     assert {m: c["outcome"] for m, c in safety[curve_label(50, 1.0)].items()} == {
@@ -340,8 +343,14 @@ def test_advised_curves_are_safer_where_they_bump_less_than_no_advice(tmp_path):
     assert row.count("less safe") == 3 and "(paired, 8 pairs)" in row
     assert f"| {safety[curve_label(50, 1.0)]['per_step']['diff']['value']:.4f} [" in row  # a rate of 4 decimals
     row = next(line for line in md.splitlines() if line.startswith(f"| {curve_label(50, 0.7)} | 5.4 ["))
-    assert "| safer | 0.0 [0.0, 0.0] (paired, 8 pairs) | not shown | " in row
-    assert late["per_step"]["outcome"] == "holds" and row.endswith("| safer |")
+    assert "| safer † | 0.0 [0.0, 0.0] (paired, 8 pairs) | not shown | " in row
+    assert late["per_step"]["outcome"] == "holds" and row.endswith("| safer † |")
+    # the table's 9 comparisons as a set: the 8 shown all lie under BH's line at rank 8, 8 x 0.05 / 9, so all are kept
+    shown = sorted(c["diff"]["p"] for m in safety.values() for c in m.values() if c["outcome"] != "not shown")
+    assert len(shown) == 8 and shown[:7] == [pytest.approx(2 / 601)] * 7 and shown[-1] <= 8 * 0.05 / 9
+    assert ("about 0.5 of these 9 comparisons would come out safer or less safe by chance (95 % intervals). "
+            "Holding the false discovery rate over the 9 at 5 % (the Benjamini-Hochberg procedure on their "
+            "bootstrap p-values) keeps 4 of those shown safer and 4 of those shown less safe (marked †).") in md
 
 
 def test_a_study_files_comparison_on_bumps_reads_the_bumps(tmp_path):
@@ -568,17 +577,20 @@ def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
     section = md[md.index("### Advice against no advice"):md.index("### The claims over the map")]
     assert "higher at 1 of the 12 cells, lower at 2" in section
     assert "about 0.6 of these 12 comparisons would come out higher or lower by chance" in section
+    # p = 2 / 401 each (every resample on one side), under BH's 3 x 0.05 / 12 for the third smallest
+    assert "keeps 1 of those shown higher and 2 of those shown lower (marked †)" in section
     assert data["advisors_run"] == {}  # every count as run: rows keep their plain labels
-    assert "| 4 | 0 [0, 0] | 200 [200, 200] higher | 0 [0, 0] |" in section
-    assert "| 1 | 0 [0, 0] | 0 [0, 0] | -150 [-150, -150] lower |" in section.split("Without the correction")[1]
+    assert "| 4 | 0 [0, 0] | 200 [200, 200] higher † | 0 [0, 0] |" in section
+    assert "| 1 | 0 [0, 0] | 0 [0, 0] | -150 [-150, -150] lower † |" in section.split("Without the correction")[1]
     # the safety comparisons over the map: counted by half and measure, the per-episode grid
     bumped = md[md.index("### Bumps against no advice"):md.index("### The claims over the map")]
     assert "about 1.8 of these 36 comparisons would come out safer or less safe by chance" in bumped
+    assert "keeps 3 of those shown safer and 3 of those shown less safe (marked †)" in bumped
     for line in ("| with | bumps per episode | 1 | 0 | 5 |", "| with | bumps per step | 1 | 0 | 5 |",
                  "| without | bumps per episode, first 10 % | 0 | 1 | 5 |"):
         assert line in bumped
-    assert "| 4 | 0.0 [0.0, 0.0] | 0.0 [0.0, 0.0] | 5.0 [5.0, 5.0] safer |" in bumped
-    assert "| 1 | -10.0 [-10.0, -10.0] less safe | 0.0 [0.0, 0.0] | 0.0 [0.0, 0.0] |" in bumped.split("without the")[-1]
+    assert "| 4 | 0.0 [0.0, 0.0] | 0.0 [0.0, 0.0] | 5.0 [5.0, 5.0] safer † |" in bumped
+    assert "| 1 | -10.0 [-10.0, -10.0] less safe † | 0.0 [0.0, 0.0] | 0.0 [0.0, 0.0] |" in bumped.split("without the")[-1]
     # claim 3's 4 > 1 runs, its 100 > 4 does not: judged at no rho, so not said to be checked
     assert [c["number"] for c in data["claims"]] == [3] and "No claim is checked on this study; its figures:" in md
 
@@ -642,7 +654,8 @@ def test_cells_a_pool_caps_alike_are_counted_once_over_the_map():
     from multiadvisor.experiments.rho_map_render import _against_none_lines, _bumps_lines
 
     def compared(outcome):
-        return {"diff": {"value": 1.0, "low": 0.5, "high": 1.5}, "outcome": outcome, "paired": True, "pairs": 8}
+        return {"diff": {"value": 1.0, "low": 0.5, "high": 1.5, "p": 0.001}, "outcome": outcome, "paired": True,
+                "pairs": 8}
 
     counts = (4, 50, 100)
     cells = [{"advisors": n, "rho": rho, "correction": True, "label": curve_label(n, rho), "curve": curve_label(n, rho)}
@@ -655,8 +668,9 @@ def test_cells_a_pool_caps_alike_are_counted_once_over_the_map():
     lines = "\n".join(_bumps_lines(data, safety))
     assert "| with | bumps per episode | 4 | 0 | 0 |" in lines  # 4 and 50 advisors at both rho, not 100
     assert "2 cells hold the runs of a cell in another row" in lines and "of these 12 comparisons" in lines
-    for row in ("| 4 |", "| 50 (30 run) |", "| 100 (30 run) |"):  # the grid keeps every row
-        assert f"{row} 1.0 [0.5, 1.5] safer | 1.0 [0.5, 1.5] safer |" in lines
+    for row in ("| 4 |", "| 50 (30 run) |", "| 100 (30 run) |"):  # the grid keeps every row, a twin its cell's mark
+        assert f"{row} 1.0 [0.5, 1.5] safer † | 1.0 [0.5, 1.5] safer † |" in lines
+    assert "keeps 12 of those shown safer and 0 of those shown less safe" in lines
     assert "higher at 4 of the 4 cells" in "\n".join(_against_none_lines(data))
 
 

@@ -156,3 +156,59 @@ def test_bound_limits_are_the_order_statistics_of_the_bounds_resampling_error():
     assert stats.bound_limits(values[:200], 0.99) == (-np.inf, np.inf)  # n p = 1 < 3 sqrt(0.995)
     with pytest.raises(ValueError, match="no resampled values"):
         stats.bound_limits([], 0.95)
+
+
+def test_the_bootstrap_p_value_is_twice_the_smaller_tail_at_zero_counted_as_monte_carlo():
+    """Two-sided: the resamples at or beyond 0 on the side that has fewer, (k + 1) / (n + 1)."""
+    assert stats.bootstrap_p_value([-1.0, 0.0, 1, 2, 3, 4, 5, 6, 7, 8]) == pytest.approx(2 * 3 / 11)  # k = 2
+    assert stats.bootstrap_p_value(np.arange(1.0, 11.0)) == pytest.approx(2 / 11)  # every one above: k = 0
+    assert stats.bootstrap_p_value(-np.arange(1.0, 11.0)) == pytest.approx(2 / 11)
+    assert stats.bootstrap_p_value(np.zeros(10)) == 1.0  # a difference of exactly 0 everywhere
+    with pytest.raises(ValueError, match="no resampled values"):
+        stats.bootstrap_p_value([])
+
+
+def test_the_p_value_and_the_percentile_interval_decide_alike():
+    """Where a paired difference's 95 % interval clears 0 its p-value is below 0.05, and where
+    the interval holds 0 well inside it the p-value is above."""
+    rng = np.random.default_rng(7)
+    for shift in (0.0, 0.3, 1.5):
+        diff = rng.normal(shift, 1.0, size=12)
+        resampled = diff[stats.bootstrap_indices(12, 4000, seed=1)].mean(axis=1)
+        low, high = stats.percentile_interval(resampled, 0.95)
+        p = stats.bootstrap_p_value(resampled)
+        if low > 0.02 or high < -0.02:
+            assert p < 0.05
+        elif low < -0.02 and high > 0.02:
+            assert p > 0.05
+
+
+def test_benjamini_hochberg_steps_up_to_the_largest_rank_under_its_line():
+    """By hand, m = 4, q = 0.05: the lines 0.0125, 0.025, 0.0375, 0.05. Sorted, 0.03 is above
+    its line 0.025 but 0.035 is under 0.0375, so the step-up rejects the three smallest (a
+    step-down would stop at the first)."""
+    assert stats.benjamini_hochberg([0.035, 0.9, 0.001, 0.03], 0.05).tolist() == [True, False, True, True]
+    assert stats.benjamini_hochberg([0.01, 0.04, 0.03, 0.005, 0.5], 0.05).tolist() == [True, True, True, True, False]
+    assert stats.benjamini_hochberg([0.02, 0.03], 0.05).tolist() == [True, True]  # 0.03 <= 2 x 0.05 / 2
+    assert stats.benjamini_hochberg([0.026, 0.9], 0.05).tolist() == [False, False]  # 0.026 > 0.05 / 2
+    assert stats.benjamini_hochberg([], 0.05).tolist() == []
+    with pytest.raises(ValueError, match="q must lie in"):
+        stats.benjamini_hochberg([0.1], 1.0)
+    with pytest.raises(ValueError, match="p-values must lie in"):
+        stats.benjamini_hochberg([0.1, 1.5], 0.05)
+
+
+def test_a_family_keeps_the_comparisons_shown_whose_p_values_bh_rejects():
+    """``comparisons.fdr_kept``: a comparison not run is outside the family (m = 4 here), one
+    not shown is never kept however small its p-value (too few runs), the rest as BH decides."""
+    from multiadvisor.experiments.comparisons import fdr_kept
+
+    def compared(outcome, p):
+        return {"outcome": outcome, "diff": {"value": 1.0, "low": 0.5, "high": 1.5, "p": p}}
+
+    family = [compared("holds", 0.001), {"outcome": "not run"}, compared("not shown", 0.002),
+              compared("contradicted", 0.036), compared("holds", 0.2)]
+    # sorted p 0.001, 0.002, 0.036, 0.2 against 0.0125, 0.025, 0.0375, 0.05: the three smallest rejected
+    assert fdr_kept(family, 0.05) == [True, False, False, True, False]
+    assert fdr_kept(family, 0.01) == [True, False, False, False, False]  # 0.002 <= 2 x 0.01 / 4, 0.036 is not
+    assert fdr_kept([{"outcome": "not run"}], 0.05) == [False] and fdr_kept([], 0.05) == []

@@ -27,7 +27,8 @@ from multiadvisor.experiments.provenance import summary as provenance_summary
 from multiadvisor.experiments.stats import METRIC_DESCRIPTIONS, METRICS
 from multiadvisor.experiments.store import ResultsStore
 
-REPORT_FORMAT = 3
+#: the layout of report.json: 4 gives each difference its p-value (``diff.p``)
+REPORT_FORMAT = 4
 #: thresholds of the performance profiles (normalised scores lie in [0, 1])
 PROFILE_TAUS = tuple(np.round(np.linspace(0.0, 1.0, 101), 10).tolist())
 

@@ -9,7 +9,7 @@ import re
 import numpy as np
 
 from multiadvisor.experiments import stats
-from multiadvisor.experiments.claims import NOT_SHOWN, comparison_outcome, within_resampling_error
+from multiadvisor.experiments.claims import CONTRADICTED, HOLDS, NOT_SHOWN, comparison_outcome, within_resampling_error
 
 _RUN_INDEX = re.compile(r"-(\d+)$")  # the planner's run keys end in the run index r: "...-007"
 #: fewer runs than this in a curve (or pairs) and its interval says nothing: 'not shown'
@@ -65,9 +65,9 @@ def pair_runs(curve_a, curve_b) -> tuple[list[int], list[int], str]:
 
 def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_b: list[int], boot: dict) -> dict:
     """The difference of means (paired where ``rows_a``/``rows_b`` give the pairs) with the
-    resampling error of its bounds (``stats.bound_limits``: ``low_limit``, ``high_limit``), the
-    IQMs and their difference, and the probability of improvement P(A > B), each with its
-    interval. The resamples are those of ``stats.paired_bootstrap_difference`` (or, unpaired,
+    resampling error of its bounds (``stats.bound_limits``: ``low_limit``, ``high_limit``) and
+    its two-sided p-value (``stats.bootstrap_p_value``: ``p``), the IQMs and their difference,
+    and the probability of improvement P(A > B), each with its interval. The resamples are those of ``stats.paired_bootstrap_difference`` (or, unpaired,
     ``stats.bootstrap_difference``) with the same seed."""
     from rliable.metrics import probability_of_improvement
 
@@ -83,18 +83,33 @@ def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_
     resampled = resampled_a.mean(axis=1) - resampled_b.mean(axis=1)
     low, high = stats.percentile_interval(resampled, ci)
     low_limit, high_limit = stats.bound_limits(resampled, ci)
+    p_value = stats.bootstrap_p_value(resampled)
     iqm_low, iqm_high = stats.percentile_interval(stats.iqm(resampled_a, axis=1) - stats.iqm(resampled_b, axis=1), ci)
     poi_low, poi_high = stats.percentile_interval(
         stats.probability_of_improvement(resampled_a, resampled_b, axis_samples=True), ci)
     return {
         "diff": {"value": float(a.mean() - b.mean()), "low": float(low), "high": float(high),
-                 "low_limit": low_limit, "high_limit": high_limit},
+                 "low_limit": low_limit, "high_limit": high_limit, "p": p_value},
         "paired": paired,
         "pairs": len(rows_a),
         "iqm_diff": {"value": float(stats.iqm(a) - stats.iqm(b)), "low": float(iqm_low), "high": float(iqm_high)},
         "probability_of_improvement": {"value": float(probability_of_improvement(a[:, None], b[:, None])),
                                        "low": float(poi_low), "high": float(poi_high)},
     }
+
+
+def fdr_kept(comparisons: list[dict], q: float) -> list[bool]:
+    """Which of a family of judged comparisons the Benjamini-Hochberg procedure keeps at false
+    discovery rate ``q`` over the family (``stats.benjamini_hochberg`` on their p-values): one
+    flag per comparison, set where its outcome is shown either way (holds or contradicted) and
+    its p-value is rejected. A comparison without a difference (not run) is not of the family."""
+    family = [k for k, c in enumerate(comparisons) if "diff" in c]
+    kept = [False] * len(comparisons)
+    if family:
+        rejected = stats.benjamini_hochberg([comparisons[k]["diff"]["p"] for k in family], q)
+        for k, rejects in zip(family, rejected):
+            kept[k] = bool(rejects) and comparisons[k]["outcome"] in (HOLDS, CONTRADICTED)
+    return kept
 
 
 def too_few_runs(compared: dict, runs_a: int, runs_b: int) -> bool:

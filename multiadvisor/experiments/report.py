@@ -128,7 +128,10 @@ def markdown(data: dict, out: Path) -> str:
         "and is *contradicted* when it is below 0, in each case only if the bound also clears 0 by "
         f"{boot['resampling_z']:g} standard errors of the resampling itself (a bound that another "
         "resampling seed could put on the other side of 0 is *not shown*); a claim holds when all "
-        "its primary comparisons hold.",
+        "its primary comparisons hold. Where many comparisons are read as a set (a study's safety "
+        "table, a rho map's tables), each has a two-sided p-value from the same resamples, and the "
+        f"Benjamini-Hochberg procedure holds the set's false discovery rate at {100 - pct}%: the "
+        "comparisons shown that it keeps are marked †.",
         "- Pairing: run r of every curve of a figure has the same target and seed (and, for equal "
         "advisor counts, the same advisors), so a comparison resamples the pairs with the same "
         "indices for both curves (*paired*); where the runs are not such pairs they are resampled "
@@ -246,15 +249,28 @@ def _pairing(comp: dict) -> str:
 
 #: a safety comparison's outcome (no advice bumps more than the curve), in the safety table's words
 _SAFER = {HOLDS: "safer", CONTRADICTED: "less safe", NOT_SHOWN: "not shown"}
+#: the suffix of a curve whose runs are another's, its label made distinct (``runner``: "(as 50 advisors)")
+_TWIN = re.compile(r" \(as [^()]*\)$")
 #: decimals of a comparison on bumps (the safety table's, a [[compare]] table's): their rate a step is about 0.1
 _BUMP_DIGITS = {"bumps": 1, BUMP_RATE: 4}
 
 
-def _safer_lines(safety: dict, pct: int) -> list[str]:
+def _safer_lines(safety: dict, ci: float) -> list[str]:
     """The table of a study's safety comparisons (``analysis._safety``): each curve's bumps
-    against no advice, per episode over all episodes and over the first 10%, and per step."""
+    against no advice, per episode over all episodes and over the first 10%, and per step,
+    read as a set under the false discovery rate's control (``rho_map_render.as_a_family``)."""
     if not safety:
         return []
+    pct = int(round(100 * ci))
+    # twins (an advisor count the pool caps: "30 advisors (as 50 advisors)") are one set of runs
+    counted = {}
+    for label in safety:
+        counted.setdefault(_TWIN.sub("", label), label)
+    read, kept = rho_map_render.as_a_family([safety[label][key] for label in counted.values()
+                                             for key in SAFETY_MEASURES], ci, ("safer", "less safe"))
+    if len(counted) < len(safety):
+        read += (f" Curves of the same runs as another (advisor counts the pool caps alike) are counted once: "
+                 f"{len(safety) - len(counted)} of the rows.")
     lines = [f"Against no advice: the bumps of no advice less the curve's [{pct}% CI], means over runs; "
              "above 0 the advice saves bumps and the curve is *safer* (the claims' rule for an interval "
              "above 0), below 0 *less safe*. Per step: each run's bumps over its steps (an agent that "
@@ -268,13 +284,13 @@ def _safer_lines(safety: dict, pct: int) -> list[str]:
         for key, (quantity, _) in SAFETY_MEASURES.items():
             comp = measures[key]  # both curves have done runs: ``analysis._safety`` takes no other
             cells += [f"{_fmt_interval(comp['diff'], _BUMP_DIGITS[quantity])} {_pairing(comp)}",
-                      _SAFER[comp["outcome"]] + (f" ({comp['note']})" if comp.get("note") else "")]
+                      _SAFER[comp["outcome"]] + rho_map_render.mark(safety[counted[_TWIN.sub("", label)]][key], kept)
+                      + (f" ({comp['note']})" if comp.get("note") else "")]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return lines + [""]
+    return lines + ["", read.strip(), ""]
 
 
 def _safety_section(data: dict) -> list[str]:
-    pct = int(round(100 * data["bootstrap"]["ci"]))
     lines = [
         "## Safety: wall bumps, and the zero fallback",
         "",
@@ -309,7 +325,7 @@ def _safety_section(data: dict) -> list[str]:
             if c.get("goal_reached") == 0.0:
                 stuck.append((study, label, c))
         lines.append("")
-        lines += _safer_lines(study.get("safety", {}), pct)
+        lines += _safer_lines(study.get("safety", {}), data["bootstrap"]["ci"])
     if stuck:
         lines += [
             "Curves whose agents never reached the goal in any episode: "

@@ -1,7 +1,8 @@
 """Figures and markdown of a rho map (``rho_map.analyse``'s data): heatmaps over rho x
 advisors of each cell metric with and without the correction, AUC against 1 - rho on a log
 axis with bootstrap bands, every cell against no advice, and the claims over the map.
-Formatting only: every number drawn or written is in the data."""
+Formatting, and counting: every interval and p-value drawn or written is in the data, and the
+counts of a set of comparisons (``as_a_family``) are made from them."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 from multiadvisor._paths import save_figure
 
 from .claims import CONTRADICTED, HOLDS, NOT_RUN, curve_label
+from .comparisons import fdr_kept
 from .rho_map import CELL_METRICS, advisors_label, cell
 
 TITLES = {
@@ -161,13 +163,13 @@ def markdown(data: dict, safety: dict | None = None) -> list[str]:
         lines.append("")
     lines += _against_none_lines(data)
     lines += _bumps_lines(data, safety or {})
+    read, kept = as_a_family([c for claim in data["claims"] for entry in claim["per_rho"]
+                              for c in entry["comparisons"]], data["ci"])
     lines += ["### The claims over the map", "",
               "Each claim as a comparison at every rho of the map: the difference of means A - B with its "
               f"{_pct(data)} % bootstrap interval over the paired runs (run r of both curves: the same target, key and, "
               "for equal advisor counts, advisors); it holds where the interval lies above 0 and its bound "
-              "clears 0 by its resampling error." + _by_chance(data, [c for claim in data["claims"]
-                                                                   for entry in claim["per_rho"]
-                                                                   for c in entry["comparisons"]]), ""]
+              "clears 0 by its resampling error." + read, ""]
     for claim in data["claims"]:
         holds = ", ".join(f"{r:g}" for r in claim["holds_for"]) or "none"
         against = ", ".join(f"{r:g}" for r in claim["contradicted_for"]) or "none"
@@ -181,8 +183,8 @@ def markdown(data: dict, safety: dict | None = None) -> list[str]:
             lines.append("| rho | outcome | " + " | ".join(heads) + " |")
             lines.append("|---|---|" + "---|" * len(claim["per_rho"][0]["comparisons"]))
             for entry in claim["per_rho"]:
-                diffs = [_fmt(c["diff"]) + ("" if c["paired"] else " (unpaired)") if "diff" in c else c["outcome"]
-                         for c in entry["comparisons"]]
+                diffs = [_fmt(c["diff"]) + mark(c, kept) + ("" if c["paired"] else " (unpaired)")
+                         if "diff" in c else c["outcome"] for c in entry["comparisons"]]
                 lines.append(f"| {entry['rho']:g} | {entry['outcome']} | " + " | ".join(diffs) + " |")
         lines.append("")
     for number, why in data["not_in_map"].items():
@@ -207,17 +209,21 @@ def _against_none_lines(data: dict) -> list[str]:
     counted = [c for c in by_cell.values() if "diff" in c and c["a"] not in repeated]
     holds = sum(c["outcome"] == HOLDS for c in counted)
     worse = sum(c["outcome"] == CONTRADICTED for c in counted)
+    read, kept = as_a_family(counted, data["ci"])
+    kept |= {id(c) for (label, rho), c in by_cell.items()
+             if label in repeated and id(by_cell.get((repeated[label], rho))) in kept}  # its twin's mark
     lines = ["### Advice against no advice", "",
              f"AUC of each cell minus that of no advice (paired difference, {_pct(data)} % interval): higher "
              f"at {holds} of the {len(counted)} cells, lower at {worse}, neither shown at the rest "
-             "(the claims' test, below)" + _repeats_note(repeated) + "." + _by_chance(data, counted), ""]
+             "(the claims' test, below)" + _repeats_note(repeated) + "." + read, ""]
     for correction in (True, False):
         rows = []
         for n in data["advisors"]:
             entries = [by_cell.get((curve_label(n, rho, correction), rho)) for rho in data["rhos"]]
             if not any(e and "diff" in e for e in entries):
                 continue
-            row = [(_fmt(e["diff"], 0) + {HOLDS: " higher", CONTRADICTED: " lower"}.get(e["outcome"], ""))
+            row = [(_fmt(e["diff"], 0) + {HOLDS: " higher", CONTRADICTED: " lower"}.get(e["outcome"], "")
+                    + mark(e, kept))
                    if e and "diff" in e else "" for e in entries]
             rows.append(f"| {advisors_label(data, n)} | " + " | ".join(row) + " |")
         if rows:
@@ -241,12 +247,15 @@ def _bumps_lines(data: dict, safety: dict) -> list[str]:
     repeated = _repeated(data)
     counted = {key: v for key, v in by_cell.items()
                if curve_label(*key) not in repeated}  # a cell of the same runs as another, once
-    every = [v[key] for v in counted.values() for key in BUMP_MEASURES]
+    read, kept = as_a_family([v[key] for v in counted.values() for key in BUMP_MEASURES], data["ci"],
+                             ("safer", "less safe"))
+    key_of = {curve_label(*key): key for key in by_cell}
+    kept |= {id(v["auc"]) for key, v in by_cell.items() if curve_label(*key) in repeated
+             and id(by_cell.get(key_of.get(repeated[curve_label(*key)]), {}).get("auc")) in kept}  # its twin's mark
     lines = ["### Bumps against no advice", "",
              "Each cell's wall bumps against no advice: no advice less the cell, paired, "
              f"{_pct(data)} % interval (the safety section's comparisons); a cell is safer where it "
-             "clears 0 from above, less safe from below" + _repeats_note(repeated) + "."
-             + _by_chance(data, every, "safer or less safe"), "",
+             "clears 0 from above, less safe from below" + _repeats_note(repeated) + "." + read, "",
              "| correction | measure | safer | less safe | neither shown |", "|---|---|---:|---:|---:|"]
     for correction in halves(data):
         shown = [v for (_, _, corr), v in counted.items() if corr == correction]
@@ -263,36 +272,57 @@ def _bumps_lines(data: dict, safety: dict) -> list[str]:
             if any(e and "diff" in e for e in entries):
                 rows.append(f"| {advisors_label(data, n)} | " + " | ".join(
                     _fmt(e["diff"]) + {HOLDS: " safer", CONTRADICTED: " less safe"}.get(e["outcome"], "")
-                    if e and "diff" in e else "" for e in entries) + " |")
+                    + mark(e, kept) if e and "diff" in e else "" for e in entries) + " |")
         if rows:
             lines += [f"Fewer bumps an episode than no advice, {'with' if correction else 'without'} the correction:",
                       "", *_table_head(data), *rows, ""]
     return lines
 
 
-def _repeated(data: dict) -> set[str]:
-    """The labels of the cells whose runs are another cell's: where a pool caps two advisor
-    counts at its size (``advisors_run``), the second count's cell at each rho and half."""
-    seen, out = set(), set()
+def _repeated(data: dict) -> dict[str, str]:
+    """The cells whose runs are another cell's, each label to that cell's: where a pool caps two
+    advisor counts at its size (``advisors_run``), the second count's cell at each rho and half."""
+    first: dict[tuple, str] = {}
+    out = {}
     for c in data["cells"]:
         run = data.get("advisors_run", {}).get(str(c["advisors"]), c["advisors"])
         key = (run, c["rho"], c["correction"])
-        if key in seen:
-            out.add(c["label"])
-        seen.add(key)
+        if key in first:
+            out[c["label"]] = first[key]
+        first.setdefault(key, c["label"])
     return out
 
 
-def _repeats_note(repeated: set[str]) -> str:
+def _repeats_note(repeated: dict[str, str]) -> str:
     return (f"; {len(repeated)} cells hold the runs of a cell in another row (advisor counts the pool caps "
             "alike) and are not counted again" if repeated else "")
 
 
-def _by_chance(data: dict, comparisons: list[dict], either: str = "higher or lower") -> str:
-    """How many of ``comparisons`` would be shown either way with no effect anywhere: each
-    interval misses 0 with probability 1 - ci, so a map's many comparisons are read as a set."""
+#: marks a comparison that the false discovery rate's control keeps (``as_a_family``)
+KEPT_MARK = "†"
+
+
+def as_a_family(comparisons: list[dict], ci: float, words: tuple[str, str] = ("higher", "lower")
+                ) -> tuple[str, set[int]]:
+    """Many comparisons (a map's, a safety table's) read as a set: how many would be shown
+    either way with no effect anywhere (each interval misses 0 with probability 1 - ci), and
+    how many of those shown the Benjamini-Hochberg procedure keeps at a false discovery rate
+    of 1 - ci over the set (``comparisons.fdr_kept``). The sentence, and the ids of the
+    comparisons kept."""
     compared = sum("diff" in c for c in comparisons)
     if not compared:
-        return ""
-    return (f" With no effect anywhere, about {(1 - data['ci']) * compared:.1f} of these {compared} comparisons "
-            f"would come out {either} by chance ({_pct(data)} % intervals).")
+        return "", set()
+    flags = fdr_kept(comparisons, 1 - ci)
+    pct = round(100 * ci)
+    kept = {id(c) for c, flag in zip(comparisons, flags) if flag}
+    up, down = (sum(flag and c["outcome"] == outcome for c, flag in zip(comparisons, flags))
+                for outcome in (HOLDS, CONTRADICTED))
+    return (f" With no effect anywhere, about {(1 - ci) * compared:.1f} of these {compared} comparisons "
+            f"would come out {words[0]} or {words[1]} by chance ({pct} % intervals). Holding the false "
+            f"discovery rate over the {compared} at {100 - pct} % (the Benjamini-Hochberg procedure on "
+            f"their bootstrap p-values) keeps {up} of those shown {words[0]} and {down} of those shown "
+            f"{words[1]} (marked {KEPT_MARK}).", kept)
+
+
+def mark(comparison: dict, kept: set[int]) -> str:
+    return f" {KEPT_MARK}" if id(comparison) in kept else ""

@@ -89,6 +89,36 @@ def bound_limits(resampled, ci: float, z: float = RESAMPLING_Z) -> tuple[float, 
     return float(d[low_rank]), float(d[high_rank])
 
 
+def bootstrap_p_value(resampled) -> float:
+    """Two-sided p-value of "the difference is 0" from the resampled differences of its
+    percentile interval: twice the smaller share of resamples at or beyond 0 on either side,
+    counted as a Monte Carlo p-value is ((k + 1) / (n + 1), never 0 from finitely many
+    resamples). It is the interval's test: the (1 - alpha) interval excludes 0 where this is
+    below alpha, up to that count and the percentile's interpolation."""
+    d = np.asarray(resampled, dtype=np.float64).reshape(-1)
+    if d.size == 0:
+        raise ValueError("bootstrap_p_value: no resampled values")
+    tail = min(int(np.count_nonzero(d <= 0.0)), int(np.count_nonzero(d >= 0.0)))
+    return float(min(1.0, 2.0 * (tail + 1) / (d.size + 1)))
+
+
+def benjamini_hochberg(p_values, q: float) -> np.ndarray:
+    """Which of m hypotheses the Benjamini-Hochberg step-up procedure rejects at false
+    discovery rate ``q``: with p sorted, every one up to the largest rank k whose p_(k) <=
+    k q / m (a boolean per p-value, in the given order)."""
+    if not 0.0 < q < 1.0:
+        raise ValueError(f"q must lie in (0, 1), got {q}")
+    p = np.asarray(p_values, dtype=np.float64).reshape(-1)
+    if np.any(~np.isfinite(p)) or np.any((p < 0.0) | (p > 1.0)):
+        raise ValueError("p-values must lie in [0, 1]")
+    order = np.argsort(p, kind="stable")
+    below = p[order] <= q * np.arange(1, p.size + 1) / max(p.size, 1)
+    rejected = np.zeros(p.size, dtype=bool)
+    if below.any():
+        rejected[order[: np.flatnonzero(below)[-1] + 1]] = True
+    return rejected
+
+
 def bootstrap_ci(
     values, statistic: Callable = np.mean, n_boot: int = 2000, ci: float = 0.95, seed: int = 0
 ) -> tuple[float, float, float]:
