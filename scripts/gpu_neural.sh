@@ -7,12 +7,12 @@
 #
 #   bash scripts/gpu_neural.sh --prepare      # with network, once: the wheels the GPU machine lacks
 #   bash scripts/gpu_neural.sh                # on the GPU machine, with .gpu-wheels/ copied there
-#   GPU_NEURAL_SMOKE=1 bash scripts/gpu_neural.sh   # the same path on the CPU, tiny (< 2 min)
+#   GPU_NEURAL_SMOKE=1 bash scripts/gpu_neural.sh   # the same path on the CPU, tiny (< 5 min)
 #
 # The GPU machine has no network: it runs on that machine's own Python and its CUDA build of
 # JAX, plus the pure-Python packages it lacks (gymnasium and farama-notifications), carried as
 # wheels that --prepare downloads at the versions and hashes of locks/dev.txt.
-# Settings: GPU_NEURAL_BUDGET_S (wall seconds in all, default 480; smoke 110), GPU_NEURAL_WORK
+# Settings: GPU_NEURAL_BUDGET_S (wall seconds in all, default 480; smoke 270), GPU_NEURAL_WORK
 # (store and agents, kept between runs: a second run resumes; default out/gpu-neural, smoke
 # out/gpu-neural-smoke),
 # GPU_NEURAL_ARGS (more options for scripts/gpu_neural.py run, e.g. "--pool 32 --runs 5"),
@@ -39,7 +39,7 @@ fi
 
 start=$(date +%s)
 smoke=${GPU_NEURAL_SMOKE:-0}
-budget=${GPU_NEURAL_BUDGET_S:-$([ "$smoke" = 1 ] && echo 110 || echo 480)}
+budget=${GPU_NEURAL_BUDGET_S:-$([ "$smoke" = 1 ] && echo 270 || echo 480)}
 [[ "$budget" =~ ^[0-9]+$ ]] && [ "$budget" -ge 60 ] \
   || { echo "gpu_neural: GPU_NEURAL_BUDGET_S must be whole seconds, at least 60; got '$budget'" >&2; exit 2; }
 WORK=${GPU_NEURAL_WORK:-out/gpu-neural$([ "$smoke" = 1 ] && echo -smoke)}

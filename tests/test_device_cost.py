@@ -92,10 +92,11 @@ def test_gpu_script_smoke_mode_writes_a_normal_store(tmp_path):
     out = tmp_path / "out"
     # the script's own compilation cache (the suite's JAX_COMPILATION_CACHE_DIR would win over it)
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR")}
-    # a budget near the subprocess's timeout, not the smoke default of 110 s: on a loaded machine the
-    # deadline would otherwise stop the run before the pool (it ends when done, not at the budget)
+    # the smoke default budget, 270 s, leaves a loaded machine time for the pool after its compiles
+    # (the run ends when done, not at the budget)
+    env.pop("GPU_NEURAL_BUDGET_S", None)
     env.update(GPU_NEURAL_SMOKE="1", GPU_NEURAL_WORK=str(tmp_path / "work"), OUT=str(out), PYTHON=sys.executable,
-               JAX_PLATFORMS="cpu", JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", GPU_NEURAL_BUDGET_S="270")
+               JAX_PLATFORMS="cpu", JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     done = subprocess.run(["bash", str(root / "scripts" / "gpu_neural.sh")], env=env, capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]

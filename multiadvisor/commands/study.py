@@ -19,8 +19,8 @@ FOLDERS = ("out",)
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    name: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="NAME", help_behavior_hint="")] = None
-    """Built-in study: fig3, fig5, fig7, fig9, growing, rho-map, or all (the paper's five)."""
+    name: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="[NAME]", help_behavior_hint="")] = None
+    """Built-in study: fig3, fig5, fig7, fig9, growing, rho-map, or all (the paper's five); none with --file."""
     file: pathlib.Path | None = None
     ("A study file (TOML, docs/study-files.md) to run instead of a built-in study; it sets "
      "its own scale, family, backend and seed (--seed overrides the file's).")
