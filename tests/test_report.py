@@ -349,8 +349,9 @@ def test_advised_curves_are_safer_where_they_bump_less_than_no_advice(tmp_path):
     shown = sorted(c["diff"]["p"] for m in safety.values() for c in m.values() if c["outcome"] != "not shown")
     assert len(shown) == 8 and shown[:7] == [pytest.approx(2 / 601)] * 7 and shown[-1] <= 8 * 0.05 / 9
     assert ("about 0.5 of these 9 comparisons would come out safer or less safe by chance (95 % intervals). "
-            "Holding the false discovery rate over the 9 at 5 % (the Benjamini-Hochberg procedure on their "
-            "bootstrap p-values) keeps 4 of those shown safer and 4 of those shown less safe (marked †).") in md
+            "Holding the false discovery rate over the 9 at a nominal 5 % (the Benjamini-Hochberg procedure on "
+            "their bootstrap p-values) keeps 4 of those shown safer and 4 of those shown less safe (marked †); "
+            "under any dependence between them (the Benjamini-Yekutieli procedure) 4 and 4.") in md
 
 
 def test_a_study_files_comparison_on_bumps_reads_the_bumps(tmp_path):
@@ -591,6 +592,9 @@ def test_a_rho_map_sets_every_cell_against_no_advice(tmp_path):
         assert line in bumped
     assert "| 4 | 0.0 [0.0, 0.0] | 0.0 [0.0, 0.0] | 5.0 [5.0, 5.0] safer † |" in bumped
     assert "| 1 | -10.0 [-10.0, -10.0] less safe † | 0.0 [0.0, 0.0] | 0.0 [0.0, 0.0] |" in bumped.split("without the")[-1]
+    claims = md[md.index("### The claims over the map"):]  # the claims' set of 3 comparisons: both shown kept
+    assert "| 1 | not run | not run | 150.0 [150.0, 150.0] † |" in claims
+    assert "| 0.8 | not run | not run | 0.0 [0.0, 0.0] |" in claims
     # claim 3's 4 > 1 runs, its 100 > 4 does not: judged at no rho, so not said to be checked
     assert [c["number"] for c in data["claims"]] == [3] and "No claim is checked on this study; its figures:" in md
 
@@ -661,6 +665,7 @@ def test_cells_a_pool_caps_alike_are_counted_once_over_the_map():
     cells = [{"advisors": n, "rho": rho, "correction": True, "label": curve_label(n, rho), "curve": curve_label(n, rho)}
              for n in counts for rho in (1.0, 0.9)]
     data = {"advisors_run": {"50": 30, "100": 30}, "advisors": list(counts), "rhos": [1.0, 0.9], "ci": 0.95,
+            "n_boot": 20_000,
             "cells": cells, "against_none": {"per_rho": [
                 {"rho": rho, "comparisons": [dict(compared("holds"), a=curve_label(n, rho)) for n in counts]}
                 for rho in (1.0, 0.9)]}}
@@ -671,7 +676,10 @@ def test_cells_a_pool_caps_alike_are_counted_once_over_the_map():
     for row in ("| 4 |", "| 50 (30 run) |", "| 100 (30 run) |"):  # the grid keeps every row, a twin its cell's mark
         assert f"{row} 1.0 [0.5, 1.5] safer † | 1.0 [0.5, 1.5] safer † |" in lines
     assert "keeps 12 of those shown safer and 0 of those shown less safe" in lines
-    assert "higher at 4 of the 4 cells" in "\n".join(_against_none_lines(data))
+    against = "\n".join(_against_none_lines(data))
+    assert "higher at 4 of the 4 cells" in against and "over the 4 at a nominal 5 %" in against
+    assert "keeps 4 of those shown higher" in against
+    assert "| 100 (30 run) | 1 [0, 2] higher † | 1 [0, 2] higher † |" in against  # a twin its cell's mark
 
 
 def test_returns_of_a_small_scale_are_written_with_the_decimals_they_need():
@@ -743,3 +751,69 @@ def test_the_planned_runs_are_read_from_each_kind_of_stored_definition():
     assert planned_runs({"curve_roles": {}, "profile": {"runs_per_curve": None}}) == {}  # a growing study's
     assert planned_runs({"curves": curves, "episodes": 40}) == {}
     assert planned_runs(None) == {}
+
+
+def test_a_set_of_comparisons_is_read_by_bh_and_by_at_its_own_level():
+    """By hand, m = 4 at q = 0.05: BH's lines 0.0125, 0.025, 0.0375, 0.05 keep p = 0.001 and
+    0.02 (0.045 is above 0.0375, 0.09 above 0.05); BY's, divided by 1 + 1/2 + 1/3 + 1/4,
+    keep 0.001 only. At q = 0.1 BH would keep all four. Too few resamples for the set are named."""
+    from multiadvisor.experiments.rho_map_render import as_a_family
+
+    def compared(outcome, p):
+        return {"outcome": outcome, "diff": {"value": 1.0, "low": 0.5, "high": 1.5, "p": p}}
+
+    family = [compared("holds", 0.001), compared("contradicted", 0.02), compared("holds", 0.045),
+              compared("holds", 0.09), {"outcome": "not run"}]
+    read, kept = as_a_family(family, 0.95, 20_000)
+    assert kept == {id(family[0]), id(family[1])}
+    assert ("about 0.2 of these 4 comparisons would come out higher or lower by chance (95 % intervals). Holding "
+            "the false discovery rate over the 4 at a nominal 5 % (the Benjamini-Hochberg procedure on their "
+            "bootstrap p-values) keeps 1 of those shown higher and 1 of those shown lower (marked †); under any "
+            "dependence between them (the Benjamini-Yekutieli procedure) 1 and 0.") in read
+    assert "too few resamples" not in read
+    read, kept = as_a_family(family, 0.9, 20_000)
+    assert len(kept) == 4 and "keeps 3 of those shown higher and 1 of those shown lower" in read
+    read, _ = as_a_family(family, 0.95, 100)  # 2 / 101 is above 0.05 / 4
+    assert "With 100 resamples no p-value is below 0.02, above the first line q / m = 0.013: too few" in read
+
+
+def test_a_safety_tables_twins_are_counted_once_and_marked_alike():
+    """Rows of the same runs (a capped advisor count's "(as ...)" twins, equal in every number)
+    are one comparison of the set each, and take the mark of the row counted; a row whose label
+    only looks like a twin's but whose numbers differ is counted as its own."""
+    from multiadvisor.experiments.report import _safer_lines
+
+    def compared(value, p):
+        return {"outcome": "holds", "paired": True, "pairs": 8,
+                "diff": {"value": value, "low": value / 2, "high": value * 1.5, "p": p}}
+
+    def row(value, p):
+        return {key: compared(value, p) for key in ("auc", "jumpstart", "per_step")}
+
+    safety = {"30 advisors, rho=1.0 (as 50 advisors, rho=1.0)": row(2.0, 0.001),
+              "30 advisors, rho=1.0 (as 100 advisors, rho=1.0)": row(2.0, 0.001),
+              "4 advisors, rho=1.0 (as 4 advisors, rho=1.0)": row(3.0, 0.06),
+              "4 advisors, rho=1.0 (as 5 advisors, rho=1.0)": row(3.5, 0.06)}
+    text = "\n".join(_safer_lines(safety, 0.95, 20_000))
+    assert "these 9 comparisons" in text and "counted once: 1 of the rows" in text
+    # BH's lines k x 0.05 / 9: the three p = 0.001 under the third, the six p = 0.06 above every line
+    assert "keeps 3 of those shown safer and 0 of those shown less safe" in text
+    lines = text.splitlines()
+    for label in ("30 advisors, rho=1.0 (as 50 advisors, rho=1.0)", "30 advisors, rho=1.0 (as 100 advisors, rho=1.0)"):
+        assert next(line for line in lines if line.startswith(f"| {label} |")).count("safer †") == 3
+    assert next(line for line in lines if line.startswith("| 4 advisors, rho=1.0 (as 5")).count("†") == 0
+
+
+def test_a_differences_p_value_is_read_from_the_resampled_means():
+    """Paired differences whose mean is below 0 and whose IQM is above it: the p-value is the
+    mean's (the interval's), from the same resampled pairs."""
+    from multiadvisor.experiments.comparisons import compare
+    from multiadvisor.experiments import stats
+
+    a = np.array([-30.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+    b = np.zeros(6)
+    rows = list(range(6))
+    out = compare(a, b, rows, rows, {"n_boot": 500, "seed": 3, "ci": 0.95})
+    assert out["diff"]["value"] < 0 < out["iqm_diff"]["value"]
+    means = a[stats.bootstrap_indices(6, 500, 3)].mean(axis=1)
+    assert out["diff"]["p"] == stats.bootstrap_p_value(means)

@@ -98,15 +98,17 @@ def compare(values_a: np.ndarray, values_b: np.ndarray, rows_a: list[int], rows_
     }
 
 
-def fdr_kept(comparisons: list[dict], q: float) -> list[bool]:
-    """Which of a family of judged comparisons the Benjamini-Hochberg procedure keeps at false
-    discovery rate ``q`` over the family (``stats.benjamini_hochberg`` on their p-values): one
-    flag per comparison, set where its outcome is shown either way (holds or contradicted) and
-    its p-value is rejected. A comparison without a difference (not run) is not of the family."""
+def fdr_kept(comparisons: list[dict], q: float, any_dependence: bool = False) -> list[bool]:
+    """Which of a family of judged comparisons the Benjamini-Hochberg procedure (or with
+    ``any_dependence`` the Benjamini-Yekutieli one) keeps at false discovery rate ``q`` over the
+    family (``stats.benjamini_hochberg`` on their p-values): one flag per comparison, set where
+    its outcome is shown either way (holds or contradicted) and its p-value is rejected, so the
+    kept are the procedure's rejections less any not shown. A comparison without a difference
+    (not run) is not of the family."""
     family = [k for k, c in enumerate(comparisons) if "diff" in c]
     kept = [False] * len(comparisons)
     if family:
-        rejected = stats.benjamini_hochberg([comparisons[k]["diff"]["p"] for k in family], q)
+        rejected = stats.benjamini_hochberg([comparisons[k]["diff"]["p"] for k in family], q, any_dependence)
         for k, rejects in zip(family, rejected):
             kept[k] = bool(rejects) and comparisons[k]["outcome"] in (HOLDS, CONTRADICTED)
     return kept

@@ -130,8 +130,11 @@ def markdown(data: dict, out: Path) -> str:
         "resampling seed could put on the other side of 0 is *not shown*); a claim holds when all "
         "its primary comparisons hold. Where many comparisons are read as a set (a study's safety "
         "table, a rho map's tables), each has a two-sided p-value from the same resamples, and the "
-        f"Benjamini-Hochberg procedure holds the set's false discovery rate at {100 - pct}%: the "
-        "comparisons shown that it keeps are marked †.",
+        f"Benjamini-Hochberg procedure holds the set's false discovery rate at a nominal {100 - pct}%: "
+        "the comparisons shown that it keeps are marked †; the Benjamini-Yekutieli count beside it "
+        "holds under any dependence between them. Percentile intervals of few runs are narrow (of 95 % "
+        "intervals of 10 pairs of normal differences, about 10 % miss a zero effect, of 20 pairs 7 %), "
+        "and so are the p-values and the counts expected by chance.",
         "- Pairing: run r of every curve of a figure has the same target and seed (and, for equal "
         "advisor counts, the same advisors), so a comparison resamples the pairs with the same "
         "indices for both curves (*paired*); where the runs are not such pairs they are resampled "
@@ -255,22 +258,27 @@ _TWIN = re.compile(r" \(as [^()]*\)$")
 _BUMP_DIGITS = {"bumps": 1, BUMP_RATE: 4}
 
 
-def _safer_lines(safety: dict, ci: float) -> list[str]:
+def _safer_lines(safety: dict, ci: float, n_boot: int) -> list[str]:
     """The table of a study's safety comparisons (``analysis._safety``): each curve's bumps
     against no advice, per episode over all episodes and over the first 10%, and per step,
     read as a set under the false discovery rate's control (``rho_map_render.as_a_family``)."""
     if not safety:
         return []
     pct = int(round(100 * ci))
-    # twins (an advisor count the pool caps: "30 advisors (as 50 advisors)") are one set of runs
-    counted = {}
-    for label in safety:
-        counted.setdefault(_TWIN.sub("", label), label)
-    read, kept = rho_map_render.as_a_family([safety[label][key] for label in counted.values()
-                                             for key in SAFETY_MEASURES], ci, ("safer", "less safe"))
-    if len(counted) < len(safety):
+    # twins (an advisor count the pool caps: "30 advisors (as 50 advisors)") are one set of runs,
+    # counted once: a row whose label differs from an earlier one's by its suffix and whose numbers are its
+    counted: dict[str, str] = {}  # a row's label -> the label of the row counted for it
+    first: dict[str, str] = {}
+    for label, measures in safety.items():
+        base = first.setdefault(_TWIN.sub("", label), label)
+        same = all(measures[key]["diff"] == safety[base][key]["diff"] for key in SAFETY_MEASURES)
+        counted[label] = base if same else label
+    read, kept = rho_map_render.as_a_family([safety[label][key] for label in safety if counted[label] == label
+                                             for key in SAFETY_MEASURES], ci, n_boot, ("safer", "less safe"))
+    twins = sum(counted[label] != label for label in safety)
+    if twins:
         read += (f" Curves of the same runs as another (advisor counts the pool caps alike) are counted once: "
-                 f"{len(safety) - len(counted)} of the rows.")
+                 f"{twins} of the rows.")
     lines = [f"Against no advice: the bumps of no advice less the curve's [{pct}% CI], means over runs; "
              "above 0 the advice saves bumps and the curve is *safer* (the claims' rule for an interval "
              "above 0), below 0 *less safe*. Per step: each run's bumps over its steps (an agent that "
@@ -284,7 +292,7 @@ def _safer_lines(safety: dict, ci: float) -> list[str]:
         for key, (quantity, _) in SAFETY_MEASURES.items():
             comp = measures[key]  # both curves have done runs: ``analysis._safety`` takes no other
             cells += [f"{_fmt_interval(comp['diff'], _BUMP_DIGITS[quantity])} {_pairing(comp)}",
-                      _SAFER[comp["outcome"]] + rho_map_render.mark(safety[counted[_TWIN.sub("", label)]][key], kept)
+                      _SAFER[comp["outcome"]] + rho_map_render.mark(safety[counted[label]][key], kept)
                       + (f" ({comp['note']})" if comp.get("note") else "")]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return lines + ["", read.strip(), ""]
@@ -325,7 +333,7 @@ def _safety_section(data: dict) -> list[str]:
             if c.get("goal_reached") == 0.0:
                 stuck.append((study, label, c))
         lines.append("")
-        lines += _safer_lines(study.get("safety", {}), data["bootstrap"]["ci"])
+        lines += _safer_lines(study.get("safety", {}), data["bootstrap"]["ci"], data["bootstrap"]["n_boot"])
     if stuck:
         lines += [
             "Curves whose agents never reached the goal in any episode: "

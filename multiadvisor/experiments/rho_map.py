@@ -89,6 +89,7 @@ def analyse(study, boot: dict) -> dict:
                           "label": role, "curve": roles.get(role, role), **_cell(curves[role], success, boot)})
     return {
         "study": study.row["name"], "study_id": study.row["id"], "rhos": rhos, "advisors": counts, "ci": boot["ci"],
+        "n_boot": boot["n_boot"],
         "advisors_run": {n: m for n, m in run_with.items() if m != int(n)},
         "figures": [f"{study.slug}_map_heatmaps.png", f"{study.slug}_map_auc.png"],
         "no_advice": _cell(curves[NO_ADVICE], success, boot) if NO_ADVICE in curves else None,

@@ -164,7 +164,7 @@ def markdown(data: dict, safety: dict | None = None) -> list[str]:
     lines += _against_none_lines(data)
     lines += _bumps_lines(data, safety or {})
     read, kept = as_a_family([c for claim in data["claims"] for entry in claim["per_rho"]
-                              for c in entry["comparisons"]], data["ci"])
+                              for c in entry["comparisons"]], data["ci"], data["n_boot"])
     lines += ["### The claims over the map", "",
               "Each claim as a comparison at every rho of the map: the difference of means A - B with its "
               f"{_pct(data)} % bootstrap interval over the paired runs (run r of both curves: the same target, key and, "
@@ -209,7 +209,7 @@ def _against_none_lines(data: dict) -> list[str]:
     counted = [c for c in by_cell.values() if "diff" in c and c["a"] not in repeated]
     holds = sum(c["outcome"] == HOLDS for c in counted)
     worse = sum(c["outcome"] == CONTRADICTED for c in counted)
-    read, kept = as_a_family(counted, data["ci"])
+    read, kept = as_a_family(counted, data["ci"], data["n_boot"])
     kept |= {id(c) for (label, rho), c in by_cell.items()
              if label in repeated and id(by_cell.get((repeated[label], rho))) in kept}  # its twin's mark
     lines = ["### Advice against no advice", "",
@@ -248,7 +248,7 @@ def _bumps_lines(data: dict, safety: dict) -> list[str]:
     counted = {key: v for key, v in by_cell.items()
                if curve_label(*key) not in repeated}  # a cell of the same runs as another, once
     read, kept = as_a_family([v[key] for v in counted.values() for key in BUMP_MEASURES], data["ci"],
-                             ("safer", "less safe"))
+                             data["n_boot"], ("safer", "less safe"))
     key_of = {curve_label(*key): key for key in by_cell}
     kept |= {id(v["auc"]) for key, v in by_cell.items() if curve_label(*key) in repeated
              and id(by_cell.get(key_of.get(repeated[curve_label(*key)]), {}).get("auc")) in kept}  # its twin's mark
@@ -302,26 +302,35 @@ def _repeats_note(repeated: dict[str, str]) -> str:
 KEPT_MARK = "†"
 
 
-def as_a_family(comparisons: list[dict], ci: float, words: tuple[str, str] = ("higher", "lower")
+def as_a_family(comparisons: list[dict], ci: float, n_boot: int, words: tuple[str, str] = ("higher", "lower")
                 ) -> tuple[str, set[int]]:
     """Many comparisons (a map's, a safety table's) read as a set: how many would be shown
     either way with no effect anywhere (each interval misses 0 with probability 1 - ci), and
     how many of those shown the Benjamini-Hochberg procedure keeps at a false discovery rate
-    of 1 - ci over the set (``comparisons.fdr_kept``). The sentence, and the ids of the
-    comparisons kept."""
+    of 1 - ci over the set, and the Benjamini-Yekutieli one, which holds it under any dependence
+    (``comparisons.fdr_kept``); where ``n_boot`` resamples cannot give a p-value under the
+    procedure's first line, it says so. The sentence, and the ids of the comparisons BH keeps."""
     compared = sum("diff" in c for c in comparisons)
     if not compared:
         return "", set()
-    flags = fdr_kept(comparisons, 1 - ci)
-    pct = round(100 * ci)
-    kept = {id(c) for c, flag in zip(comparisons, flags) if flag}
-    up, down = (sum(flag and c["outcome"] == outcome for c, flag in zip(comparisons, flags))
-                for outcome in (HOLDS, CONTRADICTED))
-    return (f" With no effect anywhere, about {(1 - ci) * compared:.1f} of these {compared} comparisons "
+    pct, q = round(100 * ci), 1 - ci
+
+    def counts(flags):
+        return [sum(flag and c["outcome"] == outcome for c, flag in zip(comparisons, flags))
+                for outcome in (HOLDS, CONTRADICTED)]
+
+    flags = fdr_kept(comparisons, q)
+    (up, down), (up_any, down_any) = counts(flags), counts(fdr_kept(comparisons, q, any_dependence=True))
+    floor = 2.0 / (n_boot + 1)  # the smallest p-value n_boot resamples give (``stats.bootstrap_p_value``)
+    coarse = (f" With {n_boot} resamples no p-value is below {floor:.2g}, above the first line q / m = "
+              f"{q / compared:.2g}: too few resamples for a set this large." if floor > q / compared else "")
+    return (f" With no effect anywhere, about {q * compared:.1f} of these {compared} comparisons "
             f"would come out {words[0]} or {words[1]} by chance ({pct} % intervals). Holding the false "
-            f"discovery rate over the {compared} at {100 - pct} % (the Benjamini-Hochberg procedure on "
+            f"discovery rate over the {compared} at a nominal {100 - pct} % (the Benjamini-Hochberg procedure on "
             f"their bootstrap p-values) keeps {up} of those shown {words[0]} and {down} of those shown "
-            f"{words[1]} (marked {KEPT_MARK}).", kept)
+            f"{words[1]} (marked {KEPT_MARK}); under any dependence between them (the Benjamini-Yekutieli "
+            f"procedure) {up_any} and {down_any}.{coarse}",
+            {id(c) for c, flag in zip(comparisons, flags) if flag})
 
 
 def mark(comparison: dict, kept: set[int]) -> str:

@@ -102,15 +102,19 @@ def bootstrap_p_value(resampled) -> float:
     return float(min(1.0, 2.0 * (tail + 1) / (d.size + 1)))
 
 
-def benjamini_hochberg(p_values, q: float) -> np.ndarray:
+def benjamini_hochberg(p_values, q: float, any_dependence: bool = False) -> np.ndarray:
     """Which of m hypotheses the Benjamini-Hochberg step-up procedure rejects at false
     discovery rate ``q``: with p sorted, every one up to the largest rank k whose p_(k) <=
-    k q / m (a boolean per p-value, in the given order)."""
+    k q / m (a boolean per p-value, in the given order). It holds the rate for independent
+    tests and for positively dependent ones; ``any_dependence``: the Benjamini-Yekutieli
+    procedure instead, which holds it under any dependence by dividing q by 1 + 1/2 + ... + 1/m."""
     if not 0.0 < q < 1.0:
         raise ValueError(f"q must lie in (0, 1), got {q}")
     p = np.asarray(p_values, dtype=np.float64).reshape(-1)
     if np.any(~np.isfinite(p)) or np.any((p < 0.0) | (p > 1.0)):
         raise ValueError("p-values must lie in [0, 1]")
+    if any_dependence:
+        q = q / float(np.sum(1.0 / np.arange(1, p.size + 1))) if p.size else q
     order = np.argsort(p, kind="stable")
     below = p[order] <= q * np.arange(1, p.size + 1) / max(p.size, 1)
     rejected = np.zeros(p.size, dtype=bool)
