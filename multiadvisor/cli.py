@@ -49,19 +49,17 @@ def _names_a_path(hint) -> bool:
     return hint is pathlib.Path or any(_names_a_path(inner) for inner in typing.get_args(hint))
 
 
-def folder_as_file(module, rest: list[str]) -> tuple[str, str] | None:
-    """(option, value) of the first file-valued option in ``rest`` whose value ends with a
-    path separator, as "--out agentdir/" does: tyro's ``Path`` drops the separator, and the
-    file would be written at the folder's name. Options named in the module's ``FOLDERS``
-    (``--out`` of the commands that write several files) take folders."""
-    if "-h" in rest or "--help" in rest:  # the help, whatever else is given
-        return None
+def _path_values(module, rest: list[str]):
+    """(option, value, names a file) for each value given to a path-valued option in ``rest``;
+    options named in the module's ``FOLDERS`` (``--out`` of the commands that write several
+    files) take folders. Nothing when the help is asked for, whatever else is given."""
+    if "-h" in rest or "--help" in rest:
+        return
     hints = typing.get_type_hints(module.Args)
     takes_many = {"--" + field.name.replace("_", "-"): typing.get_origin(hints[field.name]) is tuple
-                  for field in dataclasses.fields(module.Args)
-                  if _names_a_path(hints[field.name]) and field.name not in getattr(module, "FOLDERS", ())}
-    separators = tuple({"/", os.sep})
-    option, values = None, 0  # the file option whose values follow, and how many more it takes
+                  for field in dataclasses.fields(module.Args) if _names_a_path(hints[field.name])}
+    folders = {"--" + name.replace("_", "-") for name in getattr(module, "FOLDERS", ())}
+    option, values = None, 0  # the path option whose values follow, and how many more it takes
     for token in rest:
         if token.startswith("--"):
             option, equals, value = token.partition("=")
@@ -76,9 +74,22 @@ def folder_as_file(module, rest: list[str]) -> tuple[str, str] | None:
             value, values = token, values - 1
         else:
             continue
-        if value.endswith(separators):
-            return option, value
-    return None
+        yield option, value, option not in folders
+
+
+def folder_as_file(module, rest: list[str]) -> tuple[str, str] | None:
+    """(option, value) of the first file-valued option in ``rest`` whose value ends with a
+    path separator, as "--out agentdir/" does: tyro's ``Path`` drops the separator, and the
+    file would be written at the folder's name."""
+    separators = tuple({"/", os.sep})
+    return next(((option, value) for option, value, is_file in _path_values(module, rest)
+                 if is_file and value.endswith(separators)), None)
+
+
+def empty_path(module, rest: list[str]) -> str | None:
+    """The first path-valued option in ``rest`` given an empty value: tyro's ``Path`` reads
+    "" as ".", the current folder, where a command would write."""
+    return next((option for option, value, _ in _path_values(module, rest) if value == ""), None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,6 +117,10 @@ def main(argv: list[str] | None = None) -> int:
         option, value = folder
         print(f"multiadvisor {name}: error: {option} {value} ends with a separator and so names a folder; "
               f"{option} takes a file: give its name too, as in {value}NAME", file=sys.stderr)
+        return 2
+    empty = empty_path(module, rest)
+    if empty is not None:
+        print(f"multiadvisor {name}: error: {empty} was given an empty path; give a name", file=sys.stderr)
         return 2
     args = tyro.cli(module.Args, args=rest, prog=f"multiadvisor {name}")
     try:

@@ -352,3 +352,18 @@ def test_an_actor_that_is_not_finite_or_negative_raises(saved, tmp_path, value):
     path = tmp_path / "actor.npz"
     np.savez(path, **{**arrays, name: broken})
     _expect_error(path, "its actor's weights must be finite" if neural else "its actor must hold finite, non-negative probabilities")
+
+
+def test_a_table_whose_rows_are_not_distributions_raises(saved, tmp_path):
+    """A tabular actor of 5.0 everywhere would give action_probabilities [5, 5, 5, 5] and
+    outweigh the other advisors of Eq. 7's average: refused on load, naming the file and row."""
+    arrays = _arrays(saved)
+    if json.loads(str(arrays["config_json"]))["backend"] == "neural":
+        pytest.skip("a network's softmax sums to 1 whatever its weights")
+    path = tmp_path / "scaled.npz"
+    np.savez(path, **{**arrays, "actor": np.full_like(arrays["actor"], 5.0)})
+    _expect_error(path, "its actor is not a probability distribution at row 0: its probabilities sum to 20")
+    drifted = arrays["actor"].copy()
+    drifted[3] *= 1.0005  # float32 drift of the actor updates is far below the tolerance
+    np.savez(path, **{**arrays, "actor": drifted})
+    load_agent(path)

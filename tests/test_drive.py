@@ -139,6 +139,22 @@ def test_a_batch_with_fewer_tables_or_parameter_sets_than_keys_is_refused():
             drive(trainer, keys, two, advice.at[1, 7, 2].set(bad))
 
 
+def test_a_batch_split_that_is_not_a_positive_count_and_an_empty_batch_are_refused():
+    """``train_batch``'s group and devices (and drive's widths) are counts of agents and
+    devices: 2.5, "2", -7 and True are refused naming the argument, as is a batch of 0 keys."""
+    trainer = make_trainer(BDPIConfig(), num_episodes=1, chunk_steps=100)
+    keys, params, advice = _batch([(3, 20), (4, 20)])
+    for bad in (2.5, "2", -7, 0, True):
+        with pytest.raises(ValueError, match=rf"group must be a positive integer, got {bad!r}"):
+            trainer.train_batch(keys, params, advice, group=bad)
+    with pytest.raises(ValueError, match=r"devices must be a positive integer, got 0"):
+        trainer.train_batch(keys, params, advice, devices=0)
+    with pytest.raises(ValueError, match=r"min_width must be a positive integer, got -1"):
+        drive(trainer, keys, params, advice, min_width=-1)
+    with pytest.raises(ValueError, match=r"keys: no agents to train \(a batch of 0 keys\)"):
+        trainer.train_batch(keys[:0], jax.tree_util.tree_map(lambda x: x[:0], params), advice[:0])
+
+
 def test_train_called_with_values_refuses_bad_advice_and_a_family_for_an_env():
     """Trainer.train (and init) given a concrete table checks it, as drive does (under jit or vmap
     it is a tracer, checked where it was a value); make_trainer names a family given as env."""

@@ -596,3 +596,24 @@ def test_a_family_that_declares_no_members_is_refused_when_registered(monkeypatc
     register_family(Empty, name="empty_rooms")  # a factory: checked when first made
     with pytest.raises(ValueError, match="declares num_members = 0"):
         get_family("empty_rooms")
+
+
+def test_a_gymnasium_family_without_a_step_limit_is_refused_before_anything_is_written(tmp_path):
+    """Trained through Gymnasium, an environment that never cuts an episode off could hold a
+    study for ever: its family is checked on one member before a run is stored."""
+
+    class Endless(GoalRoom):
+        max_episode_steps = None
+
+    class EndlessRooms(GoalRoomsInGymnasium):
+        name = "endless_rooms"
+
+        def make_env(self, member, render_mode=None):
+            return Endless(GOALS[self.check_member(member)])
+
+    with StudyRunner(tmp_path / "r.sqlite", "smoke", seed=0, progress=False, family=EndlessRooms()) as runner:
+        with pytest.raises(ValueError, match=r"the endless_rooms family's make_env\(0\) gives an environment that "
+                                             r"names no step limit .* gymnasium.wrappers.TimeLimit"):
+            runner.run("fig5")
+    with sqlite3.connect(tmp_path / "r.sqlite") as conn:
+        assert conn.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 0

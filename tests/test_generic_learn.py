@@ -370,4 +370,19 @@ def test_advice_too_small_to_normalise_is_refused():
     where Eq. 7 would then divide 0 by 0."""
     with pytest.raises(ValueError, match="below float32's smallest normal number"):
         advice_table([np.full((16, 4), 1e-45, np.float32)], rho=1.0)
-    assert np.all(np.isfinite(advice_table([np.full((16, 4), 1e-30, np.float32)], rho=1.0)))
+    with pytest.raises(ValueError, match="not a probability distribution at row 0: its probabilities sum to 4e-30"):
+        advice_table([np.full((16, 4), 1e-30, np.float32)], rho=1.0)
+
+
+def test_advice_that_is_not_a_distribution_is_refused_naming_its_row():
+    """Eq. 7 averages distributions: a row of counts or scores would outweigh the other
+    advisors (100 against 1 here), so each row must sum to 1 within float32's drift."""
+    with pytest.raises(ValueError, match=r"advisor 1's advice is not a probability distribution at row 0: its "
+                                         r"probabilities sum to 100, not 1"):
+        advice_table([[[1.0, 0.0]] * 2, [[0.0, 100.0]] * 2], rho=1.0)
+    with pytest.raises(ValueError, match="at row 2: its probabilities sum to 1.01"):
+        advice_table([[[0.5, 0.5]] * 2 + [[0.5, 0.51]]], rho=1.0)
+    drift = np.array([[0.25, 0.25, 0.25, 0.2505]] * 3, np.float32)  # within the tolerance: averaged as given
+    np.testing.assert_allclose(advice_table([drift], rho=1.0), drift / drift.sum(axis=1, keepdims=True), rtol=1e-6)
+    with pytest.raises(ValueError, match="not a probability distribution"):
+        advice_table([lambda obs: np.array([2.0, 2.0])], rho=1.0, num_observations=3)

@@ -75,7 +75,7 @@ def _listing(folder: pathlib.Path) -> list[str]:
         (["entropy", "--db"], "--db names no results store"),
         (["entropy", "--db", str(HORIZON_STORE), "--no-backfill", "--out", "afile"], "--out afile is a file"),
         (["render", "--out", "dir.png"], "--out dir.png is a directory"),
-        (["render", "--out", ""], "--out names no file"),
+        (["render", "--out", ""], "--out was given an empty path"),
         (["render", "--out", "dir"], "--out dir is a directory; give a file name"),  # not dir.png beside it
         (["render", "--office", "1000", "--out", "o.png"], r"--office must be an integer in 0\.\.999; got 1000"),
         (["pool", "--db", "p.sqlite", "--size", "1", "--profile", "neural", "--backend", "tabular"],
@@ -98,6 +98,10 @@ def _listing(folder: pathlib.Path) -> list[str]:
         (["render", "--sheet", "2", "--out", "pics/"], "--out pics/ ends with a separator"),
         (["pool", "--db", "stores/", "--size", "2"], "--db stores/ ends with a separator"),
         (["entropy", "--db", str(HORIZON_STORE), "more/"], "--db more/ ends with a separator"),
+        # an empty path would be read as ".", the current folder, and written into
+        (["study", "fig3", "--profile", "smoke", "--db", "s.sqlite", "--out", ""], "--out was given an empty path"),
+        (["train", "--doors", "12,12", "--out="], "--out was given an empty path; give a name"),
+        (["entropy", "--db", str(HORIZON_STORE), ""], "--db was given an empty path"),
     ],
 )
 def test_refused_before_anything_is_written(place, capsys, argv, message):

@@ -239,6 +239,14 @@ def test_ensure_study_is_idempotent_and_rejects_a_changed_definition(store):
     store.ensure_study("fig7", "smoke", "five_rooms", 0, configured)
     with pytest.raises(ValueError, match=r"different definition \(config\.backend: stored 'tabular', given 'neural'\)"):
         store.ensure_study("fig7", "smoke", "five_rooms", 0, {**configured, "config": BDPIConfig(backend="neural").to_json()})
+    # a list of curves: named down to the entry and key that differ, or by its length
+    curves = {**DEFINITION, "curves": [{"n_advisors": 0, "runs": 2}, {"n_advisors": 4, "runs": 2}]}
+    store.ensure_study("fig9", "smoke", "five_rooms", 0, curves)
+    with pytest.raises(ValueError, match=r"different definition \(curves\[1\]\.runs: stored 2, given 3\)"):
+        store.ensure_study("fig9", "smoke", "five_rooms", 0,
+                           {**curves, "curves": [{"n_advisors": 0, "runs": 2}, {"n_advisors": 4, "runs": 3}]})
+    with pytest.raises(ValueError, match=r"different definition \(curves: stored 2 entries, given 1\)"):
+        store.ensure_study("fig9", "smoke", "five_rooms", 0, {**curves, "curves": [{"n_advisors": 0, "runs": 2}]})
 
 
 def test_round_trip_of_runs_episodes_and_agents(store):

@@ -447,3 +447,33 @@ def test_a_study_of_two_seeds_in_one_store_keeps_each_seeds_advice_maps(tmp_path
             name = f"fig5-smoke-five_rooms-seed{seed}_advice_map_{tag}.png"
             assert (tmp_path / "out" / name).stat().st_size > 0 and f"]({name})" in text
     assert "](fig5_advice_map_many.png)" not in text
+
+
+def test_a_pool_checkpoint_of_another_task_or_backend_is_refused_before_it_advises(fig3_study, tmp_path):
+    """An advisor's checkpoint is checked against its run before its advice is used: another
+    member's agent in pool-000.npz's place is refused, naming the file, and the study stores
+    nothing; an agent of another backend than its run's is refused the same way."""
+    import shutil
+
+    from multiadvisor.experiments.checkpoints import load_run_agent
+    from multiadvisor.experiments.store import ResultsStore
+    from multiadvisor.families import get_family
+
+    db, _ = fig3_study
+    shutil.copy(db, tmp_path / db.name)
+    shutil.copytree(db.parent / "results-agents", tmp_path / "results-agents")
+    pool = tmp_path / "results-agents" / "pool-smoke-tabular-seed0"
+    assert (pool / "pool-000.npz").exists() and (pool / "pool-001.npz").exists()
+    shutil.copy(pool / "pool-001.npz", pool / "pool-000.npz")  # another target's agent in its place
+    before = _run_keys(tmp_path / db.name)
+    with StudyRunner(tmp_path / db.name, "smoke", seed=0, progress=False) as runner:
+        with pytest.raises(ValueError, match=r"pool-000\.npz: the checkpoint of run \d+ \(pool-000\).*not an agent of "
+                                             r"the five_rooms family, member \d+"):
+            runner.run("fig5")
+    assert _run_keys(tmp_path / db.name) == before
+    with ResultsStore(tmp_path / db.name) as store:
+        (run,) = [r for r in store.runs(kind="pool") if r["run_key"] == "pool-001"]
+        family = get_family("five_rooms")
+        assert load_run_agent(store, run, pool / "pool-001.npz", family).config.backend == "tabular"
+        with pytest.raises(ValueError, match="it is a tabular agent, where the run is neural"):
+            load_run_agent(store, {**run, "backend": "neural"}, pool / "pool-001.npz", family)

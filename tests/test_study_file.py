@@ -370,3 +370,20 @@ def test_the_committed_study_files_still_parse(path):
     assert (len(study.curves) if study.curves else 0) >= text.count("[[curve]]")
     assert (study.curves is None) == ("[growing]" in text) and study.profile.episodes >= 1
     assert len(study.comparisons) == text.count("[[compare]]")
+
+
+def test_a_family_of_one_member_is_told_its_pool_would_leave_no_target(tmp_path, monkeypatch):
+    """Not "pool.size: must be at most 0": the family's size is the reason."""
+    (tmp_path / "single_family.py").write_text(
+        "from multiadvisor.families.frozen_lake import FrozenLakeFamily\n\n"
+        "class Single(FrozenLakeFamily):\n"
+        "    def __init__(self):\n"
+        "        super().__init__(num_members=1)\n"
+        "        self.name = 'single_lake'\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    path = tmp_path / "s.toml"
+    path.write_text('name = "s"\nfamily = "single_family:Single"\nepisodes = 3\n[pool]\nsize = 1\n'
+                    '[[curve]]\nadvisors = 0\nruns = 1\n')
+    with pytest.raises(StudyFileError, match=r"s\.toml: pool: the single_lake family has 1 member: a pool of "
+                                             r"advisors leaves no target to advise"):
+        load_study_file(path)

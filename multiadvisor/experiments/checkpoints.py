@@ -28,13 +28,15 @@ def run_member(run: dict[str, Any], family) -> int:
 
 
 def load_run_agent(store: ResultsStore, run: dict[str, Any], path: pathlib.Path, family):
-    """The agent at ``path``, checked to be one of ``family``'s on ``run``'s member; a
-    ValueError naming the checkpoint, the run and the store otherwise."""
+    """The agent at ``path``, checked to be one of ``family``'s on ``run``'s member with
+    ``run``'s backend; a ValueError naming the checkpoint, the run and the store otherwise."""
     from multiadvisor.learner.agent import load_agent
 
     agent = load_agent(path)
     try:  # another family's agent would be indexed by this family's cells
         agent.check_task(family, run_member(run, family))
+        if run.get("backend") and agent.config.backend != run["backend"]:
+            raise ValueError(f"it is a {agent.config.backend} agent, where the run is {run['backend']}")
     except ValueError as error:
         raise ValueError(f"{path}: the checkpoint of run {run['id']} ({run['run_key']}) in {store.path}: {error}") from None
     return agent

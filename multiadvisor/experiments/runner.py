@@ -32,6 +32,7 @@ import numpy as np
 
 from multiadvisor.learner.config import check_positive, check_seed
 
+from .checkpoints import load_run_agent
 from .claims import POOL_CURVE, curve_label
 from .definitions import BUILTIN_STUDIES, Profile, expand_studies, get_profile, required_pool_size
 from .entropy import ADVISOR_KINDS, measure
@@ -132,7 +133,26 @@ def check_study(name: str, profile: Profile, family=DEFAULT_FAMILY, studies: dic
                 f"the pool of {profile.pool_size} advisors is too small for study {study!r} with profile "
                 f"{profile.name!r}: a curve needs {need} advisors"
             )
+    _check_gymnasium_env(family)
     return names
+
+
+def _check_gymnasium_env(family) -> None:
+    """A family trained through Gymnasium (no JAX core) checked on its member 0 before anything
+    is written: its ``make_env`` gives the spaces the family declares (``TaskFamily`` checks
+    them) and names a step limit, without which one episode could hold the study for ever."""
+    if family.has_jax_core:
+        return
+    from multiadvisor.learner.gym_spaces import step_limit
+
+    env = family.make_env(0)
+    try:
+        if step_limit(env) is None:
+            raise ValueError(f"the {family.name} family's make_env(0) gives an environment that names no step limit "
+                             "(no TimeLimit wrapper, no max_episode_steps): an episode that never ends would hold "
+                             "the study for ever; wrap it in gymnasium.wrappers.TimeLimit (docs/task-families.md)")
+    finally:
+        env.close()
 
 
 # -- planning ----------------------------------------------------------------------------------
@@ -599,19 +619,19 @@ class StudyRunner:
     def _table(self, advisor_study: str, run_key: str) -> np.ndarray:
         """The advisor's actor on every observation, loaded once from its checkpoint."""
         if (advisor_study, run_key) not in self._tables:
-            from multiadvisor.learner.agent import load_agent
             from multiadvisor.learner.checkpoint import MissingCheckpoint
 
             study_id = self._advisor_study_id(advisor_study)
-            keys = {r["id"]: r["run_key"] for r in self.store.runs(study_id=study_id)}
+            runs = {r["id"]: r for r in self.store.runs(study_id=study_id)}
             for agent in self.store.agents(study_id=study_id):
-                key = keys.get(agent["run_id"])
-                if key is None or (advisor_study, key) in self._tables:
+                run = runs.get(agent["run_id"])
+                if run is None or (advisor_study, run["run_key"]) in self._tables:
                     continue
+                key = run["run_key"]
                 path = pathlib.Path(agent["path"])
                 path = path if path.is_absolute() else self.db.parent / path
-                try:
-                    self._tables[(advisor_study, key)] = load_agent(path).advice_table()
+                try:  # an agent of another task or backend put in its place would advise wrongly
+                    self._tables[(advisor_study, key)] = load_run_agent(self.store, run, path, self.family).advice_table()
                 except MissingCheckpoint as error:  # a store copied without its agents, or one deleted
                     raise MissingCheckpoint(
                         f"{error}: advisor run {key!r} of study {advisor_study!r} is recorded done, so the study "

@@ -763,8 +763,8 @@ class ResultsStore:
 
 def _differing(stored: Any, given: Any, prefix: str = "") -> list[str]:
     """Where two definitions differ, down to the innermost keys of nested objects (a
-    profile's episode count, not the whole profile), and of objects written as JSON text
-    (a ``BDPIConfig``'s)."""
+    profile's episode count, not the whole profile), the entries of lists of equal length (a
+    curve's run count, not every curve), and objects written as JSON text (a ``BDPIConfig``'s)."""
     stored, given = _object_of(stored), _object_of(given)
     if isinstance(stored, dict) and isinstance(given, dict):
         parts = []
@@ -773,7 +773,13 @@ def _differing(stored: Any, given: Any, prefix: str = "") -> list[str]:
             if a != b:
                 parts += _differing(a, b, f"{prefix}{k}.")
         return parts
-    return [f"{prefix[:-1] + ': ' if prefix else ''}stored {stored!r}, given {given!r}"]
+    where = prefix[:-1] + ": " if prefix else ""
+    if isinstance(stored, list) and isinstance(given, list):  # a study's curves: the entry that differs
+        if len(stored) != len(given):
+            return [f"{where}stored {len(stored)} entries, given {len(given)}"]
+        return [part for k, (a, b) in enumerate(zip(stored, given)) if a != b
+                for part in _differing(a, b, f"{prefix[:-1]}[{k}].")]
+    return [f"{where}stored {stored!r}, given {given!r}"]
 
 
 def _object_of(value: Any) -> Any:

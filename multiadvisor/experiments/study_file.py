@@ -197,6 +197,9 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudyFile:
     if "curve" in data:
         pool = _table(data, "pool", source, required=True)
         _only(pool, POOL_KEYS, source, "pool.")
+        if family.num_members < 2:  # its pool would take every target
+            raise StudyFileError(source, "pool", f"the {family.name} family has {family.num_members} member: a pool "
+                                 "of advisors leaves no target to advise")
         pool_size = _integer(_required(pool, "size", source, "pool."), source, "pool.size", low=1,
                              high=family.num_members - 1)
         pool_episodes = _integer(pool.get("episodes", episodes), source, "pool.episodes", low=1, high=INT32_MAX)

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import equations
-from .equations import check_finite_probabilities
+from .equations import check_finite_probabilities, check_sums_to_one
 from .agent import Agent
 from .config import check_positive
 
@@ -44,7 +44,8 @@ def advisor_probabilities(advisor: Advisor, obs: Any) -> np.ndarray:
 
 def check_advice(values: np.ndarray, what: str, shape: tuple[int, ...]) -> np.ndarray:
     """``values`` as float32 of ``shape``, finite, non-negative, no all-zero row (Eq. 7 would
-    then divide 0 by 0 at rho = 1); ValueError naming ``what`` otherwise."""
+    then divide 0 by 0 at rho = 1), each row summing to 1 (Eq. 7 averages distributions: a row
+    of counts or scores would outweigh the other advisors); ValueError naming ``what`` otherwise."""
     values = np.asarray(values, np.float32)
     if values.shape != shape:
         raise ValueError(f"{what} has shape {values.shape}, expected {shape}")
@@ -55,7 +56,9 @@ def check_advice(values: np.ndarray, what: str, shape: tuple[int, ...]) -> np.nd
     if np.any(totals < np.finfo(np.float32).tiny):  # XLA's CPU code flushes these to 0: 0 / 0
         raise ValueError(f"{what} gives every action a probability below float32's smallest normal number "
                          f"({np.finfo(np.float32).tiny:.3g}) somewhere, which computes as 0")
+    check_sums_to_one(totals, what)
     return values
+
 
 
 def advice_table(

@@ -20,7 +20,7 @@ import numpy as np
 from . import checkpoint
 from .bdpi import AgentState, Learner, init_agent, make_learner
 from .config import BDPIConfig, check_seed
-from .equations import check_finite_probabilities
+from .equations import check_finite_probabilities, check_sums_to_one
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -293,10 +293,12 @@ def _check_meta(meta: dict, where: Any, field: Callable[[str], str], noun: str =
 
 
 def _check_actor(actor: Any, backend: str, where: Any) -> None:
-    """A tabular actor's table holds finite, non-negative probabilities; a network's weights are finite."""
+    """A tabular actor's table holds finite, non-negative probabilities, each row summing to 1; a
+    network's weights are finite."""
     for leaf in jax.tree_util.tree_leaves(actor):
         if backend == "tabular":
             check_finite_probabilities(leaf, f"{where}: its actor")
+            check_sums_to_one(np.asarray(leaf).sum(axis=-1), f"{where}: its actor")
         elif not np.all(np.isfinite(np.asarray(leaf))):
             raise ValueError(f"{where}: its actor's weights must be finite (not NaN or infinite)")
 

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .config import check_positive
 from .equations import check_finite_probabilities
 from .episodes import DTYPES, EpisodeLog
 
@@ -135,6 +136,9 @@ def drive(
 
     if checkpoints is not None and min_width is not None:
         raise ValueError("a shrinking batch cannot be checkpointed: give min_width or checkpoints, not both")
+    width, group, devices, min_width = (None if value is None else check_positive(value, name) for value, name in
+                                        ((width, "width"), (group, "group"), (devices, "devices"),
+                                         (min_width, "min_width")))
     leaves = jax.tree_util.tree_leaves(keys)
     if not leaves or not hasattr(leaves[0], "dtype"):
         raise TypeError(f"keys: one key per agent, stacked (jax.random.split(key, K)); got {type(keys).__name__} {keys!r:.60}")
@@ -144,6 +148,8 @@ def drive(
         raise ValueError(f"keys: one key per agent, stacked (jax.random.split(key, K)); got one key of shape "
                          f"{tuple(leaf.shape)}")
     size = int(leaf.shape[0])
+    if size == 0:
+        raise ValueError("keys: no agents to train (a batch of 0 keys)")
     tables = np.asarray(advice_tables, np.float32)  # read once on the host: checked here, padded below
     # one parameter set and advice table per key: a shorter batch would be padded silently
     leading = {"env_params": {np.shape(leaf)[0] if np.ndim(leaf) else None for leaf in jax.tree_util.tree_leaves(env_params)},

@@ -26,6 +26,20 @@ def check_finite_probabilities(values, what: str) -> None:
         raise ValueError(f"{what} must hold finite, non-negative probabilities")
 
 
+#: how far a row of probabilities may sum from 1: float32 actors stay within about 1e-6 of it
+PROBABILITY_SUM_TOLERANCE = 1e-3
+
+
+def check_sums_to_one(totals: np.ndarray, what: str) -> None:
+    """ValueError naming ``what`` unless every row total is 1 within ``PROBABILITY_SUM_TOLERANCE``."""
+    off = np.abs(np.asarray(totals, np.float64) - 1.0) > PROBABILITY_SUM_TOLERANCE
+    if np.any(off):
+        row = np.unravel_index(int(np.argmax(off)), off.shape)
+        raise ValueError(f"{what} is not a probability distribution at row {row[0] if len(row) == 1 else row}: "
+                         f"its probabilities sum to {float(np.asarray(totals)[row]):.6g}, not 1 (Eq. 7 averages "
+                         "distributions; normalise each row first)")
+
+
 def shape_policy(pi_learned: jax.Array, advice: jax.Array) -> jax.Array:
     """Eq. 4: pi(a|s) = pi_L(a|s) pi_E(a|s) / sum_a' pi_L(a'|s) pi_E(a'|s).
 
