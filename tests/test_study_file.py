@@ -130,6 +130,9 @@ def test_bad_curves_are_refused_naming_the_field_and_the_file(tmp_path, extra, f
     ('name = "s"\nepisodes = 3\n[growing]\nstart = 2\ntotal = 4\nrho = [0.5, 0.9, 0.50]\n', "growing.rho"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\n[growing]\nstart = 2\ntotal = 4\nrho = 0.9\n', "pool"),
     ('name = "s"\nepisodes = 0\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "episodes"),
+    # a name that begins with '.' would make its figures hidden files ("._return.png")
+    ('name = "."\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "name"),
+    ('name = "s"\nprofile = ".p"\nepisodes = 3\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "profile"),
     # an int32 count on the device: the runs once failed one by one, and the store kept the definition
     ('name = "s"\nepisodes = 10000000000000\n[pool]\nsize = 5\n[[curve]]\nadvisors = 0\nruns = 1\n', "episodes"),
     ('name = "s"\nepisodes = 3\n[pool]\nsize = 5\nepisodes = 2147483648\n[[curve]]\nadvisors = 0\nruns = 1\n',

@@ -373,6 +373,8 @@ def _as_list(value: Any) -> list:
 def _word(value: Any, source: str, field: str) -> str:
     if not isinstance(value, str) or not value or not all(ch.isalnum() or ch in "_-." for ch in value):
         raise StudyFileError(source, field, f"must be a non-empty word of letters, digits, '_', '-' or '.', got {value!r}")
+    if value.startswith("."):  # the study's figures and folders are named after it: hidden files
+        raise StudyFileError(source, field, f"must not begin with '.', got {value!r}")
     return value
 
 
