@@ -477,3 +477,25 @@ def test_a_pool_checkpoint_of_another_task_or_backend_is_refused_before_it_advis
         assert load_run_agent(store, run, pool / "pool-001.npz", family).config.backend == "tabular"
         with pytest.raises(ValueError, match="it is a tabular agent, where the run is neural"):
             load_run_agent(store, {**run, "backend": "neural"}, pool / "pool-001.npz", family)
+
+
+def test_an_agents_folder_that_cannot_be_written_is_named_before_anything_is_computed(tmp_path, monkeypatch):
+    """A read-only or full agents folder: the message says which folder it is and why, not a
+    bare errno and a temporary file's name."""
+    import errno
+    import pathlib
+
+    real = pathlib.Path.write_text
+
+    def read_only(self, *args, **kwargs):
+        if self.name.startswith(".") and self.name.endswith(".tmp"):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(self))
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "write_text", read_only)
+    with StudyRunner(tmp_path / "results.sqlite", "smoke", seed=6, progress=False) as runner:
+        with pytest.raises(ValueError, match=r"results-agents.*: the agents folder beside results\.sqlite, where the "
+                                             r"study's checkpoints go, cannot be written \(Read-only file system\)"):
+            runner.run_pool(size=1, episodes=1)
+    with sqlite3.connect(tmp_path / "results.sqlite") as conn:
+        assert conn.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 0

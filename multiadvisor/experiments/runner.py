@@ -345,7 +345,11 @@ class StudyRunner:
                 raise ValueError(f"{folder} holds checkpoints of another store or study ({len(held)}, none of "
                                  f"them {self.db.name}'s): use another --db (its folder) or study name or profile")
             temporary = folder / f".{OWNER_FILE}.{os.getpid()}.tmp"
-            temporary.write_text(text, encoding="utf-8")
+            try:
+                temporary.write_text(text, encoding="utf-8")
+            except OSError as error:  # read-only, full: say which folder, before anything is computed
+                raise ValueError(f"{folder}: the agents folder beside {self.db.name}, where the study's checkpoints "
+                                 f"go, cannot be written ({error.strerror or error})") from None
             try:
                 os.link(temporary, marker)  # atomic and exclusive: of two processes, one owns the folder
             except FileExistsError:
