@@ -34,6 +34,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: the commands that pick up an interrupted run where it stopped (studies, pools, training runs)
+RESUMING = ("main", "train", "pool", "study", "horizon")
+
+
 def _usage() -> str:
     lines = ["usage: multiadvisor COMMAND [ARGS...]", "", "commands:"]
     for name, (_, summary) in COMMANDS.items():
@@ -129,8 +133,9 @@ def main(argv: list[str] | None = None) -> int:
         from multiadvisor.experiments.executors import Terminated  # SIGTERM, where the Ray executor made it one
 
         terminated, Terminated.received = Terminated.received, False  # read once: a later Ctrl-C is its own
-        print(f"\nmultiadvisor {name}: interrupted; what was written stays, and the same command resumes "
-              "a study or a training run from there", file=sys.stderr)
+        then = ("the same command resumes from there" if name in RESUMING else
+                "each file it wrote is whole, the earlier one or the new: run it again for a complete set")
+        print(f"\nmultiadvisor {name}: interrupted; what was written stays, and {then}", file=sys.stderr)
         return Terminated.exit_status if terminated else 130
     except (ValueError, OSError, sqlite3.DatabaseError) as error:
         # bad input, or a file that cannot be read or written: a clear message, no traceback;

@@ -539,6 +539,12 @@ def test_report_and_zero_shot_take_a_family_of_your_own(tmp_path, capsys, monkey
     assert main(["zero-shot", "--db", str(db), "--no-progress", "--family", "test_families:SmallLakes"]) == 0
     assert main(["zero-shot", "--db", str(db), "--family", "frozen_lake3"]) == 2
     assert "give a family of your own as package.module:Class" in capsys.readouterr().err
+    # a family of one's own that no study of the store uses: said, and the report goes on
+    assert main(["report", "--db", str(db), "--out", str(out), "--family", "test_families:SmallLakes",
+                 "--family", "test_families:GoalRoomsInGymnasium"]) == 0
+    err = capsys.readouterr().err
+    assert (f"report: warning: no study of {db} is of --family test_families:GoalRoomsInGymnasium (the "
+            "'goal_rooms_gym' family)") in err and "SmallLakes" not in err
 
 
 def test_a_trainer_refuses_the_parameters_of_another_familys_environment():

@@ -204,6 +204,13 @@ def test_unsupported_spaces_raise():
         learn("Pendulum-v1", config=SMALL_NEURAL, episodes=1)
     with pytest.raises(ValueError, match="Discrete or 1-D Box observation spaces"):
         learn("Blackjack-v1", config=SMALL_NEURAL, episodes=1)
+    from gymnasium import spaces
+    from gymnasium.wrappers import TimeLimit
+
+    empty = gymnasium.make("CartPole-v1")
+    empty.observation_space = spaces.Box(0.0, 1.0, (0,), np.float32)  # a network of no inputs, before any step
+    with pytest.raises(ValueError, match=r"learn needs observations of at least one number; this environment's are Box"):
+        learn(TimeLimit(empty, 10), config=SMALL_NEURAL, episodes=1)
     with pytest.raises(ValueError, match="at least one advisor"):
         learn("CartPole-v1", config=SMALL_NEURAL, episodes=1, advisors=[])
     with pytest.raises(ValueError, match="rho"):

@@ -66,9 +66,15 @@ def test_ctrl_c_ends_a_command_with_one_line_and_status_130(tmp_path, monkeypatc
 
     monkeypatch.setattr(render, "run", interrupted)
     assert main(["render", "--out", str(tmp_path / "x.png")]) == 130
-    err = capsys.readouterr().err
-    assert err.strip() == ("multiadvisor render: interrupted; what was written stays, and the same command resumes a "
-                           "study or a training run from there")
+    err = capsys.readouterr().err  # a command that resumes nothing says what its files are instead
+    assert err.strip() == ("multiadvisor render: interrupted; what was written stays, and each file it wrote is "
+                           "whole, the earlier one or the new: run it again for a complete set")
+    from multiadvisor.commands import train
+
+    monkeypatch.setattr(train, "run", interrupted)
+    assert main(["train", "--doors", "3,20", "--out", str(tmp_path / "a.npz")]) == 130
+    assert capsys.readouterr().err.strip() == ("multiadvisor train: interrupted; what was written stays, and the "
+                                               "same command resumes from there")
 
 
 def test_sigterm_made_an_interrupt_ends_a_command_with_status_143(tmp_path, monkeypatch, capsys):

@@ -95,16 +95,29 @@ def check_csv_replaceable(log: pathlib.Path, columns, command: str) -> None:
                              f"{','.join(columns)}); {command} would replace it: give another --log or remove it")
 
 
-def register_families(specs) -> None:
+def register_families(specs) -> dict[str, str]:
     """Import and register each ``package.module:Class`` of ``specs`` (a command's --family),
-    so that the studies of a store that name those families by name can be read."""
+    so that the studies of a store that name those families by name can be read; each spec to
+    the name of its family."""
     from multiadvisor.families import get_family
 
+    names = {}
     for spec in specs:
         if ":" not in spec:
             raise ValueError(f"--family {spec!r}: give a family of your own as package.module:Class "
                              "(the built-in ones are known already)")
-        get_family(spec)
+        names[spec] = get_family(spec).name
+    return names
+
+
+def unused_families(store, db, registered: dict[str, str]) -> str | None:
+    """A warning naming the --family specs (``register_families``' result) whose family none of
+    the store's studies uses, a misspelt module or another store's family; None where all are used."""
+    used = {s["family"] for s in store.studies()}
+    unused = [f"{spec} (the {name!r} family)" for spec, name in registered.items() if name not in used]
+    if not unused:
+        return None
+    return f"warning: no study of {db} is of --family {', '.join(unused)}"
 
 
 def unknown_families(store, db, consequence: str = "") -> str | None:

@@ -29,14 +29,16 @@ def run(args: Args) -> int:
     from multiadvisor.experiments.report import write_report
     from multiadvisor.experiments.store import ResultsStore
 
-    from ._common import register_families, unknown_families
+    from ._common import register_families, unknown_families, unused_families
 
-    register_families(args.family)
+    registered = register_families(args.family)
     check_output_folder(args.out, "--out")  # before the analysis, not after it
     with ResultsStore.open_existing(args.db) as store:  # a missing or foreign db fails before the heavy imports
         unknown = unknown_families(store, args.db, ": goal shares and normalised scores are left out for their studies")
-    if unknown:
-        print(f"report: {unknown}", file=sys.stderr)
+        unused = unused_families(store, args.db, registered)
+    for line in (unknown, unused):
+        if line:
+            print(f"report: {line}", file=sys.stderr)
     path = write_report(args.db, args.out)  # optimal returns from each study's task family
     print(f"wrote {path} and {path.with_name('report.json')}")
     return 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import sys
 
 
 #: the path options that take a folder (cli.folder_as_file: the others take files)
@@ -47,17 +48,20 @@ def run(args: Args) -> int:
     from multiadvisor.experiments.store import ResultsStore
     from multiadvisor.learner.config import check_positive, check_seed
 
-    from ._common import register_families, unknown_families
+    from ._common import register_families, unknown_families, unused_families
 
     check_seed(args.seed, "--seed")
     check_positive(args.episodes, "--episodes")
-    register_families(args.family)
+    registered = register_families(args.family)
     if args.out is not None:
         check_output_folder(args.out, "--out")
     with ResultsStore.open_existing(args.db) as store:
         unknown = unknown_families(store, args.db)
         if unknown:
             raise ValueError(unknown)
+        unused = unused_families(store, args.db, registered)
+        if unused:
+            print(f"zero-shot: {unused}", file=sys.stderr)
         if args.out is not None:
             summary = zero_shot.write_outputs(store, args.out, args.episodes, args.seed, args.greedy, args.progress,
                                               skip_missing=args.skip_missing)

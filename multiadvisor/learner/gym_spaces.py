@@ -26,6 +26,8 @@ def observation_layout(space, what: str) -> tuple[bool, int, int]:
     if isinstance(space, spaces.Discrete):
         return True, int(space.n), int(space.start)
     if isinstance(space, spaces.Box) and len(space.shape) == 1:
+        if space.shape[0] == 0:  # a network of no inputs: refused now, not once trained
+            raise ValueError(f"{what} needs observations of at least one number; this environment's are {space}")
         return False, int(space.shape[0]), 0
     raise ValueError(f"{what} supports Discrete or 1-D Box observation spaces; this environment's is {space}")
 
