@@ -729,3 +729,32 @@ def test_correction_early_counts_the_leading_episodes_equal_to_the_store(early):
     assert early.leading_equal(log, 0, stored) == 1  # the bumps of episode 2 differ
     assert early.leading_equal(log, 0, {"return": stored["return"]}) == 3
     assert early.leading_equal(log, 1, {"return": np.array([1.0, 2.0, 3.5])}) == 2
+
+
+def test_interval_check_judges_with_students_t_by_hand():
+    """Paired: the differences 1, 2, 3, 4 have mean 2.5 and sd 1.2910, t(0.975, 3) = 3.1824:
+    2.5 -/+ 2.0543. Welch's for two samples of equal size and variance is the pooled t: 4
+    degrees of freedom, t(0.975, 4) = 2.7764, half width 2.7764 sqrt(2/3)."""
+    check = _script("interval_check")
+    diff, low, high = check.t_interval(np.array([1.0, 2.0, 3.0, 4.0]), np.zeros(4), True, 0.95)
+    assert (diff, low, high) == pytest.approx((2.5, 2.5 - 2.05426, 2.5 + 2.05426), abs=1e-4)
+    diff, low, high = check.t_interval(np.array([1.0, 2.0, 3.0]), np.array([2.0, 3.0, 4.0]), False, 0.95)
+    assert (diff, low, high) == pytest.approx((-1.0, -1.0 - 2.26696, -1.0 + 2.26696), abs=1e-4)
+    assert np.isnan(check.t_interval(np.array([1.0]), np.array([0.0]), True, 0.95)[1])  # one pair: no interval
+    assert check.t_outcome(0.1, 2.0) == "holds" and check.t_outcome(-2.0, -0.1) == "contradicted"
+    assert check.t_outcome(-1.0, 1.0) == "not shown" and check.t_outcome(np.nan, np.nan) == "not shown"
+
+
+def test_interval_check_judges_every_comparison_of_a_report_again(tmp_path, capsys):
+    """Claim 5 of a store whose runs differ by 200 with noise of 10: shown by both rules; the
+    same runs with equal means: by neither."""
+    from test_report import fig9_store
+
+    check = _script("interval_check")
+    for means, shown in (((-100.0, -300.0), 1), ((-200.0, -200.0), 0)):
+        db = fig9_store(tmp_path / f"r{shown}.db", *means, same_noise=not shown)
+        assert check.main([str(db)]) == 0
+        summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert summary["counts"]["claims"] == {"judged": 1, "shown by the report": shown, "shown by t": shown,
+                                               "shown by both": shown}
+        assert summary["differ"] == []
