@@ -141,14 +141,18 @@ def test_a_batch_with_fewer_tables_or_parameter_sets_than_keys_is_refused():
 
 def test_a_batch_split_that_is_not_a_positive_count_and_an_empty_batch_are_refused():
     """``train_batch``'s group and devices (and drive's widths) are counts of agents and
-    devices: 2.5, "2", -7 and True are refused naming the argument, as is a batch of 0 keys."""
+    devices (a group of 0 is one vmap): 2.5, "2", -7 and True are refused naming the argument,
+    as is a batch of 0 keys."""
     trainer = make_trainer(BDPIConfig(), num_episodes=1, chunk_steps=100)
     keys, params, advice = _batch([(3, 20), (4, 20)])
-    for bad in (2.5, "2", -7, 0, True):
-        with pytest.raises(ValueError, match=rf"group must be a positive integer, got {bad!r}"):
+    for bad in (2.5, "2", -7, True):
+        with pytest.raises(ValueError, match=rf"group \(0 for one vmap, or a positive count\) must be a positive "
+                                             rf"integer, got {bad!r}"):
             trainer.train_batch(keys, params, advice, group=bad)
     with pytest.raises(ValueError, match=r"devices must be a positive integer, got 0"):
         trainer.train_batch(keys, params, advice, devices=0)
+    _, log = trainer.train_batch(keys, params, advice, group=0)  # one vmap: documented, and taken
+    assert np.asarray(log.returns).shape[0] == 2
     with pytest.raises(ValueError, match=r"min_width must be a positive integer, got -1"):
         drive(trainer, keys, params, advice, min_width=-1)
     with pytest.raises(ValueError, match=r"keys: no agents to train \(a batch of 0 keys\)"):

@@ -203,6 +203,13 @@ def test_check_task_takes_a_family_or_its_name():
     agent.check_task(get_family("five_rooms"))
     with pytest.raises(ValueError, match="not an agent of the offices family"):
         agent.check_task("offices")
+    # its doors name its member where no member is recorded: (3, 20) is not member 0
+    member = get_family("five_rooms").member_from_doors((3, 20))
+    agent.check_task("five_rooms", member)
+    with pytest.raises(ValueError, match=rf"not an agent of the five_rooms family, member 0 .* of member {member}"):
+        agent.check_task("five_rooms", 0)
+    with pytest.raises(TypeError, match="check_task takes a task family or its name, got 5"):
+        agent.check_task(5)
 
 
 def test_a_family_of_ones_own_named_as_a_known_one_is_refused(tmp_path, monkeypatch):

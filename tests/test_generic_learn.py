@@ -393,3 +393,90 @@ def test_advice_that_is_not_a_distribution_is_refused_naming_its_row():
     np.testing.assert_allclose(advice_table([drift], rho=1.0), drift / drift.sum(axis=1, keepdims=True), rtol=1e-6)
     with pytest.raises(ValueError, match="not a probability distribution"):
         advice_table([lambda obs: np.array([2.0, 2.0])], rho=1.0, num_observations=3)
+
+
+class Line(gymnasium.Env):
+    """Five cells in a row, action 1 steps right, the goal at the end: each test breaks one
+    part of Gymnasium's contract through ``reward``, ``obs`` or the methods it replaces."""
+
+    observation_space, action_space, max_episode_steps = gymnasium.spaces.Discrete(5), gymnasium.spaces.Discrete(2), 30
+
+    def __init__(self, reward=None, obs=int):
+        self.reward_at, self.obs = reward, obs
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.cell = self.time = 0
+        return self.obs(0), {}
+
+    def step(self, action):
+        self.time += 1
+        self.cell = min(self.cell + 1, 4) if action == 1 else max(self.cell - 1, 0)
+        reward = float(self.cell == 4) if self.reward_at is None else self.reward_at(self)
+        return self.obs(self.cell), reward, self.cell == 4, self.time >= 30, {}
+
+
+TINY = BDPIConfig(num_critics=2, critic_iterations=1, batch_size=4, buffer_size=64)
+
+
+@pytest.mark.parametrize("reward, message", [
+    (lambda env: float("nan") if env.time == 3 else 0.0, r"the reward nan, not finite in float32"),
+    (lambda env: 1e39, r"the reward 1e\+39, not finite in float32"),
+    (lambda env: None, r"the reward None, not one real number"),
+    (lambda env: "1", r"the reward '1', not one real number"),
+    (lambda env: np.array([1.0]), r"the reward array\(\[1\.\]\), not one real number"),
+])
+def test_a_reward_that_is_not_a_finite_number_is_refused(reward, message):
+    """One NaN reward once made every critic NaN and the actor learn one action everywhere,
+    and the agent still saved; a string was read as a number."""
+    with pytest.raises(ValueError, match=message):
+        learn(Line(reward=reward), config=TINY, episodes=2)
+    assert np.isfinite(learn(Line(reward=lambda env: np.float32(-1.0)), config=TINY, episodes=1)[1]["return"]).all()
+
+
+def test_observations_and_the_old_gym_api_are_named_not_read_wrongly():
+    """A Discrete observation of 2.7 was read as 2, "3" as 3; an old-gym environment (reset
+    without info, four values a step) and a task family without a member failed deep inside."""
+    with pytest.raises(ValueError, match=r"the observation 0\.7, not one whole number of its observation space"):
+        learn(Line(obs=lambda s: s + 0.7), config=TINY, episodes=1)
+    for obs in (str, lambda s: np.array([s])):
+        with pytest.raises(ValueError, match=r"not one whole number of its observation space Discrete\(5, start=0\)"):
+            learn(Line(obs=obs), config=TINY, episodes=1)
+    learn(Line(obs=lambda s: np.float64(s)), config=TINY, episodes=1)  # a whole number as a float is one
+
+    class OldReset(Line):
+        def reset(self, seed=None, options=None):
+            return super().reset(seed=seed)[0]
+
+    class OldStep(Line):
+        def step(self, action):
+            return super().step(action)[:4]
+
+    with pytest.raises(ValueError, match=r"reset returned 0, not Gymnasium's \(observation, info\)"):
+        learn(OldReset(), config=TINY, episodes=1)
+    with pytest.raises(ValueError, match=r"step returned .* not Gymnasium's \(observation, reward, terminated"):
+        learn(OldStep(), config=TINY, episodes=1)
+
+    class Unnumbered(Line):
+        task_family = "mine"
+
+    class OutOfRange(Line):
+        task_family, task_member = "offices", 5000
+
+    with pytest.raises(ValueError, match=r"names its task family 'mine' but its task_member is None"):
+        learn(Unnumbered(), config=TINY, episodes=1, progress=False)
+    with pytest.raises(ValueError, match=r"Agent.from_training: the agent of the offices family declares 5 "
+                                         r"observations"):  # before it trains, not after
+        learn(OutOfRange(), config=TINY, episodes=1)
+    with pytest.raises(TypeError, match="progress must be True or False"):
+        learn(Line(), config=TINY, episodes=1, progress="no")
+
+
+def test_a_config_beyond_float32_is_refused_when_built():
+    """Finite in Python's float64 but inf or 0 on the device: 1e39 made every critic NaN, an
+    epsilon of 1e-46 a division by 0 after the whole run."""
+    for name, value in (("tabular_init_offset", 1e39), ("tabular_init_scale", 1e39), ("adam_lr", 1e39),
+                        ("correction_eps", 1e-46), ("adam_eps", 1e-50)):
+        with pytest.raises(ValueError, match=rf"{name} must .*float32"):
+            BDPIConfig(**{name: value})
+    BDPIConfig(correction_eps=1e-30, tabular_init_offset=-1e30)  # within its range

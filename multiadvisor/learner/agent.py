@@ -136,13 +136,21 @@ class Agent:
             from multiadvisor.families import get_family
 
             family = get_family(family)
+        if not all(hasattr(family, name) for name in ("name", "num_observations", "num_actions")):
+            raise TypeError(f"check_task takes a task family or its name, got {family!r}")
+        own = self.member
+        if own is None and self.doors is not None and self.family == family.name:  # its doors name its member
+            try:
+                own = family.member_from_doors(self.doors)
+            except (NotImplementedError, ValueError):
+                own = None
         fits = (self.index_inputs and self.family == family.name
                 and (self.num_observations, self.num_actions) == (family.num_observations, family.num_actions)
-                and (member is None or self.member is None or self.member == member))
+                and (member is None or own is None or own == member))
         if not fits:
             want = f"the {family.name} family" + ("" if member is None else f", member {member}")
             inputs = "observations" if self.index_inputs else "inputs (vector observations)"
-            have = (f"a {self.family} agent" + ("" if self.member is None else f" of member {self.member}")
+            have = (f"a {self.family} agent" + ("" if own is None else f" of member {own}")
                     + f" with {self.num_observations} {inputs}, {self.num_actions} actions")
             named = "" if self.family == family.name else f" (its family is {self.family!r}, not {family.name!r})"
             raise ValueError(f"not an agent of {want} ({family.num_observations} observations, "

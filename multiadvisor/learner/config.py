@@ -165,6 +165,16 @@ class BDPIConfig:
             raise ValueError(f"tabular_init_scale must be >= 0 and finite, got {self.tabular_init_scale!r}")
         if not math.isfinite(self.tabular_init_offset):
             raise ValueError(f"tabular_init_offset must be finite, got {self.tabular_init_offset!r}")
+        # the device computes in float32: a rate beyond its range is inf there, one below its smallest
+        # normal number is flushed to 0 by XLA's CPU code (a division by an epsilon of 0)
+        low, high = float(np.finfo(np.float32).tiny), float(np.finfo(np.float32).max)
+        for name in ("adam_lr", "actor_adam_scale", "adam_eps", "correction_eps"):
+            if not low <= getattr(self, name) <= high:
+                raise ValueError(f"{name} must lie in float32's normal range, {low:.3g} .. {high:.3g}, "
+                                 f"got {getattr(self, name)!r}")
+        for name in ("tabular_init_scale", "tabular_init_offset"):
+            if abs(getattr(self, name)) > high:
+                raise ValueError(f"{name} must be finite in float32 (at most {high:.3g} in size), got {getattr(self, name)!r}")
 
     def to_json(self) -> str:
         data = dataclasses.asdict(self)

@@ -136,9 +136,10 @@ def drive(
 
     if checkpoints is not None and min_width is not None:
         raise ValueError("a shrinking batch cannot be checkpointed: give min_width or checkpoints, not both")
-    width, group, devices, min_width = (None if value is None else check_positive(value, name) for value, name in
-                                        ((width, "width"), (group, "group"), (devices, "devices"),
-                                         (min_width, "min_width")))
+    width, devices, min_width = (None if value is None else check_positive(value, name) for value, name in
+                                 ((width, "width"), (devices, "devices"), (min_width, "min_width")))
+    if group is not None and group != 0:  # 0: one vmap a device (no grouping)
+        group = check_positive(group, "group (0 for one vmap, or a positive count)")
     leaves = jax.tree_util.tree_leaves(keys)
     if not leaves or not hasattr(leaves[0], "dtype"):
         raise TypeError(f"keys: one key per agent, stacked (jax.random.split(key, K)); got {type(keys).__name__} {keys!r:.60}")

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import equations
+from . import equations, gym_spaces
 from .advice import DEFAULT_RHO, Advisor, advice_source, check_advice, check_advisor_sequence, warn_of_other_families
 from .agent import Agent
 from .config import check_flag, check_positive, check_seed
@@ -191,13 +191,13 @@ def _run(env, row_at: Callable, episodes: int, seed: int) -> dict[str, np.ndarra
     log = {name: np.zeros(episodes, np.float32 if name == "return" else bool if name == "terminated" else np.int32)
            for name in FIELDS}
     for episode in range(episodes):
-        raw, _ = env.reset(seed=seed if episode == 0 else None)
+        raw = gym_spaces.reset(env, seed if episode == 0 else None)
         obs, done, t, block = to_obs(raw), False, 0, (None, None)
         while not done:
             if block[0] != t // DRAW_BLOCK:
                 block = (t // DRAW_BLOCK, np.asarray(draw_block(draw_key, episode, t // DRAW_BLOCK)))
             action = int(_draw(block[1][t % DRAW_BLOCK], row_at(obs)))
-            raw, reward, terminated, truncated, _ = env.step(action + action_start)
+            raw, reward, terminated, truncated = gym_spaces.step(env, action + action_start)
             next_obs = to_obs(raw)
             log["return"][episode] += np.float32(reward)
             log["length"][episode] += 1

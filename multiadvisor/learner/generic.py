@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import equations
+from . import equations, gym_spaces
 from .advice import DEFAULT_RHO, Advisor, advice_source, check_advisor_sequence, warn_of_other_families
 from .agent import Agent
 from .bdpi import Learner, init_agent, learn_step, make_learner
@@ -100,6 +100,7 @@ def learn(
     seed = check_seed(seed)
     rho = equations.check_rho(rho)  # a Python float: Eq. 7 per step takes it as a static argument
     correction = check_flag(correction, "correction")
+    progress = check_flag(progress, "progress")
     check_advisor_sequence(advisors)
     if advisors is None and rho != DEFAULT_RHO:  # Eq. 7's rho acts on advisors only (as `train` warns)
         warnings.warn(f"learn: rho={rho} has no effect without advisors (plain BDPI)", stacklevel=2)
@@ -120,6 +121,8 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     act, observe_and_learn = _act_function(learner), _learn_function(learner, bool(correction))
     key_init, key_loop = jax.random.split(jax.random.PRNGKey(seed))
     agent = init_agent(learner, key_init)
+    doors, family, member = task_of(env)  # the task the agent will be one of, checked before it trains
+    Agent.from_training(learner, agent, doors=doors, seed=seed, episodes=episodes, family=family, member=member)
     if index_inputs:
         buffer = buffer_init(config.buffer_size, num_actions)
     else:
@@ -129,7 +132,7 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     uniform = np.full(num_actions, 1.0 / num_actions, np.float32)
     advice_at = (lambda obs: uniform) if advisors is None else advice_source(  # noqa: E731
         advisors, rho, index_inputs, num_observations, num_actions)
-    warn_of_other_families(advisors, task_of(env)[1], "learn")  # after advice_source's check of their shapes
+    warn_of_other_families(advisors, family, "learn")  # after advice_source's check of their shapes
 
     log = {name: np.zeros(episodes, DTYPES[name]) for name in EPISODE_FIELDS}
     stored, env_steps, step_in_block, keys = 0, 0, _KEY_BLOCK, None
@@ -137,7 +140,7 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     started = time.perf_counter()
     try:
         for episode in range(episodes):
-            raw, _ = env.reset(seed=seed if episode == 0 else None)
+            raw = gym_spaces.reset(env, seed if episode == 0 else None)
             obs = to_obs(raw)
             ep_return, length, counts = 0.0, 0, []
             done = False
@@ -150,7 +153,7 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
 
                 advice = advice_at(obs)
                 action, fell_back = jax.device_get(act(agent, obs, advice, step_keys[0]))
-                raw, reward, terminated, truncated, _ = env.step(int(action) + action_start)
+                raw, reward, terminated, truncated = gym_spaces.step(env, int(action) + action_start)
                 next_obs = to_obs(raw)
                 # V(s') = 0 after termination; after truncation too where the config says so
                 ends = terminated or (truncated and config.truncation == "terminal")
@@ -174,6 +177,5 @@ def _learn(env, config, episodes, seed, advisors, rho, correction, progress):
     finally:
         bar.close()
 
-    doors, family, member = task_of(env)
     return Agent.from_training(learner, agent, doors=doors, seed=seed, episodes=episodes, family=family,
                                member=member), log

@@ -39,7 +39,12 @@ def observation_reader(index_inputs: bool, size: int, offset: int) -> Callable:
     every network)."""
     if index_inputs:
         def read_index(raw):
-            index = int(raw) - offset
+            value = np.asarray(raw)
+            if value.shape != () or value.dtype.kind not in "iub" and not (
+                    value.dtype.kind == "f" and np.isfinite(value) and float(value) == int(value)):
+                raise ValueError(f"the environment gave the observation {raw!r:.80}, not one whole number of its "
+                                 f"observation space Discrete({size}, start={offset})")
+            index = int(value) - offset
             if not 0 <= index < size:
                 raise ValueError(f"the environment gave the observation {raw!r}, outside its observation space "
                                  f"Discrete({size}, start={offset})")
@@ -56,14 +61,46 @@ def observation_reader(index_inputs: bool, size: int, offset: int) -> Callable:
     return read_vector
 
 
+def reset(env: gymnasium.Env, seed: int | None) -> Any:
+    """The first observation of ``env.reset(seed=seed)``; ValueError where the environment does not
+    return Gymnasium's (observation, info) pair (an environment of the old gym API returns the
+    observation alone)."""
+    result = env.reset(seed=seed)
+    if not (isinstance(result, tuple) and len(result) == 2):
+        raise ValueError(f"the environment's reset returned {result!r:.80}, not Gymnasium's (observation, info)")
+    return result[0]
+
+
+def step(env: gymnasium.Env, action: int) -> tuple[Any, float, bool, bool]:
+    """(observation, reward, terminated, truncated) of ``env.step(action)``; ValueError where the
+    environment does not return Gymnasium's five values (the old gym API returns four), or its
+    reward is not one real number finite in float32 (NaN or 1e39 would reach every critic)."""
+    result = env.step(action)
+    if not (isinstance(result, tuple) and len(result) == 5):
+        raise ValueError(f"the environment's step returned {result!r:.80}, not Gymnasium's (observation, reward, "
+                         "terminated, truncated, info)")
+    raw, reward, terminated, truncated, _ = result
+    value = np.asarray(reward)
+    if value.shape != () or value.dtype.kind not in "iubf":
+        raise ValueError(f"the environment gave the reward {reward!r:.80}, not one real number")
+    if not (np.isfinite(value) and abs(float(value)) <= float(np.finfo(np.float32).max)):
+        raise ValueError(f"the environment gave the reward {reward!r}, not finite in float32 (the critics learn in float32)")
+    return raw, float(value), terminated, truncated
+
+
 def task_of(env: gymnasium.Env) -> tuple[Any, str, int | None]:
     """(doors, family, member) of the task ``env`` says it is (``task_family``, ``task_member``,
     and ``doors`` in Five Rooms): an agent's metadata. An environment that does not say is
-    named by its Gymnasium id (its class where it has none), with no doors and no member."""
+    named by its Gymnasium id (its class where it has none), with no doors and no member.
+    ValueError for a ``task_family`` without a whole ``task_member``."""
     base = env.unwrapped
     family = getattr(base, "task_family", None)
     if isinstance(family, str):
-        return getattr(base, "doors", None), family, int(base.task_member)
+        member = getattr(base, "task_member", None)
+        if isinstance(member, bool) or not isinstance(member, (int, np.integer)):
+            raise ValueError(f"the environment names its task family {family!r} but its task_member is {member!r}, "
+                             "not a whole number")
+        return getattr(base, "doors", None), family, int(member)
     return None, env.spec.id if env.spec is not None else type(base).__name__, None
 
 
