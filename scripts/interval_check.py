@@ -24,7 +24,7 @@ from scipy import stats as scipy_stats
 from multiadvisor.experiments import analysis, rho_map_render
 from multiadvisor.experiments.claims import CONTRADICTED, HOLDS, NOT_RUN, NOT_SHOWN
 from multiadvisor.experiments.comparisons import MIN_RUNS, pair_runs
-from multiadvisor.experiments.report import _TWIN
+from multiadvisor.experiments.report import counted_rows
 from multiadvisor.experiments.store import ResultsStore
 
 
@@ -67,11 +67,9 @@ def judged(data: dict) -> list[tuple[str, int, str, dict]]:
             out += [("claims", result["study_id"], c["metric"], c) for c in result["comparisons"]]
     for study in data["studies"]:
         out += [("compare tables", study["id"], c["metric"], c) for c in study.get("comparisons", [])]
-        first: dict[str, dict] = {}
-        for label, measures in study.get("safety", {}).items():
-            twin = first.setdefault(_TWIN.sub("", label), measures)
-            if twin is measures or any(measures[k]["diff"] != twin[k]["diff"] for k in measures):
-                out += [("safety", study["id"], c["metric"], c) for c in measures.values()]
+        safety = study.get("safety", {})
+        out += [("safety", study["id"], c["metric"], c) for label, counted in counted_rows(safety).items()
+                if counted == label for c in safety[label].values()]
     for rho_map in data["maps"]:
         repeated = rho_map_render._repeated(rho_map)
         sets = [("map claims", claim) for claim in rho_map["claims"]]

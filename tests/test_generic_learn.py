@@ -480,3 +480,20 @@ def test_a_config_beyond_float32_is_refused_when_built():
         with pytest.raises(ValueError, match=rf"{name} must .*float32"):
             BDPIConfig(**{name: value})
     BDPIConfig(correction_eps=1e-30, tabular_init_offset=-1e30)  # within its range
+
+
+def test_smaller_api_mistakes_are_named():
+    """A string of names is not one name each; an abstract family class cannot be registered;
+    NaN observations give no NaN probabilities; rho without advisors is said to do nothing."""
+    from multiadvisor.families import TaskFamily, register_family
+    from multiadvisor.learner import evaluate
+
+    with pytest.raises(TypeError, match="names: one name per advisor, a list; got the string 'ab'"):
+        advice_table([[[0.5, 0.5]], [[0.5, 0.5]]], rho=1.0, names="ab")
+    with pytest.raises(TypeError, match=r"TaskFamily is abstract \(its make_env not written\)"):
+        register_family(TaskFamily, "abstract_one")
+    agent, _ = learn("CartPole-v1", config=SMALL_NEURAL, episodes=1, progress=False)
+    with pytest.raises(ValueError, match="observations must be finite"):
+        agent.action_probabilities([np.nan, 0.0, 0.0, 0.0])
+    with pytest.warns(UserWarning, match="evaluate: rho=0.5 has no effect without advisors"):
+        evaluate(Line(), agent=learn(Line(), config=TINY, episodes=1, progress=False)[0], rho=0.5, episodes=1)

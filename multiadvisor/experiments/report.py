@@ -258,6 +258,19 @@ _TWIN = re.compile(r" \(as [^()]*\)$")
 _BUMP_DIGITS = {"bumps": 1, BUMP_RATE: 4}
 
 
+def counted_rows(safety: dict) -> dict[str, str]:
+    """Each curve of a study's safety comparisons to the curve counted for it: itself, or for a
+    twin (an advisor count the pool caps: "30 advisors (as 50 advisors)", one set of runs) the
+    earlier curve whose label differs from its by that suffix and whose numbers are its."""
+    counted: dict[str, str] = {}
+    first: dict[str, str] = {}
+    for label, measures in safety.items():
+        base = first.setdefault(_TWIN.sub("", label), label)
+        same = all(measures[key]["diff"] == safety[base][key]["diff"] for key in SAFETY_MEASURES)
+        counted[label] = base if same else label
+    return counted
+
+
 def _safer_lines(safety: dict, ci: float, n_boot: int) -> list[str]:
     """The table of a study's safety comparisons (``analysis._safety``): each curve's bumps
     against no advice, per episode over all episodes and over the first 10%, and per step,
@@ -265,14 +278,7 @@ def _safer_lines(safety: dict, ci: float, n_boot: int) -> list[str]:
     if not safety:
         return []
     pct = int(round(100 * ci))
-    # twins (an advisor count the pool caps: "30 advisors (as 50 advisors)") are one set of runs,
-    # counted once: a row whose label differs from an earlier one's by its suffix and whose numbers are its
-    counted: dict[str, str] = {}  # a row's label -> the label of the row counted for it
-    first: dict[str, str] = {}
-    for label, measures in safety.items():
-        base = first.setdefault(_TWIN.sub("", label), label)
-        same = all(measures[key]["diff"] == safety[base][key]["diff"] for key in SAFETY_MEASURES)
-        counted[label] = base if same else label
+    counted = counted_rows(safety)
     read, kept = rho_map_render.as_a_family([safety[label][key] for label in safety if counted[label] == label
                                              for key in SAFETY_MEASURES], ci, n_boot, ("safer", "less safe"))
     twins = sum(counted[label] != label for label in safety)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import abc
 import functools
+import inspect
 import numbers
 import operator
 from typing import Any, Callable
@@ -236,6 +237,9 @@ def register_family(family: TaskFamily | Callable[[], TaskFamily], name: str | N
                             "a family of your own is registered as an instance: register_family(MyFamily())")
         if not callable(family):
             raise TypeError(f"register_family takes a TaskFamily instance or a factory, got {type(family).__name__}")
+        if inspect.isabstract(family):  # get_family would fail to make it, with the name taken
+            raise TypeError(f"{family.__name__} is abstract (its {', '.join(sorted(family.__abstractmethods__))} "
+                            "not written): it cannot make a family")
         if name is None:
             what = "a TaskFamily class" if isinstance(family, type) else "a factory"
             raise ValueError(f"register_family needs a name for {what} (or pass an instance: "

@@ -83,6 +83,8 @@ def advice_table(
         raise ValueError("advice_table needs at least one advisor (an empty advisor list was given)")
     num_observations, num_actions = (None if n is None else check_positive(n, what)
                                      for n, what in ((num_observations, "num_observations"), (num_actions, "num_actions")))
+    if isinstance(names, (str, bytes)):  # a string is a sequence of its letters, not one name each
+        raise TypeError(f"names: one name per advisor, a list; got the string {names!r}")
     names = [f"advisor {k}" + (f" (an agent of the {a.family} family)" if isinstance(a, Agent) and a.family else "")
              for k, a in enumerate(advisors)] if names is None else list(names)
     if len(names) != len(advisors):

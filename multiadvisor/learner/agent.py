@@ -118,6 +118,8 @@ class Agent:
             if obs.ndim not in (1, 2) or obs.shape[-1] != self.num_observations:
                 raise ValueError(f"this agent takes float vectors of length {self.num_observations} (or a batch of them); got shape {obs.shape}")
             single, batch = obs.ndim == 1, obs.reshape(-1, self.num_observations).astype(np.float32)
+            if not np.isfinite(batch).all():  # NaN would give NaN probabilities
+                raise ValueError(f"observations must be finite; got {obs!r:.80}")
         probabilities = np.asarray(_probabilities(self.learner.actor, self.actor, batch))
         return probabilities[0] if single else probabilities
 

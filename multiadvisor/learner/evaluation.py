@@ -140,6 +140,10 @@ def evaluate(
         raise TypeError(f"agent must be an Agent (multiadvisor.load_agent) or None, got {type(agent).__name__}")
     greedy, seed, rho = check_flag(greedy, "greedy"), check_seed(seed), equations.check_rho(rho)
     check_advisor_sequence(advisors)
+    if advisors is None and rho != DEFAULT_RHO:  # as learn warns: Eq. 7's rho acts on advisors only
+        import warnings
+
+        warnings.warn(f"evaluate: rho={rho} has no effect without advisors", stacklevel=2)
     with opened(env) as env:
         return _evaluate(env, agent, advisors, rho, episodes, seed, greedy)
 
