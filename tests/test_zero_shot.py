@@ -15,6 +15,7 @@ from multiadvisor.experiments import zero_shot
 from multiadvisor.experiments.runner import StudyRunner, seed_for
 from multiadvisor.experiments.store import ResultsStore
 from multiadvisor.families import get_family
+from multiadvisor.learner.advice import DEFAULT_RHO
 from multiadvisor.experiments.stats import metric_window
 from multiadvisor.learner import evaluate, load_agent
 
@@ -40,7 +41,7 @@ def _independently(store_path, rows, family_name="five_rooms", greedy=False):
         run = runs[row["run_id"]]
         advisors = [load_agent(paths[i]) for i in run["advisor_ids_json"] or []]
         agent = load_agent(paths[run["id"]]) if run["kind"] == "pool" else None
-        out = evaluate(family.make_env(row["member"]), agent, advisors or None, run["rho"] if advisors else 1.0,
+        out = evaluate(family.make_env(row["member"]), agent, advisors or None, run["rho"] if advisors else DEFAULT_RHO,
                        episodes=3, seed=seed_for(2, "zero-shot", row["study"], row["run_key"]), greedy=greedy)
         reached = family.episode_success(out["return"], out["length"])
         assert row["goal"] == float(np.mean(out["terminated"] if reached is None else reached)), row

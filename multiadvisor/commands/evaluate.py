@@ -78,7 +78,8 @@ def run(args: Args) -> int:
     agent = agents.pop(0) if args.agent is not None else None
     env = family.make_env(member)
     try:
-        log = evaluate(env, agent, agents or None, args.rho, args.episodes, args.seed, args.greedy)
+        rho = args.rho if agents else Args.rho  # without advisors it does nothing: warned above, once
+        log = evaluate(env, agent, agents or None, rho, args.episodes, args.seed, args.greedy)
     finally:
         env.close()
     reached = family.goal_reached(log)
