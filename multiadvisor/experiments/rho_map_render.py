@@ -210,8 +210,8 @@ def _against_none_lines(data: dict) -> list[str]:
     holds = sum(c["outcome"] == HOLDS for c in counted)
     worse = sum(c["outcome"] == CONTRADICTED for c in counted)
     read, kept = as_a_family(counted, data["ci"], data["n_boot"])
-    kept |= {id(c) for (label, rho), c in by_cell.items()
-             if label in repeated and id(by_cell.get((repeated[label], rho))) in kept}  # its twin's mark
+    by_label = {label: c for (label, _), c in by_cell.items()}  # a cell's label names its rho too
+    kept = _with_twins(kept, repeated, by_label.get)
     lines = ["### Advice against no advice", "",
              f"AUC of each cell minus that of no advice (paired difference, {_pct(data)} % interval): higher "
              f"at {holds} of the {len(counted)} cells, lower at {worse}, neither shown at the rest "
@@ -249,9 +249,8 @@ def _bumps_lines(data: dict, safety: dict) -> list[str]:
                if curve_label(*key) not in repeated}  # a cell of the same runs as another, once
     read, kept = as_a_family([v[key] for v in counted.values() for key in BUMP_MEASURES], data["ci"],
                              data["n_boot"], ("safer", "less safe"))
-    key_of = {curve_label(*key): key for key in by_cell}
-    kept |= {id(v["auc"]) for key, v in by_cell.items() if curve_label(*key) in repeated
-             and id(by_cell.get(key_of.get(repeated[curve_label(*key)]), {}).get("auc")) in kept}  # its twin's mark
+    by_label = {curve_label(*key): v for key, v in by_cell.items()}
+    kept = _with_twins(kept, repeated, lambda label: by_label.get(label, {}).get("auc"))  # the grid's measure
     lines = ["### Bumps against no advice", "",
              "Each cell's wall bumps against no advice: no advice less the cell, paired, "
              f"{_pct(data)} % interval (the safety section's comparisons); a cell is safer where it "
@@ -291,6 +290,13 @@ def _repeated(data: dict) -> dict[str, str]:
             out[c["label"]] = first[key]
         first.setdefault(key, c["label"])
     return out
+
+
+def _with_twins(kept: set[int], repeated: dict[str, str], comparison_of) -> set[int]:
+    """``kept`` (ids of comparisons) with each repeated cell's comparison (``comparison_of(label)``)
+    where the comparison of the cell whose runs it holds is kept: a twin takes its cell's mark."""
+    twins = [(comparison_of(label), comparison_of(first)) for label, first in repeated.items()]
+    return kept | {id(twin) for twin, first in twins if twin is not None and id(first) in kept}
 
 
 def _repeats_note(repeated: dict[str, str]) -> str:

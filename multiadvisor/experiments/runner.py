@@ -629,9 +629,9 @@ class StudyRunner:
             runs = {r["id"]: r for r in self.store.runs(study_id=study_id)}
             for agent in self.store.agents(study_id=study_id):
                 run = runs.get(agent["run_id"])
-                if run is None or (advisor_study, run["run_key"]) in self._tables:
+                key = None if run is None else run["run_key"]
+                if key is None or (advisor_study, key) in self._tables:
                     continue
-                key = run["run_key"]
                 path = pathlib.Path(agent["path"])
                 path = path if path.is_absolute() else self.db.parent / path
                 try:  # an agent of another task or backend put in its place would advise wrongly

@@ -60,7 +60,6 @@ def check_advice(values: np.ndarray, what: str, shape: tuple[int, ...]) -> np.nd
     return values
 
 
-
 def advice_table(
     advisors: Sequence[Advisor],
     rho: float = DEFAULT_RHO,

@@ -158,20 +158,19 @@ class BDPIConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+        # the device computes in float32: a value beyond its range is inf there, and a rate below
+        # its smallest normal number is flushed to 0 by XLA's CPU code (a division by an epsilon of 0)
+        low, high = float(np.finfo(np.float32).tiny), float(np.finfo(np.float32).max)
         for name in ("adam_lr", "actor_adam_scale", "adam_eps", "correction_eps"):
-            if not 0.0 < getattr(self, name) < math.inf:
-                raise ValueError(f"{name} must be positive and finite, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if not 0.0 < value < math.inf:
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+            if not low <= value <= high:
+                raise ValueError(f"{name} must lie in float32's normal range, {low:.3g} .. {high:.3g}, got {value!r}")
         if not 0.0 <= self.tabular_init_scale < math.inf:
             raise ValueError(f"tabular_init_scale must be >= 0 and finite, got {self.tabular_init_scale!r}")
         if not math.isfinite(self.tabular_init_offset):
             raise ValueError(f"tabular_init_offset must be finite, got {self.tabular_init_offset!r}")
-        # the device computes in float32: a rate beyond its range is inf there, one below its smallest
-        # normal number is flushed to 0 by XLA's CPU code (a division by an epsilon of 0)
-        low, high = float(np.finfo(np.float32).tiny), float(np.finfo(np.float32).max)
-        for name in ("adam_lr", "actor_adam_scale", "adam_eps", "correction_eps"):
-            if not low <= getattr(self, name) <= high:
-                raise ValueError(f"{name} must lie in float32's normal range, {low:.3g} .. {high:.3g}, "
-                                 f"got {getattr(self, name)!r}")
         for name in ("tabular_init_scale", "tabular_init_offset"):
             if abs(getattr(self, name)) > high:
                 raise ValueError(f"{name} must be finite in float32 (at most {high:.3g} in size), got {getattr(self, name)!r}")

@@ -23,6 +23,7 @@ with ``PRNGKey(seed)`` and the other two with ``seed`` give the same episodes.
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Callable, Sequence
 
 import gymnasium
@@ -141,8 +142,6 @@ def evaluate(
     greedy, seed, rho = check_flag(greedy, "greedy"), check_seed(seed), equations.check_rho(rho)
     check_advisor_sequence(advisors)
     if advisors is None and rho != DEFAULT_RHO:  # as learn warns: Eq. 7's rho acts on advisors only
-        import warnings
-
         warnings.warn(f"evaluate: rho={rho} has no effect without advisors", stacklevel=2)
     with opened(env) as env:
         return _evaluate(env, agent, advisors, rho, episodes, seed, greedy)

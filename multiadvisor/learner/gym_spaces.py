@@ -40,8 +40,9 @@ def observation_reader(index_inputs: bool, size: int, offset: int) -> Callable:
     if index_inputs:
         def read_index(raw):
             value = np.asarray(raw)
-            if value.shape != () or value.dtype.kind not in "iub" and not (
-                    value.dtype.kind == "f" and np.isfinite(value) and float(value) == int(value)):
+            whole = value.shape == () and (value.dtype.kind in "iub" or (
+                value.dtype.kind == "f" and bool(np.isfinite(value)) and float(value).is_integer()))
+            if not whole:
                 raise ValueError(f"the environment gave the observation {raw!r:.80}, not one whole number of its "
                                  f"observation space Discrete({size}, start={offset})")
             index = int(value) - offset
@@ -59,6 +60,10 @@ def observation_reader(index_inputs: bool, size: int, offset: int) -> Callable:
         return vector
 
     return read_vector
+
+
+#: a reward beyond this is inf in the critics' float32 (read once: ``step`` runs every environment step)
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 def reset(env: gymnasium.Env, seed: int | None) -> Any:
@@ -83,7 +88,7 @@ def step(env: gymnasium.Env, action: int) -> tuple[Any, float, bool, bool]:
     value = np.asarray(reward)
     if value.shape != () or value.dtype.kind not in "iubf":
         raise ValueError(f"the environment gave the reward {reward!r:.80}, not one real number")
-    if not (np.isfinite(value) and abs(float(value)) <= float(np.finfo(np.float32).max)):
+    if not (np.isfinite(value) and abs(float(value)) <= _FLOAT32_MAX):
         raise ValueError(f"the environment gave the reward {reward!r}, not finite in float32 (the critics learn in float32)")
     return raw, float(value), terminated, truncated
 
